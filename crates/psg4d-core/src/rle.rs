@@ -94,6 +94,79 @@ impl Rle {
         })
     }
 
+    /// Builds a mask from ordered, non-overlapping half-open column-major
+    /// index ranges of set pixels (touching ranges are merged).
+    pub fn from_intervals(height: u32, width: u32, ones: &[(u64, u64)]) -> Self {
+        let n = height as u64 * width as u64;
+        let mut counts = Vec::with_capacity(ones.len() * 2 + 1);
+        let mut pos = 0u64;
+        let mut last_end: Option<u64> = None;
+        for &(s, e) in ones {
+            if e <= s {
+                continue;
+            }
+            if last_end == Some(s) {
+                // Extend the previous run of ones.
+                let l = counts.len() - 1;
+                counts[l] += (e - s) as u32;
+            } else {
+                counts.push((s - pos) as u32);
+                counts.push((e - s) as u32);
+            }
+            pos = e;
+            last_end = Some(e);
+        }
+        if pos < n {
+            counts.push((n - pos) as u32);
+        }
+        Self {
+            height,
+            width,
+            counts,
+        }
+    }
+
+    /// One mask per non-zero label of a row-major label image, in a single
+    /// column-major pass (`O(pixels)` however many labels there are).
+    pub fn encode_labels(
+        height: u32,
+        width: u32,
+        labels: &[u32],
+    ) -> Result<std::collections::BTreeMap<u32, Rle>, RleError> {
+        let (h, w) = (height as usize, width as usize);
+        if labels.len() != h * w {
+            return Err(RleError::BitmapSize {
+                height,
+                width,
+                found: labels.len(),
+            });
+        }
+        let mut ranges: std::collections::BTreeMap<u32, Vec<(u64, u64)>> = Default::default();
+        let mut i = 0u64;
+        let mut current = 0u32;
+        let mut start = 0u64;
+        for x in 0..w {
+            for y in 0..h {
+                let l = labels[y * w + x];
+                if l != current {
+                    if current != 0 {
+                        ranges.entry(current).or_default().push((start, i));
+                    }
+                    current = l;
+                    start = i;
+                }
+                i += 1;
+            }
+        }
+        if current != 0 {
+            ranges.entry(current).or_default().push((start, i));
+        }
+        Ok(ranges
+            .into_iter()
+            .map(|(l, r)| (l, Rle::from_intervals(height, width, &r)))
+            .collect())
+    }
+
     fn encode_with(height: u32, width: u32, bit: impl Fn(usize) -> bool) -> Self {
         let n = height as usize * width as usize;
         let mut counts = Vec::new();
@@ -174,7 +247,12 @@ impl Rle {
 
     /// Number of set pixels.
     pub fn area(&self) -> u64 {
-        self.counts.iter().skip(1).step_by(2).map(|&c| c as u64).sum()
+        self.counts
+            .iter()
+            .skip(1)
+            .step_by(2)
+            .map(|&c| c as u64)
+            .sum()
     }
 
     /// Whether no pixel is set.
@@ -209,7 +287,12 @@ impl Rle {
             ys = ys.min(y);
             ye = ye.max(y);
         }
-        [xs as u32, ys as u32, (xe - xs + 1) as u32, (ye - ys + 1) as u32]
+        [
+            xs as u32,
+            ys as u32,
+            (xe - xs + 1) as u32,
+            (ye - ys + 1) as u32,
+        ]
     }
 
     /// Number of pixels set in both masks, computed on the runs.
@@ -361,10 +444,7 @@ impl Rle {
                 x += counts[m - 2] as i64;
             }
             if x < 0 || x > u32::MAX as i64 {
-                return Err(RleError::NegativeRun {
-                    index: m,
-                    value: x,
-                });
+                return Err(RleError::NegativeRun { index: m, value: x });
             }
             total += x as u64;
             if total > limit {
@@ -480,6 +560,20 @@ mod tests {
         assert_eq!(
             a.iou(&c).unwrap_err().to_string(),
             "masks differ in size: [2, 3] vs [3, 2]"
+        );
+    }
+
+    #[test]
+    fn encode_labels_matches_per_label_encoding() {
+        let labels = vec![0, 3, 3, 7, 3, 0, 7, 7, 0, 3, 3, 3];
+        let all = Rle::encode_labels(3, 4, &labels).unwrap();
+        assert_eq!(all.keys().copied().collect::<Vec<_>>(), vec![3, 7]);
+        for (&l, rle) in &all {
+            assert_eq!(rle, &Rle::encode_label(3, 4, &labels, l));
+        }
+        assert_eq!(
+            Rle::from_intervals(1, 6, &[(0, 2), (2, 3), (5, 6)]).counts(),
+            &[0, 3, 2, 1]
         );
     }
 

@@ -100,7 +100,10 @@ pub fn validate(g: &SceneGraph4D) -> Vec<Problem> {
     }
     if let Some(fps) = g.fps {
         if !(fps.is_finite() && fps > 0.0) {
-            push("$.fps".into(), format!("expected a positive number, found {fps}"));
+            push(
+                "$.fps".into(),
+                format!("expected a positive number, found {fps}"),
+            );
         }
     }
     for (list, name) in g.vocabulary.duplicates() {
@@ -124,12 +127,18 @@ pub fn validate(g: &SceneGraph4D) -> Vec<Problem> {
         if g.vocabulary.category_index(&e.category).is_none() {
             push(
                 format!("{at}.category"),
-                format!("{:?} is not in the vocabulary's thing or stuff list", e.category),
+                format!(
+                    "{:?} is not in the vocabulary's thing or stuff list",
+                    e.category
+                ),
             );
         }
         if let Some(s) = e.score {
             if !s.is_finite() {
-                push(format!("{at}.score"), format!("expected a finite number, found {s}"));
+                push(
+                    format!("{at}.score"),
+                    format!("expected a finite number, found {s}"),
+                );
             }
         }
         let frames = e.tube.frames();
@@ -225,7 +234,10 @@ pub fn validate(g: &SceneGraph4D) -> Vec<Problem> {
         }
         if let Some(s) = r.score {
             if !s.is_finite() {
-                push(format!("{at}.score"), format!("expected a finite number, found {s}"));
+                push(
+                    format!("{at}.score"),
+                    format!("expected a finite number, found {s}"),
+                );
             }
         }
         if r.spans.is_empty() {

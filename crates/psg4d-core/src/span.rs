@@ -93,7 +93,10 @@ mod tests {
     #[test]
     fn temporal_iou_of_multi_span_sets() {
         // {0..=9} vs {5..=14}: 5 shared of 15.
-        assert_eq!(temporal_iou(&[Span::new(0, 9)], &[Span::new(5, 14)]), 5.0 / 15.0);
+        assert_eq!(
+            temporal_iou(&[Span::new(0, 9)], &[Span::new(5, 14)]),
+            5.0 / 15.0
+        );
         // Overlapping spans inside one set count each frame once.
         let a = [Span::new(0, 4), Span::new(3, 6), Span::new(10, 10)];
         assert_eq!(span_frame_count(&a), 8);

@@ -236,7 +236,8 @@ mod tests {
             "frame 3 at position 1 does not come after frame 3"
         );
         let mut b = MaskTube::new();
-        b.push(3, Mask::Points(PointMask::from_unsorted(vec![0]))).unwrap();
+        b.push(3, Mask::Points(PointMask::from_unsorted(vec![0])))
+            .unwrap();
         assert_eq!(
             a.volume_iou(&b).unwrap_err().to_string(),
             "cannot compare a pixel mask with a point mask"

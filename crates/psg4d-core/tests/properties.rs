@@ -19,7 +19,10 @@ fn mask() -> impl Strategy<Value = (u32, u32, Vec<u8>)> {
 fn two_masks() -> impl Strategy<Value = (u32, u32, Vec<u8>, Vec<u8>)> {
     (1u32..12, 1u32..12).prop_flat_map(|(h, w)| {
         let n = (h * w) as usize;
-        let bits = || prop::collection::vec(any::<bool>(), n).prop_map(|v| v.into_iter().map(u8::from).collect());
+        let bits = || {
+            prop::collection::vec(any::<bool>(), n)
+                .prop_map(|v| v.into_iter().map(u8::from).collect())
+        };
         (Just(h), Just(w), bits(), bits())
     })
 }

@@ -35,7 +35,9 @@ fn round_trip_keeps_unknown_fields_and_values() {
     assert_eq!(r.counts(), &[1, 2, 3]);
     let bytes = to_json_bytes(&g);
     let text = String::from_utf8(bytes.clone()).unwrap();
-    assert!(text.starts_with(r#"{"format":"psg4d-scene-graph","version":1,"video_id":"kitchen_0007""#));
+    assert!(
+        text.starts_with(r#"{"format":"psg4d-scene-graph","version":1,"video_id":"kitchen_0007""#)
+    );
     assert!(text.contains(r#"{"size":[2,3],"counts":"01111","source":"manual"}"#));
     assert!(text.contains(r#""note":"v2""#));
     let again = parse_scene_graph(&bytes, Path::new("again.json")).unwrap();
@@ -46,10 +48,19 @@ fn round_trip_keeps_unknown_fields_and_values() {
 #[test]
 fn validation_reports_every_problem_with_its_path() {
     let bad = GOOD
-        .replace(r#""id": 2, "category": "bottle""#, r#""id": 1, "category": "cat""#)
-        .replace(r#""spans": [[0, 1], [3, 3]]"#, r#""spans": [[0, 1], [3, 4], [2, 1]]"#)
+        .replace(
+            r#""id": 2, "category": "bottle""#,
+            r#""id": 1, "category": "cat""#,
+        )
+        .replace(
+            r#""spans": [[0, 1], [3, 3]]"#,
+            r#""spans": [[0, 1], [3, 4], [2, 1]]"#,
+        )
         .replace(r#""predicate": "holding""#, r#""predicate": "eating""#)
-        .replace(r#"{"size": [2, 3], "counts": "6"}"#, r#"{"size": [3, 2], "counts": "6"}"#)
+        .replace(
+            r#"{"size": [2, 3], "counts": "6"}"#,
+            r#"{"size": [3, 2], "counts": "6"}"#,
+        )
         .replace(r#""frames": [0, 2]"#, r#""frames": [2, 2]"#);
     let g = parse_scene_graph(bad.as_bytes(), Path::new("bad.json")).unwrap();
     let problems: Vec<String> = validate(&g).iter().map(|p| p.to_string()).collect();
@@ -106,7 +117,10 @@ fn parse_errors_name_the_field() {
                 ..
             } => {
                 assert_eq!(f, field);
-                assert!(m.starts_with(message), "{m:?} should start with {message:?}");
+                assert!(
+                    m.starts_with(message),
+                    "{m:?} should start with {message:?}"
+                );
             }
             other => panic!("unexpected {other}"),
         }

@@ -1,0 +1,111 @@
+//! Per-frame data: RGB, metric depth, camera, panoptic ids.
+
+use crate::error::{DataError, Result};
+use psg4d_geometry::{Intrinsics, Mat4};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub use image::RgbImage;
+
+/// Metric depth per pixel, row-major, metres; `0.0` marks a missing value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthMap {
+    pub width: u32,
+    pub height: u32,
+    pub metres: Vec<f32>,
+}
+
+impl DepthMap {
+    /// Depth at pixel `(x, y)`; `None` when missing.
+    pub fn at(&self, x: u32, y: u32) -> Option<f32> {
+        let d = self.metres[(y * self.width + x) as usize];
+        (d > 0.0).then_some(d)
+    }
+}
+
+/// Entity id per pixel, row-major; `0` is void.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PanopticMap {
+    pub width: u32,
+    pub height: u32,
+    pub ids: Vec<u32>,
+}
+
+/// The camera of one frame: intrinsics and camera-to-world pose, with
+/// camera axes +X right, +Y down, +Z forward (the native convention).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Camera {
+    pub intrinsics: Intrinsics,
+    pub camera_to_world: Mat4,
+}
+
+/// Reads an 8-bit RGB image (PNG, BMP or JPEG) and checks its size.
+pub fn read_rgb(path: &Path, width: u32, height: u32) -> Result<RgbImage> {
+    let img = image::ImageReader::open(path)
+        .map_err(|e| DataError::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| DataError::io(path, e))?
+        .decode()
+        .map_err(|e| DataError::invalid(path, format!("cannot decode image ({e})")))?;
+    if (img.width(), img.height()) != (width, height) {
+        return Err(DataError::invalid(
+            path,
+            format!(
+                "image is {}x{}, expected {width}x{height} (the video's size)",
+                img.width(),
+                img.height()
+            ),
+        ));
+    }
+    Ok(img.to_rgb8())
+}
+
+/// Reads a 16-bit single-channel PNG and checks its size.
+pub fn read_png16(path: &Path, width: u32, height: u32, what: &str) -> Result<Vec<u16>> {
+    let img = image::ImageReader::open(path)
+        .map_err(|e| DataError::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| DataError::io(path, e))?
+        .decode()
+        .map_err(|e| DataError::invalid(path, format!("cannot decode {what} image ({e})")))?;
+    let image::DynamicImage::ImageLuma16(buf) = img else {
+        return Err(DataError::invalid(
+            path,
+            format!(
+                "{what}: expected a 16-bit grayscale PNG, found {:?}",
+                img.color()
+            ),
+        ));
+    };
+    if buf.dimensions() != (width, height) {
+        return Err(DataError::invalid(
+            path,
+            format!(
+                "{what} image is {}x{}, expected {width}x{height} (the video's size)",
+                buf.width(),
+                buf.height()
+            ),
+        ));
+    }
+    Ok(buf.into_raw())
+}
+
+/// Writes a 16-bit single-channel PNG atomically.
+pub fn write_png16(path: &Path, width: u32, height: u32, data: Vec<u16>) -> Result<()> {
+    let buf = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(width, height, data)
+        .ok_or_else(|| DataError::invalid(path, "pixel count does not match the size"))?;
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    buf.write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|e| DataError::invalid(path, format!("cannot encode PNG ({e})")))?;
+    psg4d_core::io::write_atomic(path, bytes.get_ref()).map_err(|e| DataError::io(path, e))
+}
+
+/// Writes an 8-bit RGB image atomically; the format follows the extension.
+pub fn write_rgb(path: &Path, img: &RgbImage) -> Result<()> {
+    let format = image::ImageFormat::from_path(path)
+        .map_err(|e| DataError::invalid(path, format!("unknown image format ({e})")))?;
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, format)
+        .map_err(|e| DataError::invalid(path, format!("cannot encode image ({e})")))?;
+    psg4d_core::io::write_atomic(path, bytes.get_ref()).map_err(|e| DataError::io(path, e))
+}

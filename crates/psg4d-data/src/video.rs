@@ -1,0 +1,68 @@
+//! The video and dataset abstractions every reader implements.
+
+use crate::error::Result;
+use crate::frame::{Camera, DepthMap, PanopticMap, RgbImage};
+use psg4d_core::{SceneGraph4D, Vocabulary};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// One RGB-D video with lazy per-frame access: nothing is read until a frame
+/// is asked for, so a 900-frame video is never held in memory whole.
+pub trait Video: Send + Sync {
+    /// The video's id in its dataset.
+    fn id(&self) -> &str;
+    /// Number of frames.
+    fn num_frames(&self) -> u32;
+    /// `(height, width)` in pixels.
+    fn size(&self) -> (u32, u32);
+    /// Frames per second, when the layout records it.
+    fn fps(&self) -> Option<f64>;
+    /// 8-bit RGB of frame `t`.
+    fn rgb(&self, t: u32) -> Result<RgbImage>;
+    /// Metric depth of frame `t` (0 = missing).
+    fn depth(&self, t: u32) -> Result<DepthMap>;
+    /// Camera of frame `t`.
+    fn camera(&self, t: u32) -> Result<Camera>;
+    /// Panoptic entity ids of frame `t` (0 = void).
+    fn panoptic(&self, t: u32) -> Result<PanopticMap>;
+}
+
+/// Which on-disk layout a dataset uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    Native,
+    Gta,
+    Hoi,
+}
+
+impl std::fmt::Display for Layout {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(match self {
+            Layout::Native => "native",
+            Layout::Gta => "PSG4D-GTA",
+            Layout::Hoi => "PSG4D-HOI",
+        })
+    }
+}
+
+/// A dataset in any supported layout.
+pub trait Dataset: Send + Sync {
+    /// Its layout.
+    fn layout(&self) -> Layout;
+    /// Its root folder.
+    fn root(&self) -> &Path;
+    /// The vocabulary from its annotation file.
+    fn vocabulary(&self) -> &Vocabulary;
+    /// Split name → video ids.
+    fn splits(&self) -> &BTreeMap<String, Vec<String>>;
+    /// All video ids, in annotation order.
+    fn video_ids(&self) -> Vec<String>;
+    /// Opens a video for lazy frame access.
+    fn video(&self, id: &str) -> Result<Box<dyn Video>>;
+    /// The ground-truth scene graph. With `tubes = false` entities carry
+    /// empty tubes and no frame file is read (fast, for statistics).
+    fn scene_graph(&self, id: &str, tubes: bool) -> Result<SceneGraph4D>;
+    /// Which variants of the layout were found, and anything the reader
+    /// had to decide (shown to the user, never silently applied).
+    fn notes(&self) -> Vec<String>;
+}
