@@ -1,1 +1,246 @@
-fn main() {}
+//! `psg4d`: the command-line program of the psg4d toolkit. One subcommand
+//! per job; all behaviour lives in the library crates, this binary parses
+//! arguments, draws progress bars and prints.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use psg4d_core::schema::{parse_scene_graph, validate};
+use psg4d_data::stats::{dataset_stats, validate_dataset, Stats};
+use psg4d_data::{convert_to_native, open_dataset, Layout, Progress};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "psg4d", version, about = "4D Panoptic Scene Graph generation: datasets, models, evaluation", long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Summarise a dataset (any layout) or a single scene-graph JSON file:
+    /// videos, frames, resolution, entities per category, relations per
+    /// predicate, relation length statistics. Reads annotations only.
+    Info {
+        /// A dataset folder (native, PSG4D-GTA or PSG4D-HOI) or a scene-graph .json file.
+        path: PathBuf,
+    },
+    /// Check a dataset or a scene-graph file. Exits 0 and says so when
+    /// valid; otherwise lists every problem (file, field, expected, found)
+    /// and exits 1. For datasets every frame file is read.
+    Validate {
+        /// A dataset folder or a scene-graph .json file.
+        path: PathBuf,
+    },
+    /// Convert a published layout into the native layout. Resumable: a
+    /// rerun skips videos already finished; every file is written atomically.
+    Convert {
+        /// Layout of the source.
+        #[arg(long, value_enum)]
+        from: FromLayout,
+        /// Source dataset folder.
+        src: PathBuf,
+        /// Destination folder (created).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write a tiny example dataset (2 videos × 5 frames of 12×8, known
+    /// masks and relations) in a published layout, to try the commands on.
+    ExampleData {
+        /// Layout to write.
+        #[arg(long, value_enum)]
+        layout: FromLayout,
+        /// Destination folder (created).
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FromLayout {
+    /// PSG4D-GTA (sailvos3d.json + SAIL-VOS 3D frames).
+    Gta,
+    /// PSG4D-HOI (psg4d_hoi.json + HOI4D frames).
+    Hoi,
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("PSG4D_LOG")
+                .unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Info { path } => info(&path),
+        Command::Validate { path } => validate_cmd(&path),
+        Command::Convert { from, src, out } => convert(from, &src, &out),
+        Command::ExampleData { layout, out } => example_data(layout, &out),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn is_graph_file(path: &Path) -> bool {
+    path.is_file() && path.extension().is_some_and(|e| e == "json")
+}
+
+fn info(path: &Path) -> Result<ExitCode> {
+    if is_graph_file(path) {
+        let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
+        let g = parse_scene_graph(&bytes, path)?;
+        let mut stats = Stats::default();
+        stats.add(&g);
+        println!(
+            "scene graph {} (video {}, {}, {} fps)",
+            path.display(),
+            g.video_id,
+            match g.modality {
+                psg4d_core::Modality::Rgbd => "rgbd",
+                psg4d_core::Modality::Points => "points",
+            },
+            g.fps.map_or("?".to_string(), |f| f.to_string())
+        );
+        print!("{}", stats.report(&g.vocabulary));
+        return Ok(ExitCode::SUCCESS);
+    }
+    let ds = open_dataset(path, None)?;
+    let stats = dataset_stats(ds.as_ref())?;
+    println!("dataset {} ({} layout)", path.display(), ds.layout());
+    let splits: Vec<String> = ds
+        .splits()
+        .iter()
+        .map(|(k, v)| format!("{k} {}", v.len()))
+        .collect();
+    if !splits.is_empty() {
+        println!("splits: {}", splits.join(", "));
+    }
+    let v = ds.vocabulary();
+    println!(
+        "vocabulary: {} thing, {} stuff, {} predicates",
+        v.thing().len(),
+        v.stuff().len(),
+        v.predicates().len()
+    );
+    print!("{}", stats.report(v));
+    print_notes(&ds.notes());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_notes(notes: &[String]) {
+    for n in notes {
+        println!("note: {n}");
+    }
+}
+
+struct Bar(ProgressBar);
+
+impl Bar {
+    fn new(total: u64, what: &str) -> Self {
+        let bar = ProgressBar::new(total);
+        bar.set_style(
+            ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} frames {msg} ({eta})")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        bar.set_prefix(what.to_string());
+        Bar(bar)
+    }
+}
+
+impl Progress for Bar {
+    fn start_video(&self, id: &str, _frames: u32) {
+        self.0.set_message(id.to_string());
+    }
+    fn frame(&self) {
+        self.0.inc(1);
+    }
+}
+
+fn validate_cmd(path: &Path) -> Result<ExitCode> {
+    let problems: Vec<String> = if is_graph_file(path) {
+        let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
+        match parse_scene_graph(&bytes, path) {
+            Ok(g) => validate(&g)
+                .iter()
+                .map(|p| format!("{}: {p}", path.display()))
+                .collect(),
+            Err(e) => vec![e.to_string()],
+        }
+    } else {
+        match open_dataset(path, None) {
+            Err(e) => vec![e.to_string()],
+            Ok(ds) => {
+                let total =
+                    psg4d_data::convert::total_frames(ds.as_ref(), &ds.video_ids()).unwrap_or(0);
+                let bar = Bar::new(total, "validate");
+                let p = validate_dataset(ds.as_ref(), &bar);
+                bar.0.finish_and_clear();
+                print_notes(&ds.notes());
+                p
+            }
+        }
+    };
+    if problems.is_empty() {
+        println!("{}: valid", path.display());
+        Ok(ExitCode::SUCCESS)
+    } else {
+        println!("{}: {} problem(s)", path.display(), problems.len());
+        for p in &problems {
+            println!("- {p}");
+        }
+        Ok(ExitCode::from(1))
+    }
+}
+
+fn convert(from: FromLayout, src: &Path, out: &Path) -> Result<ExitCode> {
+    let layout = match from {
+        FromLayout::Gta => Layout::Gta,
+        FromLayout::Hoi => Layout::Hoi,
+    };
+    if let Some(found) = psg4d_data::detect_layout(src) {
+        if found != layout {
+            bail!(
+                "{}: --from says {layout} but the folder holds a {found} dataset",
+                src.display()
+            );
+        }
+    }
+    let ds = open_dataset(src, Some(layout))?;
+    let total = psg4d_data::convert::total_frames(ds.as_ref(), &ds.video_ids())?;
+    let bar = Bar::new(total, "convert");
+    let report = convert_to_native(ds.as_ref(), out, &bar)?;
+    bar.0.finish_and_clear();
+    println!(
+        "converted {} video(s), skipped {} already finished, into {}",
+        report.converted.len(),
+        report.skipped.len(),
+        out.display()
+    );
+    if report.depth_out_of_range > 0 {
+        println!(
+            "note: {} depth pixels beyond 65.535 m written as missing (16-bit millimetres)",
+            report.depth_out_of_range
+        );
+    }
+    print_notes(&report.notes);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn example_data(layout: FromLayout, out: &Path) -> Result<ExitCode> {
+    match layout {
+        FromLayout::Gta => psg4d_data::fixtures::write_gta(out)?,
+        FromLayout::Hoi => psg4d_data::fixtures::write_hoi(out)?,
+    }
+    println!("wrote an example dataset to {}", out.display());
+    Ok(ExitCode::SUCCESS)
+}

@@ -22,14 +22,16 @@ pub fn detect_layout(root: &Path) -> Option<Layout> {
 pub fn open_dataset(root: &Path, layout: Option<Layout>) -> Result<Box<dyn Dataset>> {
     let layout = match layout.or_else(|| detect_layout(root)) {
         Some(l) => l,
-        None => return Err(DataError::invalid(
-            root,
-            format!(
+        None => {
+            return Err(DataError::invalid(
+                root,
+                format!(
                 "not a dataset: expected dataset.json (native), {} (PSG4D-GTA) or {} (PSG4D-HOI)",
                 gta::ANNOTATION_FILE,
                 hoi::ANNOTATION_FILE
             ),
-        )),
+            ))
+        }
     };
     Ok(match layout {
         Layout::Native => Box::new(native::NativeDataset::open(root)?),

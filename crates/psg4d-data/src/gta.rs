@@ -286,7 +286,7 @@ pub struct GtaVideo {
 pub fn parse_camera_yaml(text: &str, path: &Path) -> Result<Mat4> {
     let lines: Vec<&str> = text.lines().collect();
     let mut m = psg4d_geometry::IDENTITY;
-    for row in 0..3 {
+    for (row, m_row) in m.iter_mut().take(3).enumerate() {
         let n = 6 + row;
         let line = lines.get(n - 1).copied().unwrap_or("");
         let cleaned: String = line
@@ -313,7 +313,7 @@ pub fn parse_camera_yaml(text: &str, path: &Path) -> Result<Mat4> {
                 ),
             ));
         }
-        m[row].copy_from_slice(&nums);
+        m_row.copy_from_slice(&nums);
     }
     Ok(m)
 }

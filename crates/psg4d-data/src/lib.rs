@@ -14,6 +14,7 @@ pub mod frame;
 pub mod gta;
 pub mod hoi;
 pub mod native;
+pub mod stats;
 pub mod tubes;
 pub mod video;
 

@@ -288,7 +288,7 @@ pub fn write_frame(
         .iter()
         .map(|&d| {
             let v = (d as f64 * 1000.0).round();
-            if !(v > 0.0) {
+            if v.is_nan() || v <= 0.0 {
                 0
             } else if v > 65535.0 {
                 report.depth_out_of_range += 1;

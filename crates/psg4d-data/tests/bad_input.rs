@@ -44,7 +44,10 @@ fn frame(root: &Path, kind: &str, vid: &str, name: &str) -> std::path::PathBuf {
 
 fn assert_error(err: &str, file: &Path, message: &str) {
     let want = format!("{}: {message}", file.display());
-    assert!(err.starts_with(&want), "error {err:?}\nshould start with {want:?}");
+    assert!(
+        err.starts_with(&want),
+        "error {err:?}\nshould start with {want:?}"
+    );
 }
 
 #[test]
@@ -53,17 +56,29 @@ fn truncated_npy() {
     let p = frame(d.path(), "depth", GTA_VIDEOS[0], "000001.npy");
     let bytes = std::fs::read(&p).unwrap();
     std::fs::write(&p, &bytes[..bytes.len() - 7]).unwrap();
-    assert_error(&read_all(d.path(), GTA_VIDEOS[0]), &p, "truncated or unreadable NPY data");
+    assert_error(
+        &read_all(d.path(), GTA_VIDEOS[0]),
+        &p,
+        "truncated or unreadable NPY data",
+    );
 }
 
 #[test]
 fn wrong_dtype_and_shape() {
     let d = gta();
     let p = frame(d.path(), "masks", GTA_VIDEOS[0], "000000.npy");
-    write_npy(&p, &[8, 12], &vec![0.5f32; 96]).unwrap();
-    assert_error(&read_all(d.path(), GTA_VIDEOS[0]), &p, "expected an integer array, found dtype <f4");
-    write_npy(&p, &[4, 4], &vec![0i32; 16]).unwrap();
-    assert_error(&read_all(d.path(), GTA_VIDEOS[0]), &p, "panoptic mask: expected shape [8, 12], found [4, 4]");
+    write_npy(&p, &[8, 12], &[0.5f32; 96]).unwrap();
+    assert_error(
+        &read_all(d.path(), GTA_VIDEOS[0]),
+        &p,
+        "expected an integer array, found dtype <f4",
+    );
+    write_npy(&p, &[4, 4], &[0i32; 16]).unwrap();
+    assert_error(
+        &read_all(d.path(), GTA_VIDEOS[0]),
+        &p,
+        "panoptic mask: expected shape [8, 12], found [4, 4]",
+    );
 }
 
 #[test]
@@ -71,11 +86,23 @@ fn missing_frame_in_the_middle() {
     let d = gta();
     let p = frame(d.path(), "images", GTA_VIDEOS[1], "000002.bmp");
     std::fs::remove_file(&p).unwrap();
-    assert_error(&read_all(d.path(), GTA_VIDEOS[1]), &p, "No such file or directory");
+    assert_error(
+        &read_all(d.path(), GTA_VIDEOS[1]),
+        &p,
+        "No such file or directory",
+    );
     let h = hoi();
-    let dir = h.path().join("HOI4D_annotations").join(HOI_VIDEOS[0]).join("2Dseg");
+    let dir = h
+        .path()
+        .join("HOI4D_annotations")
+        .join(HOI_VIDEOS[0])
+        .join("2Dseg");
     std::fs::remove_file(dir.join("00003.npz")).unwrap();
-    assert_error(&read_all(h.path(), HOI_VIDEOS[0]), &dir, "missing mask file for frame 3 (the video has 5 frames)");
+    assert_error(
+        &read_all(h.path(), HOI_VIDEOS[0]),
+        &dir,
+        "missing mask file for frame 3 (the video has 5 frames)",
+    );
 }
 
 #[test]
@@ -83,7 +110,11 @@ fn bmp_of_the_wrong_size() {
     let d = gta();
     let p = frame(d.path(), "images", GTA_VIDEOS[0], "000003.bmp");
     image::RgbImage::new(6, 4).save(&p).unwrap();
-    assert_error(&read_all(d.path(), GTA_VIDEOS[0]), &p, "image is 6x4, expected 12x8 (the video's size)");
+    assert_error(
+        &read_all(d.path(), GTA_VIDEOS[0]),
+        &p,
+        "image is 6x4, expected 12x8 (the video's size)",
+    );
 }
 
 #[test]
@@ -103,12 +134,32 @@ fn npz_without_p_inv() {
     let d = gta();
     let p = frame(d.path(), "rage_matrices", GTA_VIDEOS[0], "000000.npz");
     let eye: Vec<f64> = psg4d_geometry::IDENTITY.iter().flatten().copied().collect();
-    write_npz(&p, &[("P", npy_bytes(&[4, 4], &eye)), ("V", npy_bytes(&[4, 4], &eye))]).unwrap();
-    assert_error(&read_all(d.path(), GTA_VIDEOS[0]), &p, "missing array P_inv (expected P and P_inv; found: P, V)");
+    write_npz(
+        &p,
+        &[
+            ("P", npy_bytes(&[4, 4], &eye)),
+            ("V", npy_bytes(&[4, 4], &eye)),
+        ],
+    )
+    .unwrap();
+    assert_error(
+        &read_all(d.path(), GTA_VIDEOS[0]),
+        &p,
+        "missing array P_inv (expected P and P_inv; found: P, V)",
+    );
     let h = hoi();
-    let p = h.path().join("HOI4D_annotations").join(HOI_VIDEOS[1]).join("2Dseg").join("00000.npz");
+    let p = h
+        .path()
+        .join("HOI4D_annotations")
+        .join(HOI_VIDEOS[1])
+        .join("2Dseg")
+        .join("00000.npz");
     write_npz(&p, &[("mask", npy_bytes(&[1], &[0i32]))]).unwrap();
-    assert_error(&read_all(h.path(), HOI_VIDEOS[1]), &p, "missing array \"array\" (found: mask)");
+    assert_error(
+        &read_all(h.path(), HOI_VIDEOS[1]),
+        &p,
+        "missing array \"array\" (found: mask)",
+    );
 }
 
 #[test]
@@ -118,7 +169,11 @@ fn non_finite_depth() {
     let mut v = vec![0.5f32; 96];
     v[13] = f32::NAN;
     write_npy(&p, &[8, 12], &v).unwrap();
-    assert_error(&read_all(d.path(), GTA_VIDEOS[0]), &p, "non-finite depth NaN at pixel (1, 1)");
+    assert_error(
+        &read_all(d.path(), GTA_VIDEOS[0]),
+        &p,
+        "non-finite depth NaN at pixel (1, 1)",
+    );
 }
 
 #[test]
@@ -126,7 +181,8 @@ fn relation_to_an_absent_entity() {
     let d = gta();
     let p = d.path().join("sailvos3d.json");
     let edit = |f: &dyn Fn(&mut serde_json::Value)| {
-        let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
         f(&mut v);
         std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
     };
@@ -150,7 +206,11 @@ fn relation_to_an_absent_entity() {
 fn hoi_category_contradicting_the_class_rule() {
     let h = hoi();
     let p = h.path().join("psg4d_hoi.json");
-    let text = std::fs::read_to_string(&p).unwrap().replacen("\"category\": \"bottle\"", "\"category\": \"mug\"", 1);
+    let text = std::fs::read_to_string(&p).unwrap().replacen(
+        "\"category\": \"bottle\"",
+        "\"category\": \"mug\"",
+        1,
+    );
     std::fs::write(&p, text).unwrap();
     assert_error(
         &read_all(h.path(), HOI_VIDEOS[0]),
@@ -173,7 +233,10 @@ fn rle_past_the_mask_in_a_native_graph() {
     std::fs::write(&p, broken).unwrap();
     let ds = open_dataset(out.path(), None).unwrap();
     let err = ds.scene_graph(GTA_VIDEOS[0], true).unwrap_err().to_string();
-    let want = format!("{}: at $.entities[0].tube.masks[0]: counts: run lengths cover", p.display());
+    let want = format!(
+        "{}: at $.entities[0].tube.masks[0]: counts: run lengths cover",
+        p.display()
+    );
     assert!(err.starts_with(&want), "{err}");
     assert!(err.contains("expected 96 for a 8x12 mask"), "{err}");
 }

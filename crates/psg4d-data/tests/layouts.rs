@@ -109,7 +109,7 @@ fn hoi_fixture_reads_with_class_rule() {
     assert_eq!(video.camera(0).unwrap().intrinsics.fy, 9.5);
 }
 
-fn round_trip(write: fn(&std::path::Path) -> psg4d_data::Result<()>, ids: [u32; 4]) {
+fn round_trip(write: fn(&std::path::Path) -> psg4d_data::Result<()>) {
     let src_dir = tempfile::tempdir().unwrap();
     write(src_dir.path()).unwrap();
     let src = open_dataset(src_dir.path(), None).unwrap();
@@ -151,15 +151,14 @@ fn round_trip(write: fn(&std::path::Path) -> psg4d_data::Result<()>, ids: [u32; 
     std::fs::remove_file(dst_dir.path().join(first).join("scene_graph.json")).unwrap();
     let third = convert_to_native(src.as_ref(), dst_dir.path(), &Silent).unwrap();
     assert_eq!(third.converted, vec![src.video_ids()[0].clone()]);
-    let _ = ids;
 }
 
 #[test]
 fn gta_converts_to_native_losslessly() {
-    round_trip(fixtures::write_gta, fixtures::GTA_IDS);
+    round_trip(fixtures::write_gta);
 }
 
 #[test]
 fn hoi_converts_to_native_losslessly() {
-    round_trip(fixtures::write_hoi, fixtures::HOI_IDS);
+    round_trip(fixtures::write_hoi);
 }
