@@ -1,7 +1,13 @@
-//! Evaluation of PSG-4D predictions: R@K / mR@K (paper and OpenPVSG
-//! protocols), volume and temporal IoU matching, 4D panoptic segmentation and
-//! tracking metrics (`FORMATS.md` §3).
+//! Evaluation of PSG-4D predictions against ground truth (`FORMATS.md` §3):
+//! R@K and mR@K under the paper protocol (volume-IoU matching, soft temporal
+//! recall, strict variants) and the OpenPVSG protocol, and stage-1
+//! panoptic metrics (planned: PQ / SQ / RQ, video PQ, IDF1).
 //!
-//! Not built yet: this crate is a placeholder in the workspace map; the
-//! evaluation issue fills it. The exact tube measures it will use already
-//! live in `psg4d-core` (`MaskTube::volume_iou`, `temporal_iou`).
+//! Works on scene graphs (`psg4d-core`) one video at a time, so memory is
+//! bounded by one video; per-ground-truth records make sharded runs merge
+//! into exactly the numbers of a single run. Reading datasets is the
+//! caller's job (`psg4d-data`), never this crate's.
+
+pub mod recall;
+
+pub use recall::{evaluate_video, rank_relations, EvalError, GtRecord, Partial, Protocol, Report};
