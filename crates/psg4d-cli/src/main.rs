@@ -46,6 +46,17 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Score predicted scene graphs against ground truth: R@K and mR@K
+    /// (paper protocol by default, or OpenPVSG's), a table on stdout and
+    /// optionally the documented JSON. `psg4d eval merge PARTS...` combines
+    /// shard results into exactly the numbers of a single run.
+    #[command(args_conflicts_with_subcommands = true)]
+    Eval {
+        #[command(subcommand)]
+        merge: Option<EvalCommand>,
+        #[command(flatten)]
+        args: EvalArgs,
+    },
     /// Write a tiny example dataset (2 videos × 5 frames of 12×8, known
     /// masks and relations) in a published layout, to try the commands on.
     ExampleData {
@@ -56,6 +67,52 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+#[derive(Subcommand)]
+enum EvalCommand {
+    /// Combine partial results written with --shard into the final numbers.
+    Merge {
+        /// Partial result files (from `psg4d eval --shard i/n --partial FILE`).
+        #[arg(required = true)]
+        parts: Vec<PathBuf>,
+        /// Also write the report as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    /// Ground truth: a dataset (any layout), a folder of scene-graph files, or one file.
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// Predictions: a folder of <video_id>.json or <video_id>/scene_graph.json, a .json or a .jsonl file.
+    #[arg(long)]
+    pred: Option<PathBuf>,
+    /// Scoring rules.
+    #[arg(long, value_enum, default_value = "psg4d")]
+    protocol: ProtocolArg,
+    /// K values, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "20,50,100")]
+    k: Vec<usize>,
+    /// Write the report as JSON (the documented shape, percentages unrounded).
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Evaluate only shard i of n (0-based; videos sorted by id, every n-th).
+    #[arg(long)]
+    shard: Option<String>,
+    /// Where a shard writes its partial counts (required with --shard).
+    #[arg(long)]
+    partial: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ProtocolArg {
+    /// The paper's: vIoU > 0.5 on both tubes, soft temporal recall (FORMATS.md 3.1).
+    Psg4d,
+    /// OpenPVSG's test script, reproduced exactly (FORMATS.md 3.2).
+    Pvsg,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -80,6 +137,8 @@ fn main() -> ExitCode {
         Command::Validate { path } => validate_cmd(&path),
         Command::Convert { from, src, out } => convert(from, &src, &out),
         Command::ExampleData { layout, out } => example_data(layout, &out),
+        Command::Eval { merge: Some(EvalCommand::Merge { parts, json }), .. } => eval_merge(&parts, json.as_deref()),
+        Command::Eval { merge: None, args } => eval(args),
     };
     match result {
         Ok(code) => code,
@@ -243,4 +302,102 @@ fn example_data(layout: FromLayout, out: &Path) -> Result<ExitCode> {
     }
     println!("wrote an example dataset to {}", out.display());
     Ok(ExitCode::SUCCESS)
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize)> {
+    let (i, n) = s.split_once('/').with_context(|| format!("--shard {s:?}: expected i/n, e.g. 0/4"))?;
+    let (i, n): (usize, usize) = (
+        i.parse().with_context(|| format!("--shard {s:?}: i is not a number"))?,
+        n.parse().with_context(|| format!("--shard {s:?}: n is not a number"))?,
+    );
+    if n == 0 || i >= n {
+        bail!("--shard {s:?}: expected 0 <= i < n");
+    }
+    Ok((i, n))
+}
+
+fn finish_report(report: &psg4d_eval::Report, json: Option<&Path>) -> Result<ExitCode> {
+    print!("{}", report.table());
+    if let Some(path) = json {
+        let mut bytes = serde_json::to_vec_pretty(&report.to_json())?;
+        bytes.push(b'\n');
+        psg4d_core::io::write_atomic(path, &bytes).with_context(|| format!("{}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn eval(args: EvalArgs) -> Result<ExitCode> {
+    use psg4d_data::graphs::GraphSource;
+    use rayon::prelude::*;
+    let (Some(gt_path), Some(pred_path)) = (args.gt.as_deref(), args.pred.as_deref()) else {
+        bail!("eval needs --gt and --pred (or the merge subcommand)");
+    };
+    if args.k.is_empty() || args.k.contains(&0) {
+        bail!("--k: expected positive K values, e.g. 20,50,100");
+    }
+    let protocol = match args.protocol {
+        ProtocolArg::Psg4d => psg4d_eval::Protocol::Psg4d,
+        ProtocolArg::Pvsg => psg4d_eval::Protocol::Pvsg,
+    };
+    let shard = args.shard.as_deref().map(parse_shard).transpose()?;
+    if shard.is_some() && args.partial.is_none() {
+        bail!("--shard needs --partial FILE for the partial counts");
+    }
+    let gt = GraphSource::open(gt_path)?;
+    let pred = GraphSource::open(pred_path)?;
+    let all_ids = gt.ids();
+    let ids: Vec<String> = match shard {
+        Some((i, n)) => all_ids.iter().enumerate().filter(|(j, _)| j % n == i).map(|(_, v)| v.clone()).collect(),
+        None => all_ids.clone(),
+    };
+    let bar = ProgressBar::new(ids.len() as u64);
+    bar.set_style(ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} videos ({eta})").expect("valid template").progress_chars("=> "));
+    type One = (Vec<psg4d_eval::GtRecord>, Vec<String>, bool);
+    let results: Vec<Result<One>> = ids
+        .par_iter()
+        .map(|id| {
+            let g = gt.load(id)?;
+            let p = if pred.contains(id) { Some(pred.load(id)?) } else { None };
+            let (records, warnings) = psg4d_eval::evaluate_video(protocol, &args.k, &g, p.as_ref())?;
+            bar.inc(1);
+            Ok((records, warnings, p.is_none()))
+        })
+        .collect();
+    bar.finish_and_clear();
+    let mut partial = psg4d_eval::Partial::new(protocol, args.k.clone());
+    for (id, r) in ids.iter().zip(results) {
+        let (records, warnings, missing) = r?;
+        partial.videos.push(id.clone());
+        if missing {
+            partial.missing_predictions.push(id.clone());
+        }
+        partial.records.extend(records);
+        partial.warnings.extend(warnings);
+    }
+    partial.unknown_predictions = pred.ids().into_iter().filter(|v| all_ids.binary_search(v).is_err()).collect();
+    partial.inputs.insert("ground_truth".into(), gt_path.display().to_string().into());
+    partial.inputs.insert("predictions".into(), pred_path.display().to_string().into());
+    if let (Some((i, n)), Some(path)) = (shard, args.partial.as_deref()) {
+        let mut bytes = serde_json::to_vec(&partial)?;
+        bytes.push(b'\n');
+        psg4d_core::io::write_atomic(path, &bytes).with_context(|| format!("{}", path.display()))?;
+        println!("shard {i}/{n}: {} videos, {} ground-truth relations; partial counts in {}", partial.videos.len(), partial.records.len(), path.display());
+        return Ok(ExitCode::SUCCESS);
+    }
+    finish_report(&partial.report(), args.json.as_deref())
+}
+
+fn eval_merge(parts: &[PathBuf], json: Option<&Path>) -> Result<ExitCode> {
+    let mut list = Vec::new();
+    for p in parts {
+        let bytes = std::fs::read(p).with_context(|| format!("{}", p.display()))?;
+        let part: psg4d_eval::Partial = serde_json::from_slice(&bytes).with_context(|| format!("{}: not a partial result of psg4d eval --shard", p.display()))?;
+        if part.format != psg4d_eval::recall::PARTIAL_FORMAT {
+            bail!("{}: format: expected {:?}, found {:?}", p.display(), psg4d_eval::recall::PARTIAL_FORMAT, part.format);
+        }
+        list.push(part);
+    }
+    let merged = psg4d_eval::Partial::merge(list)?;
+    finish_report(&merged.report(), json)
 }

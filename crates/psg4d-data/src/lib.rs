@@ -11,6 +11,7 @@ pub mod dataset;
 pub mod error;
 pub mod fixtures;
 pub mod frame;
+pub mod graphs;
 pub mod gta;
 pub mod hoi;
 pub mod native;
