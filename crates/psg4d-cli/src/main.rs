@@ -137,7 +137,10 @@ fn main() -> ExitCode {
         Command::Validate { path } => validate_cmd(&path),
         Command::Convert { from, src, out } => convert(from, &src, &out),
         Command::ExampleData { layout, out } => example_data(layout, &out),
-        Command::Eval { merge: Some(EvalCommand::Merge { parts, json }), .. } => eval_merge(&parts, json.as_deref()),
+        Command::Eval {
+            merge: Some(EvalCommand::Merge { parts, json }),
+            ..
+        } => eval_merge(&parts, json.as_deref()),
         Command::Eval { merge: None, args } => eval(args),
     };
     match result {
@@ -305,10 +308,14 @@ fn example_data(layout: FromLayout, out: &Path) -> Result<ExitCode> {
 }
 
 fn parse_shard(s: &str) -> Result<(usize, usize)> {
-    let (i, n) = s.split_once('/').with_context(|| format!("--shard {s:?}: expected i/n, e.g. 0/4"))?;
+    let (i, n) = s
+        .split_once('/')
+        .with_context(|| format!("--shard {s:?}: expected i/n, e.g. 0/4"))?;
     let (i, n): (usize, usize) = (
-        i.parse().with_context(|| format!("--shard {s:?}: i is not a number"))?,
-        n.parse().with_context(|| format!("--shard {s:?}: n is not a number"))?,
+        i.parse()
+            .with_context(|| format!("--shard {s:?}: i is not a number"))?,
+        n.parse()
+            .with_context(|| format!("--shard {s:?}: n is not a number"))?,
     );
     if n == 0 || i >= n {
         bail!("--shard {s:?}: expected 0 <= i < n");
@@ -321,7 +328,8 @@ fn finish_report(report: &psg4d_eval::Report, json: Option<&Path>) -> Result<Exi
     if let Some(path) = json {
         let mut bytes = serde_json::to_vec_pretty(&report.to_json())?;
         bytes.push(b'\n');
-        psg4d_core::io::write_atomic(path, &bytes).with_context(|| format!("{}", path.display()))?;
+        psg4d_core::io::write_atomic(path, &bytes)
+            .with_context(|| format!("{}", path.display()))?;
         println!("wrote {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
@@ -348,18 +356,32 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
     let pred = GraphSource::open(pred_path)?;
     let all_ids = gt.ids();
     let ids: Vec<String> = match shard {
-        Some((i, n)) => all_ids.iter().enumerate().filter(|(j, _)| j % n == i).map(|(_, v)| v.clone()).collect(),
+        Some((i, n)) => all_ids
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| j % n == i)
+            .map(|(_, v)| v.clone())
+            .collect(),
         None => all_ids.clone(),
     };
     let bar = ProgressBar::new(ids.len() as u64);
-    bar.set_style(ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} videos ({eta})").expect("valid template").progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} videos ({eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
     type One = (Vec<psg4d_eval::GtRecord>, Vec<String>, bool);
     let results: Vec<Result<One>> = ids
         .par_iter()
         .map(|id| {
             let g = gt.load(id)?;
-            let p = if pred.contains(id) { Some(pred.load(id)?) } else { None };
-            let (records, warnings) = psg4d_eval::evaluate_video(protocol, &args.k, &g, p.as_ref())?;
+            let p = if pred.contains(id) {
+                Some(pred.load(id)?)
+            } else {
+                None
+            };
+            let (records, warnings) =
+                psg4d_eval::evaluate_video(protocol, &args.k, &g, p.as_ref())?;
             bar.inc(1);
             Ok((records, warnings, p.is_none()))
         })
@@ -375,14 +397,28 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
         partial.records.extend(records);
         partial.warnings.extend(warnings);
     }
-    partial.unknown_predictions = pred.ids().into_iter().filter(|v| all_ids.binary_search(v).is_err()).collect();
-    partial.inputs.insert("ground_truth".into(), gt_path.display().to_string().into());
-    partial.inputs.insert("predictions".into(), pred_path.display().to_string().into());
+    partial.unknown_predictions = pred
+        .ids()
+        .into_iter()
+        .filter(|v| all_ids.binary_search(v).is_err())
+        .collect();
+    partial
+        .inputs
+        .insert("ground_truth".into(), gt_path.display().to_string().into());
+    partial
+        .inputs
+        .insert("predictions".into(), pred_path.display().to_string().into());
     if let (Some((i, n)), Some(path)) = (shard, args.partial.as_deref()) {
         let mut bytes = serde_json::to_vec(&partial)?;
         bytes.push(b'\n');
-        psg4d_core::io::write_atomic(path, &bytes).with_context(|| format!("{}", path.display()))?;
-        println!("shard {i}/{n}: {} videos, {} ground-truth relations; partial counts in {}", partial.videos.len(), partial.records.len(), path.display());
+        psg4d_core::io::write_atomic(path, &bytes)
+            .with_context(|| format!("{}", path.display()))?;
+        println!(
+            "shard {i}/{n}: {} videos, {} ground-truth relations; partial counts in {}",
+            partial.videos.len(),
+            partial.records.len(),
+            path.display()
+        );
         return Ok(ExitCode::SUCCESS);
     }
     finish_report(&partial.report(), args.json.as_deref())
@@ -392,9 +428,19 @@ fn eval_merge(parts: &[PathBuf], json: Option<&Path>) -> Result<ExitCode> {
     let mut list = Vec::new();
     for p in parts {
         let bytes = std::fs::read(p).with_context(|| format!("{}", p.display()))?;
-        let part: psg4d_eval::Partial = serde_json::from_slice(&bytes).with_context(|| format!("{}: not a partial result of psg4d eval --shard", p.display()))?;
+        let part: psg4d_eval::Partial = serde_json::from_slice(&bytes).with_context(|| {
+            format!(
+                "{}: not a partial result of psg4d eval --shard",
+                p.display()
+            )
+        })?;
         if part.format != psg4d_eval::recall::PARTIAL_FORMAT {
-            bail!("{}: format: expected {:?}, found {:?}", p.display(), psg4d_eval::recall::PARTIAL_FORMAT, part.format);
+            bail!(
+                "{}: format: expected {:?}, found {:?}",
+                p.display(),
+                psg4d_eval::recall::PARTIAL_FORMAT,
+                part.format
+            );
         }
         list.push(part);
     }

@@ -5,8 +5,15 @@ use std::path::Path;
 use std::process::Command;
 
 fn psg4d(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_psg4d")).args(args).output().unwrap();
-    (out.status.code().unwrap_or(-1), String::from_utf8(out.stdout).unwrap(), String::from_utf8(out.stderr).unwrap())
+    let out = Command::new(env!("CARGO_BIN_EXE_psg4d"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8(out.stdout).unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+    )
 }
 
 fn s(p: &Path) -> &str {
@@ -19,30 +26,63 @@ fn perfect_predictions_shards_and_merge() {
     let gta = d.path().join("gta");
     psg4d_data::fixtures::write_gta(&gta).unwrap();
     let native = d.path().join("native");
-    assert_eq!(psg4d(&["convert", "--from", "gta", s(&gta), "--out", s(&native)]).0, 0);
+    assert_eq!(
+        psg4d(&["convert", "--from", "gta", s(&gta), "--out", s(&native)]).0,
+        0
+    );
     // Predictions: the ground truth with scores, one file per video, plus a stray video.
     let pred = d.path().join("pred");
     std::fs::create_dir_all(&pred).unwrap();
     for vid in psg4d_data::fixtures::GTA_VIDEOS {
         let text = std::fs::read_to_string(native.join(vid).join("scene_graph.json")).unwrap();
         let mut g: serde_json::Value = serde_json::from_str(&text).unwrap();
-        for (i, r) in g["relations"].as_array_mut().unwrap().iter_mut().enumerate() {
+        for (i, r) in g["relations"]
+            .as_array_mut()
+            .unwrap()
+            .iter_mut()
+            .enumerate()
+        {
             r["score"] = (0.9 - 0.1 * i as f64).into();
         }
-        std::fs::write(pred.join(format!("{vid}.json")), serde_json::to_string(&g).unwrap()).unwrap();
+        std::fs::write(
+            pred.join(format!("{vid}.json")),
+            serde_json::to_string(&g).unwrap(),
+        )
+        .unwrap();
     }
-    let mut stray: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(pred.join("ah_3b_mcs_5.json")).unwrap()).unwrap();
+    let mut stray: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(pred.join("ah_3b_mcs_5.json")).unwrap())
+            .unwrap();
     stray["video_id"] = "zz_stray".into();
-    std::fs::write(pred.join("zz_stray.json"), serde_json::to_string(&stray).unwrap()).unwrap();
+    std::fs::write(
+        pred.join("zz_stray.json"),
+        serde_json::to_string(&stray).unwrap(),
+    )
+    .unwrap();
 
     for gt in [&gta, &native] {
         let json = d.path().join("r.json");
-        let (code, out, err) = psg4d(&["eval", "--gt", s(gt), "--pred", s(&pred), "--json", s(&json)]);
+        let (code, out, err) = psg4d(&[
+            "eval",
+            "--gt",
+            s(gt),
+            "--pred",
+            s(&pred),
+            "--json",
+            s(&json),
+        ]);
         assert_eq!(code, 0, "{err}");
-        assert!(out.starts_with("protocol: psg4d   videos: 2   ground-truth relations: 6\n"), "{out}");
-        assert!(out.contains("    20        100.00        100.00        100.00        100.00\n"), "{out}");
+        assert!(
+            out.starts_with("protocol: psg4d   videos: 2   ground-truth relations: 6\n"),
+            "{out}"
+        );
+        assert!(
+            out.contains("    20        100.00        100.00        100.00        100.00\n"),
+            "{out}"
+        );
         assert!(out.contains("warning: prediction for video zz_stray, which is not in the ground truth (ignored)"), "{out}");
-        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         assert_eq!(v["protocol"], "psg4d");
         assert_eq!(v["k"], serde_json::json!([20, 50, 100]));
         assert_eq!(v["recall"]["50"]["mR_strict"], 100.0);
@@ -54,32 +94,76 @@ fn perfect_predictions_shards_and_merge() {
     // Remove one prediction: that video scores zero and is reported.
     std::fs::remove_file(pred.join("bh_1a_tst_2.json")).unwrap();
     let single = d.path().join("single.json");
-    let (code, out, _) = psg4d(&["eval", "--gt", s(&native), "--pred", s(&pred), "--protocol", "pvsg", "--k", "1,3", "--json", s(&single)]);
+    let (code, out, _) = psg4d(&[
+        "eval",
+        "--gt",
+        s(&native),
+        "--pred",
+        s(&pred),
+        "--protocol",
+        "pvsg",
+        "--k",
+        "1,3",
+        "--json",
+        s(&single),
+    ]);
     assert_eq!(code, 0);
-    assert!(out.contains("warning: no prediction for ground-truth video bh_1a_tst_2 (scored zero)"), "{out}");
-    let one: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&single).unwrap()).unwrap();
+    assert!(
+        out.contains("warning: no prediction for ground-truth video bh_1a_tst_2 (scored zero)"),
+        "{out}"
+    );
+    let one: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&single).unwrap()).unwrap();
     assert_eq!(one["recall"]["3"]["R"], 50.0);
 
     let mut parts = Vec::new();
     for i in 0..2 {
         let part = d.path().join(format!("part{i}.json"));
         let shard = format!("{i}/2");
-        let (code, out, err) = psg4d(&["eval", "--gt", s(&native), "--pred", s(&pred), "--protocol", "pvsg", "--k", "1,3", "--shard", &shard, "--partial", s(&part)]);
+        let (code, out, err) = psg4d(&[
+            "eval",
+            "--gt",
+            s(&native),
+            "--pred",
+            s(&pred),
+            "--protocol",
+            "pvsg",
+            "--k",
+            "1,3",
+            "--shard",
+            &shard,
+            "--partial",
+            s(&part),
+        ]);
         assert_eq!(code, 0, "{err}");
-        assert!(out.starts_with(&format!("shard {i}/2: 1 videos, 3 ground-truth relations")), "{out}");
+        assert!(
+            out.starts_with(&format!("shard {i}/2: 1 videos, 3 ground-truth relations")),
+            "{out}"
+        );
         parts.push(part);
     }
     let merged = d.path().join("merged.json");
-    let (code, _, err) = psg4d(&["eval", "merge", s(&parts[1]), s(&parts[0]), "--json", s(&merged)]);
+    let (code, _, err) = psg4d(&[
+        "eval",
+        "merge",
+        s(&parts[1]),
+        s(&parts[0]),
+        "--json",
+        s(&merged),
+    ]);
     assert_eq!(code, 0, "{err}");
-    let two: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&merged).unwrap()).unwrap();
+    let two: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&merged).unwrap()).unwrap();
     assert_eq!(one["recall"], two["recall"]);
     assert_eq!(one["per_predicate"], two["per_predicate"]);
     assert_eq!(one["missing_predictions"], two["missing_predictions"]);
     assert_eq!(one["unknown_predictions"], two["unknown_predictions"]);
     let (code, _, err) = psg4d(&["eval", "merge", s(&parts[0]), s(&parts[0])]);
     assert_eq!(code, 2);
-    assert_eq!(err, "error: video ah_3b_mcs_5 appears in more than one partial result\n");
+    assert_eq!(
+        err,
+        "error: video ah_3b_mcs_5 appears in more than one partial result\n"
+    );
 }
 
 #[test]
@@ -92,10 +176,29 @@ fn bad_eval_inputs() {
     let (code, _, err) = psg4d(&["eval", "--gt", s(&gta), "--pred", s(&pred)]);
     assert_eq!(code, 2);
     assert!(err.contains("(the file holds NaN or Infinity, which JSON cannot represent: scores must be finite numbers)"), "{err}");
-    std::fs::write(&pred, std::fs::read_to_string(&pred).unwrap().replace("NaN", "0.5")).unwrap();
+    std::fs::write(
+        &pred,
+        std::fs::read_to_string(&pred)
+            .unwrap()
+            .replace("NaN", "0.5"),
+    )
+    .unwrap();
     let (code, _, err) = psg4d(&["eval", "--gt", s(&gta), "--pred", s(&pred)]);
     assert_eq!(code, 2);
     assert_eq!(err, "error: video ah_3b_mcs_5: invalid prediction: $.relations[0].subject: no entity has id 1; $.relations[0].object: no entity has id 2\n");
-    let (code, _, err) = psg4d(&["eval", "--gt", s(&gta), "--pred", s(&pred), "--shard", "2/2", "--partial", "x"]);
-    assert_eq!((code, err.as_str()), (2, "error: --shard \"2/2\": expected 0 <= i < n\n"));
+    let (code, _, err) = psg4d(&[
+        "eval",
+        "--gt",
+        s(&gta),
+        "--pred",
+        s(&pred),
+        "--shard",
+        "2/2",
+        "--partial",
+        "x",
+    ]);
+    assert_eq!(
+        (code, err.as_str()),
+        (2, "error: --shard \"2/2\": expected 0 <= i < n\n")
+    );
 }

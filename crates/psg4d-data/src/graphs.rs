@@ -50,10 +50,23 @@ impl GraphSource {
                     (p.extension().is_some_and(|e| e == "json")).then(|| p.clone())
                 };
                 let Some(file) = candidate else { continue };
-                let stem = if p.is_dir() { p.file_name() } else { p.file_stem() };
-                let id = stem.and_then(|s| s.to_str()).unwrap_or_default().replace("__", "/");
+                let stem = if p.is_dir() {
+                    p.file_name()
+                } else {
+                    p.file_stem()
+                };
+                let id = stem
+                    .and_then(|s| s.to_str())
+                    .unwrap_or_default()
+                    .replace("__", "/");
                 if let Some(prev) = files.insert(id.clone(), file.clone()) {
-                    return Err(DataError::invalid(&file, format!("duplicate video id {id:?}: also given by {}", prev.display())));
+                    return Err(DataError::invalid(
+                        &file,
+                        format!(
+                            "duplicate video id {id:?}: also given by {}",
+                            prev.display()
+                        ),
+                    ));
                 }
             }
             if files.is_empty() {
@@ -64,11 +77,18 @@ impl GraphSource {
         let mut graphs = BTreeMap::new();
         if path.extension().is_some_and(|e| e == "jsonl") {
             let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
-            for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+            for (n, line) in text
+                .lines()
+                .enumerate()
+                .filter(|(_, l)| !l.trim().is_empty())
+            {
                 let g = parse_scene_graph(line.as_bytes(), path)
                     .map_err(|e| DataError::invalid(path, format!("line {}: {e}", n + 1)))?;
                 if graphs.contains_key(&g.video_id) {
-                    return Err(DataError::invalid(path, format!("line {}: duplicate video id {:?}", n + 1, g.video_id)));
+                    return Err(DataError::invalid(
+                        path,
+                        format!("line {}: duplicate video id {:?}", n + 1, g.video_id),
+                    ));
                 }
                 graphs.insert(g.video_id.clone(), g);
             }
@@ -104,14 +124,25 @@ impl GraphSource {
         match self {
             GraphSource::Dataset(d) => d.scene_graph(id, true),
             GraphSource::Files(f) => {
-                let path = f.get(id).ok_or_else(|| DataError::invalid(Path::new(id), "no such video"))?;
+                let path = f
+                    .get(id)
+                    .ok_or_else(|| DataError::invalid(Path::new(id), "no such video"))?;
                 let g = parse_file(path)?;
                 if g.video_id != id && video_dir_name(&g.video_id) != video_dir_name(id) {
-                    return Err(DataError::invalid(path, format!("video_id: expected {id:?} (from the file name), found {:?}", g.video_id)));
+                    return Err(DataError::invalid(
+                        path,
+                        format!(
+                            "video_id: expected {id:?} (from the file name), found {:?}",
+                            g.video_id
+                        ),
+                    ));
                 }
                 Ok(g)
             }
-            GraphSource::Parsed(g) => g.get(id).cloned().ok_or_else(|| DataError::invalid(Path::new(id), "no such video")),
+            GraphSource::Parsed(g) => g
+                .get(id)
+                .cloned()
+                .ok_or_else(|| DataError::invalid(Path::new(id), "no such video")),
         }
     }
 }

@@ -396,11 +396,11 @@ pub struct Report {
     pub inputs: Map<String, Value>,
 }
 
+/// `(R, mR, predicate → (ground truths, R))`, in percent.
+type Recall = (f64, f64, BTreeMap<String, (usize, f64)>);
+
 /// Mean and per-predicate mean (percent) of a per-record value.
-fn recall(
-    records: &[GtRecord],
-    value: impl Fn(&GtRecord) -> f64,
-) -> (f64, f64, BTreeMap<String, (usize, f64)>) {
+fn recall(records: &[GtRecord], value: impl Fn(&GtRecord) -> f64) -> Recall {
     let mut per: BTreeMap<String, (usize, f64)> = BTreeMap::new();
     let mut total = 0.0;
     for r in records {
@@ -429,10 +429,7 @@ impl Report {
         self.records.len()
     }
 
-    fn metrics(
-        &self,
-        ki: usize,
-    ) -> Vec<(&'static str, (f64, f64, BTreeMap<String, (usize, f64)>))> {
+    fn metrics(&self, ki: usize) -> Vec<(&'static str, Recall)> {
         let rs = &self.records;
         match self.protocol {
             Protocol::Psg4d => vec![
