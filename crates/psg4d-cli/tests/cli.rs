@@ -1,24 +1,8 @@
 //! The `psg4d` binary on fixture datasets in both published layouts.
 
 use psg4d_data::fixtures;
-use std::path::Path;
-use std::process::Command;
-
-fn psg4d(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_psg4d"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8(out.stdout).unwrap(),
-        String::from_utf8(out.stderr).unwrap(),
-    )
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+mod common;
+use common::{psg4d, s};
 
 #[test]
 fn info_validate_convert_on_gta() {

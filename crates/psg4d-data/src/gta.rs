@@ -91,37 +91,30 @@ pub(crate) fn vocabulary(
     predicates: &[String],
     notes: &mut Vec<String>,
 ) -> Vocabulary {
-    let mut seen = std::collections::HashSet::new();
-    let mut dedup = |list: &[String], what: &str, notes: &mut Vec<String>| -> Vec<String> {
+    // Categories share one namespace (thing and stuff); predicates another.
+    fn dedup(
+        list: &[String],
+        what: &str,
+        seen: &mut std::collections::HashSet<String>,
+        notes: &mut Vec<String>,
+    ) -> Vec<String> {
         list.iter()
             .filter(|n| {
                 let fresh = seen.insert(n.to_string());
                 if !fresh {
                     notes.push(format!(
-                        "vocabulary: {what} name {n:?} repeated; later copy ignored"
+                        "vocabulary: {what} {n:?} repeated; later copy ignored"
                     ));
                 }
                 fresh
             })
             .cloned()
             .collect()
-    };
-    let thing = dedup(&objects.thing, "thing", notes);
-    let stuff = dedup(&objects.stuff, "stuff", notes);
-    let mut seen_p = std::collections::HashSet::new();
-    let preds = predicates
-        .iter()
-        .filter(|p| {
-            let fresh = seen_p.insert(p.to_string());
-            if !fresh {
-                notes.push(format!(
-                    "vocabulary: predicate {p:?} repeated; later copy ignored"
-                ));
-            }
-            fresh
-        })
-        .cloned()
-        .collect();
+    }
+    let mut categories = std::collections::HashSet::new();
+    let thing = dedup(&objects.thing, "thing name", &mut categories, notes);
+    let stuff = dedup(&objects.stuff, "stuff name", &mut categories, notes);
+    let preds = dedup(predicates, "predicate", &mut Default::default(), notes);
     Vocabulary::new(thing, stuff, preds)
 }
 
