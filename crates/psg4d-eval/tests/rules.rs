@@ -404,3 +404,42 @@ fn missing_prediction_scores_zero() {
     assert_eq!(records.len(), 1);
     assert_eq!(records[0].soft, vec![0.0]);
 }
+
+#[test]
+fn point_tubes_are_scored_like_pixel_tubes() {
+    use psg4d_core::PointMask;
+    let pts = |frames: Range<u32>, idx: &[u32]| {
+        let mut t = MaskTube::new();
+        for f in frames {
+            t.push(f, Mask::Points(PointMask::from_unsorted(idx.to_vec())))
+                .unwrap();
+        }
+        t
+    };
+    let mut gt = graph(
+        vec![
+            (1, "person", pts(0..10, &[0, 1, 2, 3])),
+            (2, "bottle", pts(0..10, &[7, 8])),
+        ],
+        &[(1, 2, "holding", &[(0, 9)], None)],
+    );
+    gt.modality = Modality::Points;
+    let mut pred = graph(
+        vec![
+            (1, "person", pts(0..10, &[0, 1, 2])),
+            (2, "bottle", pts(0..10, &[7, 8, 9])),
+        ],
+        &[(1, 2, "holding", &[(0, 4)], Some(1.0))],
+    );
+    pred.modality = Modality::Points;
+    // vIoU 3/4 and 2/3 both exceed 0.5; tIoU = 5/10.
+    assert_eq!(
+        r(&report(Protocol::Psg4d, &[20], &gt, &pred), 20, ""),
+        (50.0, 50.0)
+    );
+    // Per-frame IoUs 0.75 and 0.67 are hits on frames 0..=4 of the span: iou = 5/10.
+    assert_eq!(
+        r(&report(Protocol::Pvsg, &[20], &gt, &pred), 20, "_soft_weak"),
+        (50.0, 50.0)
+    );
+}
