@@ -159,6 +159,15 @@ pub fn evaluate_video(
         None => &empty,
     };
     let (order, resorted) = rank_relations(&pred.relations);
+    let scored = pred.relations.iter().filter(|r| r.score.is_some()).count();
+    if scored > 0 && scored < pred.relations.len() {
+        warnings.push(format!(
+            "video {}: {} of {} predicted relations have no score; ranked in file order",
+            gt.video_id,
+            pred.relations.len() - scored,
+            pred.relations.len()
+        ));
+    }
     if resorted {
         warnings.push(format!(
             "video {}: predicted relations were not sorted by score; sorted them (stable)",

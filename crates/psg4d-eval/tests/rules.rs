@@ -379,6 +379,27 @@ fn unsorted_predictions_are_sorted_stably_with_a_warning() {
 }
 
 #[test]
+fn partly_scored_predictions_keep_file_order_with_a_warning() {
+    let gt = gt_basic();
+    let pred = graph(
+        vec![
+            (1, "person", tube(0..10, 0..4)),
+            (2, "bottle", tube(0..10, 6..8)),
+        ],
+        &[
+            (2, 1, "on", &[(0, 9)], None),
+            (1, 2, "holding", &[(0, 9)], Some(0.8)),
+        ],
+    );
+    let (records, warnings) = evaluate_video(Protocol::Psg4d, &[1], &gt, Some(&pred)).unwrap();
+    assert_eq!(records[0].soft, vec![0.0]);
+    assert_eq!(
+        warnings,
+        vec!["video v: 1 of 2 predicted relations have no score; ranked in file order"]
+    );
+}
+
+#[test]
 fn structural_problems_stop_the_run() {
     let gt = gt_basic();
     let mut pred = gt.clone();
