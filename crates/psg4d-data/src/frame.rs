@@ -39,14 +39,19 @@ pub struct Camera {
     pub camera_to_world: Mat4,
 }
 
-/// Reads an 8-bit RGB image (PNG, BMP or JPEG) and checks its size.
-pub fn read_rgb(path: &Path, width: u32, height: u32) -> Result<RgbImage> {
-    let img = image::ImageReader::open(path)
+/// Opens and decodes an image file, whatever its format.
+fn decode(path: &Path, what: &str) -> Result<image::DynamicImage> {
+    image::ImageReader::open(path)
         .map_err(|e| DataError::io(path, e))?
         .with_guessed_format()
         .map_err(|e| DataError::io(path, e))?
         .decode()
-        .map_err(|e| DataError::invalid(path, format!("cannot decode image ({e})")))?;
+        .map_err(|e| DataError::invalid(path, format!("cannot decode {what} ({e})")))
+}
+
+/// Reads an 8-bit RGB image (PNG, BMP or JPEG) and checks its size.
+pub fn read_rgb(path: &Path, width: u32, height: u32) -> Result<RgbImage> {
+    let img = decode(path, "image")?;
     if (img.width(), img.height()) != (width, height) {
         return Err(DataError::invalid(
             path,
@@ -62,12 +67,7 @@ pub fn read_rgb(path: &Path, width: u32, height: u32) -> Result<RgbImage> {
 
 /// Reads a 16-bit single-channel PNG and checks its size.
 pub fn read_png16(path: &Path, width: u32, height: u32, what: &str) -> Result<Vec<u16>> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| DataError::io(path, e))?
-        .with_guessed_format()
-        .map_err(|e| DataError::io(path, e))?
-        .decode()
-        .map_err(|e| DataError::invalid(path, format!("cannot decode {what} image ({e})")))?;
+    let img = decode(path, &format!("{what} image"))?;
     let image::DynamicImage::ImageLuma16(buf) = img else {
         return Err(DataError::invalid(
             path,
