@@ -370,7 +370,12 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
             .expect("valid template")
             .progress_chars("=> "),
     );
-    type One = (Vec<psg4d_eval::GtRecord>, Vec<String>, bool);
+    type One = (
+        Vec<psg4d_eval::GtRecord>,
+        Vec<String>,
+        bool,
+        psg4d_eval::VideoStage1,
+    );
     let results: Vec<Result<One>> = ids
         .par_iter()
         .map(|id| {
@@ -382,14 +387,16 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
             };
             let (records, warnings) =
                 psg4d_eval::evaluate_video(protocol, &args.k, &g, p.as_ref())?;
+            let s1 = psg4d_eval::stage1_video(&g, p.as_ref())?;
             bar.inc(1);
-            Ok((records, warnings, p.is_none()))
+            Ok((records, warnings, p.is_none(), s1))
         })
         .collect();
     bar.finish_and_clear();
     let mut partial = psg4d_eval::Partial::new(protocol, args.k.clone());
     for (id, r) in ids.iter().zip(results) {
-        let (records, warnings, missing) = r?;
+        let (records, warnings, missing, s1) = r?;
+        partial.stage1.push(s1);
         partial.videos.push(id.clone());
         if missing {
             partial.missing_predictions.push(id.clone());

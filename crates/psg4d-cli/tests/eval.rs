@@ -73,6 +73,15 @@ fn perfect_predictions_shards_and_merge() {
         assert_eq!(v["per_predicate"]["20"]["holding"]["gt"], 2);
         assert_eq!(v["ground_truth_relations"], 6);
         assert_eq!(v["videos"], 2);
+        // Copied tubes: every stage-1 figure is perfect.
+        assert!(
+            out.contains("  all          100.00   100.00   100.00   100.00   100.00   100.00\n"),
+            "{out}"
+        );
+        assert_eq!(v["stage1"]["pq"]["things"]["PQ"], 100.0);
+        assert_eq!(v["stage1"]["vpq"]["stuff"]["PQ"], 100.0);
+        assert_eq!(v["stage1"]["tracks"]["IDF1"], 100.0);
+        assert_eq!(v["stage1"]["tracks"]["id_switches"], 0);
     }
 
     // Remove one prediction: that video scores zero and is reported.
@@ -142,6 +151,9 @@ fn perfect_predictions_shards_and_merge() {
     assert_eq!(one["per_predicate"], two["per_predicate"]);
     assert_eq!(one["missing_predictions"], two["missing_predictions"]);
     assert_eq!(one["unknown_predictions"], two["unknown_predictions"]);
+    assert_eq!(one["stage1"], two["stage1"]);
+    // The missing video's entities are all false negatives.
+    assert!(one["stage1"]["pq"]["all"]["PQ"].as_f64().unwrap() < 100.0);
     let (code, _, err) = psg4d(&["eval", "merge", s(&parts[0]), s(&parts[0])]);
     assert_eq!(code, 2);
     assert_eq!(

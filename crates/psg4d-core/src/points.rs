@@ -56,6 +56,33 @@ impl PointMask {
         n
     }
 
+    /// Points in either mask (a sorted merge).
+    pub fn union(&self, other: &PointMask) -> PointMask {
+        let (a, b) = (&self.indices, &other.indices);
+        let mut out = Vec::with_capacity(a.len() + b.len());
+        let (mut i, mut j) = (0, 0);
+        while i < a.len() && j < b.len() {
+            match a[i].cmp(&b[j]) {
+                std::cmp::Ordering::Less => {
+                    out.push(a[i]);
+                    i += 1;
+                }
+                std::cmp::Ordering::Greater => {
+                    out.push(b[j]);
+                    j += 1;
+                }
+                std::cmp::Ordering::Equal => {
+                    out.push(a[i]);
+                    i += 1;
+                    j += 1;
+                }
+            }
+        }
+        out.extend_from_slice(&a[i..]);
+        out.extend_from_slice(&b[j..]);
+        PointMask { indices: out }
+    }
+
     /// Intersection over union (0 when both are empty).
     pub fn iou(&self, other: &PointMask) -> f64 {
         let inter = self.intersection_area(other);
@@ -82,5 +109,18 @@ mod tests {
         assert_eq!(a.intersection_area(&b), 2);
         assert_eq!(a.iou(&b), 2.0 / 5.0);
         assert_eq!(PointMask::default().iou(&PointMask::default()), 0.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn union_merges_sorted_indices() {
+        let a = PointMask::from_unsorted(vec![5, 1, 3]);
+        let b = PointMask::from_unsorted(vec![3, 4, 9]);
+        assert_eq!(a.union(&b).indices(), &[1, 3, 4, 5, 9]);
+        assert_eq!(a.union(&PointMask::default()), a);
     }
 }

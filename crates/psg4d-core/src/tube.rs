@@ -31,6 +31,15 @@ impl Mask {
         }
     }
 
+    /// Pixels or points in either mask.
+    pub fn union(&self, other: &Mask) -> Result<Mask, MaskError> {
+        match (self, other) {
+            (Mask::Pixels(a), Mask::Pixels(b)) => Ok(Mask::Pixels(a.union(b)?)),
+            (Mask::Points(a), Mask::Points(b)) => Ok(Mask::Points(a.union(b))),
+            _ => Err(MaskError::KindMismatch),
+        }
+    }
+
     /// Intersection over union (0 when both are empty).
     pub fn iou(&self, other: &Mask) -> Result<f64, MaskError> {
         let inter = self.intersection_area(other)?;

@@ -1,7 +1,8 @@
 //! Evaluation of PSG-4D predictions against ground truth (`FORMATS.md` §3):
 //! R@K and mR@K under the paper protocol (volume-IoU matching, soft temporal
 //! recall, strict variants) and the OpenPVSG protocol, and stage-1
-//! panoptic metrics (planned: PQ / SQ / RQ, video PQ, IDF1).
+//! panoptic metrics (PQ / SQ / RQ per frame, video PQ with tube IoU, IDF1,
+//! ID switches and MOTA for tracks).
 //!
 //! Works on scene graphs (`psg4d-core`) one video at a time, so memory is
 //! bounded by one video; per-ground-truth records make sharded runs merge
@@ -9,5 +10,7 @@
 //! caller's job (`psg4d-data`), never this crate's.
 
 pub mod recall;
+pub mod stage1;
 
 pub use recall::{evaluate_video, rank_relations, EvalError, GtRecord, Partial, Protocol, Report};
+pub use stage1::{stage1_video, Stage1Summary, VideoStage1};

@@ -311,6 +311,9 @@ pub struct Partial {
     pub unknown_predictions: Vec<String>,
     pub warnings: Vec<String>,
     pub records: Vec<GtRecord>,
+    /// Stage-1 counts per video (§3.3).
+    #[serde(default)]
+    pub stage1: Vec<crate::stage1::VideoStage1>,
     #[serde(default)]
     pub inputs: Map<String, Value>,
 }
@@ -330,6 +333,7 @@ impl Partial {
             unknown_predictions: Vec::new(),
             warnings: Vec::new(),
             records: Vec::new(),
+            stage1: Vec::new(),
             inputs: Map::new(),
         }
     }
@@ -352,6 +356,7 @@ impl Partial {
             out.unknown_predictions.extend(p.unknown_predictions);
             out.warnings.extend(p.warnings);
             out.records.extend(p.records);
+            out.stage1.extend(p.stage1);
             for (k, v) in p.inputs {
                 out.inputs.entry(k).or_insert(v);
             }
@@ -379,7 +384,11 @@ impl Partial {
         videos.sort();
         let mut missing = self.missing_predictions.clone();
         missing.sort();
+        let mut s1: Vec<&crate::stage1::VideoStage1> = self.stage1.iter().collect();
+        s1.sort_by(|a, b| a.video.cmp(&b.video));
+        let stage1 = (!s1.is_empty()).then(|| crate::stage1::Stage1Summary::from_videos(s1));
         Report {
+            stage1,
             protocol: self.protocol,
             k: self.k.clone(),
             records: recs.into_iter().cloned().collect(),
@@ -403,6 +412,8 @@ pub struct Report {
     pub unknown_predictions: Vec<String>,
     pub warnings: Vec<String>,
     pub inputs: Map<String, Value>,
+    /// Stage-1 metrics, when the run computed them.
+    pub stage1: Option<crate::stage1::Stage1Summary>,
 }
 
 /// `(R, mR, predicate → (ground truths, R))`, in percent.
@@ -489,7 +500,7 @@ impl Report {
             }
             per_obj.insert(k.to_string(), Value::Object(preds));
         }
-        json!({
+        let mut out = json!({
             "protocol": self.protocol,
             "k": self.k,
             "recall": recall_obj,
@@ -500,7 +511,11 @@ impl Report {
             "unknown_predictions": self.unknown_predictions,
             "warnings": self.warnings,
             "inputs": self.inputs,
-        })
+        });
+        if let Some(s1) = &self.stage1 {
+            out["stage1"] = s1.to_json();
+        }
+        out
     }
 
     /// A human-readable table: recall per K, then per predicate sorted by
@@ -560,6 +575,9 @@ impl Report {
                 }
                 let _ = writeln!(s, "{line}");
             }
+        }
+        if let Some(s1) = &self.stage1 {
+            s.push_str(&s1.table());
         }
         for v in &self.missing_predictions {
             let _ = writeln!(

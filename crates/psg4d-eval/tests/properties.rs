@@ -3,7 +3,7 @@
 
 use proptest::prelude::*;
 use psg4d_core::{Entity, Mask, MaskTube, Modality, Relation, Rle, SceneGraph4D, Span, Vocabulary};
-use psg4d_eval::{evaluate_video, Partial, Protocol};
+use psg4d_eval::{evaluate_video, stage1_video, Partial, Protocol};
 
 const CATS: [&str; 3] = ["person", "bottle", "floor"];
 const PREDS: [&str; 3] = ["holding", "on", "near"];
@@ -69,6 +69,7 @@ fn partial(protocol: Protocol, ks: &[usize], pairs: &[(SceneGraph4D, SceneGraph4
         let (records, _) = evaluate_video(protocol, ks, g, Some(p)).unwrap();
         part.videos.push(g.video_id.clone());
         part.records.extend(records);
+        part.stage1.push(stage1_video(g, Some(p)).unwrap());
     }
     part
 }
@@ -98,6 +99,8 @@ proptest! {
             let merged = Partial::merge(parts).unwrap().report().to_json();
             prop_assert_eq!(&single["recall"], &merged["recall"]);
             prop_assert_eq!(&single["per_predicate"], &merged["per_predicate"]);
+            prop_assert_eq!(&single["stage1"], &merged["stage1"]);
+            prop_assert!(single["stage1"]["pq"]["all"]["PQ"].is_f64());
         }
     }
 
@@ -131,6 +134,9 @@ proptest! {
                 let (r, mr) = rep.recall_at(k, "").unwrap();
                 prop_assert_eq!((r, mr), (100.0, 100.0), "{} @{}", protocol, k);
             }
+            let s1 = &rep.to_json()["stage1"];
+            prop_assert_eq!(&s1["pq"]["all"]["PQ"], 100.0);
+            prop_assert_eq!(&s1["vpq"]["all"]["PQ"], 100.0);
         }
     }
 }

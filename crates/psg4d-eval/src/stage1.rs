@@ -1,0 +1,663 @@
+//! Stage-1 metrics (`FORMATS.md` §3.3): per-frame panoptic quality, video
+//! panoptic quality with tube IoU, and identity metrics for tracks.
+//!
+//! The rules, fixed here so the numbers can be reproduced:
+//!
+//! - **Per-frame PQ / SQ / RQ** follow the COCO panoptic evaluation
+//!   (panopticapi) with every frame of every video treated as one image: a
+//!   predicted and a ground-truth segment of the same category match when
+//!   `IoU > 0.5`, where the union leaves out the part of the prediction that
+//!   lies on ground-truth void (pixels no ground-truth entity covers). An
+//!   unmatched prediction counts as a false positive unless more than half of
+//!   it lies on void. Counts are summed over all frames per category;
+//!   `PQ = ΣIoU / (TP + FP/2 + FN/2)`, `SQ = ΣIoU / TP`, `RQ = TP / (TP + FP/2 + FN/2)`,
+//!   and the `all` / `things` / `stuff` figures are means over the categories
+//!   with at least one TP, FP or FN.
+//! - **VPQ** applies the same rules to whole tubes: intersections, areas and
+//!   void overlaps are summed over the clip before the `> 0.5` test, so a
+//!   tube matches only if it is right over the whole video.
+//! - **Tracks** (thing entities only; a pair must share the category): a
+//!   detection is a (entity, frame) with a non-empty mask, and a predicted
+//!   detection covers a ground-truth one when their plain mask IoU is above
+//!   0.5. IDF1 uses the one-to-one track assignment that maximises covered
+//!   detections (Hungarian algorithm); ID switches and MOTA use the CLEAR MOT
+//!   rule (a ground truth keeps last frame's partner while it still covers it,
+//!   otherwise takes the best free one; a switch is a partner different from
+//!   its previous one).
+//! - Masks of one ground-truth frame may overlap; void is their union.
+//!   Predicted masks may overlap too; each frame's matching is made one-to-one
+//!   by taking candidate pairs in decreasing IoU (ties by entity order).
+//! - A predicted entity of a category the ground-truth vocabulary lacks is a
+//!   false positive of that category (classified by the prediction's
+//!   vocabulary).
+
+use crate::recall::EvalError;
+use psg4d_core::{Mask, SceneGraph4D};
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Map, Value};
+use std::collections::{BTreeMap, HashMap};
+
+/// Panoptic-quality counts of one category.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PqCounts {
+    pub tp: u64,
+    pub fp: u64,
+    #[serde(rename = "fn")]
+    pub fn_: u64,
+    pub iou_sum: f64,
+}
+
+impl PqCounts {
+    fn add(&mut self, o: &PqCounts) {
+        self.tp += o.tp;
+        self.fp += o.fp;
+        self.fn_ += o.fn_;
+        self.iou_sum += o.iou_sum;
+    }
+
+    fn is_empty(&self) -> bool {
+        self.tp + self.fp + self.fn_ == 0
+    }
+
+    /// `(PQ, SQ, RQ)` as fractions.
+    pub fn quality(&self) -> (f64, f64, f64) {
+        let denom = self.tp as f64 + 0.5 * self.fp as f64 + 0.5 * self.fn_ as f64;
+        if denom == 0.0 {
+            return (0.0, 0.0, 0.0);
+        }
+        let sq = if self.tp == 0 {
+            0.0
+        } else {
+            self.iou_sum / self.tp as f64
+        };
+        (self.iou_sum / denom, sq, self.tp as f64 / denom)
+    }
+}
+
+/// Per-category counts, frame level and tube level.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CategoryCounts {
+    pub thing: bool,
+    pub frame: PqCounts,
+    pub tube: PqCounts,
+}
+
+/// Identity counts of thing tracks.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrackCounts {
+    pub gt_tracks: u64,
+    pub pred_tracks: u64,
+    pub gt_detections: u64,
+    pub pred_detections: u64,
+    /// Detections covered under the best one-to-one track assignment.
+    pub idtp: u64,
+    /// Per-frame CLEAR MOT matches.
+    pub matches: u64,
+    pub id_switches: u64,
+}
+
+impl TrackCounts {
+    fn add(&mut self, o: &TrackCounts) {
+        self.gt_tracks += o.gt_tracks;
+        self.pred_tracks += o.pred_tracks;
+        self.gt_detections += o.gt_detections;
+        self.pred_detections += o.pred_detections;
+        self.idtp += o.idtp;
+        self.matches += o.matches;
+        self.id_switches += o.id_switches;
+    }
+}
+
+/// Stage-1 counts of one video; videos add up exactly.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct VideoStage1 {
+    pub video: String,
+    pub categories: BTreeMap<String, CategoryCounts>,
+    pub tracks: TrackCounts,
+}
+
+/// Greedy one-to-one matching of candidate pairs `(iou, pred, gt)` above 0.5
+/// in decreasing IoU, ties by (pred, gt) order.
+fn match_pairs(
+    mut cands: Vec<(f64, usize, usize)>,
+    np: usize,
+    ng: usize,
+) -> Vec<(f64, usize, usize)> {
+    cands.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    let (mut pu, mut gu) = (vec![false; np], vec![false; ng]);
+    let mut out = Vec::new();
+    for (iou, p, g) in cands {
+        if !pu[p] && !gu[g] {
+            pu[p] = true;
+            gu[g] = true;
+            out.push((iou, p, g));
+        }
+    }
+    out
+}
+
+/// Minimum-cost assignment of a square cost matrix (Hungarian algorithm,
+/// O(n³)); returns the column assigned to each row.
+pub fn hungarian(cost: &[Vec<i64>]) -> Vec<usize> {
+    let n = cost.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    const INF: i64 = i64::MAX / 4;
+    let (mut u, mut v) = (vec![0i64; n + 1], vec![0i64; n + 1]);
+    let mut p = vec![0usize; n + 1];
+    let mut way = vec![0usize; n + 1];
+    for i in 1..=n {
+        p[0] = i;
+        let mut j0 = 0;
+        let mut minv = vec![INF; n + 1];
+        let mut used = vec![false; n + 1];
+        loop {
+            used[j0] = true;
+            let i0 = p[j0];
+            let mut delta = INF;
+            let mut j1 = 0;
+            for j in 1..=n {
+                if !used[j] {
+                    let cur = cost[i0 - 1][j - 1] - u[i0] - v[j];
+                    if cur < minv[j] {
+                        minv[j] = cur;
+                        way[j] = j0;
+                    }
+                    if minv[j] < delta {
+                        delta = minv[j];
+                        j1 = j;
+                    }
+                }
+            }
+            for j in 0..=n {
+                if used[j] {
+                    u[p[j]] += delta;
+                    v[j] -= delta;
+                } else {
+                    minv[j] -= delta;
+                }
+            }
+            j0 = j1;
+            if p[j0] == 0 {
+                break;
+            }
+        }
+        loop {
+            let j1 = way[j0];
+            p[j0] = p[j1];
+            j0 = j1;
+            if j0 == 0 {
+                break;
+            }
+        }
+    }
+    let mut row = vec![0usize; n];
+    for j in 1..=n {
+        if p[j] > 0 {
+            row[p[j] - 1] = j - 1;
+        }
+    }
+    row
+}
+
+/// Stage-1 counts of one video. `pred = None` makes every ground-truth
+/// segment a false negative. The pair must already have passed the checks
+/// of [`crate::evaluate_video`] (same size and modality).
+pub fn stage1_video(
+    gt: &SceneGraph4D,
+    pred: Option<&SceneGraph4D>,
+) -> Result<VideoStage1, EvalError> {
+    let err = |message: String| EvalError::Video {
+        video: gt.video_id.clone(),
+        message,
+    };
+    let mut out = VideoStage1 {
+        video: gt.video_id.clone(),
+        ..Default::default()
+    };
+    let gents = &gt.entities;
+    let pents: &[psg4d_core::Entity] = pred.map(|p| p.entities.as_slice()).unwrap_or(&[]);
+    let pthing = |cat: &str| -> bool {
+        if gt.vocabulary.category_index(cat).is_some() {
+            gt.vocabulary.is_thing(cat)
+        } else {
+            pred.is_some_and(|p| p.vocabulary.is_thing(cat))
+        }
+    };
+    for e in gents {
+        out.categories
+            .entry(e.category.clone())
+            .or_insert_with(|| CategoryCounts {
+                thing: gt.vocabulary.is_thing(&e.category),
+                ..Default::default()
+            });
+    }
+    for e in pents {
+        out.categories
+            .entry(e.category.clone())
+            .or_insert_with(|| CategoryCounts {
+                thing: pthing(&e.category),
+                ..Default::default()
+            });
+    }
+    let (np, ng) = (pents.len(), gents.len());
+    // Same-category pairs, the only ones any metric looks at.
+    let mut same: Vec<Vec<usize>> = vec![Vec::new(); np];
+    for (pi, p) in pents.iter().enumerate() {
+        for (gi, g) in gents.iter().enumerate() {
+            if p.category == g.category {
+                same[pi].push(gi);
+            }
+        }
+    }
+    let gthing: Vec<bool> = gents
+        .iter()
+        .map(|e| gt.vocabulary.is_thing(&e.category))
+        .collect();
+    let pth: Vec<bool> = pents.iter().map(|e| pthing(&e.category)).collect();
+    let mut vol_p = vec![0u64; np];
+    let mut void_p = vec![0u64; np];
+    let mut vol_g = vec![0u64; ng];
+    let mut tube_inter: HashMap<(usize, usize), u64> = HashMap::new();
+    let mut idtp_pair: HashMap<(usize, usize), u64> = HashMap::new();
+    let mut last_partner: Vec<Option<usize>> = vec![None; ng];
+    let mut prev_match: Vec<Option<usize>> = vec![None; ng];
+    let tracks = &mut out.tracks;
+    tracks.gt_tracks = gents
+        .iter()
+        .zip(&gthing)
+        .filter(|(e, &t)| t && !e.tube.is_void())
+        .count() as u64;
+    tracks.pred_tracks = pents
+        .iter()
+        .zip(&pth)
+        .filter(|(e, &t)| t && !e.tube.is_void())
+        .count() as u64;
+    let mut frame_counts: BTreeMap<String, PqCounts> = BTreeMap::new();
+    let num_frames = gt.num_frames.max(pred.map_or(0, |p| p.num_frames));
+    for f in 0..num_frames {
+        let gm: Vec<(usize, &Mask, u64)> = gents
+            .iter()
+            .enumerate()
+            .filter_map(|(i, e)| e.tube.get(f).map(|m| (i, m, m.area())))
+            .filter(|t| t.2 > 0)
+            .collect();
+        let pm: Vec<(usize, &Mask, u64)> = pents
+            .iter()
+            .enumerate()
+            .filter_map(|(i, e)| e.tube.get(f).map(|m| (i, m, m.area())))
+            .filter(|t| t.2 > 0)
+            .collect();
+        if gm.is_empty() && pm.is_empty() {
+            continue;
+        }
+        for &(gi, _, a) in &gm {
+            vol_g[gi] += a;
+            if gthing[gi] {
+                tracks.gt_detections += 1;
+            }
+        }
+        let mut gunion: Option<Mask> = None;
+        if !pm.is_empty() {
+            for &(_, m, _) in &gm {
+                gunion = Some(match gunion {
+                    None => m.clone(),
+                    Some(u) => u.union(m).map_err(|e| err(e.to_string()))?,
+                });
+            }
+        }
+        let gpos: HashMap<usize, usize> = gm.iter().enumerate().map(|(k, t)| (t.0, k)).collect();
+        let mut cands = Vec::new();
+        let mut track_cands = Vec::new();
+        let mut pvoid = vec![0u64; pm.len()];
+        for (k, &(pi, m, a)) in pm.iter().enumerate() {
+            let covered = match &gunion {
+                Some(u) => m.intersection_area(u).map_err(|e| err(e.to_string()))?,
+                None => 0,
+            };
+            pvoid[k] = a - covered;
+            vol_p[pi] += a;
+            void_p[pi] += pvoid[k];
+            if pth[pi] {
+                tracks.pred_detections += 1;
+            }
+            for &gi in &same[pi] {
+                let Some(&gk) = gpos.get(&gi) else { continue };
+                let (_, g, ga) = gm[gk];
+                let inter = m.intersection_area(g).map_err(|e| err(e.to_string()))?;
+                if inter == 0 {
+                    continue;
+                }
+                *tube_inter.entry((pi, gi)).or_default() += inter;
+                let union = a + ga - inter - pvoid[k];
+                let iou = inter as f64 / union as f64;
+                if iou > 0.5 {
+                    cands.push((iou, k, gk));
+                }
+                if gthing[gi] {
+                    let plain = inter as f64 / (a + ga - inter) as f64;
+                    if plain > 0.5 {
+                        *idtp_pair.entry((pi, gi)).or_default() += 1;
+                        track_cands.push((plain, pi, gi));
+                    }
+                }
+            }
+        }
+        // Per-frame panoptic matching.
+        let matched = match_pairs(cands, pm.len(), gm.len());
+        let (mut pu, mut gu) = (vec![false; pm.len()], vec![false; gm.len()]);
+        for &(iou, k, gk) in &matched {
+            pu[k] = true;
+            gu[gk] = true;
+            let c = frame_counts
+                .entry(gents[gm[gk].0].category.clone())
+                .or_default();
+            c.tp += 1;
+            c.iou_sum += iou;
+        }
+        for (gk, &(gi, _, _)) in gm.iter().enumerate() {
+            if !gu[gk] {
+                frame_counts
+                    .entry(gents[gi].category.clone())
+                    .or_default()
+                    .fn_ += 1;
+            }
+        }
+        for (k, &(pi, _, a)) in pm.iter().enumerate() {
+            if !pu[k] && 2 * pvoid[k] <= a {
+                frame_counts
+                    .entry(pents[pi].category.clone())
+                    .or_default()
+                    .fp += 1;
+            }
+        }
+        // CLEAR MOT: keep last frame's partners that still cover, then the best free ones.
+        let covers: HashMap<(usize, usize), f64> = track_cands
+            .iter()
+            .map(|&(iou, p, g)| ((p, g), iou))
+            .collect();
+        let mut taken_p: Vec<bool> = vec![false; np];
+        let mut now: Vec<Option<usize>> = vec![None; ng];
+        for (gi, pm_prev) in prev_match.iter().enumerate() {
+            if let Some(p) = *pm_prev {
+                if covers.contains_key(&(p, gi)) {
+                    now[gi] = Some(p);
+                    taken_p[p] = true;
+                }
+            }
+        }
+        let mut rest: Vec<(f64, usize, usize)> = track_cands
+            .iter()
+            .copied()
+            .filter(|&(_, p, g)| now[g].is_none() && !taken_p[p])
+            .collect();
+        rest.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        for (_, p, g) in rest {
+            if now[g].is_none() && !taken_p[p] {
+                now[g] = Some(p);
+                taken_p[p] = true;
+            }
+        }
+        for (gi, m) in now.iter().enumerate() {
+            if let Some(p) = *m {
+                tracks.matches += 1;
+                if last_partner[gi].is_some_and(|q| q != p) {
+                    tracks.id_switches += 1;
+                }
+                last_partner[gi] = Some(p);
+            }
+        }
+        prev_match = now;
+    }
+    // Tube-level (VPQ) matching.
+    let mut cands = Vec::new();
+    for (&(pi, gi), &inter) in &tube_inter {
+        let union = vol_p[pi] + vol_g[gi] - inter - void_p[pi];
+        let iou = inter as f64 / union as f64;
+        if iou > 0.5 {
+            cands.push((iou, pi, gi));
+        }
+    }
+    let matched = match_pairs(cands, np, ng);
+    let (mut pu, mut gu) = (vec![false; np], vec![false; ng]);
+    let mut tube_counts: BTreeMap<String, PqCounts> = BTreeMap::new();
+    for &(iou, pi, gi) in &matched {
+        pu[pi] = true;
+        gu[gi] = true;
+        let c = tube_counts.entry(gents[gi].category.clone()).or_default();
+        c.tp += 1;
+        c.iou_sum += iou;
+    }
+    for gi in 0..ng {
+        if !gu[gi] && vol_g[gi] > 0 {
+            tube_counts
+                .entry(gents[gi].category.clone())
+                .or_default()
+                .fn_ += 1;
+        }
+    }
+    for pi in 0..np {
+        if !pu[pi] && vol_p[pi] > 0 && 2 * void_p[pi] <= vol_p[pi] {
+            tube_counts
+                .entry(pents[pi].category.clone())
+                .or_default()
+                .fp += 1;
+        }
+    }
+    for (cat, c) in frame_counts {
+        out.categories.get_mut(&cat).expect("category listed").frame = c;
+    }
+    for (cat, c) in tube_counts {
+        out.categories.get_mut(&cat).expect("category listed").tube = c;
+    }
+    // IDF1: best one-to-one track assignment.
+    let gt_tr: Vec<usize> = (0..ng).filter(|&g| gthing[g]).collect();
+    let pr_tr: Vec<usize> = (0..np).filter(|&p| pth[p]).collect();
+    let n = gt_tr.len().max(pr_tr.len());
+    if n > 0 && !idtp_pair.is_empty() {
+        let mut cost = vec![vec![0i64; n]; n];
+        for (r, &p) in pr_tr.iter().enumerate() {
+            for (c, &g) in gt_tr.iter().enumerate() {
+                cost[r][c] = -(idtp_pair.get(&(p, g)).copied().unwrap_or(0) as i64);
+            }
+        }
+        let assign = hungarian(&cost);
+        out.tracks.idtp = assign
+            .iter()
+            .enumerate()
+            .map(|(r, &c)| (-cost[r][c]) as u64)
+            .sum();
+    }
+    Ok(out)
+}
+
+fn pct(x: f64) -> f64 {
+    100.0 * x
+}
+
+/// Means of PQ/SQ/RQ (percent) over the non-empty categories of a group.
+fn group(counts: &[&PqCounts]) -> Value {
+    let live: Vec<(f64, f64, f64)> = counts
+        .iter()
+        .filter(|c| !c.is_empty())
+        .map(|c| c.quality())
+        .collect();
+    let n = live.len();
+    let mean = |f: fn(&(f64, f64, f64)) -> f64| {
+        if n == 0 {
+            0.0
+        } else {
+            pct(live.iter().map(f).sum::<f64>() / n as f64)
+        }
+    };
+    json!({"PQ": mean(|q| q.0), "SQ": mean(|q| q.1), "RQ": mean(|q| q.2), "categories": n})
+}
+
+/// Stage-1 numbers summed over videos (in the given order; callers sort).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Stage1Summary {
+    pub categories: BTreeMap<String, CategoryCounts>,
+    pub tracks: TrackCounts,
+    pub videos: usize,
+}
+
+impl Stage1Summary {
+    /// Adds up per-video counts.
+    pub fn from_videos<'a>(videos: impl IntoIterator<Item = &'a VideoStage1>) -> Self {
+        let mut s = Stage1Summary::default();
+        for v in videos {
+            s.videos += 1;
+            for (cat, c) in &v.categories {
+                let e = s
+                    .categories
+                    .entry(cat.clone())
+                    .or_insert_with(|| CategoryCounts {
+                        thing: c.thing,
+                        ..Default::default()
+                    });
+                e.frame.add(&c.frame);
+                e.tube.add(&c.tube);
+            }
+            s.tracks.add(&v.tracks);
+        }
+        s
+    }
+
+    fn level(&self, pick: fn(&CategoryCounts) -> &PqCounts) -> Value {
+        let all: Vec<&PqCounts> = self.categories.values().map(pick).collect();
+        let things: Vec<&PqCounts> = self
+            .categories
+            .values()
+            .filter(|c| c.thing)
+            .map(pick)
+            .collect();
+        let stuff: Vec<&PqCounts> = self
+            .categories
+            .values()
+            .filter(|c| !c.thing)
+            .map(pick)
+            .collect();
+        json!({"all": group(&all), "things": group(&things), "stuff": group(&stuff)})
+    }
+
+    /// `(IDF1, IDP, IDR, MOTA)` in percent.
+    pub fn identity(&self) -> (f64, f64, f64, f64) {
+        let t = &self.tracks;
+        let ratio = |a: u64, b: u64| {
+            if b == 0 {
+                0.0
+            } else {
+                pct(a as f64 / b as f64)
+            }
+        };
+        let idf1 = ratio(2 * t.idtp, t.gt_detections + t.pred_detections);
+        let idp = ratio(t.idtp, t.pred_detections);
+        let idr = ratio(t.idtp, t.gt_detections);
+        let mota = if t.gt_detections == 0 {
+            0.0
+        } else {
+            let misses = t.gt_detections - t.matches;
+            let fps = t.pred_detections - t.matches;
+            pct(1.0 - (misses + fps + t.id_switches) as f64 / t.gt_detections as f64)
+        };
+        (idf1, idp, idr, mota)
+    }
+
+    /// The JSON of the `stage1` report key (percentages, unrounded).
+    pub fn to_json(&self) -> Value {
+        let mut per = Map::new();
+        for (cat, c) in &self.categories {
+            let (pq, sq, rq) = c.frame.quality();
+            let (vpq, vsq, vrq) = c.tube.quality();
+            per.insert(
+                cat.clone(),
+                json!({
+                    "thing": c.thing,
+                    "PQ": pct(pq), "SQ": pct(sq), "RQ": pct(rq),
+                    "tp": c.frame.tp, "fp": c.frame.fp, "fn": c.frame.fn_,
+                    "VPQ": pct(vpq), "VSQ": pct(vsq), "VRQ": pct(vrq),
+                    "tube_tp": c.tube.tp, "tube_fp": c.tube.fp, "tube_fn": c.tube.fn_,
+                }),
+            );
+        }
+        let (idf1, idp, idr, mota) = self.identity();
+        let t = &self.tracks;
+        json!({
+            "pq": self.level(|c| &c.frame),
+            "vpq": self.level(|c| &c.tube),
+            "tracks": {
+                "IDF1": idf1, "IDP": idp, "IDR": idr, "MOTA": mota,
+                "id_switches": t.id_switches,
+                "gt_tracks": t.gt_tracks, "pred_tracks": t.pred_tracks,
+                "gt_detections": t.gt_detections, "pred_detections": t.pred_detections,
+                "idtp": t.idtp, "matches": t.matches,
+            },
+            "per_category": per,
+        })
+    }
+
+    /// Human-readable lines for the report table.
+    pub fn table(&self) -> String {
+        use std::fmt::Write;
+        let j = self.to_json();
+        let mut s = String::new();
+        let _ = writeln!(s, "stage 1 (segmentation and tracking):");
+        let _ = writeln!(
+            s,
+            "  {:<10} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "", "PQ", "SQ", "RQ", "VPQ", "VSQ", "VRQ"
+        );
+        for g in ["all", "things", "stuff"] {
+            let f = &j["pq"][g];
+            let v = &j["vpq"][g];
+            let num = |x: &Value| x.as_f64().unwrap_or(0.0);
+            let _ = writeln!(
+                s,
+                "  {:<10} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}",
+                g,
+                num(&f["PQ"]),
+                num(&f["SQ"]),
+                num(&f["RQ"]),
+                num(&v["PQ"]),
+                num(&v["SQ"]),
+                num(&v["RQ"])
+            );
+        }
+        let (idf1, _, _, mota) = self.identity();
+        let _ = writeln!(
+            s,
+            "  tracks: IDF1 {:.2}  MOTA {:.2}  ID switches {}  ({} ground-truth / {} predicted thing tracks)",
+            idf1, mota, self.tracks.id_switches, self.tracks.gt_tracks, self.tracks.pred_tracks
+        );
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hungarian_finds_the_best_assignment() {
+        // Greedy on the largest entry (9) would give 9 + 1 = 10; the optimum is 8 + 7 = 15.
+        let cost = vec![vec![-9, -8], vec![-7, -1]];
+        assert_eq!(hungarian(&cost), vec![1, 0]);
+        let cost = vec![vec![4, 1, 3], vec![2, 0, 5], vec![3, 2, 2]];
+        let a = hungarian(&cost);
+        let total: i64 = a.iter().enumerate().map(|(r, &c)| cost[r][c]).sum();
+        assert_eq!(total, 5);
+    }
+
+    #[test]
+    fn quality_of_counts() {
+        let c = PqCounts {
+            tp: 2,
+            fp: 1,
+            fn_: 1,
+            iou_sum: 1.5,
+        };
+        assert_eq!(c.quality(), (0.5, 0.75, 2.0 / 3.0));
+        assert_eq!(PqCounts::default().quality(), (0.0, 0.0, 0.0));
+    }
+}
