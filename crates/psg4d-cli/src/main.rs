@@ -57,6 +57,11 @@ enum Command {
         #[command(flatten)]
         args: EvalArgs,
     },
+    /// Generate a synthetic RGB-D dataset with exact panoptic masks and
+    /// dynamic scene graphs computed from the simulated world, in the
+    /// native or a published layout. Deterministic (same options, same
+    /// bytes), parallel over videos, resumable.
+    Simulate(SimArgs),
     /// Write a tiny example dataset (2 videos × 5 frames of 12×8, known
     /// masks and relations) in a published layout, to try the commands on.
     ExampleData {
@@ -67,6 +72,62 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct SimArgs {
+    /// World to build: egocentric table-top (hoi) or third-person streets and rooms (gta).
+    #[arg(long, value_enum)]
+    preset: PresetArg,
+    /// Number of videos (split 70/15/15 into train/val/test unless --split is given).
+    #[arg(long, default_value_t = 8)]
+    videos: usize,
+    /// Frames per video.
+    #[arg(long, default_value_t = 96)]
+    frames: u32,
+    /// Frame size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "320x240")]
+    size: String,
+    /// Frames per second.
+    #[arg(long, default_value_t = 15.0)]
+    fps: f64,
+    /// Random seed: the same seed and options give byte-identical output.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output layout.
+    #[arg(long, value_enum, default_value = "native")]
+    layout: OutLayoutArg,
+    /// Put every video in this one split instead of train/val/test.
+    #[arg(long)]
+    split: Option<String>,
+    /// A named scripted scene instead of random ones.
+    #[arg(long, value_enum)]
+    scene: Option<SceneArg>,
+    /// Simulate depth-sensor noise, quantisation and missing values in the written depth.
+    #[arg(long)]
+    sensor_noise: bool,
+    /// Destination folder (created).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum PresetArg {
+    Hoi,
+    Gta,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum OutLayoutArg {
+    Native,
+    Gta,
+    Hoi,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum SceneArg {
+    /// The paper's robot demo: a person drinks from a bottle, drops it and walks away (gta).
+    DrinkDrop,
 }
 
 #[derive(Subcommand)]
@@ -137,6 +198,7 @@ fn main() -> ExitCode {
         Command::Validate { path } => validate_cmd(&path),
         Command::Convert { from, src, out } => convert(from, &src, &out),
         Command::ExampleData { layout, out } => example_data(layout, &out),
+        Command::Simulate(args) => simulate(args),
         Command::Eval {
             merge: Some(EvalCommand::Merge { parts, json }),
             ..
@@ -226,6 +288,63 @@ impl Progress for Bar {
     fn frame(&self) {
         self.0.inc(1);
     }
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let bad = || anyhow::anyhow!("--size: expected WIDTHxHEIGHT such as 320x240, got {s:?}");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    Ok((
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    ))
+}
+
+fn simulate(a: SimArgs) -> Result<ExitCode> {
+    use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
+    let (width, height) = parse_size(&a.size)?;
+    let preset = match a.preset {
+        PresetArg::Hoi => Preset::Hoi,
+        PresetArg::Gta => Preset::Gta,
+    };
+    let layout = match a.layout {
+        OutLayoutArg::Native => OutLayout::Native,
+        OutLayoutArg::Gta => OutLayout::Gta,
+        OutLayoutArg::Hoi => OutLayout::Hoi,
+    };
+    let splits = match a.split {
+        Some(name) => vec![(name, 1.0)],
+        None => vec![
+            ("train".into(), 0.7),
+            ("val".into(), 0.15),
+            ("test".into(), 0.15),
+        ],
+    };
+    let cfg = SimConfig {
+        preset,
+        videos: a.videos,
+        frames: a.frames,
+        width,
+        height,
+        fps: a.fps,
+        seed: a.seed,
+        splits,
+        scene: a.scene.map(|SceneArg::DrinkDrop| Scene::DrinkDrop),
+        sensor: a.sensor_noise.then(|| sim::sensor::default_model(preset)),
+    };
+    if let Err(e) = cfg.check() {
+        bail!("{e}");
+    }
+    let bar = Bar::new(a.videos as u64 * a.frames as u64, "simulate");
+    let report = sim::simulate(&cfg, layout, &a.out, &bar)?;
+    bar.0.finish_and_clear();
+    println!(
+        "simulated {} videos ({} already finished) into {}; options and counts in {}",
+        report.generated,
+        report.skipped,
+        a.out.display(),
+        a.out.join(sim::write::RUN_FILE).display()
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn validate_cmd(path: &Path) -> Result<ExitCode> {

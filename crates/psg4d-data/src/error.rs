@@ -14,6 +14,9 @@ pub enum DataError {
     Invalid { path: PathBuf, message: String },
     #[error(transparent)]
     Schema(#[from] psg4d_core::SchemaError),
+    /// A simulation option or internal step that failed.
+    #[error("{0}")]
+    Sim(String),
 }
 
 impl DataError {

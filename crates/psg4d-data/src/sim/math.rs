@@ -101,6 +101,21 @@ impl Transform {
         }
     }
 
+    /// Rotation by `angle` about the unit `axis` through the origin (Rodrigues).
+    pub fn axis_angle(axis: V3, angle: f64) -> Self {
+        let [x, y, z] = normalize(axis);
+        let (s, c) = (sin(angle), cos(angle));
+        let k = 1.0 - c;
+        Transform {
+            r: [
+                [c + x * x * k, x * y * k - z * s, x * z * k + y * s],
+                [y * x * k + z * s, c + y * y * k, y * z * k - x * s],
+                [z * x * k - y * s, z * y * k + x * s, c + z * z * k],
+            ],
+            t: [0.0; 3],
+        }
+    }
+
     /// Non-uniform scale (as a linear map in `r`).
     pub fn scaling(s: V3) -> Self {
         Transform {
@@ -115,7 +130,11 @@ impl Transform {
         let d = sub(b, a);
         let len = norm(d).max(1e-9);
         let z = scale(d, 1.0 / len);
-        let helper = if z[2].abs() < 0.9 { [0.0, 0.0, 1.0] } else { [1.0, 0.0, 0.0] };
+        let helper = if z[2].abs() < 0.9 {
+            [0.0, 0.0, 1.0]
+        } else {
+            [1.0, 0.0, 0.0]
+        };
         let x = normalize(cross(helper, z));
         let y = cross(z, x);
         Transform {
@@ -218,6 +237,10 @@ impl Rng {
 
 /// A hash of integers to `[0, 1)`, for textures and per-pixel noise.
 pub fn hash01(a: u64, b: u64, c: u64) -> f64 {
-    let mut r = Rng::new(a.wrapping_mul(0x9E37_79B9).wrapping_add(b.wrapping_mul(0x85EB_CA6B)) ^ c.wrapping_mul(0xC2B2_AE35));
+    let mut r = Rng::new(
+        a.wrapping_mul(0x9E37_79B9)
+            .wrapping_add(b.wrapping_mul(0x85EB_CA6B))
+            ^ c.wrapping_mul(0xC2B2_AE35),
+    );
     r.f()
 }

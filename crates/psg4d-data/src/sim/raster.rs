@@ -29,11 +29,22 @@ pub enum Prim {
 pub enum Texture {
     Plain,
     /// Bands across local `axis` with the given period (local units).
-    Stripes { colour: [f32; 3], period: f32, axis: u8 },
+    Stripes {
+        colour: [f32; 3],
+        period: f32,
+        axis: u8,
+    },
     /// A 3D checkerboard of cell size `size` (local units).
-    Checker { colour: [f32; 3], size: f32 },
+    Checker {
+        colour: [f32; 3],
+        size: f32,
+    },
     /// Value noise of amplitude `amp` on a lattice of `size`.
-    Noise { amp: f32, size: f32, seed: u32 },
+    Noise {
+        amp: f32,
+        size: f32,
+        seed: u32,
+    },
 }
 
 /// Colour and pattern of a surface.
@@ -101,9 +112,17 @@ struct Mesh {
 
 fn orient_outward(verts: &[V3], tris: &mut [[u32; 3]]) {
     for t in tris.iter_mut() {
-        let (a, b, c) = (verts[t[0] as usize], verts[t[1] as usize], verts[t[2] as usize]);
+        let (a, b, c) = (
+            verts[t[0] as usize],
+            verts[t[1] as usize],
+            verts[t[2] as usize],
+        );
         let n = cross(sub(b, a), sub(c, a));
-        let centre = [(a[0] + b[0] + c[0]) / 3.0, (a[1] + b[1] + c[1]) / 3.0, (a[2] + b[2] + c[2]) / 3.0];
+        let centre = [
+            (a[0] + b[0] + c[0]) / 3.0,
+            (a[1] + b[1] + c[1]) / 3.0,
+            (a[2] + b[2] + c[2]) / 3.0,
+        ];
         if dot(n, centre) < 0.0 {
             t.swap(1, 2);
         }
@@ -124,7 +143,14 @@ fn build(prim: Prim) -> Mesh {
                     if i & 4 == 0 { -0.5 } else { 0.5 },
                 ]);
             }
-            let faces = [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]];
+            let faces = [
+                [0, 1, 3, 2],
+                [4, 5, 7, 6],
+                [0, 1, 5, 4],
+                [2, 3, 7, 6],
+                [0, 2, 6, 4],
+                [1, 3, 7, 5],
+            ];
             for f in faces {
                 tris.push([f[0], f[1], f[2]]);
                 tris.push([f[0], f[2], f[3]]);
@@ -156,7 +182,11 @@ fn build(prim: Prim) -> Mesh {
                 let phi = std::f64::consts::PI * r as f64 / rings as f64;
                 for s in 0..seg {
                     let th = tau * s as f64 / seg as f64;
-                    verts.push([0.5 * sin(phi) * cos(th), 0.5 * sin(phi) * sin(th), -0.5 * cos(phi)]);
+                    verts.push([
+                        0.5 * sin(phi) * cos(th),
+                        0.5 * sin(phi) * sin(th),
+                        -0.5 * cos(phi),
+                    ]);
                 }
             }
             let last = verts.len() as u32;
@@ -174,7 +204,12 @@ fn build(prim: Prim) -> Mesh {
             }
         }
         Prim::Quad => {
-            verts = vec![[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, 0.5, 0.0]];
+            verts = vec![
+                [-0.5, -0.5, 0.0],
+                [0.5, -0.5, 0.0],
+                [0.5, 0.5, 0.0],
+                [-0.5, 0.5, 0.0],
+            ];
             tris = vec![[0, 1, 2], [0, 2, 3]];
         }
     }
@@ -191,7 +226,14 @@ fn build(prim: Prim) -> Mesh {
 
 fn mesh(prim: Prim) -> &'static Mesh {
     static MESHES: OnceLock<[Mesh; 4]> = OnceLock::new();
-    let m = MESHES.get_or_init(|| [build(Prim::Box), build(Prim::Cylinder), build(Prim::Sphere), build(Prim::Quad)]);
+    let m = MESHES.get_or_init(|| {
+        [
+            build(Prim::Box),
+            build(Prim::Cylinder),
+            build(Prim::Sphere),
+            build(Prim::Quad),
+        ]
+    });
     &m[prim as usize]
 }
 
@@ -297,11 +339,16 @@ pub fn render(shapes: &[Shape], view: &View, light: &Light, frame: &mut Frame) {
         }));
         // Culling needs a non-mirroring transform.
         let r = &shape.transform.r;
-        let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1]) - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
+        let det = r[0][0] * (r[1][1] * r[2][2] - r[1][2] * r[2][1])
+            - r[0][1] * (r[1][0] * r[2][2] - r[1][2] * r[2][0])
             + r[0][2] * (r[1][0] * r[2][1] - r[1][1] * r[2][0]);
         let cull = m.closed && det > 0.0;
         for t in &m.tris {
-            let tri = [cam_verts[t[0] as usize], cam_verts[t[1] as usize], cam_verts[t[2] as usize]];
+            let tri = [
+                cam_verts[t[0] as usize],
+                cam_verts[t[1] as usize],
+                cam_verts[t[2] as usize],
+            ];
             if tri.iter().all(|v| v.cam[2] < view.near) {
                 continue;
             }
@@ -312,7 +359,11 @@ pub fn render(shapes: &[Shape], view: &View, light: &Light, frame: &mut Frame) {
             // Flat Lambert: the world normal of the face, facing the viewer.
             let wn = {
                 let lw = shape.transform;
-                let (a, b, c) = (lw.apply(m.verts[t[0] as usize]), lw.apply(m.verts[t[1] as usize]), lw.apply(m.verts[t[2] as usize]));
+                let (a, b, c) = (
+                    lw.apply(m.verts[t[0] as usize]),
+                    lw.apply(m.verts[t[1] as usize]),
+                    lw.apply(m.verts[t[2] as usize]),
+                );
                 let mut n = normalize(cross(sub(b, a), sub(c, a)));
                 if dot(n_cam, tri[0].cam) > 0.0 {
                     n = [-n[0], -n[1], -n[2]];
@@ -323,7 +374,15 @@ pub fn render(shapes: &[Shape], view: &View, light: &Light, frame: &mut Frame) {
             let shade = light.ambient + (1.0 - light.ambient) * diffuse;
             clip_near(&tri, view.near, &mut clipped);
             for i in 1..clipped.len().saturating_sub(1) {
-                raster_tri([clipped[0], clipped[i], clipped[i + 1]], &k, w, h, si as u32, shade, frame);
+                raster_tri(
+                    [clipped[0], clipped[i], clipped[i + 1]],
+                    &k,
+                    w,
+                    h,
+                    si as u32,
+                    shade,
+                    frame,
+                );
             }
         }
     }
@@ -351,14 +410,35 @@ pub fn render(shapes: &[Shape], view: &View, light: &Light, frame: &mut Frame) {
 #[allow(clippy::too_many_arguments)]
 fn raster_tri(t: [Vtx; 3], k: &Intrinsics, w: i64, h: i64, si: u32, shade: f32, frame: &mut Frame) {
     let p: Vec<[f64; 2]> = t.iter().map(|v| k.project(v.cam)).collect();
-    let area = (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[1][1] - p[0][1]) * (p[2][0] - p[0][0]);
+    let area =
+        (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[1][1] - p[0][1]) * (p[2][0] - p[0][0]);
     if area.abs() < 1e-12 || !area.is_finite() {
         return;
     }
-    let xmin = p.iter().map(|q| q[0]).fold(f64::INFINITY, f64::min).ceil().max(0.0) as i64;
-    let xmax = (p.iter().map(|q| q[0]).fold(f64::NEG_INFINITY, f64::max).floor() as i64).min(w - 1);
-    let ymin = p.iter().map(|q| q[1]).fold(f64::INFINITY, f64::min).ceil().max(0.0) as i64;
-    let ymax = (p.iter().map(|q| q[1]).fold(f64::NEG_INFINITY, f64::max).floor() as i64).min(h - 1);
+    let xmin = p
+        .iter()
+        .map(|q| q[0])
+        .fold(f64::INFINITY, f64::min)
+        .ceil()
+        .max(0.0) as i64;
+    let xmax = (p
+        .iter()
+        .map(|q| q[0])
+        .fold(f64::NEG_INFINITY, f64::max)
+        .floor() as i64)
+        .min(w - 1);
+    let ymin = p
+        .iter()
+        .map(|q| q[1])
+        .fold(f64::INFINITY, f64::min)
+        .ceil()
+        .max(0.0) as i64;
+    let ymax = (p
+        .iter()
+        .map(|q| q[1])
+        .fold(f64::NEG_INFINITY, f64::max)
+        .floor() as i64)
+        .min(h - 1);
     if xmin > xmax || ymin > ymax {
         return;
     }
@@ -367,7 +447,11 @@ fn raster_tri(t: [Vtx; 3], k: &Intrinsics, w: i64, h: i64, si: u32, shade: f32, 
     // Edge functions e_i(x, y) = A_i x + B_i y + C_i, weights of vertex i.
     let edge = |a: [f64; 2], b: [f64; 2]| {
         let (ea, eb) = (a[1] - b[1], b[0] - a[0]);
-        (ea * inv_area, eb * inv_area, (a[0] * b[1] - a[1] * b[0]) * inv_area)
+        (
+            ea * inv_area,
+            eb * inv_area,
+            (a[0] * b[1] - a[1] * b[0]) * inv_area,
+        )
     };
     let e = [edge(p[1], p[2]), edge(p[2], p[0]), edge(p[0], p[1])];
     for y in ymin..=ymax {
@@ -390,7 +474,9 @@ fn raster_tri(t: [Vtx; 3], k: &Intrinsics, w: i64, h: i64, si: u32, shade: f32, 
                 frame.shape[i] = si;
                 frame.shade[i] = shade;
                 let (c0, c1, c2) = (b0 * iz[0] * z, b1 * iz[1] * z, b2 * iz[2] * z);
-                let l = |j: usize| (c0 * t[0].local[j] + c1 * t[1].local[j] + c2 * t[2].local[j]) as f32;
+                let l = |j: usize| {
+                    (c0 * t[0].local[j] + c1 * t[1].local[j] + c2 * t[2].local[j]) as f32
+                };
                 frame.local[i] = [l(0), l(1), l(2)];
             }
         }

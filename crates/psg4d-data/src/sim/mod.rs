@@ -1,0 +1,364 @@
+//! The synthetic 4D world: procedural scenes rendered by a software
+//! rasteriser into RGB-D videos with exact panoptic masks, and dynamic scene
+//! graphs whose relations are computed from the simulated state, written in
+//! the native, PSG4D-GTA or PSG4D-HOI layout.
+//!
+//! Deterministic: a video depends only on (preset, seed, split, index,
+//! options), all maths that could differ between platforms goes through
+//! `libm`, and videos are generated independently (in parallel), so the
+//! same command gives byte-identical trees anywhere.
+
+pub mod body;
+pub mod gta;
+pub mod hoi;
+pub mod math;
+pub mod objects;
+pub mod raster;
+pub mod relations;
+pub mod sensor;
+pub mod world;
+pub mod write;
+
+use crate::error::{DataError, Result};
+use math::Rng;
+use psg4d_core::{Entity, Mask, MaskTube, Modality, Rle, SceneGraph4D, Vocabulary};
+use raster::Frame;
+use relations::{Rules, Seen};
+use std::path::Path;
+use world::{EntState, SimEntity, WorldFrame};
+
+/// Which world to build.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// Egocentric table-top with hands (HOI4D-like).
+    Hoi,
+    /// Third-person street and indoor scenes with people and vehicles (GTA-like).
+    Gta,
+}
+
+impl Preset {
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Hoi => "hoi",
+            Preset::Gta => "gta",
+        }
+    }
+
+    /// The preset's vocabulary (fixed, so every video shares it).
+    pub fn vocabulary(self) -> Vocabulary {
+        match self {
+            Preset::Hoi => Vocabulary::from_strs(hoi::THINGS, hoi::STUFF, hoi::PREDICATES),
+            Preset::Gta => Vocabulary::from_strs(gta::THINGS, gta::STUFF, gta::PREDICATES),
+        }
+    }
+}
+
+/// Named scripted scenes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scene {
+    /// The paper's robot demo: a person drinks from a bottle, drops it on
+    /// the floor and walks away (gta preset).
+    DrinkDrop,
+}
+
+/// Depth sensor model applied to the written depth (masks stay exact).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SensorModel {
+    /// Noise standard deviation at 1 m (grows with depth squared), metres.
+    pub noise_at_1m: f64,
+    /// Depth beyond which the sensor returns nothing, metres.
+    pub max_range: f64,
+    /// Relative depth jump between neighbours that makes an edge pixel missing.
+    pub edge_jump: f64,
+    /// Quantisation step of the disparity (1/z), 1/metres.
+    pub disparity_step: f64,
+}
+
+/// Options of one `psg4d simulate` run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SimConfig {
+    pub preset: Preset,
+    pub videos: usize,
+    pub frames: u32,
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    pub seed: u64,
+    /// Split names and the fraction of videos each gets (in order).
+    pub splits: Vec<(String, f64)>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scene: Option<Scene>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor: Option<SensorModel>,
+}
+
+impl SimConfig {
+    /// Checks every option before any work starts.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        if self.videos == 0 {
+            return Err("--videos: expected at least 1 video".into());
+        }
+        if self.frames < 2 {
+            return Err(format!(
+                "--frames: expected at least 2 frames, got {}",
+                self.frames
+            ));
+        }
+        if self.width < 16 || self.height < 16 || self.width > 4096 || self.height > 4096 {
+            return Err(format!(
+                "--size: expected WxH between 16x16 and 4096x4096, got {}x{}",
+                self.width, self.height
+            ));
+        }
+        if !(self.fps.is_finite() && self.fps > 0.0 && self.fps <= 240.0) {
+            return Err(format!(
+                "--fps: expected a frame rate in (0, 240], got {}",
+                self.fps
+            ));
+        }
+        if self.scene == Some(Scene::DrinkDrop) && self.preset != Preset::Gta {
+            return Err("--scene drink-drop: needs --preset gta".into());
+        }
+        if self.splits.is_empty()
+            || self
+                .splits
+                .iter()
+                .any(|(_, f)| !(f.is_finite() && *f >= 0.0))
+        {
+            return Err("splits: expected names with non-negative fractions".into());
+        }
+        Ok(())
+    }
+
+    /// `(split, index within split)` of every video, in order.
+    pub fn plan(&self) -> Vec<(String, usize)> {
+        let total: f64 = self.splits.iter().map(|s| s.1).sum();
+        let mut counts: Vec<usize> = self
+            .splits
+            .iter()
+            .map(|s| (s.1 / total * self.videos as f64).floor() as usize)
+            .collect();
+        let mut left = self.videos - counts.iter().sum::<usize>();
+        let mut i = 0;
+        while left > 0 {
+            let n = counts.len();
+            counts[i % n] += 1;
+            left -= 1;
+            i += 1;
+        }
+        let mut out = Vec::new();
+        for ((name, _), n) in self.splits.iter().zip(counts) {
+            for j in 0..n {
+                out.push((name.clone(), j));
+            }
+        }
+        out
+    }
+
+    /// The random stream of one video: splits get disjoint streams.
+    pub fn rng(&self, split: &str, index: usize) -> Rng {
+        let h = split.bytes().fold(0xcbf2_9ce4_8422_2325u64, |a, b| {
+            (a ^ b as u64).wrapping_mul(0x100_0000_01b3)
+        });
+        Rng::derive(self.seed ^ h, index as u64 + 1)
+    }
+
+    fn rules(&self) -> Rules {
+        Rules {
+            fps: self.fps,
+            scale: match self.preset {
+                Preset::Hoi => 1.0,
+                Preset::Gta => 8.0,
+            },
+            min_pixels: ((self.width * self.height) / 1500).max(4),
+        }
+    }
+}
+
+/// A scenario being played.
+pub enum Scenario {
+    Hoi(Box<hoi::HoiScene>),
+    Gta(Box<gta::GtaScene>),
+}
+
+impl Scenario {
+    pub fn new(cfg: &SimConfig, split: &str, index: usize) -> Self {
+        let mut rng = cfg.rng(split, index);
+        match cfg.preset {
+            Preset::Hoi => Scenario::Hoi(Box::new(hoi::HoiScene::new(
+                &mut rng, index, cfg.frames, cfg.width, cfg.height,
+            ))),
+            Preset::Gta => Scenario::Gta(Box::new(gta::GtaScene::new(
+                &mut rng, index, cfg.frames, cfg.width, cfg.height, cfg.fps, cfg.scene,
+            ))),
+        }
+    }
+
+    pub fn entities(&self) -> &[SimEntity] {
+        match self {
+            Scenario::Hoi(s) => &s.entities,
+            Scenario::Gta(s) => &s.entities,
+        }
+    }
+
+    pub fn frame(&mut self, t: u32) -> WorldFrame {
+        match self {
+            Scenario::Hoi(s) => s.frame(t),
+            Scenario::Gta(s) => s.frame(t),
+        }
+    }
+
+    pub fn light(&self) -> raster::Light {
+        match self {
+            Scenario::Hoi(_) => world::light([0.3, -0.6, 1.0]),
+            Scenario::Gta(s) => s.light(),
+        }
+    }
+
+    pub fn background(&self) -> [u8; 3] {
+        match self {
+            Scenario::Hoi(_) => [20, 20, 24],
+            Scenario::Gta(_) => [150, 190, 230],
+        }
+    }
+}
+
+/// One finished frame handed to a writer.
+pub struct FrameOut<'a> {
+    pub t: u32,
+    pub frame: &'a Frame,
+    /// Depth as written (after the sensor model), metres, 0 = missing.
+    pub depth: &'a [f32],
+    pub world: &'a WorldFrame,
+    pub entities: &'a [SimEntity],
+}
+
+/// Renders one video, handing each frame to `sink`, and returns its scene
+/// graph (relations computed from the states of all frames).
+pub fn run_video(
+    cfg: &SimConfig,
+    split: &str,
+    index: usize,
+    id: &str,
+    sink: &mut dyn FnMut(&FrameOut) -> Result<()>,
+) -> Result<SceneGraph4D> {
+    let mut scenario = Scenario::new(cfg, split, index);
+    let entities = scenario.entities().to_vec();
+    let light = scenario.light();
+    let mut frame = Frame::new(cfg.width, cfg.height);
+    frame.background = scenario.background();
+    let mut tubes: Vec<MaskTube> = vec![MaskTube::new(); entities.len()];
+    let mut states: Vec<Vec<EntState>> = Vec::with_capacity(cfg.frames as usize);
+    let mut seen: Vec<Vec<Seen>> = Vec::with_capacity(cfg.frames as usize);
+    let by_id: std::collections::HashMap<u32, usize> = entities
+        .iter()
+        .enumerate()
+        .map(|(i, e)| (e.id, i))
+        .collect();
+    let mut noise_rng = cfg.rng(split, index).clone();
+    noise_rng.next_u64();
+    for t in 0..cfg.frames {
+        let wf = scenario.frame(t);
+        raster::render(&wf.shapes, &wf.view, &light, &mut frame);
+        let depth = match &cfg.sensor {
+            Some(m) => sensor::apply(
+                m,
+                &frame.depth,
+                cfg.width,
+                cfg.height,
+                cfg.seed ^ (index as u64) << 20,
+                t,
+            ),
+            None => frame.depth.clone(),
+        };
+        let masks = Rle::encode_labels(cfg.height, cfg.width, &frame.ids)
+            .map_err(|e| DataError::Sim(e.to_string()))?;
+        let mut fs = vec![Seen::default(); entities.len()];
+        let mut sums = vec![0f64; entities.len()];
+        for (i, &id) in frame.ids.iter().enumerate() {
+            if id == 0 {
+                continue;
+            }
+            let e = by_id[&id];
+            let (x, y) = ((i as u32) % cfg.width, (i as u32) / cfg.width);
+            let s = &mut fs[e];
+            if s.pixels == 0 {
+                s.bbox = [x, y, x, y];
+            } else {
+                s.bbox = [
+                    s.bbox[0].min(x),
+                    s.bbox[1].min(y),
+                    s.bbox[2].max(x),
+                    s.bbox[3].max(y),
+                ];
+            }
+            s.pixels += 1;
+            sums[e] += frame.depth[i] as f64;
+        }
+        for (e, s) in fs.iter_mut().enumerate() {
+            if s.pixels > 0 {
+                s.depth = sums[e] / s.pixels as f64;
+            }
+        }
+        for (id, rle) in masks {
+            let e = by_id[&id];
+            tubes[e]
+                .push(t, Mask::Pixels(rle))
+                .map_err(|e| DataError::Sim(e.to_string()))?;
+        }
+        sink(&FrameOut {
+            t,
+            frame: &frame,
+            depth: &depth,
+            world: &wf,
+            entities: &entities,
+        })?;
+        states.push(wf.states);
+        seen.push(fs);
+    }
+    let vocab = cfg.preset.vocabulary();
+    let predicates: Vec<&str> = vocab.predicates().iter().map(String::as_str).collect();
+    let relations = relations::extract(&entities, &states, &seen, &cfg.rules(), &predicates);
+    let mut g = SceneGraph4D::new(
+        id,
+        cfg.frames,
+        cfg.height,
+        cfg.width,
+        Modality::Rgbd,
+        vocab.clone(),
+    );
+    g.fps = Some(cfg.fps);
+    for (e, tube) in entities.iter().zip(tubes) {
+        if tube.is_empty() {
+            continue;
+        }
+        g.entities.push(Entity::new(e.id, &e.category, tube));
+    }
+    let present: std::collections::HashSet<u32> = g.entities.iter().map(|e| e.id).collect();
+    g.relations = relations
+        .into_iter()
+        .filter(|r| present.contains(&r.subject) && present.contains(&r.object))
+        .collect();
+    Ok(g)
+}
+
+/// Counts of one finished simulation.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SimReport {
+    pub generated: usize,
+    pub skipped: usize,
+}
+
+/// Simulates a dataset into `out` in `layout`; finished videos are skipped
+/// (resumable). `progress` is told about every frame.
+pub fn simulate(
+    cfg: &SimConfig,
+    layout: write::OutLayout,
+    out: &Path,
+    progress: &dyn crate::Progress,
+) -> Result<SimReport> {
+    cfg.check().map_err(DataError::Sim)?;
+    write::simulate(cfg, layout, out, progress)
+}
