@@ -55,8 +55,8 @@ const TABLE: &[&str] = &[
 ];
 
 const TABLE_Z: f64 = 0.75;
-const TABLE_LO: [f64; 2] = [-0.55, 0.0];
-const TABLE_HI: [f64; 2] = [0.55, 0.7];
+const TABLE_LO: [f64; 2] = [-0.62, 0.0];
+const TABLE_HI: [f64; 2] = [0.62, 0.75];
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Kind {
@@ -153,7 +153,6 @@ pub struct HoiScene {
     objs: Vec<Obj>,
     hands: Vec<Hand>,
     episodes: Vec<Episode>,
-    frames: u32,
     intr: psg4d_geometry::Intrinsics,
     stuff_mat: [Material; 3],
     eye_phase: f64,
@@ -225,6 +224,32 @@ impl HoiScene {
         let mut placed = Vec::new();
         let start = (index * 5 + rng.below(2)) % TABLE.len();
         let mut cats: Vec<&str> = (0..5).map(|j| TABLE[(start + j) % TABLE.len()]).collect();
+        // Every table has something to pour and something to pour or put into.
+        if !cats.iter().any(|c| objects::spec_of(c).pours) {
+            cats.push(if index.is_multiple_of(2) {
+                "bottle"
+            } else {
+                "kettle"
+            });
+        }
+        if !cats
+            .iter()
+            .any(|c| objects::spec_of(c).container && *c != "mug")
+        {
+            cats.push(if index.is_multiple_of(2) {
+                "bowl"
+            } else {
+                "bucket"
+            });
+        }
+        // Largest first, so the table fits them all.
+        cats.sort_by(|a, b| {
+            let f = |c: &str| {
+                let s = objects::spec_of(c).size;
+                s[0] * s[1]
+            };
+            f(b).total_cmp(&f(a))
+        });
         if rng.chance(0.35) {
             cats.push("trash can");
         }
@@ -273,6 +298,13 @@ impl HoiScene {
         let len = frames / n_ep as u32;
         let mut episodes = Vec::new();
         let kinds = 6;
+        // A container takes an object narrower than its opening and not much taller.
+        let fits = |c: &Obj, o: &Obj| {
+            c.spec.container
+                && c.ent != o.ent
+                && c.spec.size[0] > o.spec.size[1]
+                && c.spec.size[2] > 0.5 * o.spec.size[2]
+        };
         for e in 0..n_ep {
             let hand = if hands.len() == 2 { rng.below(2) } else { 0 };
             let first = (index * 2 + e) % kinds;
@@ -326,23 +358,23 @@ impl HoiScene {
                         )
                     })
                     .map(|o| (o, Kind::PushPull)),
-                    3 => pick(rng, &small).and_then(|obj| {
-                        let t: Vec<usize> = (0..objs.len())
-                            .filter(|&i| {
-                                i != obj
-                                    && objs[i].spec.container
-                                    && objs[i].spec.size[0] > objs[obj].spec.size[1]
+                    3 => pick(rng, &|o| small(o) && objs.iter().any(|c| fits(c, o))).and_then(
+                        |obj| {
+                            let t: Vec<usize> = (0..objs.len())
+                                .filter(|&i| {
+                                    i != obj && objs[i].spec.container && fits(&objs[i], &objs[obj])
+                                })
+                                .collect();
+                            (!t.is_empty()).then(|| {
+                                (
+                                    obj,
+                                    Kind::PutIn {
+                                        container: t[rng.below(t.len())],
+                                    },
+                                )
                             })
-                            .collect();
-                        (!t.is_empty()).then(|| {
-                            (
-                                obj,
-                                Kind::PutIn {
-                                    container: t[rng.below(t.len())],
-                                },
-                            )
-                        })
-                    }),
+                        },
+                    ),
                     4 => pick(rng, &|o| {
                         o.spec.hinge == Hinge::None && o.spec.category != "drawer"
                     })
@@ -404,10 +436,9 @@ impl HoiScene {
             objs,
             hands,
             episodes,
-            frames,
             intr: world::intrinsics(width, height, 0.72),
             stuff_mat,
-            eye_phase: rng.range(0.0, 6.28),
+            eye_phase: rng.range(0.0, std::f64::consts::TAU),
             look: [0.0, 0.4, TABLE_Z],
             start_hand: vec![None; n_ep],
             start_obj: vec![None; n_ep],

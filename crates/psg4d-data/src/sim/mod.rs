@@ -172,7 +172,11 @@ impl SimConfig {
                 Preset::Hoi => 1.0,
                 Preset::Gta => 8.0,
             },
-            min_pixels: ((self.width * self.height) / 1500).max(4),
+            speed: match self.preset {
+                Preset::Hoi => 1.0,
+                Preset::Gta => 0.6,
+            },
+            min_pixels: ((self.width * self.height) / 16000).max(3),
         }
     }
 }

@@ -475,12 +475,20 @@ pub fn shapes(
             }
         }
         "car" => {
-            b.part(Prim::Box, [0.0, 0.0, 0.55], [sx, sy, 0.6], main);
+            // An open-top car: body, bonnet, windscreen, seat backs; the
+            // driver stays visible.
+            b.part(Prim::Box, [0.0, 0.0, 0.55], [sx, sy, 0.5], main);
             b.part(
                 Prim::Box,
-                [-sx * 0.1, 0.0, 1.1],
-                [sx * 0.5, sy * 0.9, 0.5],
+                [sx * 0.08, 0.0, 0.95],
+                [0.06, sy * 0.9, 0.35],
                 accent,
+            );
+            b.part(
+                Prim::Box,
+                [-sx * 0.2, 0.0, 0.95],
+                [0.12, sy * 0.8, 0.35],
+                main,
             );
             for (x, y) in [(0.32, 0.5), (0.32, -0.5), (-0.32, 0.5), (-0.32, -0.5)] {
                 b.wheel([x * sx, y * sy, 0.33], 0.33, 0.22, dark);

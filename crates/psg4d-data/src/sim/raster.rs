@@ -399,8 +399,8 @@ pub fn render(shapes: &[Shape], view: &View, light: &Light, frame: &mut Frame) {
         let shape = &shapes[s as usize];
         let a = shape.material.albedo(frame.local[i]);
         let sh = frame.shade[i];
-        for c in 0..3 {
-            frame.rgb[3 * i + c] = (a[c] * sh * 255.0).round().clamp(0.0, 255.0) as u8;
+        for (out, ch) in frame.rgb[3 * i..3 * i + 3].iter_mut().zip(a) {
+            *out = (ch * sh * 255.0).round().clamp(0.0, 255.0) as u8;
         }
         frame.depth[i] = frame.zbuf[i];
         frame.ids[i] = shape.id;

@@ -24,7 +24,10 @@ pub struct Seen {
 #[derive(Debug, Clone, Copy)]
 pub struct Rules {
     pub fps: f64,
+    /// Multiplies distance thresholds.
     pub scale: f64,
+    /// Multiplies speed thresholds.
+    pub speed: f64,
     /// Minimum visible pixels for an entity to take part in a relation.
     pub min_pixels: u32,
 }
@@ -158,9 +161,15 @@ pub fn extract(
                 if agent && matches!(rb, Role::Object | Role::Vehicle) {
                     if holding {
                         fire(a, b, "holding");
-                        if vb[2] > 0.25 * sc {
+                        // Lifting off a rest, or lowering onto one, within a second.
+                        let win = rules.fps as usize;
+                        let rested =
+                            |u: usize| states[u][b].held_by.is_none() && norm(vel[u][b]) < 0.05;
+                        if vb[2] > 0.25 * rules.speed && (t.saturating_sub(win)..t).any(rested) {
                             fire(a, b, "picking up");
-                        } else if vb[2] < -0.25 * sc {
+                        } else if vb[2] < -0.25 * rules.speed
+                            && (t + 1..(t + win).min(t_n)).any(rested)
+                        {
                             fire(a, b, "putting down");
                         }
                         if ra == Role::Person && sa.posture == Posture::Walk {
@@ -179,13 +188,13 @@ pub fn extract(
                             fire(a, b, "opening");
                         } else if hv < -0.4 {
                             fire(a, b, "closing");
-                        } else if hs > 0.12 * sc && ra == Role::Hand {
+                        } else if hs > 0.12 * rules.speed && ra == Role::Hand {
                             if dot(horiz(vb), horiz(d)) > 0.0 {
                                 fire(a, b, "pushing");
                             } else {
                                 fire(a, b, "pulling");
                             }
-                        } else if hs > 0.3 * sc
+                        } else if hs > 0.3 * rules.speed
                             && ra == Role::Person
                             && dot(horiz(vb), horiz(d)) > 0.0
                         {
@@ -195,7 +204,11 @@ pub fn extract(
                         }
                     } else if ra == Role::Hand {
                         let d3 = norm(d);
-                        if norm(va) > 0.3 * sc && cosine(va, d) > 0.9 && d3 < 0.45 && d3 > 0.04 {
+                        if norm(va) > 0.3 * rules.speed
+                            && cosine(va, d) > 0.9
+                            && d3 < 0.45
+                            && d3 > 0.04
+                        {
                             fire(a, b, "reaching for");
                         }
                     }
@@ -249,7 +262,7 @@ pub fn extract(
                     && st[a].held_by.is_some()
                     && st[a].tilt > 1.0
                     && gap(sa, sb) < 0.03 * sc
-                    && sa.lo[2] > sb.hi[2] - 0.05 * sc
+                    && sa.pos[2] > sb.hi[2]
                     && entities[b].container
                 {
                     fire(a, b, "pouring into");
@@ -295,7 +308,7 @@ pub fn extract(
                     }
                 }
                 // People.
-                if ra == Role::Person {
+                if matches!(ra, Role::Person | Role::Animal) {
                     person_rules(a, b, t, entities, states, &vel, &tilt_v, rules, &mut fire);
                 }
             }
@@ -365,10 +378,11 @@ fn person_rules(
     }
     let contact = sa.contacts.contains(&b);
     if rb == Role::Vehicle && contact && sa.support != Some(b) {
-        // Mounting or dismounting: the pelvis rising onto or falling off the seat.
-        if va[2] > 0.15 {
+        // Mounting or dismounting: the body moving onto or off the seat.
+        let toward = dot(horiz(va), horiz(d));
+        if speed > 0.1 && toward > 0.0 {
             fire(a, b, "getting on");
-        } else if va[2] < -0.15 {
+        } else if speed > 0.1 && toward < 0.0 {
             fire(a, b, "getting off");
         }
     }
@@ -385,8 +399,9 @@ fn person_rules(
         Role::Person | Role::Object | Role::Vehicle | Role::Animal
     ) {
         if let (Some(g), Some(h)) = (sa.gaze, sa.head) {
-            let to = sub(sb.pos, h);
-            if cosine(g, to) > 0.97 && norm(to) < 8.0 {
+            // Look at the head of a person, the middle of anything else.
+            let to = sub(sb.head.unwrap_or(sb.pos), h);
+            if cosine(g, to) > 0.96 && norm(to) < 8.0 {
                 fire(a, b, "looking at");
                 if rb == Role::Person && sa.gesturing && dist < 2.5 && speed < 0.2 {
                     if let (Some(gb), Some(hb)) = (sb.gaze, sb.head) {
