@@ -110,11 +110,6 @@ mod tests {
         assert_eq!(a.iou(&b), 2.0 / 5.0);
         assert_eq!(PointMask::default().iou(&PointMask::default()), 0.0);
     }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
 
     #[test]
     fn union_merges_sorted_indices() {
