@@ -134,19 +134,30 @@ impl SimConfig {
 
     /// `(split, index within split)` of every video, in order.
     pub fn plan(&self) -> Vec<(String, usize)> {
+        // Largest remainders, after giving each non-empty split one video
+        // when there are enough to go round.
         let total: f64 = self.splits.iter().map(|s| s.1).sum();
-        let mut counts: Vec<usize> = self
+        let exact: Vec<f64> = self
             .splits
             .iter()
-            .map(|s| (s.1 / total * self.videos as f64).floor() as usize)
+            .map(|s| s.1 / total * self.videos as f64)
             .collect();
+        let mut counts: Vec<usize> = exact.iter().map(|x| x.floor() as usize).collect();
         let mut left = self.videos - counts.iter().sum::<usize>();
-        let mut i = 0;
-        while left > 0 {
-            let n = counts.len();
-            counts[i % n] += 1;
-            left -= 1;
-            i += 1;
+        for (i, c) in counts.iter_mut().enumerate() {
+            if left > 0 && *c == 0 && exact[i] > 0.0 {
+                *c = 1;
+                left -= 1;
+            }
+        }
+        let mut order: Vec<usize> = (0..counts.len()).collect();
+        order.sort_by(|&a, &b| {
+            (exact[b] - exact[b].floor())
+                .total_cmp(&(exact[a] - exact[a].floor()))
+                .then(a.cmp(&b))
+        });
+        for &i in order.iter().cycle().take(left) {
+            counts[i] += 1;
         }
         let mut out = Vec::new();
         for ((name, _), n) in self.splits.iter().zip(counts) {
@@ -365,4 +376,59 @@ pub fn simulate(
 ) -> Result<SimReport> {
     cfg.check().map_err(DataError::Sim)?;
     write::simulate(cfg, layout, out, progress)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(videos: usize) -> SimConfig {
+        SimConfig {
+            preset: Preset::Hoi,
+            videos,
+            frames: 4,
+            width: 32,
+            height: 24,
+            fps: 15.0,
+            seed: 0,
+            splits: vec![
+                ("train".into(), 0.7),
+                ("val".into(), 0.15),
+                ("test".into(), 0.15),
+            ],
+            scene: None,
+            sensor: None,
+        }
+    }
+
+    #[test]
+    fn splits_get_largest_remainders_and_one_video_each_when_possible() {
+        let count = |n: usize, s: &str| cfg(n).plan().iter().filter(|(x, _)| x == s).count();
+        assert_eq!(
+            (count(4, "train"), count(4, "val"), count(4, "test")),
+            (2, 1, 1)
+        );
+        assert_eq!(
+            (count(50, "train"), count(50, "val"), count(50, "test")),
+            (35, 8, 7)
+        );
+        assert_eq!(
+            (count(1, "train"), count(1, "val"), count(1, "test")),
+            (1, 0, 0)
+        );
+        assert_eq!(
+            (count(10, "train"), count(10, "val"), count(10, "test")),
+            (7, 2, 1)
+        );
+    }
+
+    #[test]
+    fn splits_draw_disjoint_random_streams() {
+        let c = cfg(4);
+        let mut a = c.rng("train", 0);
+        let mut b = c.rng("val", 0);
+        let mut a2 = c.rng("train", 0);
+        assert_ne!(a.next_u64(), b.next_u64());
+        assert_eq!(c.rng("train", 0).next_u64(), a2.next_u64());
+    }
 }

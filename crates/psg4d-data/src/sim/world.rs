@@ -119,8 +119,14 @@ pub fn bounds(shapes: &[Shape]) -> (V3, V3) {
     let mut hi = [f64::NEG_INFINITY; 3];
     for s in shapes {
         let r = &s.transform.r;
+        // A quad is flat: its local Z has no extent.
+        let dz = if s.prim == super::raster::Prim::Quad {
+            0.0
+        } else {
+            1.0
+        };
         for i in 0..3 {
-            let h = 0.5 * (r[i][0].abs() + r[i][1].abs() + r[i][2].abs());
+            let h = 0.5 * (r[i][0].abs() + r[i][1].abs() + dz * r[i][2].abs());
             lo[i] = lo[i].min(s.transform.t[i] - h);
             hi[i] = hi[i].max(s.transform.t[i] + h);
         }
