@@ -62,6 +62,31 @@ enum Command {
     /// native or a published layout. Deterministic (same options, same
     /// bytes), parallel over videos, resumable.
     Simulate(SimArgs),
+    /// Turn frames of an RGB-D video (any layout) into coloured point
+    /// clouds: binary PLY files (x y z float, red green blue uchar, entity
+    /// int) and a scene graph with point mask tubes.
+    Points {
+        /// Dataset folder (native, PSG4D-GTA or PSG4D-HOI).
+        dataset: PathBuf,
+        /// Video id.
+        #[arg(long)]
+        video: String,
+        /// Frames: `a..b` (a to b−1), `a..=b`, or one index; all by default.
+        #[arg(long)]
+        frames: Option<String>,
+        /// Keep points closer than this depth λ (metres).
+        #[arg(long, default_value_t = 20.0)]
+        max_depth: f64,
+        /// Voxel-grid downsampling with this edge (metres).
+        #[arg(long)]
+        voxel: Option<f64>,
+        /// World coordinates instead of camera coordinates (+Z forward).
+        #[arg(long)]
+        world: bool,
+        /// Destination folder (created).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Write a tiny example dataset (2 videos × 5 frames of 12×8, known
     /// masks and relations) in a published layout, to try the commands on.
     ExampleData {
@@ -199,6 +224,23 @@ fn main() -> ExitCode {
         Command::Convert { from, src, out } => convert(from, &src, &out),
         Command::ExampleData { layout, out } => example_data(layout, &out),
         Command::Simulate(args) => simulate(args),
+        Command::Points {
+            dataset,
+            video,
+            frames,
+            max_depth,
+            voxel,
+            world,
+            out,
+        } => points(
+            &dataset,
+            &video,
+            frames.as_deref(),
+            max_depth,
+            voxel,
+            world,
+            &out,
+        ),
         Command::Eval {
             merge: Some(EvalCommand::Merge { parts, json }),
             ..
@@ -343,6 +385,86 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         report.skipped,
         a.out.display(),
         a.out.join(sim::write::RUN_FILE).display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn parse_frames(s: &str, n: u32) -> Result<std::ops::Range<u32>> {
+    let bad = || anyhow::anyhow!("--frames: expected a..b, a..=b or a frame index, got {s:?}");
+    let num = |x: &str| x.trim().parse::<u32>().map_err(|_| bad());
+    let r = if let Some((a, b)) = s.split_once("..=") {
+        num(a)?..num(b)?.checked_add(1).ok_or_else(bad)?
+    } else if let Some((a, b)) = s.split_once("..") {
+        num(a)?..num(b)?
+    } else {
+        let a = num(s)?;
+        a..a + 1
+    };
+    if r.start >= r.end || r.end > n {
+        bail!("--frames: {s} is not a non-empty range within the video's {n} frames (0..{n})");
+    }
+    Ok(r)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn points(
+    dataset: &Path,
+    video: &str,
+    frames: Option<&str>,
+    max_depth: f64,
+    voxel: Option<f64>,
+    world: bool,
+    out: &Path,
+) -> Result<ExitCode> {
+    if !(max_depth.is_finite() && max_depth > 0.0) {
+        bail!("--max-depth: expected a positive depth in metres, got {max_depth}");
+    }
+    if let Some(v) = voxel {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("--voxel: expected a positive voxel size in metres, got {v}");
+        }
+    }
+    let ds = open_dataset(dataset, None)?;
+    if !ds.video_ids().iter().any(|v| v == video) {
+        bail!(
+            "{}: no video {video:?} (has {} videos, e.g. {:?})",
+            dataset.display(),
+            ds.video_ids().len(),
+            ds.video_ids().first()
+        );
+    }
+    let n = ds.video(video)?.num_frames();
+    let range = match frames {
+        Some(f) => parse_frames(f, n)?,
+        None => 0..n,
+    };
+    let opts = psg4d_data::points::PointsOptions {
+        frames: range.clone(),
+        max_depth,
+        voxel,
+        world,
+    };
+    std::fs::create_dir_all(out).with_context(|| format!("{}", out.display()))?;
+    let bar = Bar::new(range.len() as u64, "points");
+    let mut total = 0usize;
+    let graph = psg4d_data::points::point_video(ds.as_ref(), video, &opts, &mut |t, cloud| {
+        let path = out.join(format!("{t:06}.ply"));
+        psg4d_core::io::write_atomic(&path, &psg4d_geometry::ply_bytes(cloud))
+            .map_err(|e| psg4d_data::DataError::io(&path, e))?;
+        total += cloud.len();
+        bar.frame();
+        Ok(())
+    })?;
+    bar.0.finish_and_clear();
+    psg4d_core::write_scene_graph(&out.join("scene_graph.json"), &graph)?;
+    println!(
+        "wrote {} point clouds ({} points, {:.0} per frame) and a points-modality scene graph ({} entities, {} relations) to {}",
+        range.len(),
+        total,
+        total as f64 / range.len() as f64,
+        graph.entities.len(),
+        graph.relations.len(),
+        out.display()
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -345,7 +345,7 @@ impl GtaVideo {
     }
 
     /// `(P, P_inv)` of frame `t`.
-    pub fn projection(&self, t: u32) -> Result<(Mat4, Mat4)> {
+    pub fn matrices(&self, t: u32) -> Result<(Mat4, Mat4)> {
         let path = self.path("rage_matrices", t, "npz")?;
         let get = |name: &str| -> Result<Mat4> {
             let bytes = npz_member(&path, name)?.ok_or_else(|| {
@@ -399,7 +399,7 @@ impl Video for GtaVideo {
         let (h, w) = self.size();
         let a = read_npy_floats(&path)?;
         expect_shape(&a, &[h as u64, w as u64], &path, "depth")?;
-        let (_, p_inv) = self.projection(t)?;
+        let (_, p_inv) = self.matrices(t)?;
         let mut metres = Vec::with_capacity(a.data.len());
         for (i, &d) in a.data.iter().enumerate() {
             if !d.is_finite() {
@@ -438,10 +438,19 @@ impl Video for GtaVideo {
         let w2c = parse_camera_yaml(&text, &path)?;
         let c2w_gl = invert(&w2c)
             .ok_or_else(|| DataError::invalid(&path, "extrinsics rows (lines 6-8) are singular"))?;
-        let (p, _) = self.projection(t)?;
+        let (p, _) = self.matrices(t)?;
         Ok(Camera {
             intrinsics: sailvos::intrinsics(&p, self.meta.width, self.meta.height),
             camera_to_world: mat_mul(&c2w_gl, &GL_TO_CV),
+        })
+    }
+    fn projection(&self, t: u32) -> Result<psg4d_geometry::Projection> {
+        let (p, p_inv) = self.matrices(t)?;
+        Ok(psg4d_geometry::Projection::SailVos {
+            p,
+            p_inv,
+            width: self.meta.width,
+            height: self.meta.height,
         })
     }
     fn panoptic(&self, t: u32) -> Result<PanopticMap> {

@@ -15,6 +15,7 @@ pub mod graphs;
 pub mod gta;
 pub mod hoi;
 pub mod native;
+pub mod points;
 pub mod sim;
 pub mod stats;
 pub mod tubes;

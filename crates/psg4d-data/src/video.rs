@@ -25,6 +25,13 @@ pub trait Video: Send + Sync {
     fn camera(&self, t: u32) -> Result<Camera>;
     /// Panoptic entity ids of frame `t` (0 = void).
     fn panoptic(&self, t: u32) -> Result<PanopticMap>;
+    /// How frame `t`'s pixels map to camera rays: pinhole intrinsics, or a
+    /// layout's own convention (the SAIL-VOS NDC rule for PSG4D-GTA).
+    fn projection(&self, t: u32) -> Result<psg4d_geometry::Projection> {
+        Ok(psg4d_geometry::Projection::Pinhole(
+            self.camera(t)?.intrinsics,
+        ))
+    }
 }
 
 /// Which on-disk layout a dataset uses.

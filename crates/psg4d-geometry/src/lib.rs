@@ -3,6 +3,9 @@
 //!
 //! Not for image or file I/O (`psg4d-data`) nor tensors (`psg4d-model`).
 
+pub mod cloud;
+
+pub use cloud::{back_project, ply_bytes, voxel_downsample, CloudError, PointCloud, Projection};
 use serde::{Deserialize, Serialize};
 
 /// A 4×4 matrix, `m[row][col]`.
