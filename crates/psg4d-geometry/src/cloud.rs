@@ -4,7 +4,9 @@
 use crate::{sailvos, transform_point, Intrinsics, Mat4};
 use std::collections::BTreeMap;
 
-/// How pixels map to camera rays.
+/// How pixels map to camera rays. (One per frame, used by value: the
+/// matrices' size is not worth a box.)
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Projection {
     /// Pinhole intrinsics; depth is camera Z.
@@ -171,8 +173,8 @@ pub fn voxel_downsample(cloud: &PointCloud, size: f64) -> Result<PointCloud, Clo
         let p = cloud.xyz[i];
         let key = [0, 1, 2].map(|k| (p[k] as f64 / size).floor() as i64);
         let a = grid.entry(key).or_default();
-        for k in 0..3 {
-            a.xyz[k] += p[k] as f64;
+        for (k, &pk) in p.iter().enumerate() {
+            a.xyz[k] += pk as f64;
             a.rgb[k] += cloud.rgb[i][k] as u64;
         }
         a.n += 1;
