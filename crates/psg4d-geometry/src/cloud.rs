@@ -120,31 +120,48 @@ pub fn back_project(
         }
     };
     let max = max_depth as f32;
-    let mut out = PointCloud {
-        xyz: Vec::with_capacity(n),
-        rgb: Vec::with_capacity(n),
-        label: Vec::with_capacity(n),
-    };
-    for (v, row) in depth.chunks_exact(w as usize).enumerate() {
-        let yv = ay[v];
-        let base = v * w as usize;
-        for (u, &z) in row.iter().enumerate() {
-            if !z.is_finite() {
-                return Err(CloudError::NonFinite {
-                    value: z,
-                    x: u as u32,
-                    y: v as u32,
-                });
-            }
-            if z > 0.0 && z < max {
-                let i = base + u;
-                out.xyz.push([z * ax[u], z * yv, z]);
-                out.rgb.push([rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]]);
-                out.label
-                    .push(if labels.is_empty() { 0 } else { labels[i] });
+    let mut xyz: Vec<[f32; 3]> = Vec::with_capacity(n);
+    let mut col: Vec<[u8; 3]> = Vec::with_capacity(n);
+    let mut lab: Vec<u32> = Vec::with_capacity(n);
+    let mut k = 0usize;
+    {
+        let (px, pc, pl) = (
+            xyz.spare_capacity_mut(),
+            col.spare_capacity_mut(),
+            lab.spare_capacity_mut(),
+        );
+        for (v, row) in depth.chunks_exact(w as usize).enumerate() {
+            let yv = ay[v];
+            let base = v * w as usize;
+            for (u, &z) in row.iter().enumerate() {
+                if z > 0.0 && z < max {
+                    let i = base + u;
+                    px[k].write([z * ax[u], z * yv, z]);
+                    pc[k].write([rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]]);
+                    pl[k].write(if labels.is_empty() { 0 } else { labels[i] });
+                    k += 1;
+                } else if !z.is_finite() {
+                    return Err(CloudError::NonFinite {
+                        value: z,
+                        x: u as u32,
+                        y: v as u32,
+                    });
+                }
             }
         }
     }
+    // SAFETY: the first `k` elements of each vector's spare capacity were
+    // written above (k ≤ n = capacity), and the element types are plain data.
+    unsafe {
+        xyz.set_len(k);
+        col.set_len(k);
+        lab.set_len(k);
+    }
+    let mut out = PointCloud {
+        xyz,
+        rgb: col,
+        label: lab,
+    };
     if let Some(m) = camera_to_world {
         for p in out.xyz.iter_mut() {
             let q = transform_point(m, [p[0] as f64, p[1] as f64, p[2] as f64]);
