@@ -217,15 +217,7 @@ impl Ctx<'_> {
     }
 
     fn finish(&mut self, e: usize, from: usize) {
-        let (lo, hi) = world::bounds(&self.shapes[from..]);
-        let s = &mut self.states[e];
-        s.lo = lo;
-        s.hi = hi;
-        s.pos = [
-            (lo[0] + hi[0]) / 2.0,
-            (lo[1] + hi[1]) / 2.0,
-            (lo[2] + hi[2]) / 2.0,
-        ];
+        world::set_bounds(&mut self.states[e], &self.shapes[from..]);
     }
 
     fn object(&mut self, e: usize, pose: Transform, open: f64) {
@@ -366,30 +358,13 @@ impl GtaScene {
         for (k, c) in SLOTS.iter().enumerate() {
             let kind = ROTATION[(index * SLOTS.len() + k) % ROTATION.len()];
             let act = match kind {
-                0 => {
-                    let p = s.add_person(rng);
-                    let moto = s.add_thing("motorcycle", Role::Vehicle, rng);
-                    Act::Ride {
-                        p,
-                        moto,
-                        c: *c,
-                        fall: true,
-                    }
-                }
-                1 => {
-                    let p = s.add_person(rng);
-                    let obj = s.add_thing(
-                        rng.pick::<&str>(&["bag", "suitcase", "box", "handbag", "bottle"]),
-                        Role::Object,
-                        rng,
-                    );
-                    Act::Carry {
-                        p,
-                        obj,
-                        c: *c,
-                        end: End::Drop,
-                    }
-                }
+                0 => s.ride(rng, *c, true),
+                1 => s.carry(
+                    rng,
+                    *c,
+                    &["bag", "suitcase", "box", "handbag", "bottle"],
+                    End::Drop,
+                ),
                 2 => {
                     let p = s.add_person(rng);
                     let seat =
@@ -422,30 +397,13 @@ impl GtaScene {
                         c: *c,
                     }
                 }
-                5 => {
-                    let p = s.add_person(rng);
-                    let moto = s.add_thing("motorcycle", Role::Vehicle, rng);
-                    Act::Ride {
-                        p,
-                        moto,
-                        c: *c,
-                        fall: false,
-                    }
-                }
-                6 => {
-                    let p = s.add_person(rng);
-                    let obj = s.add_thing(
-                        rng.pick::<&str>(&["bag", "box", "handbag", "bottle", "cup"]),
-                        Role::Object,
-                        rng,
-                    );
-                    Act::Carry {
-                        p,
-                        obj,
-                        c: *c,
-                        end: End::Throw,
-                    }
-                }
+                5 => s.ride(rng, *c, false),
+                6 => s.carry(
+                    rng,
+                    *c,
+                    &["bag", "box", "handbag", "bottle", "cup"],
+                    End::Throw,
+                ),
                 7 => {
                     let (a, b) = (s.add_person(rng), s.add_person(rng));
                     Act::Talk {
@@ -460,20 +418,12 @@ impl GtaScene {
                     let obj = s.add_thing(["box", "bin", "suitcase"][index % 3], Role::Object, rng);
                     Act::Push { p, obj, c: *c }
                 }
-                9 => {
-                    let p = s.add_person(rng);
-                    let obj = s.add_thing(
-                        rng.pick::<&str>(&["bag", "suitcase", "box", "handbag"]),
-                        Role::Object,
-                        rng,
-                    );
-                    Act::Carry {
-                        p,
-                        obj,
-                        c: *c,
-                        end: End::PutDown,
-                    }
-                }
+                9 => s.carry(
+                    rng,
+                    *c,
+                    &["bag", "suitcase", "box", "handbag"],
+                    End::PutDown,
+                ),
                 10 if !drive_done => {
                     drive_done = true;
                     let p = s.add_person(rng);
@@ -530,6 +480,18 @@ impl GtaScene {
             s.animal = Some((bird, [0.0, 0.0], [0.0, 0.0], perch));
         }
         s
+    }
+
+    fn ride(&mut self, rng: &mut Rng, c: [f64; 2], fall: bool) -> Act {
+        let p = self.add_person(rng);
+        let moto = self.add_thing("motorcycle", Role::Vehicle, rng);
+        Act::Ride { p, moto, c, fall }
+    }
+
+    fn carry(&mut self, rng: &mut Rng, c: [f64; 2], choices: &[&str], end: End) -> Act {
+        let p = self.add_person(rng);
+        let obj = self.add_thing(rng.pick::<&str>(choices), Role::Object, rng);
+        Act::Carry { p, obj, c, end }
     }
 
     fn add_entity(&mut self, category: &str, thing: bool, role: Role) -> usize {

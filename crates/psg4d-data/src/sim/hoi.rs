@@ -712,15 +712,7 @@ impl HoiScene {
                     f: &mut dyn FnMut(&mut Vec<Shape>)| {
             let a = shapes.len();
             f(shapes);
-            let (lo, hi) = world::bounds(&shapes[a..]);
-            let s = &mut states[ent];
-            s.lo = lo;
-            s.hi = hi;
-            s.pos = [
-                (lo[0] + hi[0]) / 2.0,
-                (lo[1] + hi[1]) / 2.0,
-                (lo[2] + hi[2]) / 2.0,
-            ];
+            world::set_bounds(&mut states[ent], &shapes[a..]);
         };
         let [floor_m, wall_m, table_m] = self.stuff_mat;
         push(&mut shapes, &mut states, 0, &mut |s| {

@@ -134,6 +134,18 @@ pub fn bounds(shapes: &[Shape]) -> (V3, V3) {
     (lo, hi)
 }
 
+/// Sets a state's bounding box and centre from the shapes drawn for it.
+pub fn set_bounds(state: &mut EntState, shapes: &[Shape]) {
+    let (lo, hi) = bounds(shapes);
+    state.lo = lo;
+    state.hi = hi;
+    state.pos = [
+        (lo[0] + hi[0]) / 2.0,
+        (lo[1] + hi[1]) / 2.0,
+        (lo[2] + hi[2]) / 2.0,
+    ];
+}
+
 /// Default lighting of the presets.
 pub fn light(towards: V3) -> Light {
     Light {
