@@ -279,6 +279,15 @@ fn walk(from: [f64; 2], to: [f64; 2], u0: f64, u1: f64, u: f64) -> ([f64; 2], f6
     (p, atan2(to[1] - from[1], to[0] - from[0]), u > u0 && u < u1)
 }
 
+/// The posture of someone on their feet.
+fn on_foot(moving: bool) -> Posture {
+    if moving {
+        Posture::Walk
+    } else {
+        Posture::Stand
+    }
+}
+
 fn standing(xy: [f64; 2], heading: f64, h: f64) -> PersonPose {
     PersonPose {
         pelvis: [xy[0], xy[1], 0.92 * h],
@@ -859,16 +868,7 @@ fn play(act: &Act, ctx: &mut Ctx, u: f64, secs: f64, dur: f64, t: u32, fps: f64)
             } else {
                 Some([at[0], at[1], 1.6])
             };
-            ctx.person(
-                walker,
-                wpose,
-                if moving {
-                    Posture::Walk
-                } else {
-                    Posture::Stand
-                },
-                Some(ground),
-            );
+            ctx.person(walker, wpose, on_foot(moving), Some(ground));
             let wh_pos = ctx.states[walker].head.expect("person");
             let mut spose = standing(at, atan2(wp[1] - at[1], wp[0] - at[0]), 1.0);
             spose.look = Some(wh_pos);
@@ -1209,16 +1209,7 @@ fn play(act: &Act, ctx: &mut Ctx, u: f64, secs: f64, dur: f64, t: u32, fps: f64)
                     pose.tilt = 0.55 * (1.0 - k2);
                 }
             }
-            ctx.person(
-                p,
-                pose,
-                if moving {
-                    Posture::Walk
-                } else {
-                    Posture::Stand
-                },
-                Some(ground),
-            );
+            ctx.person(p, pose, on_foot(moving), Some(ground));
             ctx.object(obj, obj_pose, 0.0);
             let so = &mut ctx.states[obj];
             if held {
@@ -1294,16 +1285,7 @@ fn play(act: &Act, ctx: &mut Ctx, u: f64, secs: f64, dur: f64, t: u32, fps: f64)
                 let (z, _) = ballistic(b0[2], 0.0, tau);
                 Transform::yaw(heading, [b0[0], b0[1], z])
             };
-            ctx.person(
-                p,
-                pose,
-                if moving {
-                    Posture::Walk
-                } else {
-                    Posture::Stand
-                },
-                Some(ground),
-            );
+            ctx.person(p, pose, on_foot(moving), Some(ground));
             ctx.object(obj, obj_pose, 0.0);
             let so = &mut ctx.states[obj];
             so.tilt = if released { 0.0 } else { tilt };
@@ -1338,16 +1320,7 @@ fn play(act: &Act, ctx: &mut Ctx, u: f64, secs: f64, dur: f64, t: u32, fps: f64)
                     Some([face, o0[1] - 0.15, hz]),
                 ];
             }
-            ctx.person(
-                p,
-                pose,
-                if moving {
-                    Posture::Walk
-                } else {
-                    Posture::Stand
-                },
-                Some(ground),
-            );
+            ctx.person(p, pose, on_foot(moving), Some(ground));
             ctx.object(obj, Transform::yaw(heading, [ox, o0[1], 0.0]), 0.0);
             if touching {
                 ctx.states[p].contacts.push(obj);
