@@ -87,6 +87,10 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Replay a saved scene graph as the service robot would live: every
+    /// window, the update text (stderr), advice from an LLM or the offline
+    /// planner, and one validated action as a JSON line.
+    Agent(AgentArgs),
     /// Write a tiny example dataset (2 videos × 5 frames of 12×8, known
     /// masks and relations) in a published layout, to try the commands on.
     ExampleData {
@@ -134,6 +138,58 @@ struct SimArgs {
     /// Destination folder (created).
     #[arg(long)]
     out: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct AgentArgs {
+    /// A scene-graph .json file, or a native video folder holding scene_graph.json.
+    #[arg(long)]
+    graph: PathBuf,
+    /// Window length, e.g. 30s.
+    #[arg(long, default_value = "30s")]
+    window: String,
+    /// Frames per second of the graph (default: the graph's own fps).
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Who chooses: the offline rule planner, or an LLM (falls back to the rules).
+    #[arg(long, value_enum, default_value = "rules")]
+    planner: PlannerArg,
+    /// Base URL of an OpenAI-compatible server, e.g. http://127.0.0.1:8080/v1 (default: $PSG4D_LLM_URL).
+    #[arg(long)]
+    llm_url: Option<String>,
+    /// Model name sent to the server.
+    #[arg(long, default_value = "default")]
+    model: String,
+    /// Environment variable holding the API key.
+    #[arg(long, default_value = "PSG4D_LLM_KEY")]
+    api_key_env: String,
+    /// Per-request timeout, seconds.
+    #[arg(long, default_value_t = 30.0)]
+    timeout: f64,
+    /// Retries on 429, 5xx and timeouts.
+    #[arg(long, default_value_t = 2)]
+    retries: u32,
+    /// Sampling temperature.
+    #[arg(long, default_value_t = 0.2)]
+    temperature: f64,
+    /// Action list (default: the built-in config/actions.json).
+    #[arg(long)]
+    actions: Option<PathBuf>,
+    /// Planner rules (default: the built-in config/planner.json).
+    #[arg(long)]
+    rules: Option<PathBuf>,
+    /// Where actions go: `-` (stdout), a file (appended), or `unix:PATH` (a socket).
+    #[arg(long, default_value = "-")]
+    emit: String,
+    /// JSONL transcript of every exchange with timings.
+    #[arg(long)]
+    transcript: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+enum PlannerArg {
+    Rules,
+    Llm,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -224,6 +280,7 @@ fn main() -> ExitCode {
         Command::Convert { from, src, out } => convert(from, &src, &out),
         Command::ExampleData { layout, out } => example_data(layout, &out),
         Command::Simulate(args) => simulate(args),
+        Command::Agent(args) => agent(args),
         Command::Points {
             dataset,
             video,
@@ -465,6 +522,141 @@ fn points(
         graph.entities.len(),
         graph.relations.len(),
         out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn parse_seconds(s: &str, what: &str) -> Result<f64> {
+    let t = s.trim();
+    let (num, mul) = if let Some(m) = t.strip_suffix("min") {
+        (m, 60.0)
+    } else if let Some(x) = t.strip_suffix('s') {
+        (x, 1.0)
+    } else {
+        (t, 1.0)
+    };
+    match num.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v * mul),
+        _ => bail!("{what}: expected a positive duration such as 30s, got {s:?}"),
+    }
+}
+
+fn agent(a: AgentArgs) -> Result<ExitCode> {
+    use psg4d_agent::{ActionList, AgentConfig, LlmClient, LlmConfig, Planner};
+    use std::io::Write;
+    let window = parse_seconds(&a.window, "--window")?;
+    let path = if a.graph.is_dir() {
+        a.graph.join("scene_graph.json")
+    } else {
+        a.graph.clone()
+    };
+    let g = psg4d_core::read_scene_graph(&path)?;
+    let fps = match a.fps.or(g.fps) {
+        Some(f) if f.is_finite() && f > 0.0 => f,
+        Some(f) => bail!("--fps: expected a positive frame rate, got {f}"),
+        None => bail!(
+            "{}: fps: the graph has no frame rate; give --fps",
+            path.display()
+        ),
+    };
+    let actions = match &a.actions {
+        Some(p) => ActionList::parse(
+            &std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?,
+            &p.display().to_string(),
+        )
+        .map_err(anyhow::Error::msg)?,
+        None => ActionList::default_list(),
+    };
+    let planner = match &a.rules {
+        Some(p) => Planner::parse(
+            &std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?,
+            &p.display().to_string(),
+            &actions,
+        )
+        .map_err(anyhow::Error::msg)?,
+        None => Planner::default_rules(&actions).map_err(anyhow::Error::msg)?,
+    };
+    let client = if a.planner == PlannerArg::Llm {
+        let url = a
+            .llm_url
+            .clone()
+            .or_else(|| std::env::var("PSG4D_LLM_URL").ok())
+            .ok_or_else(|| anyhow::anyhow!("--planner llm needs --llm-url URL or PSG4D_LLM_URL"))?;
+        if !(a.timeout.is_finite() && a.timeout > 0.0) {
+            bail!("--timeout: expected positive seconds, got {}", a.timeout);
+        }
+        let mut cfg = LlmConfig::new(&url, &a.model);
+        cfg.api_key_env = a.api_key_env.clone();
+        cfg.timeout = std::time::Duration::from_secs_f64(a.timeout);
+        cfg.retries = a.retries;
+        cfg.temperature = a.temperature;
+        Some(LlmClient::new(cfg))
+    } else {
+        None
+    };
+    let mut sink: Box<dyn Write> = if a.emit == "-" {
+        Box::new(std::io::stdout())
+    } else if let Some(sock) = a.emit.strip_prefix("unix:") {
+        Box::new(
+            std::os::unix::net::UnixStream::connect(sock)
+                .with_context(|| format!("--emit: cannot connect to the socket {sock}"))?,
+        )
+    } else {
+        Box::new(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&a.emit)
+                .with_context(|| format!("--emit: {}", a.emit))?,
+        )
+    };
+    let mut transcript: Option<std::fs::File> = match &a.transcript {
+        Some(p) => Some(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(p)
+                .with_context(|| format!("--transcript: {}", p.display()))?,
+        ),
+        None => None,
+    };
+    let cfg = AgentConfig {
+        window,
+        ..AgentConfig::default()
+    };
+    let mut log_err = None;
+    let outs = psg4d_agent::run(
+        &g,
+        fps,
+        &cfg,
+        &actions,
+        &planner,
+        client.as_ref(),
+        &mut |o| {
+            let mut line = serde_json::to_vec(o)?;
+            line.push(b'\n');
+            sink.write_all(&line)?;
+            sink.flush()
+        },
+        &mut |v| {
+            if let Some(f) = transcript.as_mut() {
+                if let Err(e) = writeln!(f, "{v}") {
+                    log_err.get_or_insert(e);
+                }
+            }
+        },
+        &mut |text| eprintln!("{text}"),
+    )
+    .context("--emit: writing an action")?;
+    if let Some(e) = log_err {
+        bail!("--transcript: {e}");
+    }
+    let by_llm = outs.iter().filter(|o| o.source == "llm").count();
+    eprintln!(
+        "{} windows, {} actions chosen by the model, {} by the offline planner",
+        outs.len(),
+        by_llm,
+        outs.len() - by_llm
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -267,6 +267,8 @@ pub fn run_video(
     let mut tubes: Vec<MaskTube> = vec![MaskTube::new(); entities.len()];
     let mut states: Vec<Vec<EntState>> = Vec::with_capacity(cfg.frames as usize);
     let mut seen: Vec<Vec<Seen>> = Vec::with_capacity(cfg.frames as usize);
+    // Camera-space centroid of each entity's visible pixels, per tube frame.
+    let mut centroids: Vec<Vec<Option<[f64; 3]>>> = vec![Vec::new(); entities.len()];
     let by_id: std::collections::HashMap<u32, usize> = entities
         .iter()
         .enumerate()
@@ -292,6 +294,8 @@ pub fn run_video(
             .map_err(|e| DataError::Sim(e.to_string()))?;
         let mut fs = vec![Seen::default(); entities.len()];
         let mut sums = vec![0f64; entities.len()];
+        let mut xyz = vec![[0f64; 3]; entities.len()];
+        let k = wf.view.intrinsics;
         for (i, &id) in frame.ids.iter().enumerate() {
             if id == 0 {
                 continue;
@@ -310,11 +314,18 @@ pub fn run_video(
                 ];
             }
             s.pixels += 1;
-            sums[e] += frame.depth[i] as f64;
+            let z = frame.depth[i] as f64;
+            sums[e] += z;
+            let p = k.back_project(x as f64, y as f64, z);
+            for c in 0..3 {
+                xyz[e][c] += p[c];
+            }
         }
         for (e, s) in fs.iter_mut().enumerate() {
             if s.pixels > 0 {
                 s.depth = sums[e] / s.pixels as f64;
+                let n = s.pixels as f64;
+                centroids[e].push(Some([xyz[e][0] / n, xyz[e][1] / n, xyz[e][2] / n]));
             }
         }
         for (id, rle) in masks {
@@ -345,11 +356,13 @@ pub fn run_video(
         vocab.clone(),
     );
     g.fps = Some(cfg.fps);
-    for (e, tube) in entities.iter().zip(tubes) {
+    for ((e, tube), c) in entities.iter().zip(tubes).zip(centroids) {
         if tube.is_empty() {
             continue;
         }
-        g.entities.push(Entity::new(e.id, &e.category, tube));
+        let mut ent = Entity::new(e.id, &e.category, tube);
+        ent.centroids = Some(c);
+        g.entities.push(ent);
     }
     let present: std::collections::HashSet<u32> = g.entities.iter().map(|e| e.id).collect();
     g.relations = relations

@@ -1,0 +1,277 @@
+//! The loop: window by window, tell the model (or the offline planner)
+//! what happened, get advice, ask for one action as JSON, validate it, and
+//! emit it; every exchange goes to a transcript.
+
+use crate::actions::{validate, ActionList, Choice};
+use crate::llm::{LlmClient, Message};
+use crate::planner::Planner;
+use crate::window::{entity_name, events, grounding, position, window_text, windows, Window};
+use psg4d_core::SceneGraph4D;
+use serde::Serialize;
+use serde_json::{json, Value};
+use std::time::Instant;
+
+/// The paper's opening prompt.
+pub const OPENING: &str = "I am a service robot. For every 30 seconds, I will give you what I have seen in the last 30 seconds. Please suggest me what I could serve.";
+
+/// Settings of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentConfig {
+    /// Window length, seconds.
+    pub window: f64,
+    pub opening: String,
+    /// Messages of earlier windows kept in the conversation (updates and advice).
+    pub memory: usize,
+}
+
+impl Default for AgentConfig {
+    fn default() -> Self {
+        AgentConfig {
+            window: 30.0,
+            opening: OPENING.into(),
+            memory: 6,
+        }
+    }
+}
+
+/// One emitted action (a JSON line for the robot's controller).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ActionOut {
+    pub window: usize,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub action: String,
+    pub target: Option<String>,
+    pub target_id: Option<u32>,
+    /// `[ahead, left]` metres from the camera, when the target has a centroid.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position: Option<[f64; 2]>,
+    /// `llm` or `planner`.
+    pub source: String,
+    /// The planner rule, or why the planner was used instead of the model.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+}
+
+/// Entities seen in a window (a tube frame inside it) or named by its events.
+fn present(g: &SceneGraph4D, fps: f64, w: &Window) -> Vec<u32> {
+    let mut ids: Vec<u32> = g
+        .entities
+        .iter()
+        .filter(|e| {
+            e.tube.frames().iter().any(|&f| {
+                let t = f as f64 / fps;
+                t >= w.start && t < w.end
+            })
+        })
+        .map(|e| e.id)
+        .collect();
+    for ev in events(g, fps, w) {
+        for id in [ev.subject, ev.object] {
+            if !ids.contains(&id) {
+                ids.push(id);
+            }
+        }
+    }
+    ids.sort_unstable();
+    ids
+}
+
+/// The update sent for a window: the paper's sentence, then where things are.
+pub fn update_text(g: &SceneGraph4D, fps: f64, cfg: &AgentConfig, w: &Window) -> String {
+    let mut s = window_text(g, fps, cfg.window, w);
+    let ground = grounding(g, fps, w);
+    if !ground.is_empty() {
+        s.push_str(" Where things are: ");
+        s.push_str(&ground.join("; "));
+        s.push('.');
+    }
+    s
+}
+
+fn out_of(
+    g: &SceneGraph4D,
+    fps: f64,
+    w: &Window,
+    choice: Choice,
+    source: &str,
+    note: Option<String>,
+) -> ActionOut {
+    let position = choice
+        .target_id
+        .and_then(|id| g.entity(id))
+        .and_then(|e| position(e, fps, w))
+        .map(|(a, l)| [a, l]);
+    ActionOut {
+        window: w.index,
+        start_s: w.start,
+        end_s: w.end,
+        action: choice.action,
+        target: choice.target,
+        target_id: choice.target_id,
+        position,
+        source: source.into(),
+        note,
+    }
+}
+
+/// Replays a graph window by window. `emit` gets every chosen action,
+/// `log` every transcript record, `say` every window's update text.
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    g: &SceneGraph4D,
+    fps: f64,
+    cfg: &AgentConfig,
+    actions: &ActionList,
+    planner: &Planner,
+    llm: Option<&LlmClient>,
+    emit: &mut dyn FnMut(&ActionOut) -> std::io::Result<()>,
+    log: &mut dyn FnMut(Value),
+    say: &mut dyn FnMut(&str),
+) -> std::io::Result<Vec<ActionOut>> {
+    let mut memory: Vec<Message> = Vec::new();
+    let mut outs = Vec::new();
+    for w in windows(g.num_frames, fps, cfg.window) {
+        let t0 = Instant::now();
+        let update = update_text(g, fps, cfg, &w);
+        say(&update);
+        let ids = present(g, fps, &w);
+        let evs = events(g, fps, &w);
+        let decision = planner.decide(g, &evs);
+        let plan_choice = Choice {
+            action: decision.action.clone(),
+            target_id: decision.target_id,
+            target: decision
+                .target_id
+                .and_then(|id| g.entity(id))
+                .map(entity_name),
+        };
+        let plan_note = decision.rule.clone().map(|r| format!("rule: {r}"));
+        let out = match llm {
+            None => out_of(g, fps, &w, plan_choice, "planner", plan_note),
+            Some(client) => {
+                let mut conv = vec![Message::new("user", cfg.opening.clone())];
+                conv.extend(memory.iter().cloned());
+                conv.push(Message::new("user", update.clone()));
+                let (advice, attempts) = client.chat(&conv);
+                log(record(w.index, "advice", &update, &advice, &attempts));
+                match advice {
+                    Err(e) => {
+                        let note = format!("model unavailable ({e}); offline planner chose");
+                        out_of(g, fps, &w, plan_choice, "planner", Some(note))
+                    }
+                    Ok(advice) => {
+                        memory.push(Message::new("user", update.clone()));
+                        memory.push(Message::new("assistant", advice.clone()));
+                        while memory.len() > cfg.memory {
+                            memory.remove(0);
+                        }
+                        conv.push(Message::new("assistant", advice));
+                        let names: Vec<String> = ids
+                            .iter()
+                            .filter_map(|&id| g.entity(id))
+                            .map(entity_name)
+                            .collect();
+                        let ask = format!(
+                            "Choose exactly one action from this list and answer only with JSON {{\"action\": \"<name>\", \"target\": \"<entity name or null>\"}}.\n{}\nEntities present: {}.",
+                            actions.describe(),
+                            if names.is_empty() { "none".to_string() } else { names.join(", ") }
+                        );
+                        conv.push(Message::new("user", ask.clone()));
+                        choose(
+                            client,
+                            g,
+                            fps,
+                            &w,
+                            actions,
+                            &ids,
+                            conv,
+                            &ask,
+                            plan_choice,
+                            log,
+                        )
+                    }
+                }
+            }
+        };
+        log(
+            json!({"window": w.index, "step": "emit", "action": &out, "millis": t0.elapsed().as_millis() as u64}),
+        );
+        emit(&out)?;
+        outs.push(out);
+    }
+    Ok(outs)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn choose(
+    client: &LlmClient,
+    g: &SceneGraph4D,
+    fps: f64,
+    w: &Window,
+    actions: &ActionList,
+    ids: &[u32],
+    mut conv: Vec<Message>,
+    ask: &str,
+    plan_choice: Choice,
+    log: &mut dyn FnMut(Value),
+) -> ActionOut {
+    let mut request = ask.to_string();
+    for step in ["action", "retry"] {
+        let (reply, attempts) = client.chat(&conv);
+        log(record(w.index, step, &request, &reply, &attempts));
+        let reply = match reply {
+            Ok(r) => r,
+            Err(e) => {
+                return out_of(
+                    g,
+                    fps,
+                    w,
+                    plan_choice,
+                    "planner",
+                    Some(format!("model unavailable ({e}); offline planner chose")),
+                )
+            }
+        };
+        match validate(&reply, actions, g, ids) {
+            Ok(choice) => return out_of(g, fps, w, choice, "llm", None),
+            Err(why) if step == "action" => {
+                conv.push(Message::new("assistant", reply));
+                request = format!(
+                    "That is not a valid choice: {why}. Answer again with the JSON object only."
+                );
+                conv.push(Message::new("user", request.clone()));
+            }
+            Err(why) => {
+                return out_of(
+                    g,
+                    fps,
+                    w,
+                    plan_choice,
+                    "planner",
+                    Some(format!(
+                        "model's choice rejected twice ({why}); offline planner chose"
+                    )),
+                );
+            }
+        }
+    }
+    unreachable!("the second step returns")
+}
+
+fn record(
+    window: usize,
+    step: &str,
+    request: &str,
+    reply: &Result<String, crate::llm::LlmError>,
+    attempts: &[crate::llm::Attempt],
+) -> Value {
+    json!({
+        "window": window,
+        "step": step,
+        "request": request,
+        "reply": reply.as_ref().ok(),
+        "error": reply.as_ref().err().map(|e| e.to_string()),
+        "attempts": attempts.iter().map(|a| json!({"status": a.status, "millis": a.millis as u64, "error": a.error})).collect::<Vec<_>>(),
+    })
+}
