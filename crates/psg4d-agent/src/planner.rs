@@ -109,10 +109,12 @@ impl Planner {
         }
         match actions.get(&p.otherwise) {
             Some(a) if a.target == Target::None => {}
-            _ => return Err(format!(
+            _ => {
+                return Err(format!(
                 "{what}: otherwise: expected an action without target from the list, found {:?}",
                 p.otherwise
-            )),
+            ))
+            }
         }
         Ok(p)
     }

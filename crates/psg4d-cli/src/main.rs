@@ -91,6 +91,36 @@ enum Command {
     /// window, the update text (stderr), advice from an LLM or the offline
     /// planner, and one validated action as a JSON line.
     Agent(AgentArgs),
+    /// Draw a video with its scene graph: coloured masks with `category-id`
+    /// labels and a relation timeline under each frame, as PNG frames and
+    /// an animated GIF.
+    Viz {
+        /// A native video folder (with camera.json and rgb/), or a dataset with --id.
+        #[arg(long)]
+        video: PathBuf,
+        /// Video id inside a dataset (any layout) given as --video.
+        #[arg(long)]
+        id: Option<String>,
+        /// Scene graph to draw (default: the video's ground truth).
+        #[arg(long)]
+        graph: Option<PathBuf>,
+        /// Timeline rows at most.
+        #[arg(long, default_value_t = 10)]
+        rows: usize,
+        /// Draw every k-th frame.
+        #[arg(long, default_value_t = 1)]
+        every: u32,
+        /// Destination folder (created): frames/*.png and preview.gif.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The main job: simulate the paper's robot-demo scene, show its 4D
+    /// scene graph as text and pictures, and let the robot choose an action.
+    Demo {
+        /// Where to write the data and the pictures.
+        #[arg(long, default_value = "psg4d-demo")]
+        out: PathBuf,
+    },
     /// Write a tiny example dataset (2 videos × 5 frames of 12×8, known
     /// masks and relations) in a published layout, to try the commands on.
     ExampleData {
@@ -281,6 +311,16 @@ fn main() -> ExitCode {
         Command::ExampleData { layout, out } => example_data(layout, &out),
         Command::Simulate(args) => simulate(args),
         Command::Agent(args) => agent(args),
+        Command::Viz {
+            video,
+            id,
+            graph,
+            rows,
+            every,
+            out,
+        } => viz(&video, id.as_deref(), graph.as_deref(), rows, every, &out)
+            .map(|_| ExitCode::SUCCESS),
+        Command::Demo { out } => demo(&out),
         Command::Points {
             dataset,
             video,
@@ -657,6 +697,191 @@ fn agent(a: AgentArgs) -> Result<ExitCode> {
         outs.len(),
         by_llm,
         outs.len() - by_llm
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Draws a video and its graph into `out`; returns the GIF's path.
+fn viz(
+    video: &Path,
+    id: Option<&str>,
+    graph: Option<&Path>,
+    rows: usize,
+    every: u32,
+    out: &Path,
+) -> Result<PathBuf> {
+    if every == 0 {
+        bail!("--every: expected at least 1");
+    }
+    let (vid, gt): (Box<dyn psg4d_data::Video>, Option<psg4d_core::SceneGraph4D>) = match id {
+        Some(id) => {
+            let ds = open_dataset(video, None)?;
+            (
+                ds.video(id)?,
+                if graph.is_none() {
+                    Some(ds.scene_graph(id, true)?)
+                } else {
+                    None
+                },
+            )
+        }
+        None => {
+            if !video.join("camera.json").is_file() {
+                bail!(
+                    "{}: not a native video folder (no camera.json); give a dataset with --id ID",
+                    video.display()
+                );
+            }
+            let name = video
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let v = psg4d_data::native::NativeVideo::open(video, &name)?;
+            let g = if graph.is_none() {
+                Some(psg4d_core::read_scene_graph(
+                    &video.join("scene_graph.json"),
+                )?)
+            } else {
+                None
+            };
+            (Box::new(v), g)
+        }
+    };
+    let g = match graph {
+        Some(p) => psg4d_core::read_scene_graph(p)?,
+        None => gt.expect("ground truth read above"),
+    };
+    let opts = psg4d_viz::VizOptions {
+        rows,
+        ..Default::default()
+    };
+    let frames_dir = out.join("frames");
+    std::fs::create_dir_all(&frames_dir).with_context(|| format!("{}", frames_dir.display()))?;
+    let n = vid.num_frames().min(g.num_frames);
+    let bar = Bar::new(n.div_ceil(every) as u64, "viz");
+    let mut shown = Vec::new();
+    for t in (0..n).step_by(every as usize) {
+        let rgb = vid.rgb(t)?;
+        let img = psg4d_viz::render_frame(&rgb, &g, t, &opts)?;
+        let p = frames_dir.join(format!("{t:06}.png"));
+        psg4d_data::frame::write_rgb(&p, &img)?;
+        shown.push(img);
+        bar.frame();
+    }
+    bar.0.finish_and_clear();
+    let gif = out.join("preview.gif");
+    psg4d_viz::write_gif(&gif, &shown, vid.fps().unwrap_or(10.0) / every as f64)?;
+    println!(
+        "wrote {} frames to {} and {}",
+        shown.len(),
+        frames_dir.display(),
+        gif.display()
+    );
+    Ok(gif)
+}
+
+fn demo(out: &Path) -> Result<ExitCode> {
+    use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
+    let t0 = std::time::Instant::now();
+    let data = out.join("data");
+    let cfg = SimConfig {
+        preset: Preset::Gta,
+        videos: 1,
+        frames: 150,
+        width: 320,
+        height: 240,
+        fps: 15.0,
+        seed: 0,
+        splits: vec![("demo".into(), 1.0)],
+        scene: Some(Scene::DrinkDrop),
+        sensor: None,
+    };
+    println!("1. simulating the robot-demo scene (a person drinks from a bottle, drops it, walks away): 150 frames of 320x240 RGB-D");
+    sim::simulate(&cfg, OutLayout::Native, &data, &psg4d_data::Silent)?;
+    let video = data.join("gta_demo_0000");
+    let g = psg4d_core::read_scene_graph(&video.join("scene_graph.json"))?;
+    println!(
+        "2. its 4D panoptic scene graph: {} entities with mask tubes, {} relations. Note: this is the simulator's ground truth; \
+         the trained PSG4DFormer that infers it from pixels is not built yet.",
+        g.entities.len(),
+        g.relations.len()
+    );
+    let lines = psg4d_viz::graph_lines(&g);
+    let person = |l: &&String| {
+        (l.contains("person-") || l.contains(": bottle-"))
+            && !["next to", "in front of", "behind", "walking toward"]
+                .iter()
+                .any(|p| l.contains(p))
+    };
+    for l in lines.iter().filter(person).take(12) {
+        println!("   {l}");
+    }
+    println!(
+        "3. the service robot, one update per 5 s window, offline planner{}:",
+        if std::env::var("PSG4D_LLM_URL").is_ok() {
+            " and the LLM at $PSG4D_LLM_URL"
+        } else {
+            ""
+        }
+    );
+    let actions = psg4d_agent::ActionList::default_list();
+    let planner = psg4d_agent::Planner::default_rules(&actions).map_err(anyhow::Error::msg)?;
+    let client = std::env::var("PSG4D_LLM_URL").ok().map(|u| {
+        psg4d_agent::LlmClient::new(psg4d_agent::LlmConfig::new(
+            &u,
+            &std::env::var("PSG4D_LLM_MODEL").unwrap_or_else(|_| "default".into()),
+        ))
+    });
+    let acfg = psg4d_agent::AgentConfig {
+        window: 5.0,
+        ..Default::default()
+    };
+    let mut said = Vec::new();
+    let outs = psg4d_agent::run(
+        &g,
+        cfg.fps,
+        &acfg,
+        &actions,
+        &planner,
+        client.as_ref(),
+        &mut |_| Ok(()),
+        &mut |_| {},
+        &mut |t| said.push(t.to_string()),
+    )?;
+    for (o, text) in outs.iter().zip(&said) {
+        let short: String = text.chars().take(160).collect();
+        println!(
+            "   [{:.0}-{:.0} s] {}{}",
+            o.start_s,
+            o.end_s,
+            short,
+            if text.chars().count() > 160 {
+                "…"
+            } else {
+                ""
+            }
+        );
+        println!(
+            "   -> action: {}{} ({}{})",
+            o.action,
+            o.target
+                .as_ref()
+                .map(|t| format!(" {t}"))
+                .unwrap_or_default(),
+            o.source,
+            o.note
+                .as_ref()
+                .map(|n| format!(", {n}"))
+                .unwrap_or_default()
+        );
+    }
+    println!("4. drawing masks, labels and the relation timeline:");
+    let gif = viz(&video, None, None, 8, 2, &out.join("viz"))?;
+    println!(
+        "done in {:.1} s: open {} (frames in {})",
+        t0.elapsed().as_secs_f64(),
+        gif.display(),
+        out.join("viz/frames").display()
     );
     Ok(ExitCode::SUCCESS)
 }

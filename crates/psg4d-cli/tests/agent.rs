@@ -181,3 +181,104 @@ fn bad_agent_options() {
         );
     }
 }
+
+#[test]
+fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("demo");
+    let (code, text, err) = psg4d(&["demo", "--out", s(&out)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        text.contains("this is the simulator's ground truth"),
+        "{text}"
+    );
+    assert!(text.contains(" person-6 holding bottle-7\n"), "{text}");
+    assert!(
+        text.contains(" person-6 drinking from bottle-7\n"),
+        "{text}"
+    );
+    assert!(text.contains(" bottle-7 on floor-1\n"), "{text}");
+    assert!(
+        text.contains("-> action: pick_up_litter bottle-7 (planner, rule: litter on the floor)"),
+        "{text}"
+    );
+    let gif = out.join("viz/preview.gif");
+    use image::AnimationDecoder;
+    let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
+        std::fs::File::open(&gif).unwrap(),
+    ))
+    .unwrap();
+    assert_eq!(dec.into_frames().count(), 75);
+    assert_eq!(
+        std::fs::read_dir(out.join("viz/frames")).unwrap().count(),
+        75
+    );
+}
+
+#[test]
+fn viz_reads_any_layout_and_refuses_bad_options() {
+    let d = tempfile::tempdir().unwrap();
+    let hoi = d.path().join("hoi");
+    assert_eq!(
+        psg4d(&[
+            "simulate",
+            "--preset",
+            "hoi",
+            "--videos",
+            "1",
+            "--frames",
+            "6",
+            "--size",
+            "64x48",
+            "--split",
+            "train",
+            "--layout",
+            "hoi",
+            "--out",
+            s(&hoi)
+        ])
+        .0,
+        0
+    );
+    let out = d.path().join("viz");
+    let (code, text, err) = psg4d(&[
+        "viz",
+        "--video",
+        s(&hoi),
+        "--id",
+        "hoi_train_0000/H1/C1/N01/S1/s01/T1",
+        "--every",
+        "2",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(text.starts_with("wrote 3 frames to "), "{text}");
+    let frame = image::open(out.join("frames/000004.png")).unwrap();
+    assert_eq!(frame.width(), 64);
+    assert!(frame.height() > 48, "the timeline panel is under the frame");
+    let (code, _, err) = psg4d(&["viz", "--video", s(&hoi), "--out", s(&out)]);
+    assert_eq!(code, 2);
+    assert_eq!(
+        err,
+        format!(
+            "error: {}: not a native video folder (no camera.json); give a dataset with --id ID\n",
+            hoi.display()
+        )
+    );
+    assert_eq!(
+        psg4d(&[
+            "viz",
+            "--video",
+            s(&hoi),
+            "--id",
+            "x",
+            "--every",
+            "0",
+            "--out",
+            s(&out)
+        ])
+        .2,
+        "error: --every: expected at least 1\n"
+    );
+}

@@ -351,6 +351,9 @@ impl GtaScene {
         };
         s.build_stuff(rng, outdoor);
         if scene == Some(Scene::DrinkDrop) {
+            // Closer, as the robot would watch.
+            s.eye = [1.2, -7.5, 2.0];
+            s.target = [-0.6, -1.2, 0.8];
             let p = s.add_person(rng);
             let bottle = s.add_thing("bottle", Role::Object, rng);
             s.acts.push(Act::Drink {
