@@ -202,6 +202,15 @@ struct AgentArgs {
     /// Sampling temperature.
     #[arg(long, default_value_t = 0.2)]
     temperature: f64,
+    /// Longest reply, tokens.
+    #[arg(long, default_value_t = 256)]
+    max_tokens: u32,
+    /// Messages of earlier windows kept in the conversation.
+    #[arg(long, default_value_t = 6)]
+    memory: usize,
+    /// The opening prompt (default: the paper's).
+    #[arg(long)]
+    opening: Option<String>,
     /// Action list (default: the built-in config/actions.json).
     #[arg(long)]
     actions: Option<PathBuf>,
@@ -630,6 +639,7 @@ fn agent(a: AgentArgs) -> Result<ExitCode> {
         cfg.timeout = std::time::Duration::from_secs_f64(a.timeout);
         cfg.retries = a.retries;
         cfg.temperature = a.temperature;
+        cfg.max_tokens = a.max_tokens;
         Some(LlmClient::new(cfg))
     } else {
         None
