@@ -5,6 +5,7 @@
 //! This crate holds data and exact measures only; it does not read images,
 //! datasets or tensors (see `psg4d-data` and `psg4d-model`).
 
+pub mod assign;
 pub mod error;
 pub mod graph;
 pub mod io;

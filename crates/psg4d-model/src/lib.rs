@@ -1,6 +1,10 @@
 //! PSG4DFormer: backbones, SA-Gate, Mask2Former, point-cloud segmenter,
 //! tracker, relation model, baselines, losses, training loops, checkpoints.
 //!
-//! Not built yet: a placeholder in the workspace map for the stage-1 and
-//! stage-2 issues. It will be the only crate that depends on the tensor
-//! library (`candle`); it has no such dependency until then.
+//! Built so far: the query-embedding tracker (`tracker`). The networks
+//! come with the stage-1 and stage-2 issues; this will be the only crate
+//! that depends on the tensor library (`candle`).
+
+pub mod tracker;
+
+pub use tracker::{tracks_graph, Segment, TrackOut, Tracker, TrackerConfig};
