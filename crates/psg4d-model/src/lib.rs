@@ -5,6 +5,12 @@
 //! come with the stage-1 and stage-2 issues; this will be the only crate
 //! that depends on the tensor library (`candle`).
 
+pub mod backbone;
+pub mod config;
+pub mod mask2former;
+pub mod nn;
+pub mod sa_gate;
+pub mod seg;
 pub mod tracker;
 
 pub use tracker::{tracks_graph, Segment, TrackOut, Tracker, TrackerConfig};

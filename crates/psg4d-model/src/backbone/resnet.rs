@@ -1,0 +1,226 @@
+//! ResNet-18/34 (basic blocks) and ResNet-50/101 (bottlenecks) with a width
+//! multiplier; variable names follow torchvision's state dict (`conv1`,
+//! `bn1`, `layer1.0.conv1`, `layer1.0.downsample.0`, …) so published
+//! weights map by name.
+
+use crate::config::{ResNetDepth, SegConfig};
+use crate::nn::ConvBn;
+use candle_core::{Result, Tensor};
+use candle_nn::VarBuilder;
+
+#[derive(Debug, Clone)]
+struct Block {
+    convs: Vec<ConvBn>,
+    downsample: Option<ConvBn>,
+}
+
+impl Block {
+    fn new(
+        cin: usize,
+        planes: usize,
+        stride: usize,
+        bottleneck: bool,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        let exp = if bottleneck { 4 } else { 1 };
+        let mut convs = Vec::new();
+        if bottleneck {
+            convs.push(ConvBn::new(
+                cin,
+                planes,
+                1,
+                1,
+                true,
+                vb.pp("conv1"),
+                vb.pp("bn1"),
+            )?);
+            convs.push(ConvBn::new(
+                planes,
+                planes,
+                3,
+                stride,
+                true,
+                vb.pp("conv2"),
+                vb.pp("bn2"),
+            )?);
+            convs.push(ConvBn::new(
+                planes,
+                planes * exp,
+                1,
+                1,
+                false,
+                vb.pp("conv3"),
+                vb.pp("bn3"),
+            )?);
+        } else {
+            convs.push(ConvBn::new(
+                cin,
+                planes,
+                3,
+                stride,
+                true,
+                vb.pp("conv1"),
+                vb.pp("bn1"),
+            )?);
+            convs.push(ConvBn::new(
+                planes,
+                planes,
+                3,
+                1,
+                false,
+                vb.pp("conv2"),
+                vb.pp("bn2"),
+            )?);
+        }
+        let downsample = if stride != 1 || cin != planes * exp {
+            Some(ConvBn::new(
+                cin,
+                planes * exp,
+                1,
+                stride,
+                false,
+                vb.pp("downsample.0"),
+                vb.pp("downsample.1"),
+            )?)
+        } else {
+            None
+        };
+        Ok(Block { convs, downsample })
+    }
+
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let mut y = x.clone();
+        for c in &self.convs {
+            y = c.forward_t(&y, train)?;
+        }
+        let skip = match &self.downsample {
+            Some(d) => d.forward_t(x, train)?,
+            None => x.clone(),
+        };
+        (y + skip)?.relu()
+    }
+}
+
+/// torchvision's stem pool (3×3, stride 2, padding 1) from differentiable
+/// ops: the maximum of nine shifted views, then every other row and column
+/// (candle's own 3×3/2 pool has no backward pass). Edge replication equals
+/// −∞ padding for a maximum.
+pub fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
+    let (_, _, h, w) = x.dims4()?;
+    let p = x.pad_with_same(2, 1, 1)?.pad_with_same(3, 1, 1)?;
+    let mut m: Option<Tensor> = None;
+    for dy in 0..3 {
+        for dx in 0..3 {
+            let v = p.narrow(2, dy, h)?.narrow(3, dx, w)?;
+            m = Some(match m {
+                None => v,
+                Some(a) => a.maximum(&v)?,
+            });
+        }
+    }
+    let m = m.expect("nine views");
+    let dev = x.device();
+    let rows = Tensor::from_vec(
+        (0..h.div_ceil(2) as u32).map(|i| 2 * i).collect::<Vec<_>>(),
+        h.div_ceil(2),
+        dev,
+    )?;
+    let cols = Tensor::from_vec(
+        (0..w.div_ceil(2) as u32).map(|i| 2 * i).collect::<Vec<_>>(),
+        w.div_ceil(2),
+        dev,
+    )?;
+    m.index_select(&rows, 2)?.index_select(&cols, 3)
+}
+
+/// A ResNet trunk: the stem, then four stages returned separately so
+/// fusion can happen between them.
+#[derive(Debug, Clone)]
+pub struct ResNet {
+    stem: ConvBn,
+    stages: Vec<Vec<Block>>,
+}
+
+impl ResNet {
+    /// `in_channels`: 3 for RGB, 1 for depth.
+    pub fn new(cfg: &SegConfig, in_channels: usize, vb: VarBuilder) -> Result<Self> {
+        let stem_c = cfg.stem_channels();
+        let stem = ConvBn::new(
+            in_channels,
+            stem_c,
+            7,
+            2,
+            true,
+            vb.pp("conv1"),
+            vb.pp("bn1"),
+        )?;
+        let depth: ResNetDepth = cfg.depth;
+        let mut cin = stem_c;
+        let mut stages = Vec::new();
+        for (s, &n) in depth.blocks().iter().enumerate() {
+            let planes = ((([64, 128, 256, 512][s]) as f64 * cfg.width).round() as usize).max(8);
+            let mut blocks = Vec::new();
+            for b in 0..n {
+                let stride = if b == 0 && s > 0 { 2 } else { 1 };
+                let blk = Block::new(
+                    cin,
+                    planes,
+                    stride,
+                    depth.bottleneck(),
+                    vb.pp(format!("layer{}.{b}", s + 1)),
+                )?;
+                cin = cfg.stage_channels(s);
+                blocks.push(blk);
+            }
+            stages.push(blocks);
+        }
+        Ok(ResNet { stem, stages })
+    }
+
+    /// Stem + max pool: 1/4 resolution.
+    pub fn stem(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let y = self.stem.forward_t(x, train)?;
+        max_pool_3x3_s2(&y)
+    }
+
+    /// Stage `s` (0–3).
+    pub fn stage(&self, s: usize, x: &Tensor, train: bool) -> Result<Tensor> {
+        let mut y = x.clone();
+        for b in &self.stages[s] {
+            y = b.forward_t(&y, train)?;
+        }
+        Ok(y)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    #[allow(clippy::needless_range_loop)]
+    fn stem_pool_matches_a_direct_max_pool() {
+        let dev = Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (1, 2, 7, 8), &dev).unwrap();
+        let got = max_pool_3x3_s2(&x).unwrap();
+        assert_eq!(got.dims(), &[1, 2, 4, 4]);
+        let v: Vec<Vec<Vec<f32>>> = x.squeeze(0).unwrap().to_vec3().unwrap();
+        let g: Vec<Vec<Vec<f32>>> = got.squeeze(0).unwrap().to_vec3().unwrap();
+        for c in 0..2 {
+            for oy in 0..4 {
+                for ox in 0..4 {
+                    let mut m = f32::NEG_INFINITY;
+                    for y in (2 * oy as i64 - 1)..=(2 * oy as i64 + 1) {
+                        for xx in (2 * ox as i64 - 1)..=(2 * ox as i64 + 1) {
+                            if y >= 0 && xx >= 0 && y < 7 && xx < 8 {
+                                m = m.max(v[c][y as usize][xx as usize]);
+                            }
+                        }
+                    }
+                    assert_eq!(g[c][oy][ox], m);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,131 @@
+//! Stage-1 configurations: `paper()` (the paper's size) and `cpu_small()`
+//! (what trains on a 2-core CPU here). Serde structs, saved beside weights.
+
+use serde::{Deserialize, Serialize};
+
+/// Which ResNet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ResNetDepth {
+    R18,
+    R34,
+    R50,
+    R101,
+}
+
+impl ResNetDepth {
+    /// Blocks per stage.
+    pub fn blocks(self) -> [usize; 4] {
+        match self {
+            ResNetDepth::R18 => [2, 2, 2, 2],
+            ResNetDepth::R34 | ResNetDepth::R50 => [3, 4, 6, 3],
+            ResNetDepth::R101 => [3, 4, 23, 3],
+        }
+    }
+    /// Bottleneck blocks (expansion 4) or basic blocks.
+    pub fn bottleneck(self) -> bool {
+        matches!(self, ResNetDepth::R50 | ResNetDepth::R101)
+    }
+}
+
+/// The pixel decoder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PixelDecoderKind {
+    /// A light FPN (top-down, lateral 1×1, 3×3 output convs).
+    Fpn,
+    /// Multi-scale deformable attention encoder (the paper's setting).
+    MsDeformAttn,
+}
+
+/// The whole stage-1 network.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SegConfig {
+    pub name: String,
+    pub depth: ResNetDepth,
+    /// Channel multiplier of the backbone (1.0 = torchvision widths).
+    pub width: f64,
+    /// RGB-D with the depth branch and SA-Gates; false = the `/d` variant.
+    pub use_depth: bool,
+    pub pixel_decoder: PixelDecoderKind,
+    /// Deformable encoder layers (paper: 6), when that decoder is used.
+    pub encoder_layers: usize,
+    pub hidden_dim: usize,
+    pub num_queries: usize,
+    pub decoder_layers: usize,
+    pub heads: usize,
+    pub ffn_dim: usize,
+    /// Categories (things then stuff) — from the dataset's vocabulary.
+    pub num_classes: usize,
+    /// Training/inference frame size (height, width).
+    pub input_size: [usize; 2],
+    /// Depth is divided by this before the network (metres).
+    pub max_depth: f64,
+}
+
+impl SegConfig {
+    /// The paper's: dual ResNet-101, 100 queries, 9 decoder layers, 6
+    /// deformable encoder layers.
+    pub fn paper(num_classes: usize) -> Self {
+        SegConfig {
+            name: "paper".into(),
+            depth: ResNetDepth::R101,
+            width: 1.0,
+            use_depth: true,
+            pixel_decoder: PixelDecoderKind::MsDeformAttn,
+            encoder_layers: 6,
+            hidden_dim: 256,
+            num_queries: 100,
+            decoder_layers: 9,
+            heads: 8,
+            ffn_dim: 2048,
+            num_classes,
+            input_size: [480, 640],
+            max_depth: 10.0,
+        }
+    }
+
+    /// Small enough to train on two CPU cores.
+    pub fn cpu_small(num_classes: usize) -> Self {
+        SegConfig {
+            name: "cpu_small".into(),
+            depth: ResNetDepth::R18,
+            width: 0.25,
+            use_depth: true,
+            pixel_decoder: PixelDecoderKind::Fpn,
+            encoder_layers: 0,
+            hidden_dim: 64,
+            num_queries: 24,
+            decoder_layers: 3,
+            heads: 4,
+            ffn_dim: 128,
+            num_classes,
+            input_size: [96, 128],
+            max_depth: 4.0,
+        }
+    }
+
+    /// The `/d` variant of this config (RGB only).
+    pub fn without_depth(&self) -> Self {
+        SegConfig {
+            use_depth: false,
+            name: format!("{}-no-depth", self.name),
+            ..self.clone()
+        }
+    }
+
+    /// Channels of a backbone stage (0–3) output.
+    pub fn stage_channels(&self, stage: usize) -> usize {
+        let base = [64, 128, 256, 512][stage];
+        let c = ((base as f64 * self.width).round() as usize).max(8);
+        if self.depth.bottleneck() {
+            c * 4
+        } else {
+            c
+        }
+    }
+
+    /// Stem channels.
+    pub fn stem_channels(&self) -> usize {
+        ((64.0 * self.width).round() as usize).max(8)
+    }
+}

@@ -1,0 +1,138 @@
+//! Mask2Former's losses on one prediction: cross-entropy over all queries
+//! (matched ones get their target's class, the rest "no object", weighted
+//! 0.1), and sigmoid BCE + dice on sampled points of matched masks.
+
+use super::matcher::{match_queries, CostWeights};
+use candle_core::{DType, Device, IndexOp, Result, Tensor, D};
+
+/// One image's ground truth at mask resolution.
+#[derive(Debug, Clone)]
+pub struct Target {
+    /// Class index per segment.
+    pub labels: Vec<usize>,
+    /// `M×h×w` binary masks (f32).
+    pub masks: Tensor,
+}
+
+/// Loss weights (Mask2Former's: 2, 5, 5; no-object 0.1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LossWeights {
+    pub class: f64,
+    pub bce: f64,
+    pub dice: f64,
+    pub no_object: f32,
+    pub points: usize,
+}
+
+impl Default for LossWeights {
+    fn default() -> Self {
+        LossWeights {
+            class: 2.0,
+            bce: 5.0,
+            dice: 5.0,
+            no_object: 0.1,
+            points: 256,
+        }
+    }
+}
+
+/// `class`: `Q×(K+1)` logits; `masks`: `Q×h×w` logits. `points`: sampled
+/// flat indices shared by the matcher and the mask losses.
+pub fn image_loss(
+    class: &Tensor,
+    masks: &Tensor,
+    target: &Target,
+    points: &Tensor,
+    w: &LossWeights,
+) -> Result<Tensor> {
+    let (q, k1) = class.dims2()?;
+    let no_obj = k1 - 1;
+    let dev = class.device();
+    let m = target.labels.len();
+    let (_, h, wd) = masks.dims3()?;
+    let pl = masks.reshape((q, h * wd))?.index_select(points, 1)?; // Q×P
+    let (assign, tp) = if m > 0 {
+        let tp = target.masks.reshape((m, h * wd))?.index_select(points, 1)?; // M×P
+        let probs: Vec<Vec<f32>> =
+            candle_nn::ops::softmax(&class.detach(), D::Minus1)?.to_vec2()?;
+        let a = match_queries(
+            &probs,
+            &pl.detach().to_vec2()?,
+            &tp.to_vec2()?,
+            &target.labels,
+            CostWeights::default(),
+        );
+        (a, Some(tp))
+    } else {
+        (Vec::new(), None)
+    };
+    // Classification over every query.
+    let mut labels = vec![no_obj as u32; q];
+    for (j, &qi) in assign.iter().enumerate() {
+        labels[qi] = target.labels[j] as u32;
+    }
+    let weights: Vec<f32> = labels
+        .iter()
+        .map(|&l| {
+            if l as usize == no_obj {
+                w.no_object
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let lt = Tensor::from_vec(labels, q, dev)?;
+    let wt = Tensor::from_vec(weights, q, dev)?;
+    let logp = candle_nn::ops::log_softmax(class, D::Minus1)?;
+    let nll = logp.gather(&lt.unsqueeze(1)?, 1)?.squeeze(1)?.neg()?;
+    let ce = ((nll * &wt)?.sum_all()? / wt.sum_all()?)?;
+    let mut loss = (ce * w.class)?;
+    if let Some(tp) = tp {
+        let qi: Vec<u32> = assign.iter().map(|&i| i as u32).collect();
+        let sel = pl.index_select(&Tensor::from_vec(qi, m, dev)?, 0)?; // M×P
+                                                                       // BCE with logits: softplus(x) − t·x, stable form max(x,0) − t·x + log(1 + e^{−|x|}).
+        let relu = sel.relu()?;
+        let bce =
+            ((relu - (&sel * &tp)?)? + (sel.abs()?.neg()?.exp()? + 1.0)?.log()?)?.mean_all()?;
+        let sig = candle_nn::ops::sigmoid(&sel)?;
+        let inter = (&sig * &tp)?.sum(1)?;
+        let dice = (1.0 - ((inter * 2.0)? + 1.0)?.div(&((sig.sum(1)? + tp.sum(1)?)? + 1.0)?)?)?
+            .mean_all()?;
+        loss = ((loss + (bce * w.bce)?)? + (dice * w.dice)?)?;
+    }
+    Ok(loss)
+}
+
+/// Random flat point indices in `[0, n)`, deterministic per seed.
+pub fn sample_points(n: usize, count: usize, seed: u64, dev: &Device) -> Result<Tensor> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let idx: Vec<u32> = (0..count)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s % n as u64) as u32
+        })
+        .collect();
+    Tensor::from_vec(idx, count, dev)
+}
+
+/// Sums the loss over a batch and every decoder layer (deep supervision),
+/// averaged over images.
+pub fn batch_loss(
+    preds: &[(Tensor, Tensor)],
+    targets: &[Target],
+    w: &LossWeights,
+    seed: u64,
+) -> Result<Tensor> {
+    let (_, _, h, wd) = preds[0].1.dims4()?;
+    let dev = preds[0].0.device().clone();
+    let mut total = Tensor::zeros((), DType::F32, &dev)?;
+    for (b, t) in targets.iter().enumerate() {
+        let points = sample_points(h * wd, w.points, seed.wrapping_add(b as u64), &dev)?;
+        for (class, masks) in preds {
+            total = (total + image_loss(&class.i(b)?, &masks.i(b)?, t, &points, w)?)?;
+        }
+    }
+    total / targets.len().max(1) as f64
+}

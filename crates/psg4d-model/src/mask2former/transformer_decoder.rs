@@ -1,0 +1,161 @@
+//! Mask2Former's transformer decoder: N learnable queries; per layer a
+//! masked cross-attention to one scale (round-robin 1/32, 1/16, 1/8; the
+//! mask is the previous prediction, thresholded at 0.5), self-attention and
+//! an FFN, post-norm; a class head (+1 no-object) and mask embeddings dotted
+//! with the 1/4-scale per-pixel embeddings after every layer (deep
+//! supervision).
+
+use crate::nn::{sine_position, Attention, LayerNorm, Mlp};
+use candle_core::{DType, Module, Result, Tensor};
+use candle_nn::{Linear, VarBuilder};
+
+#[derive(Debug, Clone)]
+struct Layer {
+    cross: Attention,
+    self_att: Attention,
+    ffn: Mlp,
+    norms: [LayerNorm; 3],
+}
+
+/// Class logits `B×Q×(K+1)` and mask logits `B×Q×H4×W4` of one layer.
+pub type Prediction = (Tensor, Tensor);
+
+#[derive(Debug, Clone)]
+pub struct TransformerDecoder {
+    query_feat: Tensor,
+    query_pos: Tensor,
+    level_embed: Tensor,
+    layers: Vec<Layer>,
+    norm: LayerNorm,
+    class_head: Linear,
+    mask_embed: Mlp,
+    dim: usize,
+}
+
+impl TransformerDecoder {
+    pub fn new(
+        dim: usize,
+        heads: usize,
+        ffn: usize,
+        layers: usize,
+        queries: usize,
+        classes: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        let init = candle_nn::Init::Randn {
+            mean: 0.0,
+            stdev: 1.0,
+        };
+        Ok(TransformerDecoder {
+            query_feat: vb.get_with_hints((queries, dim), "query_feat.weight", init)?,
+            query_pos: vb.get_with_hints((queries, dim), "query_embed.weight", init)?,
+            level_embed: vb.get_with_hints((3, dim), "level_embed.weight", init)?,
+            layers: (0..layers)
+                .map(|i| {
+                    let v = vb.pp(format!("layers.{i}"));
+                    Ok(Layer {
+                        cross: Attention::new(dim, heads, v.pp("cross_attn"))?,
+                        self_att: Attention::new(dim, heads, v.pp("self_attn"))?,
+                        ffn: Mlp::new(&[dim, ffn, dim], v.pp("ffn"))?,
+                        norms: [
+                            LayerNorm::new(dim, v.pp("norm1"))?,
+                            LayerNorm::new(dim, v.pp("norm2"))?,
+                            LayerNorm::new(dim, v.pp("norm3"))?,
+                        ],
+                    })
+                })
+                .collect::<Result<_>>()?,
+            norm: LayerNorm::new(dim, vb.pp("decoder_norm"))?,
+            class_head: candle_nn::linear(dim, classes + 1, vb.pp("class_embed"))?,
+            mask_embed: Mlp::new(&[dim, dim, dim, dim], vb.pp("mask_embed"))?,
+            dim,
+        })
+    }
+
+    fn predict(&self, q: &Tensor, mask_feat: &Tensor) -> Result<Prediction> {
+        let o = self.norm.forward(q)?;
+        let class = self.class_head.forward(&o)?;
+        let emb = self.mask_embed.forward(&o)?;
+        let (b, c, h, w) = mask_feat.dims4()?;
+        let masks =
+            emb.matmul(&mask_feat.reshape((b, c, h * w))?)?
+                .reshape((b, emb.dim(1)?, h, w))?;
+        Ok((class, masks))
+    }
+
+    /// Additive attention mask from mask logits resized to `h×w`: −1e4
+    /// where the previous mask is below 0.5, none for queries masked everywhere.
+    fn attention_mask(masks: &Tensor, h: usize, w: usize) -> Result<Tensor> {
+        let m = masks.detach();
+        let (b, q, mh, mw) = m.dims4()?;
+        let small = if mh % h == 0 && mw % w == 0 {
+            m.avg_pool2d((mh / h, mw / w))?
+        } else {
+            m.interpolate2d(h, w)?
+        };
+        let keep = small
+            .ge(0.0)?
+            .to_dtype(DType::F32)?
+            .reshape((b, q, h * w))?;
+        let any = keep.sum_keepdim(2)?.gt(0.0)?.to_dtype(DType::F32)?;
+        // Where nothing is kept, keep everything.
+        let keep = keep.broadcast_mul(&any)?.broadcast_add(&(1.0 - any)?)?;
+        ((keep - 1.0)? * 1e4)?.unsqueeze(1)
+    }
+
+    /// `scales`: the three coarse maps `B×D×h×w`; `mask_feat`: `B×D×H4×W4`.
+    /// Returns every layer's prediction (the initial one first) and the
+    /// final query embeddings `B×Q×D`.
+    pub fn forward(
+        &self,
+        scales: &[Tensor],
+        mask_feat: &Tensor,
+    ) -> Result<(Vec<Prediction>, Tensor)> {
+        let b = mask_feat.dim(0)?;
+        let qn = self.query_feat.dim(0)?;
+        let mut q = self
+            .query_feat
+            .unsqueeze(0)?
+            .broadcast_as((b, qn, self.dim))?
+            .contiguous()?;
+        let qpos = self
+            .query_pos
+            .unsqueeze(0)?
+            .broadcast_as((b, qn, self.dim))?
+            .contiguous()?;
+        let srcs: Vec<(Tensor, Tensor, usize, usize)> = scales
+            .iter()
+            .enumerate()
+            .map(|(lvl, s)| {
+                let (_, d, h, w) = s.dims4()?;
+                let flat = s
+                    .reshape((b, d, h * w))?
+                    .transpose(1, 2)?
+                    .broadcast_add(&self.level_embed.get(lvl)?)?
+                    .contiguous()?;
+                let pos = sine_position(h, w, d, s.device())?
+                    .unsqueeze(0)?
+                    .broadcast_as((b, h * w, d))?
+                    .contiguous()?;
+                Ok((flat, pos, h, w))
+            })
+            .collect::<Result<_>>()?;
+        let mut preds = vec![self.predict(&q, mask_feat)?];
+        for (i, l) in self.layers.iter().enumerate() {
+            let (src, pos, h, w) = &srcs[i % srcs.len()];
+            let am = Self::attention_mask(&preds.last().expect("initial").1, *h, *w)?;
+            let a = l
+                .cross
+                .forward(&(&q + &qpos)?, &(src + pos)?, src, Some(&am))?;
+            q = l.norms[0].forward(&(q + a)?)?;
+            let qp = (&q + &qpos)?;
+            let a = l.self_att.forward(&qp, &qp, &q, None)?;
+            q = l.norms[1].forward(&(q + a)?)?;
+            let f = l.ffn.forward(&q)?;
+            q = l.norms[2].forward(&(q + f)?)?;
+            preds.push(self.predict(&q, mask_feat)?);
+        }
+        let out = self.norm.forward(&q)?;
+        Ok((preds, out))
+    }
+}

@@ -1,0 +1,207 @@
+//! Small differentiable building blocks (candle's fused layer norm and
+//! last-dim softmax have no backward pass, so training uses these).
+
+use candle_core::{DType, Module, ModuleT, Result, Tensor, D};
+use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, Linear, VarBuilder};
+
+/// Layer norm over the last dimension, from composed (differentiable) ops.
+#[derive(Debug, Clone)]
+pub struct LayerNorm {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl LayerNorm {
+    pub fn new(dim: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(LayerNorm {
+            weight: vb.get_with_hints(dim, "weight", candle_nn::Init::Const(1.0))?,
+            bias: vb.get_with_hints(dim, "bias", candle_nn::Init::Const(0.0))?,
+        })
+    }
+}
+
+impl Module for LayerNorm {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mean = x.mean_keepdim(D::Minus1)?;
+        let xc = x.broadcast_sub(&mean)?;
+        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+        xc.broadcast_div(&(var + 1e-5)?.sqrt()?)?
+            .broadcast_mul(&self.weight)?
+            .broadcast_add(&self.bias)
+    }
+}
+
+/// Differentiable softmax over the last dimension.
+pub fn softmax(x: &Tensor) -> Result<Tensor> {
+    candle_nn::ops::softmax(x, D::Minus1)
+}
+
+/// Convolution + batch norm (+ ReLU), torchvision names `conv`/`bn`.
+#[derive(Debug, Clone)]
+pub struct ConvBn {
+    conv: Conv2d,
+    bn: BatchNorm,
+    relu: bool,
+}
+
+impl ConvBn {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        relu: bool,
+        vb_conv: VarBuilder,
+        vb_bn: VarBuilder,
+    ) -> Result<Self> {
+        let cfg = Conv2dConfig {
+            padding: k / 2,
+            stride,
+            ..Default::default()
+        };
+        let conv = candle_nn::conv2d_no_bias(cin, cout, k, cfg, vb_conv)?;
+        let bn = candle_nn::batch_norm(
+            cout,
+            candle_nn::BatchNormConfig {
+                eps: 1e-5,
+                remove_mean: true,
+                affine: true,
+                momentum: 0.1,
+            },
+            vb_bn,
+        )?;
+        Ok(ConvBn { conv, bn, relu })
+    }
+
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let y = self.bn.forward_t(&self.conv.forward(x)?, train)?;
+        if self.relu {
+            y.relu()
+        } else {
+            Ok(y)
+        }
+    }
+}
+
+/// A 1×1 or 3×3 convolution with bias.
+pub fn conv(cin: usize, cout: usize, k: usize, vb: VarBuilder) -> Result<Conv2d> {
+    candle_nn::conv2d(
+        cin,
+        cout,
+        k,
+        Conv2dConfig {
+            padding: k / 2,
+            ..Default::default()
+        },
+        vb,
+    )
+}
+
+/// An MLP with ReLUs between layers.
+#[derive(Debug, Clone)]
+pub struct Mlp {
+    layers: Vec<Linear>,
+}
+
+impl Mlp {
+    pub fn new(dims: &[usize], vb: VarBuilder) -> Result<Self> {
+        let layers = dims
+            .windows(2)
+            .enumerate()
+            .map(|(i, w)| candle_nn::linear(w[0], w[1], vb.pp(format!("layers.{i}"))))
+            .collect::<Result<_>>()?;
+        Ok(Mlp { layers })
+    }
+}
+
+impl Module for Mlp {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mut y = x.clone();
+        for (i, l) in self.layers.iter().enumerate() {
+            y = l.forward(&y)?;
+            if i + 1 < self.layers.len() {
+                y = y.relu()?;
+            }
+        }
+        Ok(y)
+    }
+}
+
+/// Multi-head attention (`q: B×Nq×D`, `k, v: B×Nk×D`), an optional additive
+/// mask `B×heads×Nq×Nk` or broadcastable.
+#[derive(Debug, Clone)]
+pub struct Attention {
+    q: Linear,
+    k: Linear,
+    v: Linear,
+    out: Linear,
+    heads: usize,
+}
+
+impl Attention {
+    pub fn new(dim: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Attention {
+            q: candle_nn::linear(dim, dim, vb.pp("q_proj"))?,
+            k: candle_nn::linear(dim, dim, vb.pp("k_proj"))?,
+            v: candle_nn::linear(dim, dim, vb.pp("v_proj"))?,
+            out: candle_nn::linear(dim, dim, vb.pp("out_proj"))?,
+            heads,
+        })
+    }
+
+    pub fn forward(
+        &self,
+        q: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        mask: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let (b, nq, d) = q.dims3()?;
+        let nk = k.dim(1)?;
+        let h = self.heads;
+        let dh = d / h;
+        let split = |x: Tensor, n: usize| x.reshape((b, n, h, dh))?.transpose(1, 2)?.contiguous();
+        let q = split(self.q.forward(q)?, nq)?;
+        let k = split(self.k.forward(k)?, nk)?;
+        let v = split(self.v.forward(v)?, nk)?;
+        let mut att = (q.matmul(&k.transpose(2, 3)?.contiguous()?)? / (dh as f64).sqrt())?;
+        if let Some(m) = mask {
+            att = att.broadcast_add(m)?;
+        }
+        let att = softmax(&att)?;
+        let y = att.matmul(&v)?.transpose(1, 2)?.reshape((b, nq, d))?;
+        self.out.forward(&y)
+    }
+}
+
+/// Sine positional encoding of a `H×W` map, `(H·W)×dim` (DETR's).
+pub fn sine_position(
+    h: usize,
+    w: usize,
+    dim: usize,
+    device: &candle_core::Device,
+) -> Result<Tensor> {
+    let half = dim / 2;
+    let mut data = vec![0f32; h * w * dim];
+    for y in 0..h {
+        for x in 0..w {
+            let (ey, ex) = (
+                (y as f32 + 1.0) / h as f32 * std::f32::consts::TAU,
+                (x as f32 + 1.0) / w as f32 * std::f32::consts::TAU,
+            );
+            for i in 0..half {
+                let t = 10000f32.powf((2 * (i / 2)) as f32 / half as f32);
+                let (vy, vx) = (ey / t, ex / t);
+                let (py, px) = if i % 2 == 0 {
+                    (vy.sin(), vx.sin())
+                } else {
+                    (vy.cos(), vx.cos())
+                };
+                data[(y * w + x) * dim + i] = py;
+                data[(y * w + x) * dim + half + i] = px;
+            }
+        }
+    }
+    Tensor::from_vec(data, (h * w, dim), device)?.to_dtype(DType::F32)
+}

@@ -1,0 +1,174 @@
+//! PSG4DFormer stage 1 for RGB-D: an RGB ResNet and a depth ResNet fused by
+//! an SA-Gate after every stage, a pixel decoder over the fused maps and a
+//! Mask2Former transformer decoder. The `/d` variant (no depth) keeps only
+//! the RGB branch.
+
+use crate::backbone::resnet::ResNet;
+use crate::config::{PixelDecoderKind, SegConfig};
+use crate::mask2former::pixel_decoder::FpnDecoder;
+use crate::mask2former::transformer_decoder::{Prediction, TransformerDecoder};
+use crate::sa_gate::SaGate;
+use candle_core::{bail, Result, Tensor};
+use candle_nn::VarBuilder;
+
+/// The network.
+#[derive(Debug, Clone)]
+pub struct SegModel {
+    pub cfg: SegConfig,
+    rgb: ResNet,
+    depth: Option<(ResNet, Vec<SaGate>)>,
+    pixel: FpnDecoder,
+    decoder: TransformerDecoder,
+}
+
+/// Every layer's `(class logits, mask logits at 1/4)` and the final query
+/// embeddings `B×Q×D`.
+pub struct SegOutput {
+    pub predictions: Vec<Prediction>,
+    pub queries: Tensor,
+}
+
+impl SegModel {
+    pub fn new(cfg: &SegConfig, vb: VarBuilder) -> Result<Self> {
+        if cfg.pixel_decoder == PixelDecoderKind::MsDeformAttn {
+            bail!("the multi-scale deformable-attention pixel decoder is not implemented yet; use \"pixel_decoder\": \"fpn\"");
+        }
+        let rgb = ResNet::new(cfg, 3, vb.pp("backbone_rgb"))?;
+        let depth = if cfg.use_depth {
+            let d = ResNet::new(cfg, 2, vb.pp("backbone_depth"))?;
+            let gates = (0..4)
+                .map(|s| SaGate::new(cfg.stage_channels(s), vb.pp(format!("sa_gate.{s}"))))
+                .collect::<Result<_>>()?;
+            Some((d, gates))
+        } else {
+            None
+        };
+        let ch = [0, 1, 2, 3].map(|s| cfg.stage_channels(s));
+        Ok(SegModel {
+            cfg: cfg.clone(),
+            rgb,
+            depth,
+            pixel: FpnDecoder::new(ch, cfg.hidden_dim, vb.pp("pixel_decoder"))?,
+            decoder: TransformerDecoder::new(
+                cfg.hidden_dim,
+                cfg.heads,
+                cfg.ffn_dim,
+                cfg.decoder_layers,
+                cfg.num_queries,
+                cfg.num_classes,
+                vb.pp("predictor"),
+            )?,
+        })
+    }
+
+    /// `rgb`: `B×3×H×W` (ImageNet-normalised); `depth`: `B×2×H×W` (depth /
+    /// max_depth, and 1 where depth is valid), ignored by the `/d` variant.
+    pub fn forward_t(&self, rgb: &Tensor, depth: &Tensor, train: bool) -> Result<SegOutput> {
+        let mut r = self.rgb.stem(rgb, train)?;
+        let mut feats = Vec::with_capacity(4);
+        match &self.depth {
+            Some((dnet, gates)) => {
+                let mut d = dnet.stem(depth, train)?;
+                for (s, gate) in gates.iter().enumerate() {
+                    r = self.rgb.stage(s, &r, train)?;
+                    d = dnet.stage(s, &d, train)?;
+                    let (rn, dn, fused) = gate.forward(&r, &d)?;
+                    r = rn;
+                    d = dn;
+                    feats.push(fused);
+                }
+            }
+            None => {
+                for s in 0..4 {
+                    r = self.rgb.stage(s, &r, train)?;
+                    feats.push(r.clone());
+                }
+            }
+        }
+        let feats: [Tensor; 4] = feats.try_into().expect("four stages");
+        let (scales, mask_feat) = self.pixel.forward(&feats)?;
+        let (predictions, queries) = self.decoder.forward(&scales, &mask_feat)?;
+        Ok(SegOutput {
+            predictions,
+            queries,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mask2former::criterion::{batch_loss, LossWeights, Target};
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    #[test]
+    fn forward_shapes_backward_and_the_no_depth_switch() {
+        let dev = Device::Cpu;
+        let mut cfg = SegConfig::cpu_small(5);
+        cfg.input_size = [64, 96];
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+        let m = SegModel::new(&cfg, vb).unwrap();
+        let rgb = Tensor::randn(0f32, 1.0, (2, 3, 64, 96), &dev).unwrap();
+        let depth = Tensor::rand(0f32, 1.0, (2, 2, 64, 96), &dev).unwrap();
+        let out = m.forward_t(&rgb, &depth, true).unwrap();
+        assert_eq!(out.predictions.len(), cfg.decoder_layers + 1);
+        let (c, k) = &out.predictions[3];
+        assert_eq!(c.dims(), &[2, 24, 6]);
+        assert_eq!(k.dims(), &[2, 24, 16, 24]);
+        assert_eq!(out.queries.dims(), &[2, 24, 64]);
+        // A loss and its gradient reach the depth branch and the SA-Gates.
+        let masks = Tensor::zeros((1, 16, 24), DType::F32, &dev)
+            .unwrap()
+            .ones_like()
+            .unwrap();
+        let t = Target {
+            labels: vec![2],
+            masks,
+        };
+        let loss = batch_loss(
+            &out.predictions,
+            &[t.clone(), t],
+            &LossWeights::default(),
+            1,
+        )
+        .unwrap();
+        let grads = loss.backward().unwrap();
+        let data = vm.data().lock().unwrap();
+        for name in [
+            "backbone_depth.conv1.weight",
+            "sa_gate.2.gate.weight",
+            "predictor.query_feat.weight",
+            "backbone_rgb.layer4.1.conv2.weight",
+        ] {
+            let v = &data[name];
+            let g = grads
+                .get(v)
+                .unwrap_or_else(|| panic!("no gradient for {name}"));
+            assert!(
+                g.sqr()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+                    > 0.0,
+                "{name}"
+            );
+        }
+        let n_full = data.len();
+        drop(data);
+        let vm2 = VarMap::new();
+        let _ = SegModel::new(
+            &cfg.without_depth(),
+            VarBuilder::from_varmap(&vm2, DType::F32, &dev),
+        )
+        .unwrap();
+        let names2: Vec<String> = vm2.data().lock().unwrap().keys().cloned().collect();
+        assert!(names2
+            .iter()
+            .all(|n| !n.starts_with("backbone_depth") && !n.starts_with("sa_gate")));
+        assert!(names2.len() < n_full);
+    }
+}
