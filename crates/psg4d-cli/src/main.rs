@@ -121,6 +121,27 @@ enum Command {
         #[arg(long, default_value = "psg4d-demo")]
         out: PathBuf,
     },
+    /// Train a model.
+    Train {
+        #[command(subcommand)]
+        what: TrainCommand,
+    },
+    /// Run a trained stage-1 model on a video: per-frame panoptic segments
+    /// tracked into mask tubes (a native scene graph with entities only)
+    /// and feature tubes (safetensors).
+    Segment {
+        /// A model or run folder (config.json + model.safetensors).
+        #[arg(long)]
+        model: PathBuf,
+        /// A native video folder, or a dataset with --id.
+        #[arg(long)]
+        video: PathBuf,
+        #[arg(long)]
+        id: Option<String>,
+        /// Destination folder (created).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Write a tiny example dataset (2 videos × 5 frames of 12×8, known
     /// masks and relations) in a published layout, to try the commands on.
     ExampleData {
@@ -168,6 +189,41 @@ struct SimArgs {
     /// Destination folder (created).
     #[arg(long)]
     out: PathBuf,
+}
+
+#[derive(Subcommand)]
+enum TrainCommand {
+    /// Stage 1 (dual ResNet + SA-Gate + Mask2Former) on a dataset's train
+    /// split, validated on its val split each epoch.
+    Seg {
+        /// Dataset (any layout) with train and val (or test) splits.
+        #[arg(long)]
+        data: PathBuf,
+        /// Run folder: config.json, model.safetensors, optim.safetensors, state.json, metrics.jsonl.
+        #[arg(long)]
+        out: PathBuf,
+        /// JSON with "model" (a SegConfig) and/or "train" (a TrainConfig); defaults to cpu_small().
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// full (RGB-D) or no-depth (the /d variant).
+        #[arg(long, value_enum, default_value = "full")]
+        variant: VariantArg,
+        /// Epochs (overrides the config).
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Continue a killed run after its last finished epoch.
+        #[arg(long)]
+        resume: bool,
+        /// Stop after this many epochs in this invocation (continue later with --resume).
+        #[arg(long)]
+        stop_after: Option<usize>,
+    },
+}
+
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+enum VariantArg {
+    Full,
+    NoDepth,
 }
 
 #[derive(clap::Args)]
@@ -330,6 +386,32 @@ fn main() -> ExitCode {
         } => viz(&video, id.as_deref(), graph.as_deref(), rows, every, &out)
             .map(|_| ExitCode::SUCCESS),
         Command::Demo { out } => demo(&out),
+        Command::Train {
+            what:
+                TrainCommand::Seg {
+                    data,
+                    out,
+                    config,
+                    variant,
+                    epochs,
+                    resume,
+                    stop_after,
+                },
+        } => train_seg(
+            &data,
+            &out,
+            config.as_deref(),
+            variant,
+            epochs,
+            resume,
+            stop_after,
+        ),
+        Command::Segment {
+            model,
+            video,
+            id,
+            out,
+        } => segment(&model, &video, id.as_deref(), &out),
         Command::Points {
             dataset,
             video,
@@ -892,6 +974,153 @@ fn demo(out: &Path) -> Result<ExitCode> {
         t0.elapsed().as_secs_f64(),
         gif.display(),
         out.join("viz/frames").display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn train_seg(
+    data: &Path,
+    out: &Path,
+    config: Option<&Path>,
+    variant: VariantArg,
+    epochs: Option<usize>,
+    resume: bool,
+    stop_after: Option<usize>,
+) -> Result<ExitCode> {
+    use psg4d_model::config::SegConfig;
+    use psg4d_model::train::{Event, TrainConfig};
+    let ds = open_dataset(data, None)?;
+    let splits = ds.splits();
+    let train_ids = splits.get("train").cloned().unwrap_or_default();
+    let val_ids = splits
+        .get("val")
+        .or_else(|| splits.get("test"))
+        .cloned()
+        .unwrap_or_default();
+    if train_ids.is_empty() {
+        bail!(
+            "{}: splits: expected a non-empty \"train\" split",
+            data.display()
+        );
+    }
+    let classes = ds.vocabulary().num_categories();
+    let (mut mcfg, mut tcfg) = (SegConfig::cpu_small(classes), TrainConfig::default());
+    if let Some(p) = config {
+        let v: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?,
+        )
+        .with_context(|| format!("{}", p.display()))?;
+        if let Some(m) = v.get("model") {
+            mcfg = serde_json::from_value(m.clone())
+                .with_context(|| format!("{}: model", p.display()))?;
+        }
+        if let Some(t) = v.get("train") {
+            tcfg = serde_json::from_value(t.clone())
+                .with_context(|| format!("{}: train", p.display()))?;
+        }
+    }
+    if mcfg.num_classes != classes {
+        bail!(
+            "model.num_classes is {} but the dataset's vocabulary has {classes} categories",
+            mcfg.num_classes
+        );
+    }
+    if variant == VariantArg::NoDepth {
+        mcfg = mcfg.without_depth();
+    }
+    if let Some(e) = epochs {
+        tcfg.epochs = e;
+    }
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template("train [{bar:30}] {pos}/{len} steps loss {msg} ({eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let last = psg4d_model::train::train_seg(ds.as_ref(), &train_ids, &val_ids, &mcfg, &tcfg, out, resume, stop_after, &mut |ev| match ev {
+        Event::Loaded { train, val, steps } => {
+            bar.set_length(steps);
+            bar.println(format!("{train} training frames, {val} validation videos, {steps} steps"));
+        }
+        Event::Step { step, loss } => {
+            bar.set_position(step);
+            bar.set_message(format!("{loss:.3}"));
+        }
+        Event::Epoch(m) => bar.println(format!(
+            "epoch {}: loss {:.3}, val PQ {:.1} (things {:.1}, stuff {:.1}), IDF1 {:.1}, {:.0} s",
+            m["epoch"], m["loss"].as_f64().unwrap_or(0.0), m["val_pq"].as_f64().unwrap_or(0.0), m["val_pq_things"].as_f64().unwrap_or(0.0),
+            m["val_pq_stuff"].as_f64().unwrap_or(0.0), m["val_idf1"].as_f64().unwrap_or(0.0), m["seconds"].as_f64().unwrap_or(0.0)
+        )),
+    })
+    .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    println!("trained into {}: {}", out.display(), last);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
+    let (m, _vm, _cfg) = psg4d_model::train::load_model(model).map_err(anyhow::Error::msg)?;
+    let (vid, vocab): (Box<dyn psg4d_data::Video>, psg4d_core::Vocabulary) = match id {
+        Some(id) => {
+            let ds = open_dataset(video, None)?;
+            (ds.video(id)?, ds.vocabulary().clone())
+        }
+        None => {
+            let name = video
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let g = psg4d_core::read_scene_graph(&video.join("scene_graph.json"))
+                .map(|g| g.vocabulary)
+                .ok();
+            let v = psg4d_data::native::NativeVideo::open(video, &name)?;
+            let vocab = match g {
+                Some(v) => v,
+                None => bail!(
+                    "{}: no scene_graph.json to take the vocabulary from; give a dataset with --id",
+                    video.display()
+                ),
+            };
+            (Box::new(v), vocab)
+        }
+    };
+    if vocab.num_categories() != m.cfg.num_classes {
+        bail!(
+            "the model predicts {} categories but the video's vocabulary has {}",
+            m.cfg.num_classes,
+            vocab.num_categories()
+        );
+    }
+    let cfg_v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model.join("config.json"))?)?;
+    let tcfg: psg4d_model::train::TrainConfig = cfg_v
+        .get("train")
+        .cloned()
+        .map(serde_json::from_value)
+        .transpose()?
+        .unwrap_or_default();
+    std::fs::create_dir_all(out).with_context(|| format!("{}", out.display()))?;
+    let bar = Bar::new(vid.num_frames() as u64, "segment");
+    let t0 = std::time::Instant::now();
+    let (g, tracks) = psg4d_model::train::segment_video(
+        &m,
+        vid.as_ref(),
+        &vocab,
+        &tcfg.panoptic,
+        &tcfg.tracker,
+        &mut |_| bar.frame(),
+    )
+    .map_err(anyhow::Error::msg)?;
+    bar.0.finish_and_clear();
+    psg4d_core::write_scene_graph(&out.join("scene_graph.json"), &g)?;
+    psg4d_model::train::save_features(&out.join("features.safetensors"), &tracks)
+        .map_err(anyhow::Error::msg)?;
+    println!(
+        "{} frames in {:.1} s: {} tracks; scene graph and feature tubes in {}",
+        vid.num_frames(),
+        t0.elapsed().as_secs_f64(),
+        tracks.len(),
+        out.display()
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -1,16 +1,23 @@
 //! PSG4DFormer: backbones, SA-Gate, Mask2Former, point-cloud segmenter,
 //! tracker, relation model, baselines, losses, training loops, checkpoints.
 //!
-//! Built so far: the query-embedding tracker (`tracker`). The networks
-//! come with the stage-1 and stage-2 issues; this will be the only crate
-//! that depends on the tensor library (`candle`).
+//! Built so far: stage 1 for RGB-D — dual ResNet, SA-Gate, an FPN pixel
+//! decoder, the Mask2Former transformer decoder, matcher and criterion,
+//! panoptic inference, training with exact resume — and the query-embedding
+//! tracker. The deformable-attention pixel decoder, weight import and the
+//! relation model are still to come. The only crate that depends on the
+//! tensor library (`candle`).
 
 pub mod backbone;
 pub mod config;
+pub mod data;
+pub mod infer;
 pub mod mask2former;
 pub mod nn;
+pub mod optim;
 pub mod sa_gate;
 pub mod seg;
 pub mod tracker;
+pub mod train;
 
 pub use tracker::{tracks_graph, Segment, TrackOut, Tracker, TrackerConfig};

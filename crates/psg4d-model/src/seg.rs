@@ -30,6 +30,9 @@ pub struct SegOutput {
 
 impl SegModel {
     pub fn new(cfg: &SegConfig, vb: VarBuilder) -> Result<Self> {
+        if cfg.input_size.iter().any(|&s| s == 0 || s % 32 != 0) {
+            bail!("input_size: expected height and width that are multiples of 32 (five stride-2 stages), got {:?}", cfg.input_size);
+        }
         if cfg.pixel_decoder == PixelDecoderKind::MsDeformAttn {
             bail!("the multi-scale deformable-attention pixel decoder is not implemented yet; use \"pixel_decoder\": \"fpn\"");
         }
@@ -93,6 +96,47 @@ impl SegModel {
             queries,
         })
     }
+}
+
+/// Replaces candle's randomly seeded initial values (its CPU generator
+/// cannot be seeded) with values from a seeded generator, so training runs
+/// are reproducible: weights (2-D and more) Kaiming-uniform for ReLU by fan
+/// in, learned embeddings standard normal, other non-constant vectors
+/// uniform in ±1/√n; constant tensors (norm weights and biases, running
+/// statistics) are kept. Variables are visited in name order.
+pub fn seeded_init(vm: &candle_nn::VarMap, seed: u64) -> Result<()> {
+    let data = vm.data().lock().expect("var map lock");
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    let mut rng = psg4d_data::sim::math::Rng::new(seed);
+    for name in names {
+        let var = &data[name];
+        let t = var.as_tensor();
+        let flat: Vec<f32> = t.flatten_all()?.to_vec1()?;
+        let (lo, hi) = flat
+            .iter()
+            .fold((f32::MAX, f32::MIN), |a, &v| (a.0.min(v), a.1.max(v)));
+        if lo == hi {
+            continue;
+        }
+        let dims = t.dims();
+        let n = flat.len();
+        let values: Vec<f32> = if name.contains("query_feat")
+            || name.contains("query_embed")
+            || name.contains("level_embed")
+        {
+            (0..n).map(|_| rng.normal() as f32).collect()
+        } else if dims.len() >= 2 {
+            let fan_in: usize = dims[1..].iter().product();
+            let b = (6.0 / fan_in as f64).sqrt();
+            (0..n).map(|_| rng.range(-b, b) as f32).collect()
+        } else {
+            let b = 1.0 / (n as f64).sqrt();
+            (0..n).map(|_| rng.range(-b, b) as f32).collect()
+        };
+        var.set(&Tensor::from_vec(values, dims, t.device())?)?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -170,5 +214,42 @@ mod tests {
             .iter()
             .all(|n| !n.starts_with("backbone_depth") && !n.starts_with("sa_gate")));
         assert!(names2.len() < n_full);
+    }
+}
+
+#[cfg(test)]
+mod save_load {
+    use super::*;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    #[test]
+    fn save_then_load_gives_identical_outputs() {
+        let dev = Device::Cpu;
+        let mut cfg = SegConfig::cpu_small(4);
+        cfg.input_size = [32, 64];
+        let vm = VarMap::new();
+        let m = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+        let rgb = Tensor::randn(0f32, 1.0, (1, 3, 32, 64), &dev).unwrap();
+        let depth = Tensor::rand(0f32, 1.0, (1, 2, 32, 64), &dev).unwrap();
+        let a = m.forward_t(&rgb, &depth, false).unwrap();
+        let d = tempfile::tempdir().unwrap();
+        vm.save(d.path().join("w.safetensors")).unwrap();
+        let mut vm2 = VarMap::new();
+        let m2 = SegModel::new(&cfg, VarBuilder::from_varmap(&vm2, DType::F32, &dev)).unwrap();
+        vm2.load(d.path().join("w.safetensors")).unwrap();
+        let b = m2.forward_t(&rgb, &depth, false).unwrap();
+        let (x, y) = (
+            &a.predictions.last().unwrap().1,
+            &b.predictions.last().unwrap().1,
+        );
+        assert_eq!(
+            x.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            y.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        );
+        assert_eq!(
+            a.queries.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            b.queries.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        );
     }
 }

@@ -67,8 +67,15 @@ pub fn image_loss(
         (Vec::new(), None)
     };
     // Classification over every query.
+    // With more targets than queries some stay unmatched (`usize::MAX`).
+    let pairs: Vec<(usize, usize)> = assign
+        .iter()
+        .enumerate()
+        .filter(|(_, &qi)| qi != usize::MAX)
+        .map(|(j, &qi)| (j, qi))
+        .collect();
     let mut labels = vec![no_obj as u32; q];
-    for (j, &qi) in assign.iter().enumerate() {
+    for &(j, qi) in &pairs {
         labels[qi] = target.labels[j] as u32;
     }
     let weights: Vec<f32> = labels
@@ -87,10 +94,13 @@ pub fn image_loss(
     let nll = logp.gather(&lt.unsqueeze(1)?, 1)?.squeeze(1)?.neg()?;
     let ce = ((nll * &wt)?.sum_all()? / wt.sum_all()?)?;
     let mut loss = (ce * w.class)?;
-    if let Some(tp) = tp {
-        let qi: Vec<u32> = assign.iter().map(|&i| i as u32).collect();
-        let sel = pl.index_select(&Tensor::from_vec(qi, m, dev)?, 0)?; // M×P
-                                                                       // BCE with logits: softplus(x) − t·x, stable form max(x,0) − t·x + log(1 + e^{−|x|}).
+    if let (Some(tp), false) = (tp, pairs.is_empty()) {
+        let n = pairs.len();
+        let qi: Vec<u32> = pairs.iter().map(|p| p.1 as u32).collect();
+        let ti: Vec<u32> = pairs.iter().map(|p| p.0 as u32).collect();
+        let sel = pl.index_select(&Tensor::from_vec(qi, n, dev)?, 0)?; // n×P
+        let tp = tp.index_select(&Tensor::from_vec(ti, n, dev)?, 0)?;
+        // BCE with logits: softplus(x) − t·x, stable form max(x,0) − t·x + log(1 + e^{−|x|}).
         let relu = sel.relu()?;
         let bce =
             ((relu - (&sel * &tp)?)? + (sel.abs()?.neg()?.exp()? + 1.0)?.log()?)?.mean_all()?;
@@ -135,4 +145,48 @@ pub fn batch_loss(
         }
     }
     total / targets.len().max(1) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loss_by_hand() {
+        let dev = Device::Cpu;
+        let class = Tensor::new(&[[2f32, 0.0, 0.0], [0.0, 0.0, 2.0]], &dev).unwrap();
+        let masks = Tensor::new(&[[[2f32, -2.0]], [[0.0, 0.0]]], &dev).unwrap();
+        let target = Target {
+            labels: vec![0],
+            masks: Tensor::new(&[[[1f32, 0.0]]], &dev).unwrap(),
+        };
+        let points = Tensor::new(&[0u32, 1], &dev).unwrap();
+        let got = image_loss(&class, &masks, &target, &points, &LossWeights::default())
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap() as f64;
+        let e2 = 2f64.exp();
+        // Both queries have −log(e²/(e²+2)): query 0 for class 0, query 1 for no-object.
+        let l = -(e2 / (e2 + 2.0)).ln();
+        let ce = (l * 1.0 + l * 0.1) / 1.1;
+        let bce = (1.0 + (-2f64).exp()).ln();
+        let s = 1.0 / (1.0 + (-2f64).exp());
+        let dice = 1.0 - (2.0 * s + 1.0) / (s + (1.0 - s) + 1.0 + 1.0);
+        let want = 2.0 * ce + 5.0 * bce + 5.0 * dice;
+        assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+        // No targets: only the no-object cross-entropy remains.
+        let empty = Target {
+            labels: vec![],
+            masks: Tensor::zeros((0, 1, 2), DType::F32, &dev).unwrap(),
+        };
+        let got = image_loss(&class, &masks, &empty, &points, &LossWeights::default())
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap() as f64;
+        let l0 = -(1.0 / (e2 + 2.0)).ln();
+        assert!(
+            (got - 2.0 * (l0 * 0.1 + l * 0.1) / 0.2).abs() < 1e-5,
+            "{got}"
+        );
+    }
 }

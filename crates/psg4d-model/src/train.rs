@@ -1,0 +1,368 @@
+//! Training and evaluation of stage 1: AdamW with warm-up and cosine decay,
+//! gradient clipping, augmentation, atomic checkpoints every epoch, exact
+//! resume, validation PQ / IDF1 (psg4d-eval) after each epoch, and the
+//! resolved config and metrics (JSONL) in the run folder.
+
+use crate::config::SegConfig;
+use crate::data::{augment, batch, inputs, load, Sample};
+use crate::infer::{panoptic, PanopticConfig};
+use crate::mask2former::criterion::{batch_loss, LossWeights, Target};
+use crate::optim::{learning_rate, AdamW};
+use crate::seg::SegModel;
+use crate::tracker::{tracks_graph, Segment, Tracker, TrackerConfig};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use psg4d_core::Rle;
+use psg4d_data::Dataset;
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+use std::path::Path;
+
+/// Optimisation settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub warmup_steps: u64,
+    pub clip: f64,
+    pub seed: u64,
+    /// Train on every k-th frame of each training video.
+    pub frame_stride: u32,
+    /// Validation videos evaluated each epoch (all frames).
+    pub val_videos: usize,
+    pub panoptic: PanopticConfig,
+    pub tracker: TrackerConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            epochs: 8,
+            batch_size: 4,
+            lr: 1e-3,
+            weight_decay: 0.05,
+            warmup_steps: 50,
+            clip: 1.0,
+            seed: 0,
+            frame_stride: 4,
+            val_videos: 3,
+            panoptic: PanopticConfig::default(),
+            tracker: TrackerConfig::default(),
+        }
+    }
+}
+
+/// What the loop reports to its caller (for progress bars).
+pub enum Event<'a> {
+    Loaded {
+        train: usize,
+        val: usize,
+        steps: u64,
+    },
+    Step {
+        step: u64,
+        loss: f32,
+    },
+    Epoch(&'a Value),
+}
+
+/// Errors as text with context.
+pub type Res<T> = std::result::Result<T, String>;
+
+fn ctx<E: std::fmt::Display>(what: &str) -> impl Fn(E) -> String + '_ {
+    move |e| format!("{what}: {e}")
+}
+
+/// Writes bytes atomically.
+fn atomic(path: &Path, bytes: &[u8]) -> Res<()> {
+    psg4d_core::io::write_atomic(path, bytes).map_err(ctx(&path.display().to_string()))
+}
+
+fn save_tensors(path: &Path, map: &std::collections::HashMap<String, Tensor>) -> Res<()> {
+    let tmp = path.with_extension("safetensors.tmp");
+    candle_core::safetensors::save(map, &tmp).map_err(ctx(&tmp.display().to_string()))?;
+    std::fs::rename(&tmp, path).map_err(ctx(&path.display().to_string()))
+}
+
+/// A model and its weights in a run or model folder (`config.json`, `model.safetensors`).
+pub fn load_model(dir: &Path) -> Res<(SegModel, VarMap, SegConfig)> {
+    let dev = &Device::Cpu;
+    let cp = dir.join("config.json");
+    let text = std::fs::read_to_string(&cp).map_err(ctx(&cp.display().to_string()))?;
+    let v: Value = serde_json::from_str(&text).map_err(ctx(&cp.display().to_string()))?;
+    let cfg: SegConfig = serde_json::from_value(v.get("model").cloned().unwrap_or(Value::Null))
+        .map_err(ctx(&format!("{}: model", cp.display())))?;
+    let mut vm = VarMap::new();
+    let model = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, dev))
+        .map_err(ctx("building the model"))?;
+    let wp = dir.join("model.safetensors");
+    vm.load(&wp)
+        .map_err(|e| format!("{}: weights do not match config.json ({e})", wp.display()))?;
+    Ok((model, vm, cfg))
+}
+
+/// Panoptic segments of every frame of a video, tracked into a scene
+/// graph (entities only), with feature tubes.
+pub fn segment_video(
+    model: &SegModel,
+    video: &dyn psg4d_data::Video,
+    vocab: &psg4d_core::Vocabulary,
+    pcfg: &PanopticConfig,
+    tcfg: &TrackerConfig,
+    each: &mut dyn FnMut(u32),
+) -> Res<(psg4d_core::SceneGraph4D, Vec<crate::tracker::TrackOut>)> {
+    let dev = &Device::Cpu;
+    let cfg = &model.cfg;
+    let (h, w) = video.size();
+    let mut tracker = Tracker::new(tcfg.clone());
+    let is_stuff = |c: usize| vocab.category_name(c).is_some_and(|n| vocab.is_stuff(n));
+    for t in 0..video.num_frames() {
+        let (rgb, depth) = inputs(video, t, cfg).map_err(|e| e.to_string())?;
+        let [ih, iw] = cfg.input_size;
+        let r = Tensor::from_vec(rgb, (1, 3, ih, iw), dev).map_err(ctx("input"))?;
+        let d = Tensor::from_vec(depth, (1, 2, ih, iw), dev).map_err(ctx("input"))?;
+        let out = model.forward_t(&r, &d, false).map_err(ctx("forward"))?;
+        let segs = panoptic(&out, 0, h as usize, w as usize, pcfg, &is_stuff)
+            .map_err(ctx("post-processing"))?;
+        let segs: Vec<Segment> = segs
+            .into_iter()
+            .map(|s| {
+                let bits: Vec<u8> = s.mask.iter().map(|&b| b as u8).collect();
+                Segment {
+                    mask: Rle::encode_row_major(h, w, &bits).expect("size matches"),
+                    category: vocab.category_name(s.class).unwrap_or("?").to_string(),
+                    score: s.score,
+                    embedding: s.embedding,
+                }
+            })
+            .collect();
+        tracker.step(t, segs);
+        each(t);
+    }
+    let tracks = tracker.finish(video.num_frames());
+    Ok((
+        tracks_graph(video.id(), video.num_frames(), h, w, vocab.clone(), &tracks),
+        tracks,
+    ))
+}
+
+/// Writes feature tubes as safetensors: `track_<id>.features` (`T×d`) and
+/// `track_<id>.present` (`T`, 0/1).
+pub fn save_features(path: &Path, tracks: &[crate::tracker::TrackOut]) -> Res<()> {
+    let dev = Device::Cpu;
+    let mut feats = std::collections::HashMap::new();
+    for t in tracks {
+        let n = t.present.len();
+        feats.insert(
+            format!("track_{}.features", t.entity.id),
+            Tensor::from_vec(t.features.clone(), (n, t.dim), &dev).map_err(ctx("features"))?,
+        );
+        feats.insert(
+            format!("track_{}.present", t.entity.id),
+            Tensor::from_vec(
+                t.present.iter().map(|&p| p as u8).collect::<Vec<_>>(),
+                n,
+                &dev,
+            )
+            .map_err(ctx("features"))?,
+        );
+    }
+    save_tensors(path, &feats)
+}
+
+/// PQ (things, stuff, all), VPQ and IDF1 of the model on `ids`.
+pub fn evaluate(
+    model: &SegModel,
+    ds: &dyn Dataset,
+    ids: &[String],
+    pcfg: &PanopticConfig,
+    tcfg: &TrackerConfig,
+) -> Res<Value> {
+    let mut per = Vec::new();
+    for id in ids {
+        let video = ds.video(id).map_err(|e| e.to_string())?;
+        let gt = ds.scene_graph(id, true).map_err(|e| e.to_string())?;
+        let (pred, _) = segment_video(
+            model,
+            video.as_ref(),
+            ds.vocabulary(),
+            pcfg,
+            tcfg,
+            &mut |_| {},
+        )?;
+        per.push(psg4d_eval::stage1_video(&gt, Some(&pred)).map_err(|e| e.to_string())?);
+    }
+    Ok(psg4d_eval::Stage1Summary::from_videos(per.iter()).to_json())
+}
+
+/// Trains into `out` (a run folder); `resume` continues after the last
+/// finished epoch; `stop_after` ends this invocation after that many epochs
+/// (the schedule still spans all of them). Returns the last epoch's metrics.
+#[allow(clippy::too_many_arguments)]
+pub fn train_seg(
+    ds: &dyn Dataset,
+    train_ids: &[String],
+    val_ids: &[String],
+    mcfg: &SegConfig,
+    tcfg: &TrainConfig,
+    out: &Path,
+    resume: bool,
+    stop_after: Option<usize>,
+    report: &mut dyn FnMut(Event),
+) -> Res<Value> {
+    let dev = Device::Cpu;
+    std::fs::create_dir_all(out).map_err(ctx(&out.display().to_string()))?;
+    let config = json!({"format": "psg4d-seg-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": train_ids, "val_videos": val_ids});
+    let state_path = out.join("state.json");
+    let mut vm = VarMap::new();
+    let model = SegModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))
+        .map_err(ctx("building the model"))?;
+    crate::seg::seeded_init(&vm, tcfg.seed).map_err(ctx("initialising"))?;
+    let vars: Vec<(String, candle_core::Var)> = vm
+        .data()
+        .lock()
+        .expect("lock")
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    let mut opt = AdamW::new(vars, tcfg.weight_decay);
+    let mut first_epoch = 0usize;
+    if resume && state_path.is_file() {
+        let have: Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join("config.json")).map_err(ctx("config.json"))?,
+        )
+        .map_err(ctx("config.json"))?;
+        // The epoch count may grow (train longer); everything else must match.
+        let strip = |v: &Value| {
+            let mut t = v.clone();
+            if let Some(o) = t.as_object_mut() {
+                o.remove("epochs");
+            }
+            t
+        };
+        if have["model"] != config["model"] || strip(&have["train"]) != strip(&config["train"]) {
+            return Err(format!(
+                "{}: the run was started with other options; resume with the same config",
+                out.join("config.json").display()
+            ));
+        }
+        let st: Value =
+            serde_json::from_str(&std::fs::read_to_string(&state_path).map_err(ctx("state.json"))?)
+                .map_err(ctx("state.json"))?;
+        vm.load(out.join("model.safetensors"))
+            .map_err(ctx("model.safetensors"))?;
+        let moments = candle_core::safetensors::load(out.join("optim.safetensors"), &dev)
+            .map_err(ctx("optim.safetensors"))?;
+        opt.load_state(moments, st["step"].as_u64().unwrap_or(0));
+        first_epoch = st["epoch"].as_u64().unwrap_or(0) as usize + 1;
+        atomic(
+            &out.join("config.json"),
+            serde_json::to_string_pretty(&config)
+                .map_err(ctx("config"))?
+                .as_bytes(),
+        )?;
+    } else {
+        atomic(
+            &out.join("config.json"),
+            serde_json::to_string_pretty(&config)
+                .map_err(ctx("config"))?
+                .as_bytes(),
+        )?;
+        let _ = std::fs::remove_file(out.join("metrics.jsonl"));
+    }
+    let samples: Vec<Sample> =
+        load(ds, train_ids, tcfg.frame_stride, mcfg).map_err(|e| e.to_string())?;
+    let val: Vec<String> = val_ids.iter().take(tcfg.val_videos).cloned().collect();
+    let per_epoch = samples.len().div_ceil(tcfg.batch_size) as u64;
+    let total = per_epoch * tcfg.epochs as u64;
+    report(Event::Loaded {
+        train: samples.len(),
+        val: val.len(),
+        steps: total,
+    });
+    let mut last = Value::Null;
+    let weights = LossWeights::default();
+    let last_epoch = stop_after.map_or(tcfg.epochs, |n| (first_epoch + n).min(tcfg.epochs));
+    for epoch in first_epoch..last_epoch {
+        let t0 = std::time::Instant::now();
+        // A shuffle and augmentation stream per epoch: a resumed run replays it exactly.
+        let mut rng = psg4d_data::sim::math::Rng::derive(tcfg.seed, epoch as u64);
+        let mut order: Vec<usize> = (0..samples.len()).collect();
+        for i in (1..order.len()).rev() {
+            order.swap(i, rng.below(i + 1));
+        }
+        let mut sum = 0f64;
+        for (bi, chunk) in order.chunks(tcfg.batch_size).enumerate() {
+            let mut uni = || rng.f() as f32;
+            let aug: Vec<Sample> = chunk
+                .iter()
+                .map(|&i| augment(&samples[i], mcfg, &mut uni))
+                .collect();
+            let refs: Vec<&Sample> = aug.iter().collect();
+            let (r, d) = batch(&refs, mcfg, &dev).map_err(ctx("batch"))?;
+            let [ih, iw] = mcfg.input_size;
+            let targets: Vec<Target> = aug
+                .iter()
+                .map(|s| {
+                    Ok(Target {
+                        labels: s.labels.clone(),
+                        masks: Tensor::from_vec(
+                            s.masks.clone(),
+                            (s.labels.len(), ih / 4, iw / 4),
+                            &dev,
+                        )?,
+                    })
+                })
+                .collect::<candle_core::Result<_>>()
+                .map_err(ctx("targets"))?;
+            let outp = model.forward_t(&r, &d, true).map_err(ctx("forward"))?;
+            let loss = batch_loss(&outp.predictions, &targets, &weights, tcfg.seed ^ opt.step)
+                .map_err(ctx("loss"))?;
+            let lv = loss.to_scalar::<f32>().map_err(ctx("loss"))?;
+            if !lv.is_finite() {
+                return Err(format!(
+                    "epoch {epoch}, batch {bi}: the loss is {lv}; lower the learning rate"
+                ));
+            }
+            let grads = loss.backward().map_err(ctx("backward"))?;
+            let lr = learning_rate(tcfg.lr, opt.step, tcfg.warmup_steps, total);
+            opt.step(&grads, lr, tcfg.clip).map_err(ctx("optimiser"))?;
+            sum += lv as f64;
+            report(Event::Step {
+                step: opt.step,
+                loss: lv,
+            });
+        }
+        let train_s = t0.elapsed().as_secs_f64();
+        let eval = evaluate(&model, ds, &val, &tcfg.panoptic, &tcfg.tracker)?;
+        let m = json!({
+            "epoch": epoch, "step": opt.step, "loss": sum / per_epoch.max(1) as f64,
+            "val_pq": eval["pq"]["all"]["PQ"], "val_pq_things": eval["pq"]["things"]["PQ"], "val_pq_stuff": eval["pq"]["stuff"]["PQ"],
+            "val_vpq": eval["vpq"]["all"]["PQ"], "val_idf1": eval["tracks"]["IDF1"],
+            "train_seconds": train_s, "seconds": t0.elapsed().as_secs_f64(),
+        });
+        // Checkpoint: weights, optimiser moments, then the state that points at them.
+        let tmp = out.join("model.safetensors.tmp");
+        vm.save(&tmp).map_err(ctx("saving weights"))?;
+        std::fs::rename(&tmp, out.join("model.safetensors")).map_err(ctx("model.safetensors"))?;
+        save_tensors(&out.join("optim.safetensors"), &opt.state())?;
+        atomic(
+            &state_path,
+            json!({"epoch": epoch, "step": opt.step})
+                .to_string()
+                .as_bytes(),
+        )?;
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(out.join("metrics.jsonl"))
+            .map_err(ctx("metrics.jsonl"))?;
+        use std::io::Write;
+        writeln!(f, "{m}").map_err(ctx("metrics.jsonl"))?;
+        report(Event::Epoch(&m));
+        last = m;
+    }
+    Ok(last)
+}
