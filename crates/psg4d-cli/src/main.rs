@@ -361,6 +361,14 @@ enum FromLayout {
 }
 
 fn main() -> ExitCode {
+    // Output cut short (`psg4d info … | head`) ends the program quietly, as
+    // Unix tools do, instead of a panic on a broken pipe.
+    // SAFETY: restoring the default disposition of SIGPIPE before any
+    // thread starts has no other effect.
+    #[cfg(unix)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("PSG4D_LOG")

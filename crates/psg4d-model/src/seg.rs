@@ -64,9 +64,21 @@ impl SegModel {
         })
     }
 
-    /// `rgb`: `B×3×H×W` (ImageNet-normalised); `depth`: `B×2×H×W` (depth /
-    /// max_depth, and 1 where depth is valid), ignored by the `/d` variant.
-    pub fn forward_t(&self, rgb: &Tensor, depth: &Tensor, train: bool) -> Result<SegOutput> {
+    /// [`SegModel::forward_t`] in inference mode, timing its three parts:
+    /// backbones with fusion, pixel decoder, transformer decoder.
+    pub fn forward_profiled(&self, rgb: &Tensor, depth: &Tensor) -> Result<(SegOutput, [std::time::Duration; 3])> {
+        let t0 = std::time::Instant::now();
+        let feats = self.backbone(rgb, depth, false)?;
+        let t1 = std::time::Instant::now();
+        let (scales, mask_feat) = self.pixel.forward(&feats)?;
+        let t2 = std::time::Instant::now();
+        let (predictions, queries) = self.decoder.forward(&scales, &mask_feat)?;
+        let t3 = std::time::Instant::now();
+        Ok((SegOutput { predictions, queries }, [t1 - t0, t2 - t1, t3 - t2]))
+    }
+
+    /// The fused feature maps at 1/4, 1/8, 1/16, 1/32.
+    fn backbone(&self, rgb: &Tensor, depth: &Tensor, train: bool) -> Result<[Tensor; 4]> {
         let mut r = self.rgb.stem(rgb, train)?;
         let mut feats = Vec::with_capacity(4);
         match &self.depth {
@@ -88,7 +100,13 @@ impl SegModel {
                 }
             }
         }
-        let feats: [Tensor; 4] = feats.try_into().expect("four stages");
+        Ok(feats.try_into().expect("four stages"))
+    }
+
+    /// `rgb`: `B×3×H×W` (ImageNet-normalised); `depth`: `B×2×H×W` (depth /
+    /// max_depth, and 1 where depth is valid), ignored by the `/d` variant.
+    pub fn forward_t(&self, rgb: &Tensor, depth: &Tensor, train: bool) -> Result<SegOutput> {
+        let feats = self.backbone(rgb, depth, train)?;
         let (scales, mask_feat) = self.pixel.forward(&feats)?;
         let (predictions, queries) = self.decoder.forward(&scales, &mask_feat)?;
         Ok(SegOutput {
