@@ -55,14 +55,23 @@ fn main() {
         scene: None,
         sensor: None,
     };
-    psg4d_data::sim::simulate(&sim, psg4d_data::sim::write::OutLayout::Native, d.path(), &psg4d_data::Silent).unwrap();
+    psg4d_data::sim::simulate(
+        &sim,
+        psg4d_data::sim::write::OutLayout::Native,
+        d.path(),
+        &psg4d_data::Silent,
+    )
+    .unwrap();
     let ds = psg4d_data::open_dataset(d.path(), None).unwrap();
     let video = ds.video("hoi_test_0000").unwrap();
     let vocab = ds.vocabulary().clone();
     let cfg = SegConfig::cpu_small(vocab.num_categories());
     let vm = VarMap::new();
     let model = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
-    let pcfg = PanopticConfig { score: 0.0, overlap: 0.0 };
+    let pcfg = PanopticConfig {
+        score: 0.0,
+        overlap: 0.0,
+    };
     let is_stuff = |c: usize| vocab.category_name(c).is_some_and(|n| vocab.is_stuff(n));
     let mut tracker = Tracker::new(TrackerConfig::default());
     let mut parts = [Duration::ZERO; 6];
@@ -88,7 +97,12 @@ fn main() {
         let segs: Vec<Segment> = segs
             .into_iter()
             .map(|s| Segment {
-                mask: psg4d_core::Rle::encode_row_major(240, 320, &s.mask.iter().map(|&b| b as u8).collect::<Vec<_>>()).unwrap(),
+                mask: psg4d_core::Rle::encode_row_major(
+                    240,
+                    320,
+                    &s.mask.iter().map(|&b| b as u8).collect::<Vec<_>>(),
+                )
+                .unwrap(),
                 category: vocab.category_name(s.class).unwrap().to_string(),
                 score: s.score,
                 embedding: s.embedding,
@@ -99,10 +113,20 @@ fn main() {
     }
     let total = t_all.elapsed();
     let peak = PEAK.load(Ordering::Relaxed) - base;
-    let names = ["read + resize", "backbones + SA-Gates", "pixel decoder", "transformer decoder", "post-processing", "tracker"];
+    let names = [
+        "read + resize",
+        "backbones + SA-Gates",
+        "pixel decoder",
+        "transformer decoder",
+        "post-processing",
+        "tracker",
+    ];
     println!("cpu_small() on {n} frames of 320x240 (input {:?}, {} threads): {:.1} frames/s, peak heap {:.0} MiB", cfg.input_size, rayon_threads(), n as f64 / total.as_secs_f64(), peak as f64 / 1048576.0);
     for (name, p) in names.iter().zip(parts) {
-        println!("  {name:<22} {:7.2} ms/frame", p.as_secs_f64() * 1e3 / n as f64);
+        println!(
+            "  {name:<22} {:7.2} ms/frame",
+            p.as_secs_f64() * 1e3 / n as f64
+        );
     }
     let mut paper = SegConfig::paper(vocab.num_categories());
     paper.pixel_decoder = PixelDecoderKind::Fpn;
@@ -126,5 +150,7 @@ fn main() {
 }
 
 fn rayon_threads() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }

@@ -66,7 +66,11 @@ impl SegModel {
 
     /// [`SegModel::forward_t`] in inference mode, timing its three parts:
     /// backbones with fusion, pixel decoder, transformer decoder.
-    pub fn forward_profiled(&self, rgb: &Tensor, depth: &Tensor) -> Result<(SegOutput, [std::time::Duration; 3])> {
+    pub fn forward_profiled(
+        &self,
+        rgb: &Tensor,
+        depth: &Tensor,
+    ) -> Result<(SegOutput, [std::time::Duration; 3])> {
         let t0 = std::time::Instant::now();
         let feats = self.backbone(rgb, depth, false)?;
         let t1 = std::time::Instant::now();
@@ -74,7 +78,13 @@ impl SegModel {
         let t2 = std::time::Instant::now();
         let (predictions, queries) = self.decoder.forward(&scales, &mask_feat)?;
         let t3 = std::time::Instant::now();
-        Ok((SegOutput { predictions, queries }, [t1 - t0, t2 - t1, t3 - t2]))
+        Ok((
+            SegOutput {
+                predictions,
+                queries,
+            },
+            [t1 - t0, t2 - t1, t3 - t2],
+        ))
     }
 
     /// The fused feature maps at 1/4, 1/8, 1/16, 1/32.
