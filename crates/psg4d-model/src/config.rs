@@ -99,7 +99,7 @@ impl SegConfig {
             heads: 4,
             ffn_dim: 128,
             num_classes,
-            input_size: [96, 128],
+            input_size: [128, 160],
             max_depth: 4.0,
         }
     }
