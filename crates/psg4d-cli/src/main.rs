@@ -217,6 +217,9 @@ enum TrainCommand {
         /// Stop after this many epochs in this invocation (continue later with --resume).
         #[arg(long)]
         stop_after: Option<usize>,
+        /// Torchvision ResNet weights (.safetensors or .pth) for both branches (needs "width": 1.0).
+        #[arg(long)]
+        pretrained: Option<PathBuf>,
     },
 }
 
@@ -404,6 +407,7 @@ fn main() -> ExitCode {
                     epochs,
                     resume,
                     stop_after,
+                    pretrained,
                 },
         } => train_seg(
             &data,
@@ -413,6 +417,7 @@ fn main() -> ExitCode {
             epochs,
             resume,
             stop_after,
+            pretrained.as_deref(),
         ),
         Command::Segment {
             model,
@@ -986,6 +991,7 @@ fn demo(out: &Path) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn train_seg(
     data: &Path,
     out: &Path,
@@ -994,6 +1000,7 @@ fn train_seg(
     epochs: Option<usize>,
     resume: bool,
     stop_after: Option<usize>,
+    pretrained: Option<&Path>,
 ) -> Result<ExitCode> {
     use psg4d_model::config::SegConfig;
     use psg4d_model::train::{Event, TrainConfig};
@@ -1045,7 +1052,7 @@ fn train_seg(
             .expect("valid template")
             .progress_chars("=> "),
     );
-    let last = psg4d_model::train::train_seg(ds.as_ref(), &train_ids, &val_ids, &mcfg, &tcfg, out, resume, stop_after, &mut |ev| match ev {
+    let last = psg4d_model::train::train_seg(ds.as_ref(), &train_ids, &val_ids, &mcfg, &tcfg, out, resume, stop_after, pretrained, &mut |ev| match ev {
         Event::Loaded { train, val, steps } => {
             bar.set_length(steps);
             bar.println(format!("{train} training frames, {val} validation videos, {steps} steps"));

@@ -205,3 +205,64 @@ pub fn sine_position(
     }
     Tensor::from_vec(data, (h * w, dim), device)?.to_dtype(DType::F32)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+    use candle_nn::VarMap;
+
+    /// Central differences against the analytic gradient of `f` at `x`.
+    fn check(x: &Var, f: &dyn Fn(&Tensor) -> Tensor) {
+        let loss = f(x.as_tensor());
+        let grad: Vec<f64> = loss
+            .backward()
+            .unwrap()
+            .get(x)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let base: Vec<f64> = x.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+        let shape = x.as_tensor().shape().clone();
+        for i in 0..base.len() {
+            let at = |d: f64| {
+                let mut v = base.clone();
+                v[i] += d;
+                f(&Tensor::from_vec(v, shape.clone(), &Device::Cpu).unwrap())
+                    .to_scalar::<f64>()
+                    .unwrap()
+            };
+            let num = (at(1e-6) - at(-1e-6)) / 2e-6;
+            assert!(
+                (num - grad[i]).abs() < 1e-5 * (1.0 + num.abs()),
+                "element {i}: analytic {} numeric {num}",
+                grad[i]
+            );
+        }
+    }
+
+    #[test]
+    fn layer_norm_softmax_and_the_stem_pool_have_correct_gradients() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let ln = LayerNorm::new(5, VarBuilder::from_varmap(&vm, DType::F64, &dev)).unwrap();
+        let x = Var::from_tensor(&Tensor::randn(0f64, 1.0, (3, 5), &dev).unwrap()).unwrap();
+        let w = Tensor::randn(0f64, 1.0, (3, 5), &dev).unwrap();
+        check(&x, &|t| {
+            (ln.forward(t).unwrap() * &w).unwrap().sum_all().unwrap()
+        });
+        check(&x, &|t| {
+            (softmax(t).unwrap() * &w).unwrap().sum_all().unwrap()
+        });
+        let p = Var::from_tensor(&Tensor::randn(0f64, 1.0, (1, 2, 5, 6), &dev).unwrap()).unwrap();
+        let wp = Tensor::randn(0f64, 1.0, (1, 2, 3, 3), &dev).unwrap();
+        check(&p, &|t| {
+            (crate::backbone::resnet::max_pool_3x3_s2(t).unwrap() * &wp)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+        });
+    }
+}

@@ -58,3 +58,58 @@ impl SaGate {
         Ok((rn, dn, fused))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device, Var};
+    use candle_nn::VarMap;
+
+    /// Analytic gradients of the fusion (and of the differentiable pool
+    /// and layer norm it builds on elsewhere) against central differences.
+    #[test]
+    fn gradients_match_finite_differences() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let g = SaGate::new(8, VarBuilder::from_varmap(&vm, DType::F64, &dev)).unwrap();
+        let r = Var::from_tensor(&Tensor::randn(0f64, 1.0, (1, 8, 3, 4), &dev).unwrap()).unwrap();
+        let d = Tensor::randn(0f64, 1.0, (1, 8, 3, 4), &dev).unwrap();
+        let w = Tensor::randn(0f64, 1.0, (1, 8, 3, 4), &dev).unwrap();
+        let f = |x: &Tensor| -> f64 {
+            let (rn, dn, fused) = g.forward(x, &d).unwrap();
+            ((fused * &w).unwrap().sum_all().unwrap()
+                + (rn.sqr().unwrap().sum_all().unwrap() + dn.sum_all().unwrap()).unwrap())
+            .unwrap()
+            .to_scalar::<f64>()
+            .unwrap()
+        };
+        let (rn, dn, fused) = g.forward(r.as_tensor(), &d).unwrap();
+        let loss = ((fused * &w).unwrap().sum_all().unwrap()
+            + (rn.sqr().unwrap().sum_all().unwrap() + dn.sum_all().unwrap()).unwrap())
+        .unwrap();
+        let grad: Vec<f64> = loss
+            .backward()
+            .unwrap()
+            .get(&r)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let base: Vec<f64> = r.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+        let eps = 1e-6;
+        for i in [0, 5, 17, 40, 95] {
+            let mut up = base.clone();
+            up[i] += eps;
+            let mut dn_ = base.clone();
+            dn_[i] -= eps;
+            let t = |v: Vec<f64>| Tensor::from_vec(v, (1, 8, 3, 4), &dev).unwrap();
+            let num = (f(&t(up)) - f(&t(dn_))) / (2.0 * eps);
+            assert!(
+                (num - grad[i]).abs() < 1e-5 * (1.0 + num.abs()),
+                "element {i}: analytic {} numeric {num}",
+                grad[i]
+            );
+        }
+    }
+}

@@ -210,6 +210,7 @@ pub fn train_seg(
     out: &Path,
     resume: bool,
     stop_after: Option<usize>,
+    pretrained: Option<&Path>,
     report: &mut dyn FnMut(Event),
 ) -> Res<Value> {
     let dev = Device::Cpu;
@@ -220,6 +221,9 @@ pub fn train_seg(
     let model = SegModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))
         .map_err(ctx("building the model"))?;
     crate::seg::seeded_init(&vm, tcfg.seed).map_err(ctx("initialising"))?;
+    if let Some(p) = pretrained {
+        crate::backbone::import::load_torchvision(&vm, p)?;
+    }
     let vars: Vec<(String, candle_core::Var)> = vm
         .data()
         .lock()

@@ -1,3 +1,4 @@
 //! Backbones.
 
+pub mod import;
 pub mod resnet;
