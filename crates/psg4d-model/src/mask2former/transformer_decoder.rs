@@ -103,6 +103,30 @@ impl TransformerDecoder {
         ((keep - 1.0)? * 1e4)?.unsqueeze(1)
     }
 
+    /// Decoder layer `i`: masked cross-attention to `src` (with positions
+    /// `pos` and additive mask `mask`, `B×1×Q×S`), self-attention, FFN, each
+    /// followed by a residual and a layer norm.
+    pub fn layer_forward(
+        &self,
+        i: usize,
+        q: &Tensor,
+        qpos: &Tensor,
+        src: &Tensor,
+        pos: &Tensor,
+        mask: &Tensor,
+    ) -> Result<Tensor> {
+        let l = &self.layers[i];
+        let a = l
+            .cross
+            .forward(&(q + qpos)?, &(src + pos)?, src, Some(mask))?;
+        let q = l.norms[0].forward(&(q + a)?)?;
+        let qp = (&q + qpos)?;
+        let a = l.self_att.forward(&qp, &qp, &q, None)?;
+        let q = l.norms[1].forward(&(q + a)?)?;
+        let f = l.ffn.forward(&q)?;
+        l.norms[2].forward(&(q + f)?)
+    }
+
     /// `scales`: the three coarse maps `B×D×h×w`; `mask_feat`: `B×D×H4×W4`.
     /// Returns every layer's prediction (the initial one first) and the
     /// final query embeddings `B×Q×D`.
@@ -141,18 +165,10 @@ impl TransformerDecoder {
             })
             .collect::<Result<_>>()?;
         let mut preds = vec![self.predict(&q, mask_feat)?];
-        for (i, l) in self.layers.iter().enumerate() {
+        for i in 0..self.layers.len() {
             let (src, pos, h, w) = &srcs[i % srcs.len()];
             let am = Self::attention_mask(&preds.last().expect("initial").1, *h, *w)?;
-            let a = l
-                .cross
-                .forward(&(&q + &qpos)?, &(src + pos)?, src, Some(&am))?;
-            q = l.norms[0].forward(&(q + a)?)?;
-            let qp = (&q + &qpos)?;
-            let a = l.self_att.forward(&qp, &qp, &q, None)?;
-            q = l.norms[1].forward(&(q + a)?)?;
-            let f = l.ffn.forward(&q)?;
-            q = l.norms[2].forward(&(q + f)?)?;
+            q = self.layer_forward(i, &q, &qpos, src, pos, &am)?;
             preds.push(self.predict(&q, mask_feat)?);
         }
         let out = self.norm.forward(&q)?;
