@@ -806,29 +806,18 @@ fn agent(a: AgentArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Draws a video and its graph into `out`; returns the GIF's path.
-fn viz(
-    video: &Path,
-    id: Option<&str>,
-    graph: Option<&Path>,
-    rows: usize,
-    every: u32,
-    out: &Path,
-) -> Result<PathBuf> {
-    if every == 0 {
-        bail!("--every: expected at least 1");
-    }
-    let (vid, gt): (Box<dyn psg4d_data::Video>, Option<psg4d_core::SceneGraph4D>) = match id {
+/// Reads a video's ground-truth scene graph (with or without tubes).
+type GroundTruth = Box<dyn Fn(bool) -> Result<psg4d_core::SceneGraph4D>>;
+
+/// A video given as a native video folder, or as a dataset folder and
+/// `--id`, with a reader for its ground truth.
+fn open_video(video: &Path, id: Option<&str>) -> Result<(Box<dyn psg4d_data::Video>, GroundTruth)> {
+    match id {
         Some(id) => {
             let ds = open_dataset(video, None)?;
-            (
-                ds.video(id)?,
-                if graph.is_none() {
-                    Some(ds.scene_graph(id, true)?)
-                } else {
-                    None
-                },
-            )
+            let vid = ds.video(id)?;
+            let id = id.to_string();
+            Ok((vid, Box::new(move |tubes| Ok(ds.scene_graph(&id, tubes)?))))
         }
         None => {
             if !video.join("camera.json").is_file() {
@@ -841,20 +830,32 @@ fn viz(
                 .file_name()
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default();
-            let v = psg4d_data::native::NativeVideo::open(video, &name)?;
-            let g = if graph.is_none() {
-                Some(psg4d_core::read_scene_graph(
-                    &video.join("scene_graph.json"),
-                )?)
-            } else {
-                None
-            };
-            (Box::new(v), g)
+            let vid = psg4d_data::native::NativeVideo::open(video, &name)?;
+            let path = video.join("scene_graph.json");
+            Ok((
+                Box::new(vid),
+                Box::new(move |_| Ok(psg4d_core::read_scene_graph(&path)?)),
+            ))
         }
-    };
+    }
+}
+
+/// Draws a video and its graph into `out`; returns the GIF's path.
+fn viz(
+    video: &Path,
+    id: Option<&str>,
+    graph: Option<&Path>,
+    rows: usize,
+    every: u32,
+    out: &Path,
+) -> Result<PathBuf> {
+    if every == 0 {
+        bail!("--every: expected at least 1");
+    }
+    let (vid, ground_truth) = open_video(video, id)?;
     let g = match graph {
         Some(p) => psg4d_core::read_scene_graph(p)?,
-        None => gt.expect("ground truth read above"),
+        None => ground_truth(true)?,
     };
     let opts = psg4d_viz::VizOptions {
         rows,
@@ -1075,30 +1076,15 @@ fn train_seg(
 
 fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
     let (m, _vm, _cfg) = psg4d_model::train::load_model(model).map_err(anyhow::Error::msg)?;
-    let (vid, vocab): (Box<dyn psg4d_data::Video>, psg4d_core::Vocabulary) = match id {
-        Some(id) => {
-            let ds = open_dataset(video, None)?;
-            (ds.video(id)?, ds.vocabulary().clone())
-        }
-        None => {
-            let name = video
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            let g = psg4d_core::read_scene_graph(&video.join("scene_graph.json"))
-                .map(|g| g.vocabulary)
-                .ok();
-            let v = psg4d_data::native::NativeVideo::open(video, &name)?;
-            let vocab = match g {
-                Some(v) => v,
-                None => bail!(
-                    "{}: no scene_graph.json to take the vocabulary from; give a dataset with --id",
-                    video.display()
-                ),
-            };
-            (Box::new(v), vocab)
-        }
-    };
+    let (vid, ground_truth) = open_video(video, id)?;
+    let vocab = ground_truth(false)
+        .with_context(|| {
+            format!(
+                "{}: no ground truth to take the vocabulary from",
+                video.display()
+            )
+        })?
+        .vocabulary;
     if vocab.num_categories() != m.cfg.num_classes {
         bail!(
             "the model predicts {} categories but the video's vocabulary has {}",

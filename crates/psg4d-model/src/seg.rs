@@ -191,10 +191,7 @@ mod tests {
         assert_eq!(k.dims(), &[2, 24, 16, 24]);
         assert_eq!(out.queries.dims(), &[2, 24, 64]);
         // A loss and its gradient reach the depth branch and the SA-Gates.
-        let masks = Tensor::zeros((1, 16, 24), DType::F32, &dev)
-            .unwrap()
-            .ones_like()
-            .unwrap();
+        let masks = Tensor::ones((1, 16, 24), DType::F32, &dev).unwrap();
         let t = Target {
             labels: vec![2],
             masks,

@@ -765,10 +765,9 @@ impl GtaScene {
             ctx.object(st.ent, st.pose, 0.0);
         }
         for act in &self.acts {
-            play(act, &mut ctx, u, secs, dur, t, self.fps);
+            play(act, &mut ctx, u, secs, dur, self.fps);
         }
         if let Some((a, from, to, perch)) = self.animal {
-            let from_i = ctx.shapes.len();
             match perch {
                 None if ctx.ents[a].category == "dog" => {
                     let (p, h, _) = walk(from, to, 0.0, 1.0, u);
@@ -803,7 +802,6 @@ impl GtaScene {
                     );
                 }
             }
-            let _ = from_i;
         }
         // Third-person camera with a slow pan.
         let ph = self.pan + secs * 0.25;
@@ -835,8 +833,7 @@ fn held_pose(hand: V3, spec: &Spec, heading: f64, tilt: f64) -> Transform {
         .then(&Transform::yaw(heading, [0.0, 0.0, -grip]))
 }
 
-#[allow(clippy::too_many_arguments)]
-fn play(act: &Act, ctx: &mut Ctx, u: f64, secs: f64, dur: f64, t: u32, fps: f64) {
+fn play(act: &Act, ctx: &mut Ctx, u: f64, secs: f64, dur: f64, fps: f64) {
     let ground = ctx.ground;
     let phase = secs * 2.0 * std::f64::consts::PI * 1.7;
     let walking = |mut p: PersonPose, on: bool| {
@@ -1221,7 +1218,6 @@ fn play(act: &Act, ctx: &mut Ctx, u: f64, secs: f64, dur: f64, t: u32, fps: f64)
             if let Some(ur) = released {
                 so.released = Some((p, rel_frame(ur)));
             }
-            let _ = t;
         }
         Act::Drink { p, obj, c, drop } => {
             let spec = ctx.spec(obj);

@@ -274,8 +274,6 @@ pub fn run_video(
         .enumerate()
         .map(|(i, e)| (e.id, i))
         .collect();
-    let mut noise_rng = cfg.rng(split, index).clone();
-    noise_rng.next_u64();
     for t in 0..cfg.frames {
         let wf = scenario.frame(t);
         raster::render(&wf.shapes, &wf.view, &light, &mut frame);
