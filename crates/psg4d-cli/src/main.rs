@@ -11,6 +11,8 @@ use psg4d_data::{convert_to_native, open_dataset, Layout, Progress};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod rel;
+
 #[derive(Parser)]
 #[command(name = "psg4d", version, about = "4D Panoptic Scene Graph generation: datasets, models, evaluation", long_about = None)]
 struct Cli {
@@ -121,6 +123,22 @@ enum Command {
         #[arg(long, default_value = "psg4d-demo")]
         out: PathBuf,
     },
+    /// The whole pipeline on a video: stage 1, tracking and the relation
+    /// model; writes a native scene graph with entities (tubes, categories,
+    /// scores, 3D centroids) and ranked relations.
+    Infer {
+        /// A relation run or model folder (config.json, model.safetensors, seg/).
+        #[arg(long)]
+        model: PathBuf,
+        /// A native video folder, or a dataset with --id.
+        #[arg(long)]
+        video: PathBuf,
+        #[arg(long)]
+        id: Option<String>,
+        /// The scene-graph file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Train a model.
     Train {
         #[command(subcommand)]
@@ -183,6 +201,9 @@ struct SimArgs {
     /// A named scripted scene instead of random ones.
     #[arg(long, value_enum)]
     scene: Option<SceneArg>,
+    /// With --scene: only every N-th video of each split plays it, the others are ordinary random scenes.
+    #[arg(long)]
+    scene_every: Option<usize>,
     /// Simulate depth-sensor noise, quantisation and missing values in the written depth.
     #[arg(long)]
     sensor_noise: bool,
@@ -220,6 +241,32 @@ enum TrainCommand {
         /// Torchvision ResNet weights (.safetensors or .pth) for both branches (needs "width": 1.0).
         #[arg(long)]
         pretrained: Option<PathBuf>,
+    },
+    /// Stage 2: the relation model on a stage-1 model's tubes (train split),
+    /// validated by R@K on the val split each epoch. The run folder is a
+    /// complete model for `psg4d infer` (the stage-1 model is copied into seg/).
+    Rel(rel::RelArgs),
+    /// Both stages in one go: stage 1 into OUT/seg, then the relation model into OUT.
+    Pipeline {
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Stage-1 config (as for `train seg --config`).
+        #[arg(long)]
+        seg_config: Option<PathBuf>,
+        /// Relation config (as for `train rel --config`).
+        #[arg(long)]
+        rel_config: Option<PathBuf>,
+        /// Stage 1: full (RGB-D) or no-depth (/d).
+        #[arg(long, value_enum, default_value = "full")]
+        seg_variant: VariantArg,
+        /// Stage 2: full, no-temporal (/t) or sgg3d.
+        #[arg(long, value_enum, default_value = "full")]
+        variant: rel::RelVariantArg,
+        /// Continue killed runs.
+        #[arg(long)]
+        resume: bool,
     },
 }
 
@@ -425,6 +472,53 @@ fn main() -> ExitCode {
             id,
             out,
         } => segment(&model, &video, id.as_deref(), &out),
+        Command::Infer {
+            model,
+            video,
+            id,
+            out,
+        } => rel::infer(&model, &video, id.as_deref(), &out),
+        Command::Train {
+            what: TrainCommand::Rel(a),
+        } => rel::train_rel(&a),
+        Command::Train {
+            what:
+                TrainCommand::Pipeline {
+                    data,
+                    out,
+                    seg_config,
+                    rel_config,
+                    seg_variant,
+                    variant,
+                    resume,
+                },
+        } => {
+            let seg = out.join("seg");
+            train_seg(
+                &data,
+                &seg,
+                seg_config.as_deref(),
+                seg_variant,
+                None,
+                resume,
+                None,
+                None,
+            )
+            .and_then(|_| {
+                rel::train_rel(&rel::RelArgs {
+                    seg,
+                    data,
+                    out,
+                    config: rel_config,
+                    variant,
+                    tubes: rel::TubesArg::Predicted,
+                    cache: None,
+                    epochs: None,
+                    resume,
+                    stop_after: None,
+                })
+            })
+        }
         Command::Points {
             dataset,
             video,
@@ -511,6 +605,12 @@ fn print_notes(notes: &[String]) {
 
 struct Bar(ProgressBar);
 
+/// A line above a progress bar, also when the bar is hidden (no terminal,
+/// e.g. a log file), where indicatif's own `println` prints nothing.
+fn say(bar: &ProgressBar, line: String) {
+    bar.suspend(|| println!("{line}"));
+}
+
 impl Bar {
     fn new(total: u64, what: &str) -> Self {
         let bar = ProgressBar::new(total);
@@ -572,6 +672,7 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         seed: a.seed,
         splits,
         scene: a.scene.map(|SceneArg::DrinkDrop| Scene::DrinkDrop),
+        scene_every: a.scene_every,
         sensor: a.sensor_noise.then(|| sim::sensor::default_model(preset)),
     };
     if let Err(e) = cfg.check() {
@@ -900,6 +1001,7 @@ fn demo(out: &Path) -> Result<ExitCode> {
         seed: 0,
         splits: vec![("demo".into(), 1.0)],
         scene: Some(Scene::DrinkDrop),
+        scene_every: None,
         sensor: None,
     };
     println!("1. simulating the robot-demo scene (a person drinks from a bottle, drops it, walks away): 150 frames of 320x240 RGB-D");
@@ -1056,13 +1158,13 @@ fn train_seg(
     let last = psg4d_model::train::train_seg(ds.as_ref(), &train_ids, &val_ids, &mcfg, &tcfg, out, resume, stop_after, pretrained, &mut |ev| match ev {
         Event::Loaded { train, val, steps } => {
             bar.set_length(steps);
-            bar.println(format!("{train} training frames, {val} validation videos, {steps} steps"));
+            say(&bar, format!("{train} training frames, {val} validation videos, {steps} steps"));
         }
         Event::Step { step, loss } => {
             bar.set_position(step);
             bar.set_message(format!("{loss:.3}"));
         }
-        Event::Epoch(m) => bar.println(format!(
+        Event::Epoch(m) => say(&bar, format!(
             "epoch {}: loss {:.3}, val PQ {:.1} (things {:.1}, stuff {:.1}), IDF1 {:.1}, {:.0} s",
             m["epoch"], m["loss"].as_f64().unwrap_or(0.0), m["val_pq"].as_f64().unwrap_or(0.0), m["val_pq_things"].as_f64().unwrap_or(0.0),
             m["val_pq_stuff"].as_f64().unwrap_or(0.0), m["val_idf1"].as_f64().unwrap_or(0.0), m["seconds"].as_f64().unwrap_or(0.0)

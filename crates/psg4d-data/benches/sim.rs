@@ -29,6 +29,7 @@ fn config(preset: Preset, videos: usize, frames: u32) -> SimConfig {
         seed: 1,
         splits: vec![("train".into(), 1.0)],
         scene: None,
+        scene_every: None,
         sensor: None,
     }
 }

@@ -73,10 +73,7 @@ pub fn back_project(
     if !(max_depth.is_finite() && max_depth > 0.0) {
         return Err(CloudError::MaxDepth(max_depth));
     }
-    let (w, h) = match proj {
-        Projection::Pinhole(k) => (k.width, k.height),
-        Projection::SailVos { width, height, .. } => (*width, *height),
-    };
+    let (w, h) = image_size(proj);
     let n = (w as usize) * (h as usize);
     if depth.len() != n || rgb.len() != 3 * n || (!labels.is_empty() && labels.len() != n) {
         return Err(CloudError::Sizes {
@@ -86,39 +83,7 @@ pub fn back_project(
             pixels: n,
         });
     }
-    // Per-column and per-row ray slopes: X = z·ax[u], Y = z·ay[v].
-    let (ax, ay): (Vec<f32>, Vec<f32>) = match proj {
-        Projection::Pinhole(k) => (
-            (0..w).map(|u| ((u as f64 - k.cx) / k.fx) as f32).collect(),
-            (0..h).map(|v| ((v as f64 - k.cy) / k.fy) as f32).collect(),
-        ),
-        Projection::SailVos {
-            p,
-            p_inv,
-            width,
-            height,
-        } => {
-            // Rays through P_inv are linear in NDC x and y, so slopes per
-            // column and row are exact; z = 1 m picks the NDC depth.
-            let zn = sailvos::camera_to_ndc(p, [0.0, 0.0, -1.0])[2];
-            let ray = |xn: f64, yn: f64| {
-                let c = sailvos::ndc_to_camera(p_inv, [xn, yn, zn]);
-                (c[0] / -c[2], -c[1] / -c[2])
-            };
-            (
-                (0..w)
-                    .map(|u| {
-                        ray(sailvos::pixel_to_ndc(u as f64, 0.0, *width, *height).0, 0.0).0 as f32
-                    })
-                    .collect(),
-                (0..h)
-                    .map(|v| {
-                        ray(0.0, sailvos::pixel_to_ndc(0.0, v as f64, *width, *height).1).1 as f32
-                    })
-                    .collect(),
-            )
-        }
-    };
+    let (ax, ay) = ray_slopes(proj);
     let max = max_depth as f32;
     let mut xyz: Vec<[f32; 3]> = Vec::with_capacity(n);
     let mut col: Vec<[u8; 3]> = Vec::with_capacity(n);
@@ -169,6 +134,99 @@ pub fn back_project(
         }
     }
     Ok(out)
+}
+
+/// `(width, height)` of a projection's image.
+pub fn image_size(proj: &Projection) -> (u32, u32) {
+    match proj {
+        Projection::Pinhole(k) => (k.width, k.height),
+        Projection::SailVos { width, height, .. } => (*width, *height),
+    }
+}
+
+/// Per-column and per-row ray slopes: a pixel `(u, v)` at depth `z` is
+/// `(z·ax[u], z·ay[v], z)` in camera coordinates.
+pub fn ray_slopes(proj: &Projection) -> (Vec<f32>, Vec<f32>) {
+    let (w, h) = image_size(proj);
+    match proj {
+        Projection::Pinhole(k) => (
+            (0..w).map(|u| ((u as f64 - k.cx) / k.fx) as f32).collect(),
+            (0..h).map(|v| ((v as f64 - k.cy) / k.fy) as f32).collect(),
+        ),
+        Projection::SailVos {
+            p,
+            p_inv,
+            width,
+            height,
+        } => {
+            // Rays through P_inv are linear in NDC x and y, so slopes per
+            // column and row are exact; z = 1 m picks the NDC depth.
+            let zn = sailvos::camera_to_ndc(p, [0.0, 0.0, -1.0])[2];
+            let ray = |xn: f64, yn: f64| {
+                let c = sailvos::ndc_to_camera(p_inv, [xn, yn, zn]);
+                (c[0] / -c[2], -c[1] / -c[2])
+            };
+            (
+                (0..w)
+                    .map(|u| {
+                        ray(sailvos::pixel_to_ndc(u as f64, 0.0, *width, *height).0, 0.0).0 as f32
+                    })
+                    .collect(),
+                (0..h)
+                    .map(|v| {
+                        ray(0.0, sailvos::pixel_to_ndc(0.0, v as f64, *width, *height).1).1 as f32
+                    })
+                    .collect(),
+            )
+        }
+    }
+}
+
+/// Mean camera-frame position of the pixels of each label `1..=n` with a
+/// depth in `(0, max_depth)`; `None` for a label with no such pixel.
+/// `labels` and `depth` are row-major at the projection's size.
+pub fn label_centroids(
+    proj: &Projection,
+    depth: &[f32],
+    labels: &[u32],
+    n: usize,
+    max_depth: f64,
+) -> Result<Vec<Option<[f64; 3]>>, CloudError> {
+    let (w, h) = image_size(proj);
+    let pixels = (w as usize) * (h as usize);
+    if depth.len() != pixels || labels.len() != pixels {
+        return Err(CloudError::Sizes {
+            depth: depth.len(),
+            rgb: 0,
+            labels: labels.len(),
+            pixels,
+        });
+    }
+    let (ax, ay) = ray_slopes(proj);
+    let mut sum = vec![[0f64; 4]; n + 1];
+    for (i, (&z, &l)) in depth.iter().zip(labels).enumerate() {
+        if !z.is_finite() {
+            return Err(CloudError::NonFinite {
+                value: z,
+                x: (i % w as usize) as u32,
+                y: (i / w as usize) as u32,
+            });
+        }
+        let l = l as usize;
+        if l == 0 || l > n || !(z > 0.0 && (z as f64) < max_depth) {
+            continue;
+        }
+        let (u, v) = (i % w as usize, i / w as usize);
+        let s = &mut sum[l];
+        s[0] += (z * ax[u]) as f64;
+        s[1] += (z * ay[v]) as f64;
+        s[2] += z as f64;
+        s[3] += 1.0;
+    }
+    Ok(sum[1..]
+        .iter()
+        .map(|s| (s[3] > 0.0).then(|| [s[0] / s[3], s[1] / s[3], s[2] / s[3]]))
+        .collect())
 }
 
 /// Voxel-grid downsampling: one point per occupied voxel of edge `size`,
@@ -265,6 +323,44 @@ mod tests {
             assert_eq!(c.rgb[i], [rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]]);
             assert_eq!(c.label[i], labels[i]);
         }
+    }
+
+    #[test]
+    fn label_centroids_are_the_means_of_the_back_projected_points() {
+        let k = k();
+        let mut depth: Vec<f32> = (0..32 * 24).map(|i| 1.0 + (i % 7) as f32 * 0.25).collect();
+        depth[3] = 0.0; // missing: left out
+        let labels: Vec<u32> = (0..32 * 24).map(|i| (i % 5) as u32).collect();
+        let proj = Projection::Pinhole(k);
+        let c = back_project(&proj, &depth, &vec![0; 32 * 24 * 3], &labels, 10.0, None).unwrap();
+        // Label 5 has no pixel; label 0 (void) is never averaged.
+        let got = label_centroids(&proj, &depth, &labels, 5, 10.0).unwrap();
+        assert_eq!(got.len(), 5);
+        assert_eq!(got[4], None);
+        for l in 1..5u32 {
+            let pts: Vec<[f32; 3]> = (0..c.len())
+                .filter(|&i| c.label[i] == l)
+                .map(|i| c.xyz[i])
+                .collect();
+            let g = got[l as usize - 1].unwrap();
+            for a in 0..3 {
+                let mean = pts.iter().map(|p| p[a] as f64).sum::<f64>() / pts.len() as f64;
+                assert!(
+                    (g[a] - mean).abs() < 1e-5,
+                    "label {l} axis {a}: {} vs {mean}",
+                    g[a]
+                );
+            }
+        }
+        assert_eq!(
+            label_centroids(&proj, &depth[1..], &labels, 5, 10.0),
+            Err(CloudError::Sizes {
+                depth: 767,
+                rgb: 0,
+                labels: 768,
+                pixels: 768
+            })
+        );
     }
 
     #[test]

@@ -5,7 +5,10 @@
 
 pub mod cloud;
 
-pub use cloud::{back_project, ply_bytes, voxel_downsample, CloudError, PointCloud, Projection};
+pub use cloud::{
+    back_project, label_centroids, ply_bytes, ray_slopes, voxel_downsample, CloudError, PointCloud,
+    Projection,
+};
 use serde::{Deserialize, Serialize};
 
 /// A 4×4 matrix, `m[row][col]`.

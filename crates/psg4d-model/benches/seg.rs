@@ -53,6 +53,7 @@ fn main() {
         seed: 5,
         splits: vec![("test".into(), 1.0)],
         scene: None,
+        scene_every: None,
         sensor: None,
     };
     psg4d_data::sim::simulate(
@@ -106,6 +107,7 @@ fn main() {
                 category: vocab.category_name(s.class).unwrap().to_string(),
                 score: s.score,
                 embedding: s.embedding,
+                centroid: None,
             })
             .collect();
         tracker.step(t, segs);

@@ -9,12 +9,15 @@
 //! tensor library (`candle`).
 
 pub mod backbone;
+pub mod baselines;
 pub mod config;
 pub mod data;
 pub mod infer;
 pub mod mask2former;
 pub mod nn;
 pub mod optim;
+pub mod pipeline;
+pub mod relation;
 pub mod sa_gate;
 pub mod seg;
 pub mod tracker;

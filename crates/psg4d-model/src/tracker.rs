@@ -20,6 +20,8 @@ pub struct Segment {
     pub category: String,
     pub score: f32,
     pub embedding: Vec<f32>,
+    /// Camera-frame 3D centroid from depth, when depth gave one.
+    pub centroid: Option<[f64; 3]>,
 }
 
 /// Tracker settings.
@@ -58,6 +60,7 @@ struct Track {
     votes: BTreeMap<String, f32>,
     scores: Vec<f32>,
     tube: MaskTube,
+    centroids: Vec<Option<[f64; 3]>>,
     features: Vec<(u32, Vec<f32>)>,
 }
 
@@ -179,6 +182,7 @@ impl Tracker {
                         votes: BTreeMap::new(),
                         scores: Vec::new(),
                         tube: MaskTube::new(),
+                        centroids: Vec::new(),
                         features: Vec::new(),
                     };
                     self.next_id += 1;
@@ -197,6 +201,7 @@ impl Tracker {
         tr.tube
             .push(t, Mask::Pixels(s.mask.clone()))
             .expect("frames increase");
+        tr.centroids.push(s.centroid);
         tr.last_mask = s.mask;
         tr.features.push((t, s.embedding));
     }
@@ -216,6 +221,9 @@ impl Tracker {
                     .map(|(c, _)| c.clone())
                     .unwrap_or_default();
                 let mut e = Entity::new(tr.id, category, tr.tube);
+                if tr.centroids.iter().any(|c| c.is_some()) {
+                    e.centroids = Some(tr.centroids);
+                }
                 e.score =
                     Some((tr.scores.iter().sum::<f32>() / tr.scores.len().max(1) as f32) as f64);
                 let dim = tr.features.first().map_or(0, |f| f.1.len());
@@ -276,6 +284,7 @@ mod tests {
             category: cat.into(),
             score,
             embedding: emb.to_vec(),
+            centroid: None,
         }
     }
 

@@ -71,7 +71,7 @@ pub enum Event<'a> {
 /// Errors as text with context.
 pub type Res<T> = std::result::Result<T, String>;
 
-fn ctx<E: std::fmt::Display>(what: &str) -> impl Fn(E) -> String + '_ {
+pub(crate) fn ctx<E: std::fmt::Display>(what: &str) -> impl Fn(E) -> String + '_ {
     move |e| format!("{what}: {e}")
 }
 
@@ -84,6 +84,95 @@ fn save_tensors(path: &Path, map: &std::collections::HashMap<String, Tensor>) ->
     let tmp = path.with_extension("safetensors.tmp");
     candle_core::safetensors::save(map, &tmp).map_err(ctx(&tmp.display().to_string()))?;
     std::fs::rename(&tmp, path).map_err(ctx(&path.display().to_string()))
+}
+
+/// A run folder's checkpoint: `config.json`, `model.safetensors`,
+/// `optim.safetensors`, `state.json` (written last, pointing at the
+/// finished epoch) and `metrics.jsonl`.
+pub(crate) struct Checkpoint<'a> {
+    pub dir: &'a Path,
+}
+
+impl Checkpoint<'_> {
+    /// Writes the resolved config; on `resume` with a saved state, first
+    /// checks that the config matches the run's (only `train.epochs` may
+    /// change) and loads weights and optimiser moments. Returns the first
+    /// epoch to run.
+    pub fn start(
+        &self,
+        config: &Value,
+        resume: bool,
+        vm: &mut VarMap,
+        opt: &mut AdamW,
+    ) -> Res<usize> {
+        let out = self.dir;
+        let state_path = out.join("state.json");
+        let cfg_path = out.join("config.json");
+        let mut first_epoch = 0usize;
+        if resume && state_path.is_file() {
+            let have: Value = serde_json::from_str(
+                &std::fs::read_to_string(&cfg_path).map_err(ctx("config.json"))?,
+            )
+            .map_err(ctx("config.json"))?;
+            // The epoch count may grow (train longer); everything else must match.
+            let strip = |v: &Value| {
+                let mut t = v.clone();
+                if let Some(o) = t.get_mut("train").and_then(|t| t.as_object_mut()) {
+                    o.remove("epochs");
+                }
+                t
+            };
+            if strip(&have) != strip(config) {
+                return Err(format!(
+                    "{}: the run was started with other options; resume with the same config",
+                    cfg_path.display()
+                ));
+            }
+            let st: Value = serde_json::from_str(
+                &std::fs::read_to_string(&state_path).map_err(ctx("state.json"))?,
+            )
+            .map_err(ctx("state.json"))?;
+            vm.load(out.join("model.safetensors"))
+                .map_err(ctx("model.safetensors"))?;
+            let moments =
+                candle_core::safetensors::load(out.join("optim.safetensors"), &Device::Cpu)
+                    .map_err(ctx("optim.safetensors"))?;
+            opt.load_state(moments, st["step"].as_u64().unwrap_or(0));
+            first_epoch = st["epoch"].as_u64().unwrap_or(0) as usize + 1;
+        } else {
+            let _ = std::fs::remove_file(out.join("metrics.jsonl"));
+        }
+        atomic(
+            &cfg_path,
+            serde_json::to_string_pretty(config)
+                .map_err(ctx("config"))?
+                .as_bytes(),
+        )?;
+        Ok(first_epoch)
+    }
+
+    /// Saves weights, optimiser moments, then the state that points at
+    /// them, and appends the epoch's metrics.
+    pub fn save(&self, epoch: usize, vm: &VarMap, opt: &AdamW, metrics: &Value) -> Res<()> {
+        let out = self.dir;
+        let tmp = out.join("model.safetensors.tmp");
+        vm.save(&tmp).map_err(ctx("saving weights"))?;
+        std::fs::rename(&tmp, out.join("model.safetensors")).map_err(ctx("model.safetensors"))?;
+        save_tensors(&out.join("optim.safetensors"), &opt.state())?;
+        atomic(
+            &out.join("state.json"),
+            json!({"epoch": epoch, "step": opt.step})
+                .to_string()
+                .as_bytes(),
+        )?;
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(out.join("metrics.jsonl"))
+            .map_err(ctx("metrics.jsonl"))?;
+        use std::io::Write;
+        writeln!(f, "{metrics}").map_err(ctx("metrics.jsonl"))
+    }
 }
 
 /// A model and its weights in a run or model folder (`config.json`, `model.safetensors`).
@@ -126,15 +215,18 @@ pub fn segment_video(
         let out = model.forward_t(&r, &d, false).map_err(ctx("forward"))?;
         let segs = panoptic(&out, 0, h as usize, w as usize, pcfg, &is_stuff)
             .map_err(ctx("post-processing"))?;
+        let centroids = segment_centroids(video, t, &segs)?;
         let segs: Vec<Segment> = segs
             .into_iter()
-            .map(|s| {
+            .zip(centroids)
+            .map(|(s, centroid)| {
                 let bits: Vec<u8> = s.mask.iter().map(|&b| b as u8).collect();
                 Segment {
                     mask: Rle::encode_row_major(h, w, &bits).expect("size matches"),
                     category: vocab.category_name(s.class).unwrap_or("?").to_string(),
                     score: s.score,
                     embedding: s.embedding,
+                    centroid,
                 }
             })
             .collect();
@@ -146,6 +238,27 @@ pub fn segment_video(
         tracks_graph(video.id(), video.num_frames(), h, w, vocab.clone(), &tracks),
         tracks,
     ))
+}
+
+/// Camera-frame 3D centroid of each segment of frame `t` from the video's
+/// depth (`None` where the segment has no valid depth).
+pub fn segment_centroids(
+    video: &dyn psg4d_data::Video,
+    t: u32,
+    segs: &[crate::infer::PanopticSegment],
+) -> Res<Vec<Option<[f64; 3]>>> {
+    let depth = video.depth(t).map_err(|e| e.to_string())?;
+    let proj = video.projection(t).map_err(|e| e.to_string())?;
+    let mut labels = vec![0u32; depth.metres.len()];
+    for (k, s) in segs.iter().enumerate() {
+        for (l, &on) in labels.iter_mut().zip(&s.mask) {
+            if on {
+                *l = k as u32 + 1;
+            }
+        }
+    }
+    psg4d_geometry::label_centroids(&proj, &depth.metres, &labels, segs.len(), f64::INFINITY)
+        .map_err(|e| format!("{}: frame {t}: {e}", video.id()))
 }
 
 /// Writes feature tubes as safetensors: `track_<id>.features` (`T×d`) and
@@ -216,7 +329,6 @@ pub fn train_seg(
     let dev = Device::Cpu;
     std::fs::create_dir_all(out).map_err(ctx(&out.display().to_string()))?;
     let config = json!({"format": "psg4d-seg-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": train_ids, "val_videos": val_ids});
-    let state_path = out.join("state.json");
     let mut vm = VarMap::new();
     let model = SegModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))
         .map_err(ctx("building the model"))?;
@@ -232,50 +344,8 @@ pub fn train_seg(
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect();
     let mut opt = AdamW::new(vars, tcfg.weight_decay);
-    let mut first_epoch = 0usize;
-    if resume && state_path.is_file() {
-        let have: Value = serde_json::from_str(
-            &std::fs::read_to_string(out.join("config.json")).map_err(ctx("config.json"))?,
-        )
-        .map_err(ctx("config.json"))?;
-        // The epoch count may grow (train longer); everything else must match.
-        let strip = |v: &Value| {
-            let mut t = v.clone();
-            if let Some(o) = t.as_object_mut() {
-                o.remove("epochs");
-            }
-            t
-        };
-        if have["model"] != config["model"] || strip(&have["train"]) != strip(&config["train"]) {
-            return Err(format!(
-                "{}: the run was started with other options; resume with the same config",
-                out.join("config.json").display()
-            ));
-        }
-        let st: Value =
-            serde_json::from_str(&std::fs::read_to_string(&state_path).map_err(ctx("state.json"))?)
-                .map_err(ctx("state.json"))?;
-        vm.load(out.join("model.safetensors"))
-            .map_err(ctx("model.safetensors"))?;
-        let moments = candle_core::safetensors::load(out.join("optim.safetensors"), &dev)
-            .map_err(ctx("optim.safetensors"))?;
-        opt.load_state(moments, st["step"].as_u64().unwrap_or(0));
-        first_epoch = st["epoch"].as_u64().unwrap_or(0) as usize + 1;
-        atomic(
-            &out.join("config.json"),
-            serde_json::to_string_pretty(&config)
-                .map_err(ctx("config"))?
-                .as_bytes(),
-        )?;
-    } else {
-        atomic(
-            &out.join("config.json"),
-            serde_json::to_string_pretty(&config)
-                .map_err(ctx("config"))?
-                .as_bytes(),
-        )?;
-        let _ = std::fs::remove_file(out.join("metrics.jsonl"));
-    }
+    let ck = Checkpoint { dir: out };
+    let first_epoch = ck.start(&config, resume, &mut vm, &mut opt)?;
     let samples: Vec<Sample> =
         load(ds, train_ids, tcfg.frame_stride, mcfg).map_err(|e| e.to_string())?;
     let val: Vec<String> = val_ids.iter().take(tcfg.val_videos).cloned().collect();
@@ -347,24 +417,7 @@ pub fn train_seg(
             "val_vpq": eval["vpq"]["all"]["PQ"], "val_idf1": eval["tracks"]["IDF1"],
             "train_seconds": train_s, "seconds": t0.elapsed().as_secs_f64(),
         });
-        // Checkpoint: weights, optimiser moments, then the state that points at them.
-        let tmp = out.join("model.safetensors.tmp");
-        vm.save(&tmp).map_err(ctx("saving weights"))?;
-        std::fs::rename(&tmp, out.join("model.safetensors")).map_err(ctx("model.safetensors"))?;
-        save_tensors(&out.join("optim.safetensors"), &opt.state())?;
-        atomic(
-            &state_path,
-            json!({"epoch": epoch, "step": opt.step})
-                .to_string()
-                .as_bytes(),
-        )?;
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(out.join("metrics.jsonl"))
-            .map_err(ctx("metrics.jsonl"))?;
-        use std::io::Write;
-        writeln!(f, "{m}").map_err(ctx("metrics.jsonl"))?;
+        ck.save(epoch, &vm, &opt, &m)?;
         report(Event::Epoch(&m));
         last = m;
     }

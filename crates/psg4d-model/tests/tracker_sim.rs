@@ -18,6 +18,7 @@ fn video() -> SceneGraph4D {
         seed: 9,
         splits: vec![("train".into(), 1.0)],
         scene: None,
+        scene_every: None,
         sensor: None,
     };
     run_video(&cfg, "train", 0, "v", &mut |_| Ok(())).unwrap()
@@ -53,6 +54,7 @@ fn noisy_detections_become_tracks_with_high_idf1() {
                 category: e.category.clone(),
                 score: 0.9,
                 embedding: emb,
+                centroid: None,
             });
         }
         tracker.step(t, segs);

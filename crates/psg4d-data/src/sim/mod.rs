@@ -90,6 +90,10 @@ pub struct SimConfig {
     pub splits: Vec<(String, f64)>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scene: Option<Scene>,
+    /// With a scene: only every N-th video of each split (index 0, N, 2N…)
+    /// plays it; the others are the preset's ordinary random scenes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scene_every: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensor: Option<SensorModel>,
 }
@@ -120,6 +124,11 @@ impl SimConfig {
         }
         if self.scene == Some(Scene::DrinkDrop) && self.preset != Preset::Gta {
             return Err("--scene drink-drop: needs --preset gta".into());
+        }
+        match (self.scene, self.scene_every) {
+            (_, Some(0)) => return Err("--scene-every: expected at least 1".into()),
+            (None, Some(_)) => return Err("--scene-every: needs --scene".into()),
+            _ => {}
         }
         if self.splits.is_empty()
             || self
@@ -201,12 +210,15 @@ pub enum Scenario {
 impl Scenario {
     pub fn new(cfg: &SimConfig, split: &str, index: usize) -> Self {
         let mut rng = cfg.rng(split, index);
+        let scene = cfg
+            .scene
+            .filter(|_| cfg.scene_every.is_none_or(|n| index.is_multiple_of(n)));
         match cfg.preset {
             Preset::Hoi => Scenario::Hoi(Box::new(hoi::HoiScene::new(
                 &mut rng, index, cfg.frames, cfg.width, cfg.height,
             ))),
             Preset::Gta => Scenario::Gta(Box::new(gta::GtaScene::new(
-                &mut rng, index, cfg.frames, cfg.width, cfg.height, cfg.fps, cfg.scene,
+                &mut rng, index, cfg.frames, cfg.width, cfg.height, cfg.fps, scene,
             ))),
         }
     }
@@ -408,6 +420,7 @@ mod tests {
                 ("test".into(), 0.15),
             ],
             scene: None,
+            scene_every: None,
             sensor: None,
         }
     }

@@ -1,0 +1,331 @@
+//! Stage-2 commands: `train rel`, `train pipeline`, `infer`.
+
+use crate::{open_video, say, Bar};
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use psg4d_data::{open_dataset, Dataset};
+use psg4d_model::pipeline::{sample, Stage1, TubeSource};
+use psg4d_model::relation::train::{RelSample, RelTrainConfig};
+use psg4d_model::relation::{RelConfig, RelVariant};
+use psg4d_model::train::Event;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Options of `psg4d train rel`.
+#[derive(clap::Args, Clone)]
+pub struct RelArgs {
+    /// The stage-1 run or model folder whose tubes the relation model reads.
+    #[arg(long)]
+    pub seg: PathBuf,
+    /// Dataset (any layout) with train and val (or test) splits.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Run folder: config.json, model.safetensors, optim.safetensors, state.json, metrics.jsonl, seg/.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// JSON with "model" (a RelConfig) and/or "train" (a RelTrainConfig).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// full, no-temporal (/t) or sgg3d (the 3DSGG baseline).
+    #[arg(long, value_enum, default_value = "full")]
+    pub variant: RelVariantArg,
+    /// Tubes the model reads: predicted (stage 1, end to end) or ground-truth.
+    #[arg(long, value_enum, default_value = "predicted")]
+    pub tubes: TubesArg,
+    /// Where stage-1 outputs per video are cached (default: OUT/cache/TUBES).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Epochs (overrides the config).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Continue a killed run after its last finished epoch.
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop after this many epochs in this invocation.
+    #[arg(long)]
+    pub stop_after: Option<usize>,
+}
+
+#[derive(Clone, Copy, PartialEq, clap::ValueEnum)]
+pub enum RelVariantArg {
+    Full,
+    NoTemporal,
+    Sgg3d,
+}
+
+#[derive(Clone, Copy, PartialEq, clap::ValueEnum)]
+pub enum TubesArg {
+    Predicted,
+    GroundTruth,
+}
+
+impl From<RelVariantArg> for RelVariant {
+    fn from(v: RelVariantArg) -> Self {
+        match v {
+            RelVariantArg::Full => RelVariant::Full,
+            RelVariantArg::NoTemporal => RelVariant::NoTemporal,
+            RelVariantArg::Sgg3d => RelVariant::Sgg3d,
+        }
+    }
+}
+
+impl From<TubesArg> for TubeSource {
+    fn from(v: TubesArg) -> Self {
+        match v {
+            TubesArg::Predicted => TubeSource::Predicted,
+            TubesArg::GroundTruth => TubeSource::GroundTruth,
+        }
+    }
+}
+
+/// `(train, val)` video ids of a dataset.
+pub fn split_ids(ds: &dyn Dataset, data: &Path) -> Result<(Vec<String>, Vec<String>)> {
+    let splits = ds.splits();
+    let train = splits.get("train").cloned().unwrap_or_default();
+    let val = splits
+        .get("val")
+        .or_else(|| splits.get("test"))
+        .cloned()
+        .unwrap_or_default();
+    if train.is_empty() {
+        bail!(
+            "{}: splits: expected a non-empty \"train\" split",
+            data.display()
+        );
+    }
+    Ok((train, val))
+}
+
+/// Relation samples of `ids` with a progress bar.
+pub fn samples(
+    stage1: &Stage1,
+    ds: &dyn Dataset,
+    ids: &[String],
+    source: TubeSource,
+    cfg: &RelConfig,
+    cache: &Path,
+    what: &str,
+) -> Result<Vec<RelSample>> {
+    let bar = ProgressBar::new(ids.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} videos {msg} ({eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(what.to_string());
+    let mut out = Vec::new();
+    for id in ids {
+        bar.set_message(id.clone());
+        out.push(sample(stage1, ds, id, source, cfg, cache).map_err(anyhow::Error::msg)?);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(out)
+}
+
+/// Copies a stage-1 model's config and weights into `dst` (unless it is
+/// already there).
+fn copy_stage1(src: &Path, dst: &Path) -> Result<()> {
+    if src.canonicalize().ok() == dst.canonicalize().ok() {
+        return Ok(());
+    }
+    std::fs::create_dir_all(dst).with_context(|| format!("{}", dst.display()))?;
+    for f in ["config.json", "model.safetensors"] {
+        let bytes =
+            std::fs::read(src.join(f)).with_context(|| format!("{}", src.join(f).display()))?;
+        psg4d_core::io::write_atomic(&dst.join(f), &bytes)
+            .with_context(|| format!("{}", dst.join(f).display()))?;
+    }
+    Ok(())
+}
+
+/// The resolved relation config and training settings.
+pub fn rel_configs(
+    stage1: &Stage1,
+    ds: &dyn Dataset,
+    config: Option<&Path>,
+    variant: RelVariant,
+    epochs: Option<usize>,
+) -> Result<(RelConfig, RelTrainConfig)> {
+    let vocab = ds.vocabulary();
+    let mut cfg = RelConfig::new(
+        variant,
+        stage1.model.cfg.hidden_dim,
+        vocab.num_categories(),
+        vocab.predicates().len(),
+    );
+    cfg.depth_scale = stage1.model.cfg.max_depth;
+    let mut tcfg = RelTrainConfig::default();
+    if let Some(p) = config {
+        let v: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?,
+        )
+        .with_context(|| format!("{}", p.display()))?;
+        if let Some(m) = v.get("model") {
+            cfg = serde_json::from_value(m.clone())
+                .with_context(|| format!("{}: model", p.display()))?;
+            cfg.variant = variant;
+        }
+        if let Some(t) = v.get("train") {
+            tcfg = serde_json::from_value(t.clone())
+                .with_context(|| format!("{}: train", p.display()))?;
+        }
+    }
+    for (what, have, want) in [
+        ("num_classes", cfg.num_classes, vocab.num_categories()),
+        (
+            "num_predicates",
+            cfg.num_predicates,
+            vocab.predicates().len(),
+        ),
+        ("embed_dim", cfg.embed_dim, stage1.model.cfg.hidden_dim),
+    ] {
+        if have != want {
+            bail!("model.{what} is {have} but the data and stage-1 model need {want}");
+        }
+    }
+    if let Some(e) = epochs {
+        tcfg.epochs = e;
+    }
+    Ok((cfg, tcfg))
+}
+
+pub fn train_rel(a: &RelArgs) -> Result<ExitCode> {
+    let ds = open_dataset(&a.data, None)?;
+    let (train_ids, val_ids) = split_ids(ds.as_ref(), &a.data)?;
+    let stage1 = Stage1::load(&a.seg).map_err(anyhow::Error::msg)?;
+    if stage1.model.cfg.num_classes != ds.vocabulary().num_categories() {
+        bail!(
+            "{}: the stage-1 model predicts {} categories but {} has {}",
+            a.seg.display(),
+            stage1.model.cfg.num_classes,
+            a.data.display(),
+            ds.vocabulary().num_categories()
+        );
+    }
+    let (cfg, tcfg) = rel_configs(
+        &stage1,
+        ds.as_ref(),
+        a.config.as_deref(),
+        a.variant.into(),
+        a.epochs,
+    )?;
+    let source: TubeSource = a.tubes.into();
+    let cache = a.cache.clone().unwrap_or_else(|| {
+        a.out.join("cache").join(match source {
+            TubeSource::Predicted => "predicted",
+            TubeSource::GroundTruth => "ground-truth",
+        })
+    });
+    let t0 = std::time::Instant::now();
+    let train = samples(
+        &stage1,
+        ds.as_ref(),
+        &train_ids,
+        source,
+        &cfg,
+        &cache,
+        "stage 1 (train)",
+    )?;
+    let val = samples(
+        &stage1,
+        ds.as_ref(),
+        &val_ids,
+        source,
+        &cfg,
+        &cache,
+        "stage 1 (val)",
+    )?;
+    let stage1_s = t0.elapsed().as_secs_f64();
+    copy_stage1(&a.seg, &a.out.join("seg"))?;
+    let extra = serde_json::json!({
+        "vocabulary": ds.vocabulary(),
+        "stage1": a.seg.display().to_string(),
+        "tubes": source,
+        "data": a.data.display().to_string(),
+        "train_videos": train_ids,
+        "val_videos": val_ids,
+    });
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template("train rel [{bar:30}] {pos}/{len} steps loss {msg} ({eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let t1 = std::time::Instant::now();
+    let last = psg4d_model::relation::train::train_rel(
+        &train,
+        &val,
+        &cfg,
+        &tcfg,
+        extra,
+        &a.out,
+        a.resume,
+        a.stop_after,
+        &mut |ev| match ev {
+            Event::Loaded { train, val, steps } => {
+                bar.set_length(steps);
+                say(&bar, format!(
+                    "{train} training videos, {val} validation videos, {steps} steps (stage 1 took {stage1_s:.0} s)"
+                ));
+            }
+            Event::Step { step, loss } => {
+                bar.set_position(step);
+                bar.set_message(format!("{loss:.4}"));
+            }
+            Event::Epoch(m) => say(&bar, format!(
+                "epoch {}: loss {:.4}, val R@20 {:.2} R@50 {:.2} R@100 {:.2} mR@20 {:.2}, {:.1} s",
+                m["epoch"],
+                m["loss"].as_f64().unwrap_or(0.0),
+                m["val_R@20"].as_f64().unwrap_or(0.0),
+                m["val_R@50"].as_f64().unwrap_or(0.0),
+                m["val_R@100"].as_f64().unwrap_or(0.0),
+                m["val_mR@20"].as_f64().unwrap_or(0.0),
+                m["seconds"].as_f64().unwrap_or(0.0)
+            )),
+        },
+    )
+    .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    println!(
+        "trained into {} in {:.0} s (+{stage1_s:.0} s of stage 1): {last}",
+        a.out.display(),
+        t1.elapsed().as_secs_f64()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+pub fn infer(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
+    let p = psg4d_model::pipeline::Pipeline::load(model).map_err(anyhow::Error::msg)?;
+    let (vid, _gt) = open_video(video, id)?;
+    let (h, w) = vid.size();
+    if vid.num_frames() == 0 {
+        bail!("{}: the video has no frames", video.display());
+    }
+    let [ih, iw] = p.stage1.model.cfg.input_size;
+    if (h as usize, w as usize) != (ih, iw) {
+        eprintln!(
+            "note: the video is {w}x{h}; frames are resized to the model's {iw}x{ih} input and masks come back at {w}x{h}"
+        );
+    }
+    let bar = Bar::new(vid.num_frames() as u64, "infer");
+    let t0 = std::time::Instant::now();
+    let g = p
+        .infer(vid.as_ref(), &mut |_| bar.0.inc(1))
+        .map_err(anyhow::Error::msg)?;
+    bar.0.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    psg4d_core::write_scene_graph(out, &g)?;
+    println!(
+        "{} frames in {secs:.1} s ({:.1} frames/s): {} entities, {} relations; written to {}",
+        vid.num_frames(),
+        vid.num_frames() as f64 / secs,
+        g.entities.len(),
+        g.relations.len(),
+        out.display()
+    );
+    if g.entities.is_empty() {
+        println!("no entity was detected: the graph is empty");
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,3 @@
+//! Baselines the paper compares against.
+
+pub mod sgg3d;

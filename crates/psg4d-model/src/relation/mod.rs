@@ -1,0 +1,121 @@
+//! Stage 2 of PSG4DFormer: the relation model over feature tubes.
+//!
+//! Per video the tracker's tubes become an `N × T` grid of per-frame
+//! object tokens (query embedding, category, box, 3D centroid); a spatial
+//! transformer encoder attends across the objects present at each frame,
+//! a temporal one along each object's tube (`spatial_temporal`); ordered
+//! pairs that co-occur are scored and a light classifier gives multi-label
+//! per-frame predicate logits (`heads`). Training pairs come from volume-IoU
+//! association of predicted and ground-truth tubes (`data`); inference turns
+//! per-frame probabilities into spans and ranked triplets (`infer`).
+//! `/t` drops the temporal encoder; the 3DSGG baseline lives in
+//! `crate::baselines::sgg3d`.
+
+pub mod data;
+pub mod heads;
+pub mod infer;
+pub mod spatial_temporal;
+pub mod train;
+
+use serde::{Deserialize, Serialize};
+
+/// Which relation model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RelVariant {
+    /// PSG4DFormer: spatial and temporal encoders.
+    Full,
+    /// PSG4DFormer/t: the temporal encoder removed.
+    NoTemporal,
+    /// The 3DSGG baseline (Wald et al. 2020): a graph network per frame.
+    Sgg3d,
+}
+
+/// The relation model's shape.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RelConfig {
+    pub variant: RelVariant,
+    /// Width of the stage-1 query embeddings.
+    pub embed_dim: usize,
+    pub num_classes: usize,
+    pub num_predicates: usize,
+    pub hidden: usize,
+    pub heads: usize,
+    pub ffn_dim: usize,
+    pub spatial_layers: usize,
+    pub temporal_layers: usize,
+    /// Message-passing rounds of the 3DSGG baseline.
+    pub gnn_rounds: usize,
+    /// Objects kept per video (highest tracker score first).
+    pub max_objects: usize,
+    /// Metres that map to 1 in the geometry features.
+    pub depth_scale: f64,
+}
+
+impl RelConfig {
+    /// The paper's shape (2 + 2 encoder layers) at a CPU-friendly width.
+    pub fn new(
+        variant: RelVariant,
+        embed_dim: usize,
+        num_classes: usize,
+        num_predicates: usize,
+    ) -> Self {
+        RelConfig {
+            variant,
+            embed_dim,
+            num_classes,
+            num_predicates,
+            hidden: 64,
+            heads: 4,
+            ffn_dim: 128,
+            spatial_layers: 2,
+            temporal_layers: 2,
+            gnn_rounds: 2,
+            max_objects: 32,
+            depth_scale: 10.0,
+        }
+    }
+
+    /// Width of one object token before the input projection.
+    pub fn input_dim(&self) -> usize {
+        self.embed_dim + self.num_classes + data::GEOM
+    }
+}
+
+/// Either relation model behind one interface.
+pub enum RelNet {
+    Former(spatial_temporal::Psg4dFormerRel),
+    Sgg3d(crate::baselines::sgg3d::Sgg3d),
+}
+
+/// What a relation model gives for a set of pairs.
+pub struct RelOutput {
+    /// `P` pair logits (`None` for the baseline, which has no pair head).
+    pub pair_logits: Option<candle_core::Tensor>,
+    /// `P × T × K` per-frame predicate logits.
+    pub frame_logits: candle_core::Tensor,
+}
+
+impl RelNet {
+    pub fn new(cfg: &RelConfig, vb: candle_nn::VarBuilder) -> candle_core::Result<Self> {
+        Ok(match cfg.variant {
+            RelVariant::Sgg3d => RelNet::Sgg3d(crate::baselines::sgg3d::Sgg3d::new(cfg, vb)?),
+            _ => RelNet::Former(spatial_temporal::Psg4dFormerRel::new(cfg, vb)?),
+        })
+    }
+
+    /// `x: N×T×D` tokens, `present: N×T` (0/1), `pairs` (subject, object)
+    /// indices, `pair_geom: P×T×G`.
+    pub fn forward(
+        &self,
+        x: &candle_core::Tensor,
+        present: &candle_core::Tensor,
+        pairs: &[(usize, usize)],
+        pair_geom: &candle_core::Tensor,
+    ) -> candle_core::Result<RelOutput> {
+        match self {
+            RelNet::Former(m) => m.forward(x, present, pairs, pair_geom),
+            RelNet::Sgg3d(m) => m.forward(x, present, pairs, pair_geom),
+        }
+    }
+}
