@@ -115,23 +115,35 @@ fn out_of(
     }
 }
 
-/// Replays a graph window by window. `emit` gets every chosen action,
-/// `log` every transcript record, `say` every window's update text.
-#[allow(clippy::too_many_arguments)]
-pub fn run(
-    g: &SceneGraph4D,
-    fps: f64,
-    cfg: &AgentConfig,
-    actions: &ActionList,
-    planner: &Planner,
-    llm: Option<&LlmClient>,
-    emit: &mut dyn FnMut(&ActionOut) -> std::io::Result<()>,
-    log: &mut dyn FnMut(Value),
-    say: &mut dyn FnMut(&str),
-) -> std::io::Result<Vec<ActionOut>> {
-    let mut memory: Vec<Message> = Vec::new();
-    let mut outs = Vec::new();
-    for w in windows(g.num_frames, fps, cfg.window) {
+/// The conversation state carried across windows (bounded by
+/// `AgentConfig::memory`), for replay and live runs alike.
+#[derive(Debug, Default)]
+pub struct Session {
+    memory: Vec<Message>,
+}
+
+impl Session {
+    pub fn new() -> Self {
+        Session::default()
+    }
+
+    /// One window: the update text (to `say`), the planner's or the
+    /// model's validated choice; every exchange to `log`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn window(
+        &mut self,
+        g: &SceneGraph4D,
+        fps: f64,
+        w: &Window,
+        cfg: &AgentConfig,
+        actions: &ActionList,
+        planner: &Planner,
+        llm: Option<&LlmClient>,
+        log: &mut dyn FnMut(Value),
+        say: &mut dyn FnMut(&str),
+    ) -> ActionOut {
+        let memory = &mut self.memory;
+        let w = *w;
         let t0 = Instant::now();
         let update = update_text(g, fps, cfg, &w);
         say(&update);
@@ -197,6 +209,28 @@ pub fn run(
         log(
             json!({"window": w.index, "step": "emit", "action": &out, "millis": t0.elapsed().as_millis() as u64}),
         );
+        out
+    }
+}
+
+/// Replays a graph window by window. `emit` gets every chosen action,
+/// `log` every transcript record, `say` every window's update text.
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    g: &SceneGraph4D,
+    fps: f64,
+    cfg: &AgentConfig,
+    actions: &ActionList,
+    planner: &Planner,
+    llm: Option<&LlmClient>,
+    emit: &mut dyn FnMut(&ActionOut) -> std::io::Result<()>,
+    log: &mut dyn FnMut(Value),
+    say: &mut dyn FnMut(&str),
+) -> std::io::Result<Vec<ActionOut>> {
+    let mut session = Session::new();
+    let mut outs = Vec::new();
+    for w in windows(g.num_frames, fps, cfg.window) {
+        let out = session.window(g, fps, &w, cfg, actions, planner, llm, log, say);
         emit(&out)?;
         outs.push(out);
     }

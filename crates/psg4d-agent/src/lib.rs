@@ -13,7 +13,7 @@ pub mod planner;
 pub mod window;
 
 pub use actions::{validate, Action, ActionList, Choice, Target};
-pub use agent::{run, update_text, ActionOut, AgentConfig, OPENING};
+pub use agent::{run, update_text, ActionOut, AgentConfig, Session, OPENING};
 pub use llm::{LlmClient, LlmConfig, LlmError, Message};
 pub use planner::{Decision, Planner};
 pub use window::{entity_name, events, grounding, window_text, windows, Event, Window};

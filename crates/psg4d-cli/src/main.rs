@@ -11,6 +11,7 @@ use psg4d_data::{convert_to_native, open_dataset, Layout, Progress};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod live;
 mod rel;
 
 #[derive(Parser)]
@@ -122,6 +123,9 @@ enum Command {
         /// Where to write the data and the pictures.
         #[arg(long, default_value = "psg4d-demo")]
         out: PathBuf,
+        /// The model folder (default: the shipped models/demo).
+        #[arg(long)]
+        model: Option<PathBuf>,
     },
     /// The whole pipeline on a video: stage 1, tracking and the relation
     /// model; writes a native scene graph with entities (tubes, categories,
@@ -138,6 +142,15 @@ enum Command {
         /// The scene-graph file to write.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// The service robot live: reads frames as a camera writes them into a
+    /// folder, runs the whole pipeline frame by frame and the relation model
+    /// over each window, and emits one validated action per window.
+    Run(live::RunArgs),
+    /// Benchmarks that train and score models.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
     },
     /// Train a model.
     Train {
@@ -210,6 +223,32 @@ struct SimArgs {
     /// Destination folder (created).
     #[arg(long)]
     out: PathBuf,
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// The paper's Table 2 (RGB-D rows #4-#7: 3DSGG, PSG4DFormer/t, /d and
+    /// the full model; then the same four on ground-truth tubes): trains
+    /// each relation model on the train split and scores the test split.
+    Table {
+        /// Dataset with train, val and test splits.
+        #[arg(long)]
+        data: PathBuf,
+        /// Stage-1 model (RGB-D) for rows #4, #5, #7.
+        #[arg(long)]
+        seg: PathBuf,
+        /// Stage-1 model without depth (/d) for row #6.
+        #[arg(long)]
+        seg_no_depth: PathBuf,
+        /// Relation config (as for `train rel --config`).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Output folder: one run per row, the stage-1 cache, table.md, table.json.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -287,15 +326,22 @@ struct AgentArgs {
     /// Frames per second of the graph (default: the graph's own fps).
     #[arg(long)]
     fps: Option<f64>,
+    /// Model name sent to the LLM server.
+    #[arg(long, default_value = "default")]
+    model: String,
+    #[command(flatten)]
+    opts: AgentOpts,
+}
+
+/// What the robot bridge needs besides the scene graph.
+#[derive(clap::Args, Clone)]
+struct AgentOpts {
     /// Who chooses: the offline rule planner, or an LLM (falls back to the rules).
     #[arg(long, value_enum, default_value = "rules")]
     planner: PlannerArg,
     /// Base URL of an OpenAI-compatible server, e.g. http://127.0.0.1:8080/v1 (default: $PSG4D_LLM_URL).
     #[arg(long)]
     llm_url: Option<String>,
-    /// Model name sent to the server.
-    #[arg(long, default_value = "default")]
-    model: String,
     /// Environment variable holding the API key.
     #[arg(long, default_value = "PSG4D_LLM_KEY")]
     api_key_env: String,
@@ -443,7 +489,7 @@ fn main() -> ExitCode {
             out,
         } => viz(&video, id.as_deref(), graph.as_deref(), rows, every, &out)
             .map(|_| ExitCode::SUCCESS),
-        Command::Demo { out } => demo(&out),
+        Command::Demo { out, model } => demo(&out, model.as_deref()),
         Command::Train {
             what:
                 TrainCommand::Seg {
@@ -481,6 +527,18 @@ fn main() -> ExitCode {
         Command::Train {
             what: TrainCommand::Rel(a),
         } => rel::train_rel(&a),
+        Command::Run(a) => live::run(a),
+        Command::Bench {
+            what:
+                BenchCommand::Table {
+                    data,
+                    seg,
+                    seg_no_depth,
+                    config,
+                    epochs,
+                    out,
+                },
+        } => rel::bench_table(&data, &seg, &seg_no_depth, config.as_deref(), epochs, &out),
         Command::Train {
             what:
                 TrainCommand::Pipeline {
@@ -786,9 +844,164 @@ fn parse_seconds(s: &str, what: &str) -> Result<f64> {
     }
 }
 
+/// The robot bridge's parts, built from its options.
+struct Bridge {
+    actions: psg4d_agent::ActionList,
+    planner: psg4d_agent::Planner,
+    client: Option<psg4d_agent::LlmClient>,
+    sink: Box<dyn std::io::Write>,
+    transcript: Option<std::fs::File>,
+    cfg: psg4d_agent::AgentConfig,
+    log_err: Option<std::io::Error>,
+}
+
+impl Bridge {
+    fn new(a: &AgentOpts, llm_model: &str, window: f64) -> Result<Self> {
+        use psg4d_agent::{ActionList, AgentConfig, LlmClient, LlmConfig, Planner};
+        let actions = match &a.actions {
+            Some(p) => ActionList::parse(
+                &std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?,
+                &p.display().to_string(),
+            )
+            .map_err(anyhow::Error::msg)?,
+            None => ActionList::default_list(),
+        };
+        let planner = match &a.rules {
+            Some(p) => Planner::parse(
+                &std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?,
+                &p.display().to_string(),
+                &actions,
+            )
+            .map_err(anyhow::Error::msg)?,
+            None => Planner::default_rules(&actions).map_err(anyhow::Error::msg)?,
+        };
+        let client = if a.planner == PlannerArg::Llm {
+            let url = a
+                .llm_url
+                .clone()
+                .or_else(|| std::env::var("PSG4D_LLM_URL").ok())
+                .ok_or_else(|| {
+                    anyhow::anyhow!("--planner llm needs --llm-url URL or PSG4D_LLM_URL")
+                })?;
+            if !(a.timeout.is_finite() && a.timeout > 0.0) {
+                bail!("--timeout: expected positive seconds, got {}", a.timeout);
+            }
+            let mut cfg = LlmConfig::new(&url, llm_model);
+            cfg.api_key_env = a.api_key_env.clone();
+            cfg.timeout = std::time::Duration::from_secs_f64(a.timeout);
+            cfg.retries = a.retries;
+            cfg.temperature = a.temperature;
+            cfg.max_tokens = a.max_tokens;
+            Some(LlmClient::new(cfg))
+        } else {
+            None
+        };
+        let sink: Box<dyn std::io::Write> = if a.emit == "-" {
+            Box::new(std::io::stdout())
+        } else if let Some(sock) = a.emit.strip_prefix("unix:") {
+            Box::new(
+                std::os::unix::net::UnixStream::connect(sock)
+                    .with_context(|| format!("--emit: cannot connect to the socket {sock}"))?,
+            )
+        } else {
+            Box::new(
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(&a.emit)
+                    .with_context(|| format!("--emit: {}", a.emit))?,
+            )
+        };
+        let transcript: Option<std::fs::File> = match &a.transcript {
+            Some(p) => Some(
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(p)
+                    .with_context(|| format!("--transcript: {}", p.display()))?,
+            ),
+            None => None,
+        };
+        let mut cfg = AgentConfig {
+            window,
+            memory: a.memory,
+            ..AgentConfig::default()
+        };
+        if let Some(o) = &a.opening {
+            cfg.opening = o.clone();
+        }
+        Ok(Bridge {
+            actions,
+            planner,
+            client,
+            sink,
+            transcript,
+            cfg,
+            log_err: None,
+        })
+    }
+
+    /// Writes one transcript record (the first error is kept for the end).
+    fn log(&mut self, v: serde_json::Value) {
+        use std::io::Write;
+        if let Some(f) = self.transcript.as_mut() {
+            if let Err(e) = writeln!(f, "{v}") {
+                self.log_err.get_or_insert(e);
+            }
+        }
+    }
+
+    /// Sends one action line to the robot's controller.
+    fn emit(&mut self, o: &psg4d_agent::ActionOut) -> std::io::Result<()> {
+        let mut line = serde_json::to_vec(o)?;
+        line.push(b'\n');
+        self.sink.write_all(&line)?;
+        self.sink.flush()
+    }
+
+    /// One window through the planner or the model, emitted.
+    fn window(
+        &mut self,
+        session: &mut psg4d_agent::Session,
+        g: &psg4d_core::SceneGraph4D,
+        fps: f64,
+        w: &psg4d_agent::Window,
+    ) -> Result<psg4d_agent::ActionOut> {
+        let mut records = Vec::new();
+        let out = session.window(
+            g,
+            fps,
+            w,
+            &self.cfg,
+            &self.actions,
+            &self.planner,
+            self.client.as_ref(),
+            &mut |v| records.push(v),
+            &mut |text| eprintln!("{text}"),
+        );
+        for r in records {
+            self.log(r);
+        }
+        self.emit(&out).context("--emit: writing an action")?;
+        Ok(out)
+    }
+
+    fn finish(self, outs: &[psg4d_agent::ActionOut]) -> Result<()> {
+        if let Some(e) = self.log_err {
+            bail!("--transcript: {e}");
+        }
+        let by_llm = outs.iter().filter(|o| o.source == "llm").count();
+        eprintln!(
+            "{} windows, {} actions chosen by the model, {} by the offline planner",
+            outs.len(),
+            by_llm,
+            outs.len() - by_llm
+        );
+        Ok(())
+    }
+}
+
 fn agent(a: AgentArgs) -> Result<ExitCode> {
-    use psg4d_agent::{ActionList, AgentConfig, LlmClient, LlmConfig, Planner};
-    use std::io::Write;
     let window = parse_seconds(&a.window, "--window")?;
     let path = if a.graph.is_dir() {
         a.graph.join("scene_graph.json")
@@ -804,106 +1017,13 @@ fn agent(a: AgentArgs) -> Result<ExitCode> {
             path.display()
         ),
     };
-    let actions = match &a.actions {
-        Some(p) => ActionList::parse(
-            &std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?,
-            &p.display().to_string(),
-        )
-        .map_err(anyhow::Error::msg)?,
-        None => ActionList::default_list(),
-    };
-    let planner = match &a.rules {
-        Some(p) => Planner::parse(
-            &std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?,
-            &p.display().to_string(),
-            &actions,
-        )
-        .map_err(anyhow::Error::msg)?,
-        None => Planner::default_rules(&actions).map_err(anyhow::Error::msg)?,
-    };
-    let client = if a.planner == PlannerArg::Llm {
-        let url = a
-            .llm_url
-            .clone()
-            .or_else(|| std::env::var("PSG4D_LLM_URL").ok())
-            .ok_or_else(|| anyhow::anyhow!("--planner llm needs --llm-url URL or PSG4D_LLM_URL"))?;
-        if !(a.timeout.is_finite() && a.timeout > 0.0) {
-            bail!("--timeout: expected positive seconds, got {}", a.timeout);
-        }
-        let mut cfg = LlmConfig::new(&url, &a.model);
-        cfg.api_key_env = a.api_key_env.clone();
-        cfg.timeout = std::time::Duration::from_secs_f64(a.timeout);
-        cfg.retries = a.retries;
-        cfg.temperature = a.temperature;
-        cfg.max_tokens = a.max_tokens;
-        Some(LlmClient::new(cfg))
-    } else {
-        None
-    };
-    let mut sink: Box<dyn Write> = if a.emit == "-" {
-        Box::new(std::io::stdout())
-    } else if let Some(sock) = a.emit.strip_prefix("unix:") {
-        Box::new(
-            std::os::unix::net::UnixStream::connect(sock)
-                .with_context(|| format!("--emit: cannot connect to the socket {sock}"))?,
-        )
-    } else {
-        Box::new(
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(&a.emit)
-                .with_context(|| format!("--emit: {}", a.emit))?,
-        )
-    };
-    let mut transcript: Option<std::fs::File> = match &a.transcript {
-        Some(p) => Some(
-            std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(p)
-                .with_context(|| format!("--transcript: {}", p.display()))?,
-        ),
-        None => None,
-    };
-    let cfg = AgentConfig {
-        window,
-        ..AgentConfig::default()
-    };
-    let mut log_err = None;
-    let outs = psg4d_agent::run(
-        &g,
-        fps,
-        &cfg,
-        &actions,
-        &planner,
-        client.as_ref(),
-        &mut |o| {
-            let mut line = serde_json::to_vec(o)?;
-            line.push(b'\n');
-            sink.write_all(&line)?;
-            sink.flush()
-        },
-        &mut |v| {
-            if let Some(f) = transcript.as_mut() {
-                if let Err(e) = writeln!(f, "{v}") {
-                    log_err.get_or_insert(e);
-                }
-            }
-        },
-        &mut |text| eprintln!("{text}"),
-    )
-    .context("--emit: writing an action")?;
-    if let Some(e) = log_err {
-        bail!("--transcript: {e}");
+    let mut bridge = Bridge::new(&a.opts, &a.model, window)?;
+    let mut session = psg4d_agent::Session::new();
+    let mut outs = Vec::new();
+    for w in psg4d_agent::windows(g.num_frames, fps, window) {
+        outs.push(bridge.window(&mut session, &g, fps, &w)?);
     }
-    let by_llm = outs.iter().filter(|o| o.source == "llm").count();
-    eprintln!(
-        "{} windows, {} actions chosen by the model, {} by the offline planner",
-        outs.len(),
-        by_llm,
-        outs.len() - by_llm
-    );
+    bridge.finish(&outs)?;
     Ok(ExitCode::SUCCESS)
 }
 
@@ -987,8 +1107,19 @@ fn viz(
     Ok(gif)
 }
 
-fn demo(out: &Path) -> Result<ExitCode> {
+/// The shipped demo model: `models/demo` under the working directory, else
+/// the one in the source tree this binary was built from.
+fn default_demo_model() -> PathBuf {
+    let here = PathBuf::from("models/demo");
+    if here.join("config.json").is_file() {
+        return here;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/demo")
+}
+
+fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
     use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
+    use psg4d_data::Video;
     let t0 = std::time::Instant::now();
     let data = out.join("data");
     let cfg = SimConfig {
@@ -1007,23 +1138,67 @@ fn demo(out: &Path) -> Result<ExitCode> {
     println!("1. simulating the robot-demo scene (a person drinks from a bottle, drops it, walks away): 150 frames of 320x240 RGB-D");
     sim::simulate(&cfg, OutLayout::Native, &data, &psg4d_data::Silent)?;
     let video = data.join("gta_demo_0000");
-    let g = psg4d_core::read_scene_graph(&video.join("scene_graph.json"))?;
+    let gt = psg4d_core::read_scene_graph(&video.join("scene_graph.json"))?;
+    let model_dir = model
+        .map(Path::to_path_buf)
+        .unwrap_or_else(default_demo_model);
     println!(
-        "2. its 4D panoptic scene graph: {} entities with mask tubes, {} relations. Note: this is the simulator's ground truth; \
-         the trained PSG4DFormer that infers it from pixels is not built yet.",
-        g.entities.len(),
-        g.relations.len()
+        "2. running the shipped PSG4DFormer ({}) on the RGB-D frames: stage 1 (dual ResNet + SA-Gate + Mask2Former), tracking, relation model",
+        model_dir.display()
     );
-    let lines = psg4d_viz::graph_lines(&g);
-    let person = |l: &&String| {
-        (l.contains("person-") || l.contains(": bottle-"))
-            && !["next to", "in front of", "behind", "walking toward"]
-                .iter()
-                .any(|p| l.contains(p))
+    let p = psg4d_model::pipeline::Pipeline::load(&model_dir).map_err(anyhow::Error::msg)?;
+    let vid = psg4d_data::native::NativeVideo::open(&video, "gta_demo_0000")?;
+    let bar = Bar::new(vid.num_frames() as u64, "infer");
+    let t1 = std::time::Instant::now();
+    let pred = p
+        .infer(&vid, &mut |_| bar.0.inc(1))
+        .map_err(anyhow::Error::msg)?;
+    bar.0.finish_and_clear();
+    let secs = t1.elapsed().as_secs_f64();
+    let pred_path = out.join("scene_graph.pred.json");
+    psg4d_core::write_scene_graph(&pred_path, &pred)?;
+    let matches = psg4d_eval::prediction_matches(&gt, &pred);
+    println!(
+        "   {} entities and {} ranked relations in {secs:.1} s ({:.1} frames/s), written to {}",
+        pred.entities.len(),
+        pred.relations.len(),
+        vid.num_frames() as f64 / secs,
+        pred_path.display()
+    );
+    let name = |id: u32| {
+        pred.entity(id)
+            .map(|e| format!("{}-{}", e.category, e.id))
+            .unwrap_or_else(|| format!("?-{id}"))
     };
-    for l in lines.iter().filter(person).take(12) {
-        println!("   {l}");
+    let mut top: Vec<usize> = (0..pred.relations.len().min(12)).collect();
+    top.sort_by_key(|&i| pred.relations[i].spans.first().map_or(0, |s| s.start));
+    println!("   its top relations (✓: matches the simulator's ground truth by the paper's rule):");
+    for i in top {
+        let r = &pred.relations[i];
+        let spans: Vec<String> = r
+            .spans
+            .iter()
+            .map(|s| format!("{}–{}", s.start, s.end))
+            .collect();
+        println!(
+            "   {} frames {}: {} {} {}  (score {:.2}){}",
+            if matches[i].is_some() { "✓" } else { " " },
+            spans.join(", "),
+            name(r.subject),
+            r.predicate,
+            name(r.object),
+            r.score.unwrap_or(0.0),
+            matches[i]
+                .map(|t| format!(", temporal IoU {t:.2}"))
+                .unwrap_or_default()
+        );
     }
+    let right = matches.iter().take(20).filter(|m| m.is_some()).count();
+    println!(
+        "   {right} of the top {} relations match one of the {} ground-truth relations",
+        pred.relations.len().min(20),
+        gt.relations.len()
+    );
     println!(
         "3. the service robot, one update per 5 s window, offline planner{}:",
         if std::env::var("PSG4D_LLM_URL").is_ok() {
@@ -1046,7 +1221,7 @@ fn demo(out: &Path) -> Result<ExitCode> {
     };
     let mut said = Vec::new();
     let outs = psg4d_agent::run(
-        &g,
+        &pred,
         cfg.fps,
         &acfg,
         &actions,
@@ -1083,8 +1258,8 @@ fn demo(out: &Path) -> Result<ExitCode> {
                 .unwrap_or_default()
         );
     }
-    println!("4. drawing masks, labels and the relation timeline:");
-    let gif = viz(&video, None, None, 8, 2, &out.join("viz"))?;
+    println!("4. drawing the predicted masks, labels and relation timeline:");
+    let gif = viz(&video, None, Some(&pred_path), 8, 2, &out.join("viz"))?;
     println!(
         "done in {:.1} s: open {} (frames in {})",
         t0.elapsed().as_secs_f64(),

@@ -329,3 +329,219 @@ pub fn infer(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result
     }
     Ok(ExitCode::SUCCESS)
 }
+
+/// One row of the Table-2 benchmark.
+struct Row {
+    name: String,
+    seg: PathBuf,
+    variant: RelVariant,
+    tubes: TubeSource,
+}
+
+/// `psg4d bench table`: trains the relation rows of the paper's Table 2
+/// (RGB-D #4–#7), then the same four on ground-truth tubes (#4*–#7*), on one
+/// dataset's train split and scores them on its test split.
+pub fn bench_table(
+    data: &Path,
+    seg: &Path,
+    seg_no_depth: &Path,
+    config: Option<&Path>,
+    epochs: Option<usize>,
+    out: &Path,
+) -> Result<ExitCode> {
+    let ds = open_dataset(data, None)?;
+    let (train_ids, val_ids) = split_ids(ds.as_ref(), data)?;
+    let test_ids = ds.splits().get("test").cloned().unwrap_or_default();
+    if test_ids.is_empty() {
+        bail!(
+            "{}: splits: expected a non-empty \"test\" split",
+            data.display()
+        );
+    }
+    let mut rows = Vec::new();
+    for tubes in [TubeSource::Predicted, TubeSource::GroundTruth] {
+        let gt = tubes == TubeSource::GroundTruth;
+        for (name, seg, variant) in [
+            ("3DSGG", seg, RelVariant::Sgg3d),
+            ("PSG4DFormer/t", seg, RelVariant::NoTemporal),
+            ("PSG4DFormer/d", seg_no_depth, RelVariant::Full),
+            ("PSG4DFormer", seg, RelVariant::Full),
+        ] {
+            rows.push(Row {
+                name: if gt {
+                    format!("{name}, ground-truth tubes")
+                } else {
+                    name.to_string()
+                },
+                seg: seg.into(),
+                variant,
+                tubes,
+            });
+        }
+    }
+    let mut results = Vec::new();
+    let mut table = String::new();
+    table.push_str("| # | method | R/mR@20 | R/mR@50 | R/mR@100 | stage-1 ceiling R | training |\n|---|---|---|---|---|---|---|\n");
+    for (i, row) in rows.iter().enumerate() {
+        let stage1 = Stage1::load(&row.seg).map_err(anyhow::Error::msg)?;
+        let (cfg, tcfg) = rel_configs(&stage1, ds.as_ref(), config, row.variant, epochs)?;
+        let seg_name = row
+            .seg
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "seg".into());
+        let cache = out.join("cache").join(&seg_name).join(match row.tubes {
+            TubeSource::Predicted => "predicted",
+            TubeSource::GroundTruth => "ground-truth",
+        });
+        let gt_tag = if row.tubes == TubeSource::Predicted {
+            ""
+        } else {
+            "*"
+        };
+        let num = format!("{}{gt_tag}", i % 4 + 4);
+        let run = out.join(format!(
+            "row{}{}",
+            i % 4 + 4,
+            if gt_tag.is_empty() { "" } else { "_gt" }
+        ));
+        println!(
+            "row {num} ({}): stage 1 from {}",
+            row.name,
+            row.seg.display()
+        );
+        let train = samples(
+            &stage1,
+            ds.as_ref(),
+            &train_ids,
+            row.tubes,
+            &cfg,
+            &cache,
+            "stage 1 (train)",
+        )?;
+        let val = samples(
+            &stage1,
+            ds.as_ref(),
+            &val_ids,
+            row.tubes,
+            &cfg,
+            &cache,
+            "stage 1 (val)",
+        )?;
+        let test = samples(
+            &stage1,
+            ds.as_ref(),
+            &test_ids,
+            row.tubes,
+            &cfg,
+            &cache,
+            "stage 1 (test)",
+        )?;
+        let extra = serde_json::json!({
+            "vocabulary": ds.vocabulary(), "stage1": row.seg.display().to_string(),
+            "tubes": row.tubes, "data": data.display().to_string(),
+            "train_videos": train_ids, "val_videos": val_ids,
+        });
+        let bar = ProgressBar::new(0);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "train rel [{bar:30}] {pos}/{len} steps loss {msg} ({eta})",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        let t0 = std::time::Instant::now();
+        psg4d_model::relation::train::train_rel(
+            &train,
+            &val,
+            &cfg,
+            &tcfg,
+            extra,
+            &run,
+            false,
+            None,
+            &mut |ev| match ev {
+                Event::Loaded { steps, .. } => bar.set_length(steps),
+                Event::Step { step, loss } => {
+                    bar.set_position(step);
+                    bar.set_message(format!("{loss:.4}"));
+                }
+                Event::Epoch(_) => {}
+            },
+        )
+        .map_err(anyhow::Error::msg)?;
+        bar.finish_and_clear();
+        let train_s = t0.elapsed().as_secs_f64();
+        copy_stage1(&row.seg, &run.join("seg"))?;
+        let (net, cfg, _) =
+            psg4d_model::relation::train::load_rel(&run).map_err(anyhow::Error::msg)?;
+        let report = psg4d_model::relation::train::evaluate_rel(&net, &cfg, &tcfg.infer, &test)
+            .map_err(anyhow::Error::msg)?;
+        let ceiling = stage1_ceiling(&test);
+        let r = |k| psg4d_model::relation::train::recall(&report, k);
+        let mr = |k| psg4d_model::relation::train::mean_recall(&report, k);
+        let line = format!(
+            "| {num} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} | {:.0} s |",
+            row.name,
+            r(20),
+            mr(20),
+            r(50),
+            mr(50),
+            r(100),
+            mr(100),
+            ceiling,
+            train_s
+        );
+        println!("{line}");
+        table.push_str(&line);
+        table.push('\n');
+        results.push(serde_json::json!({
+            "row": num, "method": row.name, "stage1": row.seg.display().to_string(),
+            "variant": row.variant, "tubes": row.tubes, "report": report.to_json(),
+            "stage1_ceiling_R": ceiling, "train_seconds": train_s, "epochs": tcfg.epochs,
+        }));
+    }
+    std::fs::create_dir_all(out)?;
+    psg4d_core::io::write_atomic(&out.join("table.md"), table.as_bytes())?;
+    psg4d_core::io::write_atomic(
+        &out.join("table.json"),
+        serde_json::to_string_pretty(&serde_json::json!({
+            "data": data.display().to_string(), "test_videos": test_ids, "rows": results,
+        }))?
+        .as_bytes(),
+    )?;
+    println!(
+        "\n{} on {} test videos (paper protocol, percent):\n\n{table}",
+        data.display(),
+        test_ids.len()
+    );
+    println!(
+        "written to {} and table.json",
+        out.join("table.md").display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The share of ground-truth relations (percent) whose subject and object
+/// both have a tube of the same category with volume IoU > 0.5: R@K can
+/// reach no higher with these tubes.
+fn stage1_ceiling(samples: &[RelSample]) -> f64 {
+    let (mut ok, mut all) = (0usize, 0usize);
+    for s in samples {
+        let found = |id: u32| {
+            let Some(g) = s.gt.entities.iter().find(|e| e.id == id) else {
+                return false;
+            };
+            s.graph.entities.iter().any(|p| {
+                p.category == g.category && p.tube.volume_iou(&g.tube).unwrap_or(0.0) > 0.5
+            })
+        };
+        for r in &s.gt.relations {
+            all += 1;
+            if found(r.subject) && found(r.object) {
+                ok += 1;
+            }
+        }
+    }
+    100.0 * ok as f64 / all.max(1) as f64
+}

@@ -18,6 +18,7 @@ pub mod native;
 pub mod points;
 pub mod sim;
 pub mod stats;
+pub mod stream;
 pub mod tubes;
 pub mod video;
 

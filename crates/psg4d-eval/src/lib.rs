@@ -13,5 +13,8 @@ pub mod recall;
 pub mod stage1;
 
 pub use psg4d_core::assign::hungarian;
-pub use recall::{evaluate_video, rank_relations, EvalError, GtRecord, Partial, Protocol, Report};
+pub use recall::{
+    evaluate_video, prediction_matches, rank_relations, EvalError, GtRecord, Partial, Protocol,
+    Report,
+};
 pub use stage1::{stage1_video, Stage1Summary, VideoStage1};

@@ -597,3 +597,29 @@ impl Report {
         s
     }
 }
+
+/// For each predicted relation, the best temporal IoU with a ground-truth
+/// relation it matches under the paper's rule (same predicate, same
+/// subject and object categories, both tubes with vIoU > 0.5), or `None`
+/// when it matches none. For showing which predictions are right.
+pub fn prediction_matches(gt: &SceneGraph4D, pred: &SceneGraph4D) -> Vec<Option<f64>> {
+    let viou = |a: &Entity, b: &Entity| a.tube.volume_iou(&b.tube).unwrap_or(0.0);
+    pred.relations
+        .iter()
+        .map(|r| {
+            let (ps, po) = (pred.entity(r.subject)?, pred.entity(r.object)?);
+            gt.relations
+                .iter()
+                .filter(|g| g.predicate == r.predicate)
+                .filter_map(|g| {
+                    let (gs, go) = (gt.entity(g.subject)?, gt.entity(g.object)?);
+                    (gs.category == ps.category
+                        && go.category == po.category
+                        && viou(ps, gs) > 0.5
+                        && viou(po, go) > 0.5)
+                        .then(|| temporal_iou(&r.spans, &g.spans))
+                })
+                .max_by(|a, b| a.total_cmp(b))
+        })
+        .collect()
+}

@@ -464,3 +464,28 @@ fn point_tubes_are_scored_like_pixel_tubes() {
         (50.0, 50.0)
     );
 }
+
+#[test]
+fn prediction_matches_names_the_right_predictions_and_their_tiou() {
+    let gt = gt_basic();
+    // 1: right, frames 0–4 of 0–9 (tIoU 0.5); 2: wrong predicate; 3: the
+    // subject tube covers too little (vIoU 2/4 = 0.5, not > 0.5); 4: wrong category.
+    let pred = graph(
+        vec![
+            (1, "person", tube(0..10, 0..4)),
+            (2, "bottle", tube(0..10, 6..8)),
+            (3, "person", tube(0..10, 0..2)),
+            (4, "cup", tube(0..10, 6..8)),
+        ],
+        &[
+            (1, 2, "holding", &[(0, 4)], Some(0.9)),
+            (1, 2, "on", &[(0, 9)], Some(0.8)),
+            (3, 2, "holding", &[(0, 9)], Some(0.7)),
+            (1, 4, "holding", &[(0, 9)], Some(0.6)),
+        ],
+    );
+    assert_eq!(
+        psg4d_eval::prediction_matches(&gt, &pred),
+        vec![Some(0.5), None, None, None]
+    );
+}

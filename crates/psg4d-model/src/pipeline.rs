@@ -311,3 +311,99 @@ impl Pipeline {
         Ok(with_relations(graph, rels))
     }
 }
+
+/// The pipeline on a stream: stage 1 and the tracker frame by frame, the
+/// relation model over each window of `window` frames as it closes.
+/// Memory is bounded: the tracker forgets frames before the current window.
+pub struct Online<'a> {
+    p: &'a Pipeline,
+    tracker: crate::tracker::Tracker,
+    window: u32,
+    start: u32,
+    video_id: String,
+}
+
+/// One closed window: frames `start..end` and its scene graph, in the
+/// stream's frame numbers.
+pub struct WindowGraph {
+    pub start: u32,
+    pub end: u32,
+    pub graph: SceneGraph4D,
+}
+
+impl<'a> Online<'a> {
+    pub fn new(p: &'a Pipeline, window: u32, video_id: &str) -> Self {
+        Online {
+            p,
+            tracker: crate::tracker::Tracker::new(p.stage1.settings.tracker.clone()),
+            window: window.max(1),
+            start: 0,
+            video_id: video_id.to_string(),
+        }
+    }
+
+    /// Adds frame `t` (frames in order from 0); returns the window it closes.
+    pub fn frame(&mut self, video: &dyn psg4d_data::Video, t: u32) -> Res<Option<WindowGraph>> {
+        let segs = crate::train::frame_segments(
+            &self.p.stage1.model,
+            video,
+            t,
+            &self.p.vocab,
+            &self.p.stage1.settings.panoptic,
+        )?;
+        self.tracker.step(t, segs);
+        if t + 1 >= self.start + self.window {
+            return self.close(video, t + 1).map(Some);
+        }
+        Ok(None)
+    }
+
+    /// Closes the last, partial window at `end` (the number of frames seen).
+    pub fn finish(&mut self, video: &dyn psg4d_data::Video, end: u32) -> Res<Option<WindowGraph>> {
+        if end > self.start {
+            return self.close(video, end).map(Some);
+        }
+        Ok(None)
+    }
+
+    /// Tube frames the tracker holds now.
+    pub fn held_frames(&self) -> usize {
+        self.tracker.held_frames()
+    }
+
+    fn close(&mut self, video: &dyn psg4d_data::Video, end: u32) -> Res<WindowGraph> {
+        let (start, n) = (self.start, end - self.start);
+        let (h, w) = video.size();
+        let tracks = self.tracker.snapshot(start, end);
+        let local = crate::tracks_graph(&self.video_id, n, h, w, self.p.vocab.clone(), &tracks);
+        let tb = tubes(&local, &tracks, &self.p.rel_cfg);
+        let rels = relations(
+            &self.p.rel,
+            &self.p.rel_cfg,
+            &self.p.infer,
+            &tb,
+            self.p.vocab.predicates(),
+        )
+        .map_err(ctx("relation model"))?;
+        // Back to stream frame numbers.
+        let mut g = with_relations(local, rels);
+        g.num_frames = end;
+        for e in &mut g.entities {
+            let frames: Vec<u32> = e.tube.frames().iter().map(|f| f + start).collect();
+            e.tube = psg4d_core::MaskTube::from_parts(frames, e.tube.masks().to_vec())
+                .expect("frames stay increasing");
+        }
+        for r in &mut g.relations {
+            for sp in &mut r.spans {
+                *sp = psg4d_core::Span::new(sp.start + start, sp.end + start);
+            }
+        }
+        self.start = end;
+        self.tracker.prune(end);
+        Ok(WindowGraph {
+            start,
+            end,
+            graph: g,
+        })
+    }
+}

@@ -206,6 +206,76 @@ impl Tracker {
         tr.features.push((t, s.embedding));
     }
 
+    /// The tracks seen in frames `from..to`, restricted to those frames and
+    /// renumbered so `from` is frame 0 (for a sliding window), with
+    /// categories and scores as [`Tracker::finish`] gives them.
+    pub fn snapshot(&self, from: u32, to: u32) -> Vec<TrackOut> {
+        let mut part: Vec<Track> = self
+            .ended
+            .iter()
+            .chain(&self.live)
+            .filter_map(|tr| {
+                let keep: Vec<usize> = (0..tr.tube.len())
+                    .filter(|&k| (from..to).contains(&tr.tube.frames()[k]))
+                    .collect();
+                if keep.is_empty() {
+                    return None;
+                }
+                let frames: Vec<u32> = keep.iter().map(|&k| tr.tube.frames()[k] - from).collect();
+                let masks: Vec<Mask> = keep.iter().map(|&k| tr.tube.masks()[k].clone()).collect();
+                let mut t = tr.clone();
+                t.tube = MaskTube::from_parts(frames, masks).expect("frames stay increasing");
+                t.centroids = keep.iter().map(|&k| tr.centroids[k]).collect();
+                t.features = tr
+                    .features
+                    .iter()
+                    .filter(|f| (from..to).contains(&f.0))
+                    .map(|f| (f.0 - from, f.1.clone()))
+                    .collect();
+                Some(t)
+            })
+            .collect();
+        part.sort_by_key(|t| t.id);
+        let snap = Tracker {
+            cfg: self.cfg.clone(),
+            live: Vec::new(),
+            ended: part,
+            next_id: self.next_id,
+            last_t: None,
+        };
+        snap.finish(to - from)
+    }
+
+    /// Forgets everything before frame `before`: ended tracks last seen
+    /// earlier are dropped, live tracks keep only later tube frames (their
+    /// running embedding, last mask and votes stay), so memory stays bounded
+    /// however long a stream runs.
+    pub fn prune(&mut self, before: u32) {
+        self.ended.retain(|t| t.last_frame >= before);
+        for tr in self.ended.iter_mut().chain(self.live.iter_mut()) {
+            let keep: Vec<usize> = (0..tr.tube.len())
+                .filter(|&k| tr.tube.frames()[k] >= before)
+                .collect();
+            if keep.len() == tr.tube.len() {
+                continue;
+            }
+            let frames: Vec<u32> = keep.iter().map(|&k| tr.tube.frames()[k]).collect();
+            let masks: Vec<Mask> = keep.iter().map(|&k| tr.tube.masks()[k].clone()).collect();
+            tr.tube = MaskTube::from_parts(frames, masks).expect("frames stay increasing");
+            tr.centroids = keep.iter().map(|&k| tr.centroids[k]).collect();
+            tr.features.retain(|f| f.0 >= before);
+        }
+    }
+
+    /// Tube frames held (a measure of the tracker's memory).
+    pub fn held_frames(&self) -> usize {
+        self.ended
+            .iter()
+            .chain(&self.live)
+            .map(|t| t.tube.len())
+            .sum()
+    }
+
     /// Ends every track: entities sorted by id, feature tubes over
     /// `num_frames`.
     pub fn finish(mut self, num_frames: u32) -> Vec<TrackOut> {
@@ -366,6 +436,27 @@ mod tests {
             out[0].entity.score,
             Some(((0.9f32 + 0.2 + 0.2 + 0.6) / 4.0) as f64)
         );
+    }
+
+    #[test]
+    fn snapshots_cut_a_window_and_pruning_bounds_memory() {
+        let mut tr = Tracker::new(TrackerConfig::default());
+        for t in 0..10 {
+            tr.step(t, vec![seg(10, "cup", 0.9, [1.0, 0.0])]);
+        }
+        let snap = tr.snapshot(4, 8);
+        assert_eq!(snap.len(), 1);
+        assert_eq!(snap[0].entity.id, 1);
+        assert_eq!(snap[0].entity.tube.frames(), &[0, 1, 2, 3]);
+        assert_eq!(snap[0].present, vec![true; 4]);
+        assert_eq!(tr.held_frames(), 10);
+        tr.prune(6);
+        assert_eq!(tr.held_frames(), 4);
+        // The track goes on with the same id after pruning.
+        tr.step(10, vec![seg(10, "cup", 0.9, [1.0, 0.0])]);
+        let out = tr.finish(11);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].entity.tube.frames(), &[6, 7, 8, 9, 10]);
     }
 
     #[test]

@@ -192,6 +192,43 @@ pub fn load_model(dir: &Path) -> Res<(SegModel, VarMap, SegConfig)> {
     Ok((model, vm, cfg))
 }
 
+/// Stage 1 on frame `t` of a video: panoptic segments at the video's
+/// size with categories, scores, query embeddings and 3D centroids.
+pub fn frame_segments(
+    model: &SegModel,
+    video: &dyn psg4d_data::Video,
+    t: u32,
+    vocab: &psg4d_core::Vocabulary,
+    pcfg: &PanopticConfig,
+) -> Res<Vec<Segment>> {
+    let dev = &Device::Cpu;
+    let cfg = &model.cfg;
+    let (h, w) = video.size();
+    let is_stuff = |c: usize| vocab.category_name(c).is_some_and(|n| vocab.is_stuff(n));
+    let (rgb, depth) = inputs(video, t, cfg).map_err(|e| e.to_string())?;
+    let [ih, iw] = cfg.input_size;
+    let r = Tensor::from_vec(rgb, (1, 3, ih, iw), dev).map_err(ctx("input"))?;
+    let d = Tensor::from_vec(depth, (1, 2, ih, iw), dev).map_err(ctx("input"))?;
+    let out = model.forward_t(&r, &d, false).map_err(ctx("forward"))?;
+    let segs = panoptic(&out, 0, h as usize, w as usize, pcfg, &is_stuff)
+        .map_err(ctx("post-processing"))?;
+    let centroids = segment_centroids(video, t, &segs)?;
+    Ok(segs
+        .into_iter()
+        .zip(centroids)
+        .map(|(s, centroid)| {
+            let bits: Vec<u8> = s.mask.iter().map(|&b| b as u8).collect();
+            Segment {
+                mask: Rle::encode_row_major(h, w, &bits).expect("size matches"),
+                category: vocab.category_name(s.class).unwrap_or("?").to_string(),
+                score: s.score,
+                embedding: s.embedding,
+                centroid,
+            }
+        })
+        .collect())
+}
+
 /// Panoptic segments of every frame of a video, tracked into a scene
 /// graph (entities only), with feature tubes.
 pub fn segment_video(
@@ -202,35 +239,10 @@ pub fn segment_video(
     tcfg: &TrackerConfig,
     each: &mut dyn FnMut(u32),
 ) -> Res<(psg4d_core::SceneGraph4D, Vec<crate::tracker::TrackOut>)> {
-    let dev = &Device::Cpu;
-    let cfg = &model.cfg;
     let (h, w) = video.size();
     let mut tracker = Tracker::new(tcfg.clone());
-    let is_stuff = |c: usize| vocab.category_name(c).is_some_and(|n| vocab.is_stuff(n));
     for t in 0..video.num_frames() {
-        let (rgb, depth) = inputs(video, t, cfg).map_err(|e| e.to_string())?;
-        let [ih, iw] = cfg.input_size;
-        let r = Tensor::from_vec(rgb, (1, 3, ih, iw), dev).map_err(ctx("input"))?;
-        let d = Tensor::from_vec(depth, (1, 2, ih, iw), dev).map_err(ctx("input"))?;
-        let out = model.forward_t(&r, &d, false).map_err(ctx("forward"))?;
-        let segs = panoptic(&out, 0, h as usize, w as usize, pcfg, &is_stuff)
-            .map_err(ctx("post-processing"))?;
-        let centroids = segment_centroids(video, t, &segs)?;
-        let segs: Vec<Segment> = segs
-            .into_iter()
-            .zip(centroids)
-            .map(|(s, centroid)| {
-                let bits: Vec<u8> = s.mask.iter().map(|&b| b as u8).collect();
-                Segment {
-                    mask: Rle::encode_row_major(h, w, &bits).expect("size matches"),
-                    category: vocab.category_name(s.class).unwrap_or("?").to_string(),
-                    score: s.score,
-                    embedding: s.embedding,
-                    centroid,
-                }
-            })
-            .collect();
-        tracker.step(t, segs);
+        tracker.step(t, frame_segments(model, video, t, vocab, pcfg)?);
         each(t);
     }
     let tracks = tracker.finish(video.num_frames());

@@ -351,9 +351,10 @@ impl GtaScene {
         };
         s.build_stuff(rng, outdoor);
         if scene == Some(Scene::DrinkDrop) {
-            // Closer, as the robot would watch.
-            s.eye = [1.2, -7.5, 2.0];
-            s.target = [-0.6, -1.2, 0.8];
+            // Close, as a robot in the room would watch: the person about
+            // 3 m away, the bottle large enough to see.
+            s.eye = [0.7, -4.8, 1.5];
+            s.target = [-0.2, -1.8, 0.8];
             let p = s.add_person(rng);
             let bottle = s.add_thing("bottle", Role::Object, rng);
             s.acts.push(Act::Drink {

@@ -88,9 +88,10 @@ pub fn sample_loss(
     let (p, t_n, k) = out.frame_logits.dims3()?;
     let y = Tensor::from_vec(tg.frame_labels.clone(), (p, t_n, k), dev)?;
     let mask = co.unsqueeze(2)?.broadcast_as((p, t_n, k))?;
-    let positives = tg.frame_labels.iter().filter(|&&v| v > 0.5).count();
-    let frame = (focal(&out.frame_logits, &y, tcfg.focal_gamma)? * mask)?.sum_all()?
-        / positives.max(1) as f64;
+    // Normalised by the pair-frames where both are present (not by the
+    // positives, which can be none when stage 1 found no matched pair).
+    let valid = co.sum_all()?.to_scalar::<f32>()?.max(1.0) as f64;
+    let frame = (focal(&out.frame_logits, &y, tcfg.focal_gamma)? * mask)?.sum_all()? / valid;
     let mut loss = frame?;
     if let Some(pl) = &out.pair_logits {
         let yp = Tensor::from_vec(tg.pair_labels.clone(), p, dev)?;

@@ -1,0 +1,123 @@
+//! Whole-pipeline speed, measured in one run:
+//! `cargo bench -p psg4d-model --bench pipeline`
+//!
+//! The shipped demo model (`models/demo`: stage 1 + relation model) on the
+//! simulated robot-demo scene at 160×120 and at 320×240: what `psg4d
+//! infer` does (stage 1, tracking, 3D centroids, relation model, ranking),
+//! frames per second, the relation model's share, and peak heap. Then the
+//! online mode (`psg4d run`) on a 3× longer stream, to show its memory
+//! does not grow with the stream's length.
+
+use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
+use psg4d_data::Video;
+use psg4d_model::pipeline::{Online, Pipeline};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+struct Counting;
+static CUR: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let p = System.alloc(l);
+        if !p.is_null() {
+            let n = CUR.fetch_add(l.size(), Ordering::Relaxed) + l.size();
+            PEAK.fetch_max(n, Ordering::Relaxed);
+        }
+        p
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        System.dealloc(p, l);
+        CUR.fetch_sub(l.size(), Ordering::Relaxed);
+    }
+}
+#[global_allocator]
+static A: Counting = Counting;
+
+fn video(dir: &Path, w: u32, h: u32, frames: u32) -> psg4d_data::native::NativeVideo {
+    let cfg = SimConfig {
+        preset: Preset::Gta,
+        videos: 1,
+        frames,
+        width: w,
+        height: h,
+        fps: 15.0,
+        seed: 0,
+        splits: vec![("demo".into(), 1.0)],
+        scene: Some(Scene::DrinkDrop),
+        scene_every: None,
+        sensor: None,
+    };
+    sim::simulate(&cfg, OutLayout::Native, dir, &psg4d_data::Silent).unwrap();
+    psg4d_data::native::NativeVideo::open(&dir.join("gta_demo_0000"), "gta_demo_0000").unwrap()
+}
+
+fn reset_peak() -> usize {
+    let c = CUR.load(Ordering::Relaxed);
+    PEAK.store(c, Ordering::Relaxed);
+    c
+}
+
+fn main() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/demo");
+    let p = Pipeline::load(&root).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    println!(
+        "models/demo, {} threads",
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    for (w, h) in [(160, 120), (320, 240)] {
+        let v = video(&tmp.path().join(format!("{w}x{h}")), w, h, 150);
+        let base = reset_peak();
+        let t0 = Instant::now();
+        let (g, tracks) = p.stage1.track(&v, &p.vocab, &mut |_| {}).unwrap();
+        let s1 = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let tb = psg4d_model::relation::data::tubes(&g, &tracks, &p.rel_cfg);
+        let rels = psg4d_model::relation::infer::relations(
+            &p.rel,
+            &p.rel_cfg,
+            &p.infer,
+            &tb,
+            p.vocab.predicates(),
+        )
+        .unwrap();
+        let s2 = t1.elapsed().as_secs_f64();
+        let peak = PEAK.load(Ordering::Relaxed) - base;
+        let n = v.num_frames() as f64;
+        println!(
+            "psg4d infer at {w}x{h}: {:.1} frames/s over {n} frames ({:.2} s stage 1 + tracking, {:.3} s relation model; {} entities, {} relations), peak heap {:.0} MiB",
+            n / (s1 + s2),
+            s1,
+            s2,
+            g.entities.len(),
+            rels.len(),
+            peak as f64 / 1048576.0
+        );
+    }
+    // Online: memory over a short and a 3x longer stream.
+    for frames in [150, 450] {
+        let v = video(
+            &tmp.path().join(format!("online{frames}")),
+            160,
+            120,
+            frames,
+        );
+        let base = reset_peak();
+        let mut online = Online::new(&p, 75, v.id());
+        let t0 = Instant::now();
+        let mut held = 0;
+        for t in 0..v.num_frames() {
+            online.frame(&v, t).unwrap();
+            held = held.max(online.held_frames());
+        }
+        online.finish(&v, v.num_frames()).unwrap();
+        println!(
+            "psg4d run (online, 5 s windows) over {frames} frames at 160x120: {:.1} frames/s, peak heap {:.0} MiB, at most {held} tube frames held",
+            frames as f64 / t0.elapsed().as_secs_f64(),
+            (PEAK.load(Ordering::Relaxed) - base) as f64 / 1048576.0
+        );
+    }
+}
