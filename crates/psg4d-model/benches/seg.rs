@@ -5,8 +5,8 @@
 //! (resized to the model's input, panoptic output at 320×240, tracking),
 //! frames per second with a per-part breakdown and peak heap; then one
 //! forward pass of the paper-sized network (ResNet-101 dual, 100 queries,
-//! 9 decoder layers at 480×640) with the light FPN standing in for the
-//! deformable-attention pixel decoder, which is not implemented yet.
+//! 9 decoder layers at 480×640, the multi-scale deformable-attention pixel
+//! decoder with 6 encoder layers), and the same with the light FPN.
 //! Weights are random: speed does not depend on them.
 
 use candle_core::{DType, Device, Tensor};
@@ -130,25 +130,31 @@ fn main() {
             p.as_secs_f64() * 1e3 / n as f64
         );
     }
-    let mut paper = SegConfig::paper(vocab.num_categories());
-    paper.pixel_decoder = PixelDecoderKind::Fpn;
-    let vm = VarMap::new();
-    let big = SegModel::new(&paper, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
-    let params: usize = vm.all_vars().iter().map(|v| v.elem_count()).sum();
-    let [h, w] = paper.input_size;
-    let r = Tensor::randn(0f32, 1.0, (1, 3, h, w), &dev).unwrap();
-    let dd = Tensor::rand(0f32, 1.0, (1, 2, h, w), &dev).unwrap();
-    let t0 = Instant::now();
-    let (out, p) = big.forward_profiled(&r, &dd).unwrap();
-    let s = t0.elapsed().as_secs_f64();
-    assert_eq!(out.predictions.len(), 10);
-    println!(
-        "paper() with the FPN pixel decoder ({:.1} M parameters) at {h}x{w}: {s:.2} s per frame (backbones {:.2} s, pixel decoder {:.2} s, transformer decoder {:.2} s)",
-        params as f64 / 1e6,
-        p[0].as_secs_f64(),
-        p[1].as_secs_f64(),
-        p[2].as_secs_f64()
-    );
+    for kind in [PixelDecoderKind::MsDeformAttn, PixelDecoderKind::Fpn] {
+        let mut paper = SegConfig::paper(vocab.num_categories());
+        paper.pixel_decoder = kind;
+        let vm = VarMap::new();
+        let big = SegModel::new(&paper, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+        let params: usize = vm.all_vars().iter().map(|v| v.elem_count()).sum();
+        let [h, w] = paper.input_size;
+        let r = Tensor::randn(0f32, 1.0, (1, 3, h, w), &dev).unwrap();
+        let dd = Tensor::rand(0f32, 1.0, (1, 2, h, w), &dev).unwrap();
+        let t0 = Instant::now();
+        let (out, p) = big.forward_profiled(&r, &dd).unwrap();
+        let s = t0.elapsed().as_secs_f64();
+        assert_eq!(out.predictions.len(), 10);
+        println!(
+            "paper() with the {} pixel decoder ({:.1} M parameters) at {h}x{w}: {s:.2} s per frame (backbones {:.2} s, pixel decoder {:.2} s, transformer decoder {:.2} s)",
+            match kind {
+                PixelDecoderKind::MsDeformAttn => "deformable-attention",
+                PixelDecoderKind::Fpn => "FPN",
+            },
+            params as f64 / 1e6,
+            p[0].as_secs_f64(),
+            p[1].as_secs_f64(),
+            p[2].as_secs_f64()
+        );
+    }
 }
 
 fn rayon_threads() -> usize {

@@ -5,11 +5,27 @@
 
 use crate::backbone::resnet::ResNet;
 use crate::config::{PixelDecoderKind, SegConfig};
-use crate::mask2former::pixel_decoder::FpnDecoder;
+use crate::mask2former::pixel_decoder::{FpnDecoder, MsDeformDecoder};
 use crate::mask2former::transformer_decoder::{Prediction, TransformerDecoder};
 use crate::sa_gate::SaGate;
 use candle_core::{bail, Result, Tensor};
 use candle_nn::VarBuilder;
+
+/// Either pixel decoder.
+#[derive(Debug, Clone)]
+enum PixelDecoder {
+    Fpn(FpnDecoder),
+    MsDeform(MsDeformDecoder),
+}
+
+impl PixelDecoder {
+    fn forward(&self, feats: &[Tensor; 4]) -> Result<(Vec<Tensor>, Tensor)> {
+        match self {
+            PixelDecoder::Fpn(p) => p.forward(feats),
+            PixelDecoder::MsDeform(p) => p.forward(feats),
+        }
+    }
+}
 
 /// The network.
 #[derive(Debug, Clone)]
@@ -17,7 +33,7 @@ pub struct SegModel {
     pub cfg: SegConfig,
     rgb: ResNet,
     depth: Option<(ResNet, Vec<SaGate>)>,
-    pixel: FpnDecoder,
+    pixel: PixelDecoder,
     decoder: TransformerDecoder,
 }
 
@@ -32,9 +48,6 @@ impl SegModel {
     pub fn new(cfg: &SegConfig, vb: VarBuilder) -> Result<Self> {
         if cfg.input_size.iter().any(|&s| s == 0 || s % 32 != 0) {
             bail!("input_size: expected height and width that are multiples of 32 (five stride-2 stages), got {:?}", cfg.input_size);
-        }
-        if cfg.pixel_decoder == PixelDecoderKind::MsDeformAttn {
-            bail!("the multi-scale deformable-attention pixel decoder is not implemented yet; use \"pixel_decoder\": \"fpn\"");
         }
         let rgb = ResNet::new(cfg, 3, vb.pp("backbone_rgb"))?;
         let depth = if cfg.use_depth {
@@ -51,7 +64,19 @@ impl SegModel {
             cfg: cfg.clone(),
             rgb,
             depth,
-            pixel: FpnDecoder::new(ch, cfg.hidden_dim, vb.pp("pixel_decoder"))?,
+            pixel: match cfg.pixel_decoder {
+                PixelDecoderKind::Fpn => {
+                    PixelDecoder::Fpn(FpnDecoder::new(ch, cfg.hidden_dim, vb.pp("pixel_decoder"))?)
+                }
+                PixelDecoderKind::MsDeformAttn => PixelDecoder::MsDeform(MsDeformDecoder::new(
+                    ch,
+                    cfg.hidden_dim,
+                    cfg.heads,
+                    cfg.ffn_dim,
+                    cfg.encoder_layers,
+                    vb.pp("pixel_decoder"),
+                )?),
+            },
             decoder: TransformerDecoder::new(
                 cfg.hidden_dim,
                 cfg.heads,
@@ -173,6 +198,68 @@ mod tests {
     use crate::mask2former::criterion::{batch_loss, LossWeights, Target};
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
+
+    #[test]
+    fn the_deformable_pixel_decoder_runs_and_trains_its_offsets() {
+        let dev = Device::Cpu;
+        let mut cfg = SegConfig::cpu_small(5);
+        cfg.input_size = [64, 96];
+        cfg.pixel_decoder = PixelDecoderKind::MsDeformAttn;
+        cfg.encoder_layers = 2;
+        let vm = VarMap::new();
+        let m = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+        seeded_init(&vm, 3).unwrap();
+        let rgb = Tensor::randn(0f32, 1.0, (1, 3, 64, 96), &dev).unwrap();
+        let depth = Tensor::rand(0f32, 1.0, (1, 2, 64, 96), &dev).unwrap();
+        let out = m.forward_t(&rgb, &depth, true).unwrap();
+        let (c, k) = out.predictions.last().unwrap();
+        assert_eq!(c.dims(), &[1, 24, 6]);
+        assert_eq!(k.dims(), &[1, 24, 16, 24]);
+        let t = Target {
+            labels: vec![1],
+            masks: Tensor::ones((1, 16, 24), DType::F32, &dev).unwrap(),
+        };
+        let loss = batch_loss(&out.predictions, &[t], &LossWeights::default(), 1).unwrap();
+        let grads = loss.backward().unwrap();
+        let data = vm.data().lock().unwrap();
+        for name in [
+            "pixel_decoder.transformer.encoder.layers.0.self_attn.sampling_offsets.weight",
+            "pixel_decoder.transformer.encoder.layers.1.self_attn.attention_weights.weight",
+            "pixel_decoder.transformer.level_embed",
+            "pixel_decoder.input_proj.2.1.weight",
+        ] {
+            let g = grads
+                .get(&data[name])
+                .unwrap_or_else(|| panic!("no gradient for {name}"));
+            let n = g
+                .sqr()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(n > 0.0, "{name}: zero gradient");
+        }
+    }
+
+    /// The paper's network builds and runs (about a minute on 2 cores):
+    /// `cargo test --release -p psg4d-model paper_config -- --ignored`.
+    #[test]
+    #[ignore]
+    fn paper_config_builds_and_runs_one_forward_pass() {
+        let dev = Device::Cpu;
+        let cfg = SegConfig::paper(40);
+        let vm = VarMap::new();
+        let m = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+        let [h, w] = cfg.input_size;
+        let rgb = Tensor::randn(0f32, 1.0, (1, 3, h, w), &dev).unwrap();
+        let depth = Tensor::rand(0f32, 1.0, (1, 2, h, w), &dev).unwrap();
+        let out = m.forward_t(&rgb, &depth, false).unwrap();
+        assert_eq!(out.predictions.len(), 10);
+        let (c, k) = out.predictions.last().unwrap();
+        assert_eq!(c.dims(), &[1, 100, 41]);
+        assert_eq!(k.dims(), &[1, 100, h / 4, w / 4]);
+    }
 
     #[test]
     fn forward_shapes_backward_and_the_no_depth_switch() {

@@ -3,5 +3,6 @@
 
 pub mod criterion;
 pub mod matcher;
+pub mod ms_deform_attn;
 pub mod pixel_decoder;
 pub mod transformer_decoder;
