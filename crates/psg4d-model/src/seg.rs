@@ -169,7 +169,9 @@ pub fn seeded_init(vm: &candle_nn::VarMap, seed: u64) -> Result<()> {
         let (lo, hi) = flat
             .iter()
             .fold((f32::MAX, f32::MIN), |a, &v| (a.0.min(v), a.1.max(v)));
-        if lo == hi {
+        // Constant tensors keep their value; a one-element tensor cannot
+        // show whether it is constant, and is drawn (an output bias).
+        if lo == hi && flat.len() > 1 {
             continue;
         }
         let dims = t.dims();

@@ -229,3 +229,76 @@ fn targets_follow_ground_truth_spans_of_associated_pairs() {
     assert_eq!(tg2.pairs.len(), tg.pairs.len() + 5);
     assert!(tg2.pair_labels[tg.pairs.len()..].iter().all(|&l| l == 0.0));
 }
+
+#[test]
+fn a_resumed_run_ends_with_the_same_weights_as_a_straight_one() {
+    let gts = videos(2);
+    let cfg = config(RelVariant::Full, &gts[0]);
+    let mut rng = Rng::new(1);
+    let s: Vec<RelSample> = gts.iter().map(|g| sample(g, &cfg, &mut rng)).collect();
+    let tcfg = RelTrainConfig {
+        epochs: 4,
+        warmup_steps: 2,
+        ..Default::default()
+    };
+    let extra = serde_json::json!({"vocabulary": gts[0].vocabulary});
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let run = |dir: &std::path::Path, resume: bool, stop: Option<usize>| {
+        train_rel(
+            &s,
+            &s[..1],
+            &cfg,
+            &tcfg,
+            extra.clone(),
+            dir,
+            resume,
+            stop,
+            &mut |_| {},
+        )
+        .unwrap()
+    };
+    run(a.path(), false, None);
+    let c = tempfile::tempdir().unwrap();
+    run(c.path(), false, None);
+    assert!(
+        std::fs::read(a.path().join("model.safetensors")).unwrap()
+            == std::fs::read(c.path().join("model.safetensors")).unwrap(),
+        "two straight runs differ"
+    );
+    run(b.path(), false, Some(2));
+    let last = run(b.path(), true, None);
+    assert_eq!(last["epoch"], 3);
+    assert!(
+        std::fs::read(a.path().join("model.safetensors")).unwrap()
+            == std::fs::read(b.path().join("model.safetensors")).unwrap(),
+        "resumed weights differ"
+    );
+    let lines = |d: &std::path::Path| {
+        std::fs::read_to_string(d.join("metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .count()
+    };
+    assert_eq!((lines(a.path()), lines(b.path())), (4, 4));
+    // Other options refuse to resume.
+    let other = RelTrainConfig {
+        lr: 5e-4,
+        ..tcfg.clone()
+    };
+    let err = train_rel(
+        &s,
+        &s[..1],
+        &cfg,
+        &other,
+        extra.clone(),
+        b.path(),
+        true,
+        None,
+        &mut |_| {},
+    )
+    .unwrap_err();
+    assert!(
+        err.ends_with("the run was started with other options; resume with the same config"),
+        "{err}"
+    );
+}
