@@ -235,8 +235,8 @@ mod tests {
                 );
             }
         }
-        // A cell centre returns the cell's value exactly.
-        assert!((got[5][0] - vals[0 * h * w + 0 * w]).abs() < 1e-6);
+        // The centre of cell (0, 0) returns its value exactly.
+        assert!((got[5][0] - vals[0]).abs() < 1e-6);
         // Fully outside: zero.
         assert_eq!(got[4], vec![0.0, 0.0]);
     }

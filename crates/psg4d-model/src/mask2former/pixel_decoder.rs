@@ -97,7 +97,7 @@ impl MsDeformDecoder {
         layers: usize,
         vb: VarBuilder,
     ) -> Result<Self> {
-        let groups = (1..=32).rev().find(|g| dim % g == 0).unwrap_or(1);
+        let groups = (1..=32).rev().find(|g| dim.is_multiple_of(*g)).unwrap_or(1);
         // Levels in the reference's order: 1/32, 1/16, 1/8.
         let input_proj = [3, 2, 1]
             .iter()
