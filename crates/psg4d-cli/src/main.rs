@@ -237,9 +237,9 @@ enum BenchCommand {
         /// Stage-1 model (RGB-D) for rows #4, #5, #7.
         #[arg(long)]
         seg: PathBuf,
-        /// Stage-1 model without depth (/d) for row #6.
+        /// Stage-1 model without depth (/d) for row #6 (without it, row #6 is left out).
         #[arg(long)]
-        seg_no_depth: PathBuf,
+        seg_no_depth: Option<PathBuf>,
         /// Relation config (as for `train rel --config`).
         #[arg(long)]
         config: Option<PathBuf>,
@@ -538,7 +538,14 @@ fn main() -> ExitCode {
                     epochs,
                     out,
                 },
-        } => rel::bench_table(&data, &seg, &seg_no_depth, config.as_deref(), epochs, &out),
+        } => rel::bench_table(
+            &data,
+            &seg,
+            seg_no_depth.as_deref(),
+            config.as_deref(),
+            epochs,
+            &out,
+        ),
         Command::Train {
             what:
                 TrainCommand::Pipeline {

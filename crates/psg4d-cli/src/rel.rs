@@ -344,7 +344,7 @@ struct Row {
 pub fn bench_table(
     data: &Path,
     seg: &Path,
-    seg_no_depth: &Path,
+    seg_no_depth: Option<&Path>,
     config: Option<&Path>,
     epochs: Option<usize>,
     out: &Path,
@@ -362,11 +362,15 @@ pub fn bench_table(
     for tubes in [TubeSource::Predicted, TubeSource::GroundTruth] {
         let gt = tubes == TubeSource::GroundTruth;
         for (name, seg, variant) in [
-            ("3DSGG", seg, RelVariant::Sgg3d),
-            ("PSG4DFormer/t", seg, RelVariant::NoTemporal),
+            ("3DSGG", Some(seg), RelVariant::Sgg3d),
+            ("PSG4DFormer/t", Some(seg), RelVariant::NoTemporal),
             ("PSG4DFormer/d", seg_no_depth, RelVariant::Full),
-            ("PSG4DFormer", seg, RelVariant::Full),
+            ("PSG4DFormer", Some(seg), RelVariant::Full),
         ] {
+            let Some(seg) = seg else {
+                println!("{name}: no --seg-no-depth model given; row left out");
+                continue;
+            };
             rows.push(Row {
                 name: if gt {
                     format!("{name}, ground-truth tubes")
@@ -382,7 +386,7 @@ pub fn bench_table(
     let mut results = Vec::new();
     let mut table = String::new();
     table.push_str("| # | method | R/mR@20 | R/mR@50 | R/mR@100 | stage-1 ceiling R | training |\n|---|---|---|---|---|---|---|\n");
-    for (i, row) in rows.iter().enumerate() {
+    for row in &rows {
         let stage1 = Stage1::load(&row.seg).map_err(anyhow::Error::msg)?;
         let (cfg, tcfg) = rel_configs(&stage1, ds.as_ref(), config, row.variant, epochs)?;
         let seg_name = row
@@ -399,10 +403,15 @@ pub fn bench_table(
         } else {
             "*"
         };
-        let num = format!("{}{gt_tag}", i % 4 + 4);
+        let base = match (row.variant, row.seg.as_path() == seg) {
+            (RelVariant::Sgg3d, _) => 4,
+            (RelVariant::NoTemporal, _) => 5,
+            (RelVariant::Full, false) => 6,
+            (RelVariant::Full, true) => 7,
+        };
+        let num = format!("{base}{gt_tag}");
         let run = out.join(format!(
-            "row{}{}",
-            i % 4 + 4,
+            "row{base}{}",
             if gt_tag.is_empty() { "" } else { "_gt" }
         ));
         println!(

@@ -1,8 +1,8 @@
-//! The relation model's heads: a pair score from the pair's features
-//! pooled over the frames where both objects are present, and a light
-//! fully-connected frame-level predicate classifier (multi-label).
+//! The relation model's heads, on `[h_subject, h_object, embedded relative
+//! geometry]` per frame: a pair score from those features pooled over the
+//! frames where both objects are present, and a light fully-connected
+//! frame-level predicate classifier (multi-label).
 
-use super::data::PAIR_GEOM;
 use super::RelConfig;
 use crate::nn::Mlp;
 use candle_core::{Module, Result, Tensor};
@@ -15,7 +15,7 @@ pub struct PairHead {
 
 impl PairHead {
     pub fn new(cfg: &RelConfig, vb: VarBuilder) -> Result<Self> {
-        let d = 2 * cfg.hidden + PAIR_GEOM;
+        let d = 3 * cfg.hidden;
         Ok(PairHead {
             mlp: Mlp::new(&[d, cfg.hidden, 1], vb.pp("mlp"))?,
         })
@@ -36,7 +36,7 @@ pub struct PredicateHead {
 
 impl PredicateHead {
     pub fn new(cfg: &RelConfig, vb: VarBuilder) -> Result<Self> {
-        let d = 2 * cfg.hidden + PAIR_GEOM;
+        let d = 3 * cfg.hidden;
         Ok(PredicateHead {
             mlp: Mlp::new(&[d, cfg.hidden, cfg.num_predicates], vb.pp("mlp"))?,
         })

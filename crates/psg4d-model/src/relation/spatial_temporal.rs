@@ -65,6 +65,7 @@ pub struct Psg4dFormerRel {
     input_norm: LayerNorm,
     spatial: Vec<EncoderLayer>,
     temporal: Vec<EncoderLayer>,
+    geom_embed: Mlp,
     pair: PairHead,
     predicate: PredicateHead,
     hidden: usize,
@@ -95,6 +96,10 @@ impl Psg4dFormerRel {
             input_norm: LayerNorm::new(d, vb.pp("input_norm"))?,
             spatial: layers(cfg.spatial_layers, "spatial_encoder")?,
             temporal,
+            geom_embed: Mlp::new(
+                &[super::data::PAIR_GEOM, d, d],
+                vb.pp("pair_geometry_embed"),
+            )?,
             pair: PairHead::new(cfg, vb.pp("pair_head"))?,
             predicate: PredicateHead::new(cfg, vb.pp("predicate_head"))?,
             hidden: d,
@@ -129,8 +134,9 @@ impl Psg4dFormerRel {
         pair_geom: &Tensor,
     ) -> Result<RelOutput> {
         let h = self.encode(x, present)?;
-        let f = pair_features(&h, pairs, pair_geom)?;
         let co = pair_geom.narrow(D::Minus1, super::data::PAIR_GEOM - 1, 1)?;
+        let g = self.geom_embed.forward(pair_geom)?.broadcast_mul(&co)?;
+        let f = pair_features(&h, pairs, &g)?;
         Ok(RelOutput {
             pair_logits: Some(self.pair.forward(&f, &co)?),
             frame_logits: self.predicate.forward(&f)?,
@@ -143,7 +149,7 @@ impl Psg4dFormerRel {
     }
 }
 
-/// `[h_subject, h_object, pair geometry]` per pair and frame: `P×T×(2d+G)`.
+/// `[h_subject, h_object, embedded pair geometry]` per pair and frame: `P×T×3d`.
 pub fn pair_features(h: &Tensor, pairs: &[(usize, usize)], pair_geom: &Tensor) -> Result<Tensor> {
     let dev = h.device();
     let s: Vec<u32> = pairs.iter().map(|p| p.0 as u32).collect();
