@@ -1265,6 +1265,37 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
                 .unwrap_or_default()
         );
     }
+    // The same robot on the simulator's ground truth: what a perfect stage 1 would give it.
+    let perfect = psg4d_agent::run(
+        &gt,
+        cfg.fps,
+        &acfg,
+        &actions,
+        &planner,
+        None,
+        &mut |_| Ok(()),
+        &mut |_| {},
+        &mut |_| {},
+    )?;
+    let choices: Vec<String> = perfect
+        .iter()
+        .map(|o| {
+            format!(
+                "[{:.0}-{:.0} s] {}{}",
+                o.start_s,
+                o.end_s,
+                o.action,
+                o.target
+                    .as_ref()
+                    .map(|t| format!(" {t}"))
+                    .unwrap_or_default()
+            )
+        })
+        .collect();
+    println!(
+        "   on the simulator's ground-truth graph instead (a perfect stage 1) the offline planner chooses: {}",
+        choices.join(", ")
+    );
     println!("4. drawing the predicted masks, labels and relation timeline:");
     let gif = viz(&video, None, Some(&pred_path), 8, 2, &out.join("viz"))?;
     println!(

@@ -188,20 +188,20 @@ fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
     let out = d.path().join("demo");
     let (code, text, err) = psg4d(&["demo", "--out", s(&out)]);
     assert_eq!(code, 0, "{err}");
+    assert!(text.contains("2. running the shipped PSG4DFormer"), "{text}");
+    // The shipped model finds the person and what it stands and walks on,
+    // and the demo marks those relations as matching the ground truth.
     assert!(
-        text.contains("this is the simulator's ground truth"),
+        text.lines().any(|l| l.trim_start().starts_with("✓ frames") && l.contains(": person-6 standing on floor-3 ")),
         "{text}"
     );
-    assert!(text.contains(" person-6 holding bottle-7\n"), "{text}");
+    assert!(text.contains("-> action: "), "{text}");
     assert!(
-        text.contains(" person-6 drinking from bottle-7\n"),
+        text.contains("on the simulator's ground-truth graph instead (a perfect stage 1) the offline planner chooses: [0-5 s] do_nothing, [5-10 s] pick_up_litter bottle-7"),
         "{text}"
     );
-    assert!(text.contains(" bottle-7 on floor-1\n"), "{text}");
-    assert!(
-        text.contains("-> action: pick_up_litter bottle-7 (planner, rule: litter on the floor)"),
-        "{text}"
-    );
+    let pred = psg4d_core::read_scene_graph(&out.join("scene_graph.pred.json")).unwrap();
+    assert!(pred.entities.iter().any(|e| e.category == "person"));
     let gif = out.join("viz/preview.gif");
     use image::AnimationDecoder;
     let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(

@@ -352,9 +352,9 @@ impl GtaScene {
         s.build_stuff(rng, outdoor);
         if scene == Some(Scene::DrinkDrop) {
             // Close, as a robot in the room would watch: the person about
-            // 2.5 m away, the bottle large enough to see.
-            s.eye = [0.5, -4.3, 1.45];
-            s.target = [-0.1, -1.9, 0.85];
+            // 3 m away.
+            s.eye = [0.7, -4.8, 1.5];
+            s.target = [-0.2, -1.8, 0.8];
             let p = s.add_person(rng);
             let bottle = s.add_thing("bottle", Role::Object, rng);
             s.acts.push(Act::Drink {
