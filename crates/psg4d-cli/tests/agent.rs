@@ -188,11 +188,15 @@ fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
     let out = d.path().join("demo");
     let (code, text, err) = psg4d(&["demo", "--out", s(&out)]);
     assert_eq!(code, 0, "{err}");
-    assert!(text.contains("2. running the shipped PSG4DFormer"), "{text}");
+    assert!(
+        text.contains("2. running the shipped PSG4DFormer"),
+        "{text}"
+    );
     // The shipped model finds the person and what it stands and walks on,
     // and the demo marks those relations as matching the ground truth.
     assert!(
-        text.lines().any(|l| l.trim_start().starts_with("✓ frames") && l.contains(": person-6 standing on floor-3 ")),
+        text.lines().any(|l| l.trim_start().starts_with("✓ frames")
+            && l.contains(": person-6 standing on floor-3 ")),
         "{text}"
     );
     assert!(text.contains("-> action: "), "{text}");

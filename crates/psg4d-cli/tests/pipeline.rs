@@ -126,7 +126,7 @@ fn infer_handles_bad_models_and_odd_videos_with_clear_messages() {
         "--out",
         s(&pred),
     ]);
-    assert_eq!(code, 1);
+    assert_eq!(code, 2);
     assert!(
         err.contains(&format!(
             "{}: weights do not match config.json",
@@ -144,7 +144,7 @@ fn infer_handles_bad_models_and_odd_videos_with_clear_messages() {
         "--out",
         s(&pred),
     ]);
-    assert_eq!(code, 1);
+    assert_eq!(code, 2);
     assert!(
         err.contains(&d.path().join("config.json").display().to_string()),
         "{err}"
@@ -165,7 +165,7 @@ fn infer_handles_bad_models_and_odd_videos_with_clear_messages() {
         "--out",
         s(&pred),
     ]);
-    assert_eq!(code, 1);
+    assert_eq!(code, 2);
     assert!(
         err.contains(&format!("{}: the video has no frames", empty.display())),
         "{err}"
@@ -247,7 +247,9 @@ fn run_follows_a_folder_being_filled_and_emits_one_valid_action_per_window() {
         "{err}"
     );
     assert_eq!(
-        err.matches(" ms, ").count(),
+        err.lines()
+            .filter(|l| l.starts_with("frame ") && l.contains(" ms, "))
+            .count(),
         60,
         "a latency line per frame: {err}"
     );
@@ -304,7 +306,7 @@ fn run_ends_on_idle_and_refuses_a_folder_without_a_camera() {
         "--idle",
         "0.3s",
     ]);
-    assert_eq!(code, 1);
+    assert_eq!(code, 2);
     assert!(
         err.contains(&format!(
             "{}: no camera.json after 0.3 s",
