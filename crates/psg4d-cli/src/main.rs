@@ -245,6 +245,9 @@ enum BenchCommand {
         config: Option<PathBuf>,
         #[arg(long)]
         epochs: Option<usize>,
+        /// Only these rows, e.g. 6,6* (default: all).
+        #[arg(long, value_delimiter = ',')]
+        rows: Vec<String>,
         /// Output folder: one run per row, the stage-1 cache, table.md, table.json.
         #[arg(long)]
         out: PathBuf,
@@ -536,6 +539,7 @@ fn main() -> ExitCode {
                     seg_no_depth,
                     config,
                     epochs,
+                    rows,
                     out,
                 },
         } => rel::bench_table(
@@ -544,6 +548,7 @@ fn main() -> ExitCode {
             seg_no_depth.as_deref(),
             config.as_deref(),
             epochs,
+            &rows,
             &out,
         ),
         Command::Train {

@@ -347,6 +347,7 @@ pub fn bench_table(
     seg_no_depth: Option<&Path>,
     config: Option<&Path>,
     epochs: Option<usize>,
+    only: &[String],
     out: &Path,
 ) -> Result<ExitCode> {
     let ds = open_dataset(data, None)?;
@@ -410,6 +411,9 @@ pub fn bench_table(
             (RelVariant::Full, true) => 7,
         };
         let num = format!("{base}{gt_tag}");
+        if !only.is_empty() && !only.contains(&num) {
+            continue;
+        }
         let run = out.join(format!(
             "row{base}{}",
             if gt_tag.is_empty() { "" } else { "_gt" }
