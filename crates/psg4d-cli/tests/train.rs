@@ -51,8 +51,17 @@ fn train_resume_and_segment() {
         s(&cfg_path),
     ]);
     assert_eq!(code, 0, "{err}");
+    // An epoch line each (also without a terminal), then where it went.
     assert!(
-        out.starts_with(&format!("trained into {}", full.display())),
+        out.starts_with("6 training frames, 1 validation videos, 6 steps\nepoch 0: loss "),
+        "{out}"
+    );
+    assert!(out.contains("\nepoch 1: loss "), "{out}");
+    assert!(
+        out.lines()
+            .last()
+            .unwrap()
+            .starts_with(&format!("trained into {}", full.display())),
         "{out}"
     );
     for f in [
