@@ -463,7 +463,7 @@ pub fn bench_table(
             .expect("valid template")
             .progress_chars("=> "),
         );
-        let t0 = std::time::Instant::now();
+        // A row already trained to the end in this folder is only scored again.
         psg4d_model::relation::train::train_rel(
             &train,
             &val,
@@ -471,7 +471,7 @@ pub fn bench_table(
             &tcfg,
             extra,
             &run,
-            false,
+            true,
             None,
             &mut |ev| match ev {
                 Event::Loaded { steps, .. } => bar.set_length(steps),
@@ -484,7 +484,12 @@ pub fn bench_table(
         )
         .map_err(anyhow::Error::msg)?;
         bar.finish_and_clear();
-        let train_s = t0.elapsed().as_secs_f64();
+        let train_s: f64 = std::fs::read_to_string(run.join("metrics.jsonl"))
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter_map(|m| m["seconds"].as_f64())
+            .sum();
         copy_stage1(&row.seg, &run.join("seg"))?;
         let (net, cfg, _) =
             psg4d_model::relation::train::load_rel(&run).map_err(anyhow::Error::msg)?;

@@ -114,11 +114,14 @@ impl Checkpoint<'_> {
                 &std::fs::read_to_string(&cfg_path).map_err(ctx("config.json"))?,
             )
             .map_err(ctx("config.json"))?;
-            // The epoch count may grow (train longer); everything else must match.
+            // The epoch count may change (train longer) and so may the
+            // inference settings, which training does not use; everything
+            // else must match.
             let strip = |v: &Value| {
                 let mut t = v.clone();
                 if let Some(o) = t.get_mut("train").and_then(|t| t.as_object_mut()) {
                     o.remove("epochs");
+                    o.remove("infer");
                 }
                 t
             };

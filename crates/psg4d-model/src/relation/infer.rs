@@ -1,5 +1,6 @@
 //! From per-frame predicate probabilities to ranked relations: frames at
-//! or above a threshold form runs, gaps of at most `gap` frames are
+//! or above a threshold (or, for a predicate that never reaches it, a
+//! fraction of its own peak) form runs, gaps of at most `gap` frames are
 //! filled, runs shorter than `min_len` are dropped; a triplet's score is
 //! its pair's score times the mean probability over its spans' frames.
 //! The `top` best triplets of a video are kept.
@@ -23,6 +24,16 @@ pub struct RelInferConfig {
     pub pairs: usize,
     /// Triplets kept per video.
     pub top: usize,
+    /// For a predicate that never reaches `threshold` on a pair, frames at
+    /// or above this fraction of its own peak form its spans instead, so
+    /// every pair still offers its likeliest predicates (ranked by their
+    /// low scores below the confident ones); 0 drops such predicates.
+    #[serde(default = "default_relative")]
+    pub relative: f32,
+}
+
+fn default_relative() -> f32 {
+    0.5
 }
 
 impl Default for RelInferConfig {
@@ -33,6 +44,7 @@ impl Default for RelInferConfig {
             min_len: 2,
             pairs: 100,
             top: 100,
+            relative: default_relative(),
         }
     }
 }
@@ -68,10 +80,25 @@ pub fn pair_relations(
     let k_n = probs.first().map_or(0, |p| p.len());
     let mut out = Vec::new();
     for k in 0..k_n {
+        let peak = (0..probs.len())
+            .filter(|&t| valid[t])
+            .map(|t| probs[t][k])
+            .fold(0f32, f32::max);
+        let level = if peak >= cfg.threshold {
+            cfg.threshold
+        } else if cfg.relative > 0.0 && peak > 0.0 {
+            cfg.relative * peak
+        } else {
+            continue;
+        };
         let on: Vec<bool> = (0..probs.len())
-            .map(|t| valid[t] && probs[t][k] >= cfg.threshold)
+            .map(|t| valid[t] && probs[t][k] >= level)
             .collect();
-        let sp = spans(&on, cfg.gap, cfg.min_len);
+        let mut sp = spans(&on, cfg.gap, cfg.min_len);
+        if sp.is_empty() {
+            // Only short runs: keep them rather than nothing.
+            sp = spans(&on, cfg.gap, 1);
+        }
         if sp.is_empty() {
             continue;
         }
@@ -201,5 +228,25 @@ mod tests {
         assert_eq!(r[0].1, vec![Span::new(0, 1), Span::new(4, 5)]);
         let want = 0.5 * (0.9 + 0.5 + 0.8 + 0.7) / 4.0;
         assert!((r[0].2 - want).abs() < 1e-6, "{} vs {want}", r[0].2);
+        // Never confident: frames at half the peak (0.2 of 0.4) instead;
+        // with `relative` 0 the predicate is dropped.
+        let weak = vec![
+            vec![0.1],
+            vec![0.4],
+            vec![0.3],
+            vec![0.25],
+            vec![0.1],
+            vec![0.2],
+        ];
+        let valid = [true; 6];
+        let r = pair_relations(&weak, &valid, 1.0, &cfg);
+        assert_eq!(r.len(), 1);
+        assert_eq!(r[0].1, vec![Span::new(1, 3)]);
+        assert!((r[0].2 - (0.4 + 0.3 + 0.25) / 3.0).abs() < 1e-6);
+        let strict = RelInferConfig {
+            relative: 0.0,
+            ..cfg.clone()
+        };
+        assert!(pair_relations(&weak, &valid, 1.0, &strict).is_empty());
     }
 }
