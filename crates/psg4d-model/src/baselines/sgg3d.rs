@@ -4,7 +4,9 @@
 //! edges the candidate pairs with features from their relative geometry.
 //! Each round updates an edge from `[subject node, edge, object node]` and
 //! a node from the mean of the messages of its edges (as subject and as
-//! object); edges are then classified per frame.
+//! object); edges are then classified per frame. Its graph is every
+//! co-occurring pair, in training as at inference (node updates average
+//! over a node's edges, so a sampled training graph would not match).
 
 use crate::nn::{LayerNorm, Mlp};
 use crate::relation::data::PAIR_GEOM;

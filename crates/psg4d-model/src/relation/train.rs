@@ -71,12 +71,18 @@ pub fn sample_loss(
     pick: &mut dyn FnMut(usize) -> usize,
 ) -> candle_core::Result<Option<Tensor>> {
     let dev = &Device::Cpu;
+    // The baseline passes messages over its whole graph, so it trains on
+    // every co-occurring pair, as it runs; the others on sampled negatives.
+    let negatives = match cfg.variant {
+        super::RelVariant::Sgg3d => usize::MAX,
+        _ => tcfg.negatives,
+    };
     let tg = targets(
         &s.tubes,
         &s.graph,
         &s.gt,
         cfg.num_predicates,
-        tcfg.negatives,
+        negatives,
         pick,
     );
     if tg.pairs.is_empty() {
