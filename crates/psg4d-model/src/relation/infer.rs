@@ -147,8 +147,12 @@ pub fn relations(
     let probs: Vec<Vec<Vec<f32>>> = candle_nn::ops::sigmoid(&out.frame_logits)?.to_vec3()?;
     let co: Vec<Vec<f32>> = co.to_vec2()?;
     let mut order: Vec<usize> = (0..pairs.len()).collect();
-    order.sort_by(|&a, &b| pair_scores[b].total_cmp(&pair_scores[a]).then(a.cmp(&b)));
-    order.truncate(icfg.pairs);
+    if out.pair_logits.is_some() {
+        // Keep the best-scored pairs; without a pair head (the baseline)
+        // every candidate pair stays and the triplets' own scores decide.
+        order.sort_by(|&a, &b| pair_scores[b].total_cmp(&pair_scores[a]).then(a.cmp(&b)));
+        order.truncate(icfg.pairs);
+    }
     let mut rels: Vec<Relation> = Vec::new();
     for &p in &order {
         let valid: Vec<bool> = co[p].iter().map(|&c| c > 0.5).collect();
