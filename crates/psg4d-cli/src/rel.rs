@@ -389,7 +389,10 @@ pub fn bench_table(
     table.push_str("| # | method | R/mR@20 | R/mR@50 | R/mR@100 | stage-1 ceiling R | training |\n|---|---|---|---|---|---|---|\n");
     for row in &rows {
         let stage1 = Stage1::load(&row.seg).map_err(anyhow::Error::msg)?;
-        let (cfg, tcfg) = rel_configs(&stage1, ds.as_ref(), config, row.variant, epochs)?;
+        let (cfg, mut tcfg) = rel_configs(&stage1, ds.as_ref(), config, row.variant, epochs)?;
+        // Recall at K ranks every candidate: let unconfident predicates
+        // offer spans too (at half their peak), ranked below the confident.
+        tcfg.infer.relative = 0.5;
         let seg_name = row
             .seg
             .file_name()

@@ -27,13 +27,16 @@ pub struct RelInferConfig {
     /// For a predicate that never reaches `threshold` on a pair, frames at
     /// or above this fraction of its own peak form its spans instead, so
     /// every pair still offers its likeliest predicates (ranked by their
-    /// low scores below the confident ones); 0 drops such predicates.
+    /// low scores below the confident ones), which fills the top K for
+    /// recall benchmarks (`psg4d bench table` uses 0.5). 0, the default,
+    /// drops such predicates: the graph a user or a robot gets holds only
+    /// confident relations.
     #[serde(default = "default_relative")]
     pub relative: f32,
 }
 
 fn default_relative() -> f32 {
-    0.5
+    0.0
 }
 
 impl Default for RelInferConfig {
@@ -224,6 +227,7 @@ mod tests {
             threshold: 0.5,
             gap: 0,
             min_len: 2,
+            relative: 0.5,
             ..Default::default()
         };
         let r = pair_relations(&probs, &valid, 0.5, &cfg);
