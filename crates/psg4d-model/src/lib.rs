@@ -1,12 +1,14 @@
 //! PSG4DFormer: backbones, SA-Gate, Mask2Former, point-cloud segmenter,
 //! tracker, relation model, baselines, losses, training loops, checkpoints.
 //!
-//! Built so far: stage 1 for RGB-D — dual ResNet, SA-Gate, an FPN pixel
-//! decoder, the Mask2Former transformer decoder, matcher and criterion,
-//! panoptic inference, training with exact resume — and the query-embedding
-//! tracker. The deformable-attention pixel decoder, weight import and the
-//! relation model are still to come. The only crate that depends on the
-//! tensor library (`candle`).
+//! Built so far, for RGB-D: stage 1 — dual ResNet, SA-Gate, FPN and
+//! multi-scale deformable-attention pixel decoders, the Mask2Former
+//! transformer decoder, matcher and criterion, panoptic inference,
+//! torchvision weight import, training with exact resume — the
+//! query-embedding tracker; stage 2 — the spatial-temporal relation model,
+//! its heads and the 3DSGG baseline, with training; and the whole pipeline
+//! offline and online (`pipeline`). Still to come: the point-cloud
+//! segmenter. The only crate that depends on the tensor library (`candle`).
 
 pub mod backbone;
 pub mod baselines;
