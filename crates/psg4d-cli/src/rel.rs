@@ -123,6 +123,17 @@ pub fn samples(
     Ok(out)
 }
 
+/// The relation-training progress bar (steps, loss).
+fn steps_bar() -> ProgressBar {
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template("train rel [{bar:30}] {pos}/{len} steps loss {msg} ({eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar
+}
+
 /// Copies a stage-1 model's config and weights into `dst` (unless it is
 /// already there).
 fn copy_stage1(src: &Path, dst: &Path) -> Result<()> {
@@ -246,12 +257,7 @@ pub fn train_rel(a: &RelArgs) -> Result<ExitCode> {
         "train_videos": train_ids,
         "val_videos": val_ids,
     });
-    let bar = ProgressBar::new(0);
-    bar.set_style(
-        ProgressStyle::with_template("train rel [{bar:30}] {pos}/{len} steps loss {msg} ({eta})")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
+    let bar = steps_bar();
     let t1 = std::time::Instant::now();
     let last = psg4d_model::relation::train::train_rel(
         &train,
@@ -458,14 +464,7 @@ pub fn bench_table(
             "tubes": row.tubes, "data": data.display().to_string(),
             "train_videos": train_ids, "val_videos": val_ids,
         });
-        let bar = ProgressBar::new(0);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "train rel [{bar:30}] {pos}/{len} steps loss {msg} ({eta})",
-            )
-            .expect("valid template")
-            .progress_chars("=> "),
-        );
+        let bar = steps_bar();
         // A row already trained to the end in this folder is only scored again.
         psg4d_model::relation::train::train_rel(
             &train,
@@ -543,26 +542,12 @@ pub fn bench_table(
     Ok(ExitCode::SUCCESS)
 }
 
-/// The share of ground-truth relations (percent) whose subject and object
-/// both have a tube of the same category with volume IoU > 0.5: R@K can
-/// reach no higher with these tubes.
+/// The share of ground-truth relations (percent) that the samples' tubes
+/// can reach at all ([`psg4d_eval::reachable_relations`]).
 fn stage1_ceiling(samples: &[RelSample]) -> f64 {
-    let (mut ok, mut all) = (0usize, 0usize);
-    for s in samples {
-        let found = |id: u32| {
-            let Some(g) = s.gt.entities.iter().find(|e| e.id == id) else {
-                return false;
-            };
-            s.graph.entities.iter().any(|p| {
-                p.category == g.category && p.tube.volume_iou(&g.tube).unwrap_or(0.0) > 0.5
-            })
-        };
-        for r in &s.gt.relations {
-            all += 1;
-            if found(r.subject) && found(r.object) {
-                ok += 1;
-            }
-        }
-    }
+    let (ok, all) = samples.iter().fold((0, 0), |(ok, all), s| {
+        let (o, a) = psg4d_eval::reachable_relations(&s.gt, &s.graph);
+        (ok + o, all + a)
+    });
     100.0 * ok as f64 / all.max(1) as f64
 }

@@ -40,6 +40,35 @@ pub struct CameraFile {
     pub camera_to_world: Vec<Mat4>,
 }
 
+impl CameraFile {
+    /// Reads a `camera.json`, checking the depth scale.
+    pub(crate) fn read(path: &Path) -> Result<Self> {
+        let camera: CameraFile = read_json(path)?;
+        if !(camera.depth_scale.is_finite() && camera.depth_scale > 0.0) {
+            return Err(DataError::invalid(
+                path,
+                format!(
+                    "depth_scale: expected a positive number, found {}",
+                    camera.depth_scale
+                ),
+            ));
+        }
+        Ok(camera)
+    }
+
+    /// A 16-bit depth PNG of this camera's size, in metres.
+    pub(crate) fn read_depth(&self, path: &Path) -> Result<DepthMap> {
+        let (w, h) = (self.intrinsics.width, self.intrinsics.height);
+        let raw = read_png16(path, w, h, "depth")?;
+        let s = self.depth_scale as f32;
+        Ok(DepthMap {
+            width: w,
+            height: h,
+            metres: raw.into_iter().map(|d| d as f32 * s).collect(),
+        })
+    }
+}
+
 /// The folder name of a video id: ids of published datasets may hold `/`
 /// (HOI4D paths), which becomes `__`.
 pub fn video_dir_name(id: &str) -> String {
@@ -188,17 +217,7 @@ pub struct NativeVideo {
 impl NativeVideo {
     /// Opens `<dir>/camera.json`; frames are read on demand.
     pub fn open(dir: &Path, id: &str) -> Result<Self> {
-        let path = dir.join("camera.json");
-        let camera: CameraFile = read_json(&path)?;
-        if !(camera.depth_scale.is_finite() && camera.depth_scale > 0.0) {
-            return Err(DataError::invalid(
-                &path,
-                format!(
-                    "depth_scale: expected a positive number, found {}",
-                    camera.depth_scale
-                ),
-            ));
-        }
+        let camera = CameraFile::read(&dir.join("camera.json"))?;
         Ok(Self {
             id: id.to_string(),
             dir: dir.to_path_buf(),
@@ -236,14 +255,7 @@ impl Video for NativeVideo {
         read_rgb(&self.frame("rgb", t)?, w, h)
     }
     fn depth(&self, t: u32) -> Result<DepthMap> {
-        let (h, w) = self.size();
-        let raw = read_png16(&self.frame("depth", t)?, w, h, "depth")?;
-        let s = self.camera.depth_scale as f32;
-        Ok(DepthMap {
-            width: w,
-            height: h,
-            metres: raw.into_iter().map(|d| d as f32 * s).collect(),
-        })
+        self.camera.read_depth(&self.frame("depth", t)?)
     }
     fn camera(&self, t: u32) -> Result<Camera> {
         let p = self.dir.join("camera.json");

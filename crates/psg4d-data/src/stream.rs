@@ -9,8 +9,8 @@
 //! a file named `END`, or when no new frame arrives within the timeout.
 
 use crate::error::{DataError, Result};
-use crate::frame::{read_png16, read_rgb, Camera, DepthMap, PanopticMap, RgbImage};
-use crate::native::{frame_name, read_json, CameraFile};
+use crate::frame::{read_rgb, Camera, DepthMap, PanopticMap, RgbImage};
+use crate::native::{frame_name, CameraFile};
 use crate::video::Video;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -50,16 +50,7 @@ impl StreamVideo {
             }
             std::thread::sleep(Duration::from_millis(20));
         }
-        let camera: CameraFile = read_json(&path)?;
-        if !(camera.depth_scale.is_finite() && camera.depth_scale > 0.0) {
-            return Err(DataError::invalid(
-                &path,
-                format!(
-                    "depth_scale: expected a positive number, found {}",
-                    camera.depth_scale
-                ),
-            ));
-        }
+        let camera = CameraFile::read(&path)?;
         Ok(StreamVideo {
             id: dir
                 .file_name()
@@ -132,14 +123,7 @@ impl Video for StreamVideo {
         read_rgb(&self.check(t, "rgb")?, w, h)
     }
     fn depth(&self, t: u32) -> Result<DepthMap> {
-        let (h, w) = self.size();
-        let raw = read_png16(&self.check(t, "depth")?, w, h, "depth")?;
-        let s = self.camera.depth_scale as f32;
-        Ok(DepthMap {
-            width: w,
-            height: h,
-            metres: raw.into_iter().map(|d| d as f32 * s).collect(),
-        })
+        self.camera.read_depth(&self.check(t, "depth")?)
     }
     fn camera(&self, t: u32) -> Result<Camera> {
         Ok(Camera {

@@ -14,7 +14,7 @@ pub mod stage1;
 
 pub use psg4d_core::assign::hungarian;
 pub use recall::{
-    evaluate_video, prediction_matches, rank_relations, EvalError, GtRecord, Partial, Protocol,
-    Report,
+    evaluate_video, prediction_matches, rank_relations, reachable_relations, EvalError, GtRecord,
+    Partial, Protocol, Report,
 };
 pub use stage1::{stage1_video, Stage1Summary, VideoStage1};

@@ -623,3 +623,23 @@ pub fn prediction_matches(gt: &SceneGraph4D, pred: &SceneGraph4D) -> Vec<Option<
         })
         .collect()
 }
+
+/// How many of `gt`'s relations (of all of them) have both their subject
+/// and their object found in `pred`: a tube of the same category with
+/// vIoU > 0.5. No ranking of `pred`'s relations can recall more under the
+/// paper's rule.
+pub fn reachable_relations(gt: &SceneGraph4D, pred: &SceneGraph4D) -> (usize, usize) {
+    let found = |id: u32| {
+        gt.entity(id).is_some_and(|g| {
+            pred.entities.iter().any(|p| {
+                p.category == g.category && p.tube.volume_iou(&g.tube).unwrap_or(0.0) > 0.5
+            })
+        })
+    };
+    let ok = gt
+        .relations
+        .iter()
+        .filter(|r| found(r.subject) && found(r.object))
+        .count();
+    (ok, gt.relations.len())
+}

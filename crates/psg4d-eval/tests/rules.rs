@@ -488,4 +488,10 @@ fn prediction_matches_names_the_right_predictions_and_their_tiou() {
         psg4d_eval::prediction_matches(&gt, &pred),
         vec![Some(0.5), None, None, None]
     );
+    // Both entities are found (1 and 2), so the one relation is reachable;
+    // without entity 2 (only the cup-4 and person-3 decoys) it is not.
+    assert_eq!(psg4d_eval::reachable_relations(&gt, &pred), (1, 1));
+    let mut without = pred.clone();
+    without.entities.retain(|e| e.id != 2);
+    assert_eq!(psg4d_eval::reachable_relations(&gt, &without), (0, 1));
 }

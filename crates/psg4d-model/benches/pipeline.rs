@@ -11,30 +11,13 @@
 use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
 use psg4d_data::Video;
 use psg4d_model::pipeline::{Online, Pipeline};
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-struct Counting;
-static CUR: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let p = System.alloc(l);
-        if !p.is_null() {
-            let n = CUR.fetch_add(l.size(), Ordering::Relaxed) + l.size();
-            PEAK.fetch_max(n, Ordering::Relaxed);
-        }
-        p
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l);
-        CUR.fetch_sub(l.size(), Ordering::Relaxed);
-    }
-}
+mod common;
+
 #[global_allocator]
-static A: Counting = Counting;
+static A: common::Counting = common::Counting;
 
 fn video(dir: &Path, w: u32, h: u32, frames: u32) -> psg4d_data::native::NativeVideo {
     let cfg = SimConfig {
@@ -54,12 +37,6 @@ fn video(dir: &Path, w: u32, h: u32, frames: u32) -> psg4d_data::native::NativeV
     psg4d_data::native::NativeVideo::open(&dir.join("gta_demo_0000"), "gta_demo_0000").unwrap()
 }
 
-fn reset_peak() -> usize {
-    let c = CUR.load(Ordering::Relaxed);
-    PEAK.store(c, Ordering::Relaxed);
-    c
-}
-
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/demo");
     let p = Pipeline::load(&root).unwrap();
@@ -70,7 +47,7 @@ fn main() {
     );
     for (w, h) in [(160, 120), (320, 240)] {
         let v = video(&tmp.path().join(format!("{w}x{h}")), w, h, 150);
-        let base = reset_peak();
+        let base = common::reset_peak();
         let t0 = Instant::now();
         let (g, tracks) = p.stage1.track(&v, &p.vocab, &mut |_| {}).unwrap();
         let s1 = t0.elapsed().as_secs_f64();
@@ -85,7 +62,7 @@ fn main() {
         )
         .unwrap();
         let s2 = t1.elapsed().as_secs_f64();
-        let peak = PEAK.load(Ordering::Relaxed) - base;
+        let peak = common::peak_since(base);
         let n = v.num_frames() as f64;
         println!(
             "psg4d infer at {w}x{h}: {:.1} frames/s over {n} frames ({:.2} s stage 1 + tracking, {:.3} s relation model; {} entities, {} relations), peak heap {:.0} MiB",
@@ -105,7 +82,7 @@ fn main() {
             120,
             frames,
         );
-        let base = reset_peak();
+        let base = common::reset_peak();
         let mut online = Online::new(&p, 75, v.id());
         let t0 = Instant::now();
         let mut held = 0;
@@ -117,7 +94,7 @@ fn main() {
         println!(
             "psg4d run (online, 5 s windows) over {frames} frames at 160x120: {:.1} frames/s, peak heap {:.0} MiB, at most {held} tube frames held",
             frames as f64 / t0.elapsed().as_secs_f64(),
-            (PEAK.load(Ordering::Relaxed) - base) as f64 / 1048576.0
+            common::peak_since(base) as f64 / 1048576.0
         );
     }
 }

@@ -16,29 +16,12 @@ use psg4d_model::data::inputs;
 use psg4d_model::infer::{panoptic, PanopticConfig};
 use psg4d_model::seg::SegModel;
 use psg4d_model::tracker::{Segment, Tracker, TrackerConfig};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-struct Counting;
-static CUR: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let p = System.alloc(l);
-        if !p.is_null() {
-            let n = CUR.fetch_add(l.size(), Ordering::Relaxed) + l.size();
-            PEAK.fetch_max(n, Ordering::Relaxed);
-        }
-        p
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l);
-        CUR.fetch_sub(l.size(), Ordering::Relaxed);
-    }
-}
+mod common;
+
 #[global_allocator]
-static A: Counting = Counting;
+static A: common::Counting = common::Counting;
 
 fn main() {
     let dev = Device::Cpu;
@@ -76,8 +59,7 @@ fn main() {
     let is_stuff = |c: usize| vocab.category_name(c).is_some_and(|n| vocab.is_stuff(n));
     let mut tracker = Tracker::new(TrackerConfig::default());
     let mut parts = [Duration::ZERO; 6];
-    let base = CUR.load(Ordering::Relaxed);
-    PEAK.store(base, Ordering::Relaxed);
+    let base = common::reset_peak();
     let t_all = Instant::now();
     let n = video.num_frames();
     for t in 0..n {
@@ -114,7 +96,7 @@ fn main() {
         parts[5] += t2.elapsed();
     }
     let total = t_all.elapsed();
-    let peak = PEAK.load(Ordering::Relaxed) - base;
+    let peak = common::peak_since(base);
     let names = [
         "read + resize",
         "backbones + SA-Gates",

@@ -5,7 +5,7 @@
 //! queries that best cover them (to isolate the relation model), cached
 //! per video.
 
-use crate::data::{inputs, resize_nearest};
+use crate::data::resize_nearest;
 use crate::relation::data::tubes;
 use crate::relation::infer::{relations, with_relations, RelInferConfig};
 use crate::relation::train::{load_rel, RelSample};
@@ -13,7 +13,7 @@ use crate::relation::{RelConfig, RelNet};
 use crate::seg::SegModel;
 use crate::tracker::TrackOut;
 use crate::train::{ctx, load_model, save_features, segment_video, Res, TrainConfig};
-use candle_core::{DType, Device, IndexOp, Tensor};
+use candle_core::{DType, Device, IndexOp};
 use psg4d_core::{Mask, SceneGraph4D, Vocabulary};
 use serde_json::Value;
 use std::path::Path;
@@ -83,7 +83,6 @@ impl Stage1 {
         video: &dyn psg4d_data::Video,
         gt: &SceneGraph4D,
     ) -> Res<Vec<TrackOut>> {
-        let dev = &Device::Cpu;
         let cfg = &self.model.cfg;
         let [ih, iw] = cfg.input_size;
         let (mh, mw) = (ih / 4, iw / 4);
@@ -113,13 +112,7 @@ impl Stage1 {
             if here.is_empty() {
                 continue;
             }
-            let (rgb, depth) = inputs(video, t, cfg).map_err(|e| e.to_string())?;
-            let r = Tensor::from_vec(rgb, (1, 3, ih, iw), dev).map_err(ctx("input"))?;
-            let dd = Tensor::from_vec(depth, (1, 2, ih, iw), dev).map_err(ctx("input"))?;
-            let o = self
-                .model
-                .forward_t(&r, &dd, false)
-                .map_err(ctx("forward"))?;
+            let o = crate::train::forward_frame(&self.model, video, t)?;
             let masks = &o.predictions.last().expect("a prediction").1;
             let q = masks.dim(1).map_err(ctx("masks"))?;
             let probs: Vec<Vec<f32>> = candle_nn::ops::sigmoid(&masks.i(0).map_err(ctx("masks"))?)

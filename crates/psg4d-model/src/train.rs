@@ -195,6 +195,20 @@ pub fn load_model(dir: &Path) -> Res<(SegModel, VarMap, SegConfig)> {
     Ok((model, vm, cfg))
 }
 
+/// The network on frame `t` of a video (resized to the model's input).
+pub fn forward_frame(
+    model: &SegModel,
+    video: &dyn psg4d_data::Video,
+    t: u32,
+) -> Res<crate::seg::SegOutput> {
+    let dev = &Device::Cpu;
+    let (rgb, depth) = inputs(video, t, &model.cfg).map_err(|e| e.to_string())?;
+    let [ih, iw] = model.cfg.input_size;
+    let r = Tensor::from_vec(rgb, (1, 3, ih, iw), dev).map_err(ctx("input"))?;
+    let d = Tensor::from_vec(depth, (1, 2, ih, iw), dev).map_err(ctx("input"))?;
+    model.forward_t(&r, &d, false).map_err(ctx("forward"))
+}
+
 /// Stage 1 on frame `t` of a video: panoptic segments at the video's
 /// size with categories, scores, query embeddings and 3D centroids.
 pub fn frame_segments(
@@ -204,15 +218,9 @@ pub fn frame_segments(
     vocab: &psg4d_core::Vocabulary,
     pcfg: &PanopticConfig,
 ) -> Res<Vec<Segment>> {
-    let dev = &Device::Cpu;
-    let cfg = &model.cfg;
     let (h, w) = video.size();
     let is_stuff = |c: usize| vocab.category_name(c).is_some_and(|n| vocab.is_stuff(n));
-    let (rgb, depth) = inputs(video, t, cfg).map_err(|e| e.to_string())?;
-    let [ih, iw] = cfg.input_size;
-    let r = Tensor::from_vec(rgb, (1, 3, ih, iw), dev).map_err(ctx("input"))?;
-    let d = Tensor::from_vec(depth, (1, 2, ih, iw), dev).map_err(ctx("input"))?;
-    let out = model.forward_t(&r, &d, false).map_err(ctx("forward"))?;
+    let out = forward_frame(model, video, t)?;
     let segs = panoptic(&out, 0, h as usize, w as usize, pcfg, &is_stuff)
         .map_err(ctx("post-processing"))?;
     let centroids = segment_centroids(video, t, &segs)?;
