@@ -15,6 +15,8 @@ pub mod baselines;
 pub mod config;
 pub mod data;
 pub mod infer;
+pub mod init;
+pub mod kernels;
 pub mod mask2former;
 pub mod nn;
 pub mod optim;

@@ -1,8 +1,9 @@
 //! Small differentiable building blocks (candle's fused layer norm and
 //! last-dim softmax have no backward pass, so training uses these).
 
+use crate::kernels::conv::{conv2d_layer, Conv2d, ConvParams};
 use candle_core::{DType, Module, ModuleT, Result, Tensor, D};
-use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, Linear, VarBuilder};
+use candle_nn::{BatchNorm, Linear, VarBuilder};
 
 /// Layer norm over the last dimension, from composed (differentiable) ops.
 #[derive(Debug, Clone)]
@@ -55,12 +56,12 @@ impl ConvBn {
         vb_conv: VarBuilder,
         vb_bn: VarBuilder,
     ) -> Result<Self> {
-        let cfg = Conv2dConfig {
+        let params = ConvParams {
             padding: k / 2,
             stride,
             ..Default::default()
         };
-        let conv = candle_nn::conv2d_no_bias(cin, cout, k, cfg, vb_conv)?;
+        let conv = conv2d_layer(cin, cout, k, params, false, vb_conv)?;
         let bn = candle_nn::batch_norm(
             cout,
             candle_nn::BatchNormConfig {
@@ -86,16 +87,11 @@ impl ConvBn {
 
 /// A 1×1 or 3×3 convolution with bias.
 pub fn conv(cin: usize, cout: usize, k: usize, vb: VarBuilder) -> Result<Conv2d> {
-    candle_nn::conv2d(
-        cin,
-        cout,
-        k,
-        Conv2dConfig {
-            padding: k / 2,
-            ..Default::default()
-        },
-        vb,
-    )
+    let params = ConvParams {
+        padding: k / 2,
+        ..Default::default()
+    };
+    conv2d_layer(cin, cout, k, params, true, vb)
 }
 
 /// An MLP with ReLUs between layers.

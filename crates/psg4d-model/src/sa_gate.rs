@@ -10,9 +10,10 @@
 //! - The fused map goes to the head and back into both branches:
 //!   `r_next = (r + f) / 2`, `d_next = (d + f) / 2`.
 
+use crate::kernels::Conv2d;
 use crate::nn::Mlp;
 use candle_core::{Module, Result, Tensor, D};
-use candle_nn::{Conv2d, VarBuilder};
+use candle_nn::VarBuilder;
 
 #[derive(Debug, Clone)]
 pub struct SaGate {

@@ -151,49 +151,6 @@ impl SegModel {
     }
 }
 
-/// Replaces candle's randomly seeded initial values (its CPU generator
-/// cannot be seeded) with values from a seeded generator, so training runs
-/// are reproducible: weights (2-D and more) Kaiming-uniform for ReLU by fan
-/// in, learned embeddings standard normal, other non-constant vectors
-/// uniform in ±1/√n; constant tensors (norm weights and biases, running
-/// statistics) are kept. Variables are visited in name order.
-pub fn seeded_init(vm: &candle_nn::VarMap, seed: u64) -> Result<()> {
-    let data = vm.data().lock().expect("var map lock");
-    let mut names: Vec<&String> = data.keys().collect();
-    names.sort();
-    let mut rng = psg4d_data::sim::math::Rng::new(seed);
-    for name in names {
-        let var = &data[name];
-        let t = var.as_tensor();
-        let flat: Vec<f32> = t.flatten_all()?.to_vec1()?;
-        let (lo, hi) = flat
-            .iter()
-            .fold((f32::MAX, f32::MIN), |a, &v| (a.0.min(v), a.1.max(v)));
-        // Constant tensors keep their value; a one-element tensor cannot
-        // show whether it is constant, and is drawn (an output bias).
-        if lo == hi && flat.len() > 1 {
-            continue;
-        }
-        let dims = t.dims();
-        let n = flat.len();
-        let values: Vec<f32> = if name.contains("query_feat")
-            || name.contains("query_embed")
-            || name.contains("level_embed")
-        {
-            (0..n).map(|_| rng.normal() as f32).collect()
-        } else if dims.len() >= 2 {
-            let fan_in: usize = dims[1..].iter().product();
-            let b = (6.0 / fan_in as f64).sqrt();
-            (0..n).map(|_| rng.range(-b, b) as f32).collect()
-        } else {
-            let b = 1.0 / (n as f64).sqrt();
-            (0..n).map(|_| rng.range(-b, b) as f32).collect()
-        };
-        var.set(&Tensor::from_vec(values, dims, t.device())?)?;
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -210,7 +167,7 @@ mod tests {
         cfg.encoder_layers = 2;
         let vm = VarMap::new();
         let m = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
-        seeded_init(&vm, 3).unwrap();
+        crate::init::seeded_init(&vm, 3).unwrap();
         let rgb = Tensor::randn(0f32, 1.0, (1, 3, 64, 96), &dev).unwrap();
         let depth = Tensor::rand(0f32, 1.0, (1, 2, 64, 96), &dev).unwrap();
         let out = m.forward_t(&rgb, &depth, true).unwrap();
@@ -224,10 +181,12 @@ mod tests {
         let loss = batch_loss(&out.predictions, &[t], &LossWeights::default(), 1).unwrap();
         let grads = loss.backward().unwrap();
         let data = vm.data().lock().unwrap();
+        // Not the level embedding: with Deformable DETR's zero init of the
+        // offset and attention projections, the query (where level
+        // positions enter) reaches the loss only after the first update.
         for name in [
             "pixel_decoder.transformer.encoder.layers.0.self_attn.sampling_offsets.weight",
             "pixel_decoder.transformer.encoder.layers.1.self_attn.attention_weights.weight",
-            "pixel_decoder.transformer.level_embed",
             "pixel_decoder.input_proj.2.1.weight",
         ] {
             let g = grads

@@ -355,7 +355,7 @@ pub fn train_seg(
     let mut vm = VarMap::new();
     let model = SegModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))
         .map_err(ctx("building the model"))?;
-    crate::seg::seeded_init(&vm, tcfg.seed).map_err(ctx("initialising"))?;
+    crate::init::seeded_init(&vm, tcfg.seed).map_err(ctx("initialising"))?;
     if let Some(p) = pretrained {
         crate::backbone::import::load_torchvision(&vm, p)?;
     }

@@ -8,9 +8,10 @@
 //!   encoder over the 1/8–1/32 maps, then one FPN step to 1/4.
 
 use super::ms_deform_attn::{reference_points, MsDeformAttn};
+use crate::kernels::Conv2d;
 use crate::nn::{conv, sine_position, LayerNorm, Mlp};
 use candle_core::{Module, Result, Tensor};
-use candle_nn::{Conv2d, VarBuilder};
+use candle_nn::VarBuilder;
 
 #[derive(Debug, Clone)]
 pub struct FpnDecoder {

@@ -172,7 +172,7 @@ pub fn build(cfg: &RelConfig, seed: u64) -> Res<(RelNet, VarMap)> {
     let vm = VarMap::new();
     let net = RelNet::new(cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))
         .map_err(ctx("building the relation model"))?;
-    crate::seg::seeded_init(&vm, seed).map_err(ctx("initialising"))?;
+    crate::init::seeded_init(&vm, seed).map_err(ctx("initialising"))?;
     Ok((net, vm))
 }
 

@@ -1,0 +1,357 @@
+//! Our CPU kernels against candle's, measured in one run:
+//! `cargo bench -p psg4d-model --bench kernels`
+//!
+//! 1. This machine's GEMM throughput (1024³ single precision, all threads),
+//!    the ceiling the convolutions are compared with.
+//! 2. Each convolution shape of `cpu_small()` at batch 4, 128×160 (and the
+//!    stride-2 15×20 shape of 240×320 frames): forward and forward +
+//!    backward, ours and candle's, GFLOP/s and the fraction of the GEMM
+//!    ceiling.
+//! 3. The whole `cpu_small()` training step (forward, loss, backward,
+//!    AdamW) at batch 4, 128×160 and 256×320, and one inference frame at
+//!    128×160, with our convolution and with candle's.
+//!
+//! Medians over repeated runs; weights are random (speed does not depend
+//! on them). `PSG4D_BENCH_REPS` sets the repetitions (default 5).
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{VarBuilder, VarMap};
+use psg4d_model::config::SegConfig;
+use psg4d_model::kernels::conv::{conv2d, use_candle_convolution, ConvParams};
+use psg4d_model::mask2former::criterion::{batch_loss, LossWeights, Target};
+use psg4d_model::optim::AdamW;
+use psg4d_model::seg::SegModel;
+use std::time::Instant;
+
+fn reps() -> usize {
+    std::env::var("PSG4D_BENCH_REPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5)
+}
+
+/// Median seconds of `n` runs of `f` after one warm-up run.
+fn median(n: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    let mut t: Vec<f64> = (0..n)
+        .map(|_| {
+            let t0 = Instant::now();
+            f();
+            t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    t.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    t[n / 2]
+}
+
+fn gemm_ceiling() -> f64 {
+    let n = 1024;
+    let a = vec![1.0f32; n * n];
+    let b = vec![0.5f32; n * n];
+    let mut c = vec![0f32; n * n];
+    let threads = rayon::current_num_threads();
+    let s = median(reps(), || unsafe {
+        gemm::gemm(
+            n,
+            n,
+            n,
+            c.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            a.as_ptr(),
+            1,
+            n as isize,
+            b.as_ptr(),
+            1,
+            n as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::Rayon(threads),
+        )
+    });
+    2.0 * (n * n * n) as f64 / s / 1e9
+}
+
+fn rand(dims: &[usize]) -> Tensor {
+    Tensor::randn(0f32, 1.0, dims, &Device::Cpu).unwrap()
+}
+
+/// `(name, input dims, kernel dims, stride, padding)`.
+type Shape = (&'static str, [usize; 4], [usize; 4], usize, usize);
+
+const SHAPES: [Shape; 9] = [
+    ("stem 7×7/2, 3→16", [4, 3, 128, 160], [16, 3, 7, 7], 2, 3),
+    ("layer1 3×3, 16→16", [4, 16, 32, 40], [16, 16, 3, 3], 1, 1),
+    ("layer2 3×3/2, 16→32", [4, 16, 32, 40], [32, 16, 3, 3], 2, 1),
+    ("layer3 3×3, 64→64", [4, 64, 8, 10], [64, 64, 3, 3], 1, 1),
+    (
+        "layer4 3×3, 128→128",
+        [4, 128, 4, 5],
+        [128, 128, 3, 3],
+        1,
+        1,
+    ),
+    (
+        "fpn out 3×3, 64→64 @1/4",
+        [4, 64, 32, 40],
+        [64, 64, 3, 3],
+        1,
+        1,
+    ),
+    (
+        "fpn lateral 1×1, 16→64",
+        [4, 16, 32, 40],
+        [64, 16, 1, 1],
+        1,
+        0,
+    ),
+    (
+        "downsample 1×1/2, 32→64",
+        [4, 32, 16, 20],
+        [64, 32, 1, 1],
+        2,
+        0,
+    ),
+    (
+        "240×320: 3×3/2 on 15×20",
+        [4, 64, 15, 20],
+        [128, 64, 3, 3],
+        2,
+        1,
+    ),
+];
+
+fn conv_table(ceiling: f64) {
+    println!("\n| convolution | ours fwd ms | candle fwd ms | ours fwd+bwd ms | candle fwd+bwd ms | speed-up fwd+bwd | ours GFLOP/s (fwd+bwd) | of GEMM ceiling |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for (name, xd, kd, stride, padding) in SHAPES {
+        let p = ConvParams {
+            stride,
+            padding,
+            dilation: 1,
+        };
+        let x = Var::from_tensor(&rand(&xd)).unwrap();
+        let k = Var::from_tensor(&rand(&kd)).unwrap();
+        let run = |candle: bool, backward: bool| -> Option<f64> {
+            use_candle_convolution(candle);
+            let mut ok = true;
+            let s = median(reps(), || {
+                let y = conv2d(x.as_tensor(), k.as_tensor(), p).unwrap();
+                if backward {
+                    ok &= y.sum_all().unwrap().backward().is_ok();
+                } else {
+                    let _ = y.sum_all().unwrap().to_scalar::<f32>();
+                }
+            });
+            use_candle_convolution(false);
+            ok.then_some(s * 1e3)
+        };
+        let (of, cf, ob, cb) = (
+            run(false, false),
+            run(true, false),
+            run(false, true),
+            run(true, true),
+        );
+        let (oh, ow) = (
+            (xd[2] + 2 * padding - kd[2]) / stride + 1,
+            (xd[3] + 2 * padding - kd[3]) / stride + 1,
+        );
+        let flops = 2.0 * (xd[0] * kd[0] * kd[1] * kd[2] * kd[3] * oh * ow) as f64;
+        let ob_ms = ob.unwrap();
+        let gflops = 3.0 * flops / (ob_ms / 1e3) / 1e9;
+        let f = |v: Option<f64>| v.map_or("fails".to_string(), |v| format!("{v:.2}"));
+        println!(
+            "| {name} | {} | {} | {} | {} | {} | {gflops:.1} | {:.0} % |",
+            f(of),
+            f(cf),
+            f(ob),
+            f(cb),
+            cb.map_or("—".into(), |c| format!("{:.1}×", c / ob_ms)),
+            100.0 * gflops / ceiling
+        );
+    }
+}
+
+struct Step {
+    model: SegModel,
+    opt: AdamW,
+    rgb: Tensor,
+    depth: Tensor,
+    targets: Vec<Target>,
+}
+
+fn step_setup(size: [usize; 2], batch: usize) -> Step {
+    let dev = Device::Cpu;
+    let mut cfg = SegConfig::cpu_small(20);
+    cfg.input_size = size;
+    let vm = VarMap::new();
+    let model = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+    psg4d_model::init::seeded_init(&vm, 0).unwrap();
+    let vars = vm
+        .data()
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    let [h, w] = size;
+    let targets = (0..batch)
+        .map(|i| {
+            let masks = Tensor::rand(0f32, 1.0, (6, h / 4, w / 4), &dev)
+                .unwrap()
+                .ge(0.7)
+                .unwrap()
+                .to_dtype(DType::F32)
+                .unwrap();
+            Target {
+                labels: vec![i % 20, 1, 2, 3, 4, 5],
+                masks,
+            }
+        })
+        .collect();
+    Step {
+        model,
+        opt: AdamW::new(vars, 0.05),
+        rgb: rand(&[batch, 3, h, w]),
+        depth: Tensor::rand(0f32, 1.0, (batch, 2, h, w), &dev).unwrap(),
+        targets,
+    }
+}
+
+/// Median `(forward, loss, backward, optimiser, total)` seconds of one step.
+fn time_step(s: &mut Step, candle: bool) -> Option<[f64; 5]> {
+    use_candle_convolution(candle);
+    let mut parts: Vec<[f64; 5]> = Vec::new();
+    let mut failed = false;
+    for i in 0..=reps() {
+        let t0 = Instant::now();
+        let out = s.model.forward_t(&s.rgb, &s.depth, true).unwrap();
+        let t1 = Instant::now();
+        let loss = batch_loss(
+            &out.predictions,
+            &s.targets,
+            &LossWeights::default(),
+            i as u64,
+        )
+        .unwrap();
+        let _ = loss.to_scalar::<f32>().unwrap();
+        let t2 = Instant::now();
+        let grads = match loss.backward() {
+            Ok(g) => g,
+            Err(_) => {
+                failed = true;
+                break;
+            }
+        };
+        let t3 = Instant::now();
+        s.opt.step(&grads, 1e-4, 1.0).unwrap();
+        let t4 = Instant::now();
+        if i > 0 {
+            let d = |a: Instant, b: Instant| (b - a).as_secs_f64();
+            parts.push([d(t0, t1), d(t1, t2), d(t2, t3), d(t3, t4), d(t0, t4)]);
+        }
+    }
+    use_candle_convolution(false);
+    if failed {
+        return None;
+    }
+    let mut med = [0.0; 5];
+    for (j, m) in med.iter_mut().enumerate() {
+        let mut v: Vec<f64> = parts.iter().map(|p| p[j]).collect();
+        v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        *m = v[v.len() / 2];
+    }
+    Some(med)
+}
+
+fn cpu_seconds() -> f64 {
+    // utime + stime of this process, from /proc (Linux).
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let f: Vec<&str> = s
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let tick = 100.0;
+    let get = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (get(11) + get(12)) / tick
+}
+
+fn step_table() {
+    println!("\n| training step, batch 4 | conv | forward ms | loss ms | backward ms | AdamW ms | total ms | CPU busy | speed-up |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for size in [[128, 160], [256, 320]] {
+        let mut s = step_setup(size, 4);
+        let mut row = |candle: bool| {
+            let (c0, w0) = (cpu_seconds(), Instant::now());
+            let r = time_step(&mut s, candle);
+            let busy = (cpu_seconds() - c0)
+                / w0.elapsed().as_secs_f64()
+                / rayon::current_num_threads() as f64;
+            (r, busy)
+        };
+        let (ours, ob) = row(false);
+        let (theirs, tb) = row(true);
+        let ours = ours.expect("our step runs");
+        let name = format!("{}×{}", size[0], size[1]);
+        let ms = |v: f64| format!("{:.0}", v * 1e3);
+        println!(
+            "| {name} | ours | {} | {} | {} | {} | **{}** | {:.0} % | {} |",
+            ms(ours[0]),
+            ms(ours[1]),
+            ms(ours[2]),
+            ms(ours[3]),
+            ms(ours[4]),
+            100.0 * ob,
+            theirs.map_or("—".into(), |t| format!("{:.2}×", t[4] / ours[4]))
+        );
+        match theirs {
+            Some(t) => println!(
+                "| {name} | candle | {} | {} | {} | {} | {} | {:.0} % | 1× |",
+                ms(t[0]),
+                ms(t[1]),
+                ms(t[2]),
+                ms(t[3]),
+                ms(t[4]),
+                100.0 * tb
+            ),
+            None => println!("| {name} | candle | | | fails | | | | |"),
+        }
+    }
+}
+
+fn inference_table() {
+    println!("\n| inference, batch 1, 128×160 | frames/s | ms per frame |");
+    println!("|---|---|---|");
+    let s = step_setup([128, 160], 1);
+    for candle in [false, true] {
+        use_candle_convolution(candle);
+        let t = median(reps() * 4, || {
+            let out = s.model.forward_t(&s.rgb, &s.depth, false).unwrap();
+            let _ = out.queries.sum_all().unwrap().to_scalar::<f32>();
+        });
+        println!(
+            "| {} | {:.1} | {:.1} |",
+            if candle { "candle conv" } else { "our conv" },
+            1.0 / t,
+            t * 1e3
+        );
+    }
+    use_candle_convolution(false);
+}
+
+fn main() {
+    let ceiling = gemm_ceiling();
+    println!(
+        "GEMM ceiling (1024³ f32, {} threads): {ceiling:.1} GFLOP/s",
+        rayon::current_num_threads()
+    );
+    conv_table(ceiling);
+    step_table();
+    inference_table();
+}

@@ -1,0 +1,815 @@
+//! 2-D convolution (NCHW, groups 1) as our own op: im2col and one GEMM per
+//! image forward; backward as two GEMMs, `dW = Σ dY·colᵀ` and
+//! `dX = col2im(Wᵀ·dY)`.
+//!
+//! Why not candle's: on CPU its input gradient is a transposed convolution
+//! computed as one scalar dot product per output pixel, its weight gradient
+//! a convolution whose kernel is the whole output map (together about 75 %
+//! of a `cpu_small` training step), and it derives the transposed
+//! convolution's output padding from the height alone, so a stride-2
+//! convolution over a map whose height and width differ in parity gets a
+//! gradient of the wrong width (training at 240×320 failed with `shape
+//! mismatch in add, lhs: [4, 64, 15, 20], rhs: [4, 64, 15, 19]`).
+//!
+//! Work is spread over the images of the batch when there are at least as
+//! many images as threads, else over the rows of each GEMM. A 1×1
+//! convolution with stride 1 and no padding skips im2col.
+
+use candle_core::{backend::BackendStorage, CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+/// Stride, padding and dilation, the same along both axes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConvParams {
+    pub stride: usize,
+    pub padding: usize,
+    pub dilation: usize,
+}
+
+impl Default for ConvParams {
+    fn default() -> Self {
+        ConvParams {
+            stride: 1,
+            padding: 0,
+            dilation: 1,
+        }
+    }
+}
+
+/// Sizes of one convolution.
+#[derive(Debug, Clone, Copy)]
+struct Geom {
+    b: usize,
+    cin: usize,
+    h: usize,
+    w: usize,
+    cout: usize,
+    kh: usize,
+    kw: usize,
+    oh: usize,
+    ow: usize,
+    p: ConvParams,
+}
+
+impl Geom {
+    fn new(x: &[usize], k: &[usize], p: ConvParams) -> Result<Geom> {
+        let (&[b, cin, h, w], &[cout, kcin, kh, kw]) = (x, k) else {
+            candle_core::bail!(
+                "conv2d: expected a B×C×H×W input and an O×C×kh×kw kernel, got {x:?} and {k:?}"
+            );
+        };
+        if cin != kcin {
+            candle_core::bail!("conv2d: input has {cin} channels, kernel expects {kcin}");
+        }
+        if p.stride == 0 || p.dilation == 0 {
+            candle_core::bail!("conv2d: stride and dilation must be positive, got {p:?}");
+        }
+        let out = |n: usize, k: usize| -> Result<usize> {
+            let span = p.dilation * (k - 1) + 1;
+            if n + 2 * p.padding < span {
+                candle_core::bail!(
+                    "conv2d: input {x:?} with padding {} is smaller than the kernel {k:?}",
+                    p.padding
+                );
+            }
+            Ok((n + 2 * p.padding - span) / p.stride + 1)
+        };
+        Ok(Geom {
+            b,
+            cin,
+            h,
+            w,
+            cout,
+            kh,
+            kw,
+            oh: out(h, kh)?,
+            ow: out(w, kw)?,
+            p,
+        })
+    }
+
+    /// Rows of the column matrix: `cin·kh·kw`.
+    fn ckk(&self) -> usize {
+        self.cin * self.kh * self.kw
+    }
+
+    /// Output pixels per image.
+    fn ohw(&self) -> usize {
+        self.oh * self.ow
+    }
+
+    fn pointwise(&self) -> bool {
+        self.kh == 1 && self.kw == 1 && self.p.stride == 1 && self.p.padding == 0
+    }
+
+    /// The input coordinate of output `o` under kernel tap `k`, if inside.
+    #[inline]
+    fn src(&self, o: usize, k: usize, n: usize) -> Option<usize> {
+        let i = (o * self.p.stride + k * self.p.dilation) as isize - self.p.padding as isize;
+        (i >= 0 && (i as usize) < n).then_some(i as usize)
+    }
+}
+
+/// Element types the kernels run on.
+pub trait Float: Copy + Default + Send + Sync + 'static + std::ops::AddAssign {
+    const ONE: Self;
+    fn storage(v: Vec<Self>) -> CpuStorage;
+}
+
+impl Float for f32 {
+    const ONE: f32 = 1.0;
+    fn storage(v: Vec<f32>) -> CpuStorage {
+        CpuStorage::F32(v)
+    }
+}
+
+impl Float for f64 {
+    const ONE: f64 = 1.0;
+    fn storage(v: Vec<f64>) -> CpuStorage {
+        CpuStorage::F64(v)
+    }
+}
+
+/// `x` (one image, `cin×h×w`) into `col` (`ckk × ohw`).
+fn im2col<T: Float>(x: &[T], g: &Geom, col: &mut [T]) {
+    let ohw = g.ohw();
+    for c in 0..g.cin {
+        let plane = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
+        for ki in 0..g.kh {
+            for kj in 0..g.kw {
+                let row = ((c * g.kh + ki) * g.kw + kj) * ohw;
+                let dst = &mut col[row..row + ohw];
+                for oy in 0..g.oh {
+                    let d = &mut dst[oy * g.ow..(oy + 1) * g.ow];
+                    let Some(iy) = g.src(oy, ki, g.h) else {
+                        d.fill(T::default());
+                        continue;
+                    };
+                    let src = &plane[iy * g.w..(iy + 1) * g.w];
+                    for (ox, v) in d.iter_mut().enumerate() {
+                        *v = match g.src(ox, kj, g.w) {
+                            Some(ix) => src[ix],
+                            None => T::default(),
+                        };
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Adds `col` (`ckk × ohw`) back into `dx` (one image, `cin×h×w`).
+fn col2im<T: Float>(col: &[T], g: &Geom, dx: &mut [T]) {
+    let ohw = g.ohw();
+    for c in 0..g.cin {
+        let plane = &mut dx[c * g.h * g.w..(c + 1) * g.h * g.w];
+        for ki in 0..g.kh {
+            for kj in 0..g.kw {
+                let row = ((c * g.kh + ki) * g.kw + kj) * ohw;
+                let src = &col[row..row + ohw];
+                for oy in 0..g.oh {
+                    let Some(iy) = g.src(oy, ki, g.h) else {
+                        continue;
+                    };
+                    let s = &src[oy * g.ow..(oy + 1) * g.ow];
+                    let d = &mut plane[iy * g.w..(iy + 1) * g.w];
+                    for (ox, &v) in s.iter().enumerate() {
+                        if let Some(ix) = g.src(ox, kj, g.w) {
+                            d[ix] += v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A row-major or transposed view of a matrix for [`matmul`].
+#[derive(Clone, Copy)]
+struct Mat<T> {
+    ptr: *const T,
+    rs: isize,
+    cs: isize,
+}
+
+impl<T> Mat<T> {
+    fn rows(s: &[T], cols: usize) -> Self {
+        Mat {
+            ptr: s.as_ptr(),
+            rs: cols as isize,
+            cs: 1,
+        }
+    }
+    /// The transpose of the row-major `s` with `cols` columns.
+    fn transposed(s: &[T], cols: usize) -> Self {
+        Mat {
+            ptr: s.as_ptr(),
+            rs: 1,
+            cs: cols as isize,
+        }
+    }
+}
+
+/// `dst (m×n, row-major) = [dst +] lhs (m×k) · rhs (k×n)`.
+fn matmul<T: Float>(
+    dst: &mut [T],
+    (m, n, k): (usize, usize, usize),
+    lhs: Mat<T>,
+    rhs: Mat<T>,
+    accumulate: bool,
+    threads: usize,
+) {
+    assert!(dst.len() >= m * n);
+    let par = if threads > 1 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: `dst` holds m×n elements; `lhs` and `rhs` point into slices
+    // that the callers size as m×k and k×n under the given strides.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            lhs.ptr,
+            lhs.cs,
+            lhs.rs,
+            rhs.ptr,
+            rhs.cs,
+            rhs.rs,
+            T::ONE,
+            T::ONE,
+            false,
+            false,
+            false,
+            par,
+        )
+    }
+}
+
+fn threads() -> usize {
+    rayon::current_num_threads().max(1)
+}
+
+/// `(images at a time, GEMM threads)`: images in parallel when there are
+/// enough of them, else every thread on each GEMM.
+fn split(b: usize) -> (usize, usize) {
+    let t = threads();
+    if b >= t {
+        (t, 1)
+    } else {
+        (1, t)
+    }
+}
+
+fn forward<T: Float>(x: &[T], k: &[T], g: &Geom) -> Vec<T> {
+    let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
+    let mut out = vec![T::default(); g.b * g.cout * ohw];
+    let (par_images, gemm_threads) = split(g.b);
+    let per_image = |(bi, o): (usize, &mut [T]), col: &mut Vec<T>| {
+        let xb = &x[bi * chw..(bi + 1) * chw];
+        let src: &[T] = if g.pointwise() {
+            xb
+        } else {
+            col.resize(ckk * ohw, T::default());
+            im2col(xb, g, col);
+            col
+        };
+        matmul(
+            o,
+            (g.cout, ohw, ckk),
+            Mat::rows(k, ckk),
+            Mat::rows(src, ohw),
+            false,
+            gemm_threads,
+        );
+    };
+    if par_images > 1 {
+        out.par_chunks_mut(g.cout * ohw)
+            .enumerate()
+            .for_each_init(Vec::new, |col, item| per_image(item, col));
+    } else {
+        let mut col = Vec::new();
+        for item in out.chunks_mut(g.cout * ohw).enumerate() {
+            per_image(item, &mut col);
+        }
+    }
+    out
+}
+
+/// `dX = col2im(Wᵀ·dY)` for every image.
+fn backward_input<T: Float>(dy: &[T], k: &[T], g: &Geom) -> Vec<T> {
+    let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
+    let mut dx = vec![T::default(); g.b * chw];
+    let (par_images, gemm_threads) = split(g.b);
+    let per_image = |(bi, d): (usize, &mut [T]), col: &mut Vec<T>| {
+        let dyb = &dy[bi * g.cout * ohw..(bi + 1) * g.cout * ohw];
+        let (lhs, rhs) = (Mat::transposed(k, ckk), Mat::rows(dyb, ohw));
+        if g.pointwise() {
+            matmul(d, (ckk, ohw, g.cout), lhs, rhs, false, gemm_threads);
+        } else {
+            col.resize(ckk * ohw, T::default());
+            matmul(col, (ckk, ohw, g.cout), lhs, rhs, false, gemm_threads);
+            col2im(col, g, d);
+        }
+    };
+    if par_images > 1 {
+        dx.par_chunks_mut(chw)
+            .enumerate()
+            .for_each_init(Vec::new, |col, item| per_image(item, col));
+    } else {
+        let mut col = Vec::new();
+        for item in dx.chunks_mut(chw).enumerate() {
+            per_image(item, &mut col);
+        }
+    }
+    dx
+}
+
+/// `dW = Σ_b dY_b · col_bᵀ`, partial sums per thread added at the end.
+fn backward_kernel<T: Float>(x: &[T], dy: &[T], g: &Geom) -> Vec<T> {
+    let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
+    let (par_images, gemm_threads) = split(g.b);
+    let add_image = |dw: &mut Vec<T>, col: &mut Vec<T>, bi: usize| {
+        let xb = &x[bi * chw..(bi + 1) * chw];
+        let src: &[T] = if g.pointwise() {
+            xb
+        } else {
+            col.resize(ckk * ohw, T::default());
+            im2col(xb, g, col);
+            col
+        };
+        let dyb = &dy[bi * g.cout * ohw..(bi + 1) * g.cout * ohw];
+        matmul(
+            dw,
+            (g.cout, ckk, ohw),
+            Mat::rows(dyb, ohw),
+            Mat::transposed(src, ohw),
+            true,
+            gemm_threads,
+        );
+    };
+    let zero = || (vec![T::default(); g.cout * ckk], Vec::new());
+    if par_images > 1 {
+        let chunk = g.b.div_ceil(par_images);
+        let parts: Vec<Vec<T>> = (0..par_images)
+            .into_par_iter()
+            .map(|t| {
+                let (mut dw, mut col) = zero();
+                for bi in t * chunk..((t + 1) * chunk).min(g.b) {
+                    add_image(&mut dw, &mut col, bi);
+                }
+                dw
+            })
+            .collect();
+        let mut it = parts.into_iter();
+        let mut dw = it.next().expect("one part");
+        for p in it {
+            for (a, b) in dw.iter_mut().zip(p) {
+                *a += b;
+            }
+        }
+        dw
+    } else {
+        let (mut dw, mut col) = zero();
+        for bi in 0..g.b {
+            add_image(&mut dw, &mut col, bi);
+        }
+        dw
+    }
+}
+
+fn slice<'a, T>(v: &'a [T], l: &Layout, what: &str) -> Result<&'a [T]> {
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&v[a..b]),
+        None => candle_core::bail!("conv2d: {what} must be contiguous"),
+    }
+}
+
+/// Runs `f` on the two operands as f32 or f64 slices.
+fn dispatch(
+    name: &str,
+    s1: &CpuStorage,
+    l1: &Layout,
+    s2: &CpuStorage,
+    l2: &Layout,
+    f32f: impl FnOnce(&[f32], &[f32]) -> Vec<f32>,
+    f64f: impl FnOnce(&[f64], &[f64]) -> Vec<f64>,
+) -> Result<CpuStorage> {
+    match (s1, s2) {
+        (CpuStorage::F32(a), CpuStorage::F32(b)) => {
+            Ok(f32::storage(f32f(slice(a, l1, name)?, slice(b, l2, name)?)))
+        }
+        (CpuStorage::F64(a), CpuStorage::F64(b)) => {
+            Ok(f64::storage(f64f(slice(a, l1, name)?, slice(b, l2, name)?)))
+        }
+        _ => candle_core::bail!(
+            "{name}: expected two f32 or two f64 tensors, got {:?} and {:?}",
+            s1.dtype(),
+            s2.dtype()
+        ),
+    }
+}
+
+/// The forward op: `(input, kernel) → output`.
+struct Conv2dOp(ConvParams);
+
+impl CustomOp2 for Conv2dOp {
+    fn name(&self) -> &'static str {
+        "psg4d-conv2d"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = Geom::new(l1.dims(), l2.dims(), self.0)?;
+        let out = dispatch(
+            self.name(),
+            s1,
+            l1,
+            s2,
+            l2,
+            |x, k| forward(x, k, &g),
+            |x, k| forward(x, k, &g),
+        )?;
+        Ok((out, Shape::from((g.b, g.cout, g.oh, g.ow))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        k: &Tensor,
+        _res: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let dy = dy.contiguous()?;
+        let dx = dy.apply_op2_no_bwd(
+            k,
+            &InputGrad {
+                p: self.0,
+                x_dims: x.dims().to_vec(),
+            },
+        )?;
+        let dk = x.apply_op2_no_bwd(
+            &dy,
+            &KernelGrad {
+                p: self.0,
+                k_dims: k.dims().to_vec(),
+            },
+        )?;
+        Ok((Some(dx), Some(dk)))
+    }
+}
+
+/// `(dY, kernel) → dX`.
+struct InputGrad {
+    p: ConvParams,
+    x_dims: Vec<usize>,
+}
+
+impl CustomOp2 for InputGrad {
+    fn name(&self) -> &'static str {
+        "psg4d-conv2d-input-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = Geom::new(&self.x_dims, l2.dims(), self.p)?;
+        if l1.dims() != [g.b, g.cout, g.oh, g.ow] {
+            candle_core::bail!(
+                "conv2d backward: output gradient {:?}, expected {:?}",
+                l1.dims(),
+                [g.b, g.cout, g.oh, g.ow]
+            );
+        }
+        let out = dispatch(
+            self.name(),
+            s1,
+            l1,
+            s2,
+            l2,
+            |dy, k| backward_input(dy, k, &g),
+            |dy, k| backward_input(dy, k, &g),
+        )?;
+        Ok((out, Shape::from(self.x_dims.clone())))
+    }
+}
+
+/// `(input, dY) → dW`.
+struct KernelGrad {
+    p: ConvParams,
+    k_dims: Vec<usize>,
+}
+
+impl CustomOp2 for KernelGrad {
+    fn name(&self) -> &'static str {
+        "psg4d-conv2d-kernel-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = Geom::new(l1.dims(), &self.k_dims, self.p)?;
+        if l2.dims() != [g.b, g.cout, g.oh, g.ow] {
+            candle_core::bail!(
+                "conv2d backward: output gradient {:?}, expected {:?}",
+                l2.dims(),
+                [g.b, g.cout, g.oh, g.ow]
+            );
+        }
+        let out = dispatch(
+            self.name(),
+            s1,
+            l1,
+            s2,
+            l2,
+            |x, dy| backward_kernel(x, dy, &g),
+            |x, dy| backward_kernel(x, dy, &g),
+        )?;
+        Ok((out, Shape::from(self.k_dims.clone())))
+    }
+}
+
+static USE_CANDLE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Routes every [`conv2d`] of this process through candle's convolution
+/// instead of ours: the baseline of `benches/kernels.rs` and of the
+/// comparison tests, measured in the same process.
+pub fn use_candle_convolution(yes: bool) {
+    USE_CANDLE.store(yes, std::sync::atomic::Ordering::SeqCst);
+}
+
+/// `x: B×C×H×W`, `kernel: O×C×kh×kw` → `B×O×H'×W'`, differentiable in
+/// both. CPU tensors of f32 or f64 run our kernels; anything else falls
+/// back to candle's convolution.
+pub fn conv2d(x: &Tensor, kernel: &Tensor, p: ConvParams) -> Result<Tensor> {
+    let ours = x.device().is_cpu()
+        && matches!(x.dtype(), candle_core::DType::F32 | candle_core::DType::F64)
+        && !USE_CANDLE.load(std::sync::atomic::Ordering::Relaxed);
+    if !ours {
+        return x.conv2d(kernel, p.padding, p.stride, p.dilation, 1);
+    }
+    x.contiguous()?
+        .apply_op2(&kernel.contiguous()?, Conv2dOp(p))
+}
+
+/// A convolution layer with the state-dict names of `nn.Conv2d`
+/// (`weight`, `bias`), running on [`conv2d`].
+#[derive(Debug, Clone)]
+pub struct Conv2d {
+    weight: Tensor,
+    bias: Option<Tensor>,
+    params: ConvParams,
+}
+
+impl Conv2d {
+    pub fn new(weight: Tensor, bias: Option<Tensor>, params: ConvParams) -> Self {
+        Conv2d {
+            weight,
+            bias,
+            params,
+        }
+    }
+
+    pub fn weight(&self) -> &Tensor {
+        &self.weight
+    }
+}
+
+impl candle_core::Module for Conv2d {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = conv2d(x, &self.weight, self.params)?;
+        match &self.bias {
+            Some(b) => y.broadcast_add(&b.reshape((1, b.dim(0)?, 1, 1))?),
+            None => Ok(y),
+        }
+    }
+}
+
+/// A [`Conv2d`] whose variables come from `vb` (`weight`, and `bias` when
+/// `bias` is set), with candle's default initial values (replaced by
+/// [`crate::init::seeded_init`] for training).
+pub fn conv2d_layer(
+    cin: usize,
+    cout: usize,
+    k: usize,
+    params: ConvParams,
+    bias: bool,
+    vb: candle_nn::VarBuilder,
+) -> Result<Conv2d> {
+    let fan_in = (cin * k * k) as f64;
+    let bound = 1.0 / fan_in.sqrt();
+    let weight = vb.get_with_hints(
+        (cout, cin, k, k),
+        "weight",
+        candle_nn::init::DEFAULT_KAIMING_NORMAL,
+    )?;
+    let bias = if bias {
+        Some(vb.get_with_hints(
+            cout,
+            "bias",
+            candle_nn::Init::Uniform {
+                lo: -bound,
+                up: bound,
+            },
+        )?)
+    } else {
+        None
+    };
+    Ok(Conv2d::new(weight, bias, params))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    fn rand(dims: &[usize], seed: u64) -> Tensor {
+        let mut rng = psg4d_data::sim::math::Rng::new(seed);
+        let n: usize = dims.iter().product();
+        let v: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+        Tensor::from_vec(v, dims, &Device::Cpu).unwrap()
+    }
+
+    fn vec(t: &Tensor) -> Vec<f64> {
+        t.flatten_all().unwrap().to_vec1().unwrap()
+    }
+
+    fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// `(input dims, kernel dims, params)`: odd sizes, strides 1 and 2,
+    /// padding 0, 1 and 3, 1×1, 3×3 and 7×7 kernels, batch 1 and 4, and
+    /// heights and widths of different parity.
+    fn cases() -> Vec<([usize; 4], [usize; 4], ConvParams)> {
+        let p = |stride, padding| ConvParams {
+            stride,
+            padding,
+            dilation: 1,
+        };
+        vec![
+            ([1, 3, 7, 9], [4, 3, 3, 3], p(1, 1)),
+            ([4, 2, 8, 5], [3, 2, 3, 3], p(2, 1)),
+            ([2, 3, 15, 20], [5, 3, 3, 3], p(2, 1)),
+            ([1, 2, 13, 11], [2, 2, 7, 7], p(2, 3)),
+            ([4, 5, 6, 7], [3, 5, 1, 1], p(1, 0)),
+            ([2, 4, 15, 20], [3, 4, 1, 1], p(2, 0)),
+            ([1, 3, 9, 8], [2, 3, 3, 3], p(1, 0)),
+            (
+                [1, 2, 9, 10],
+                [2, 2, 3, 3],
+                ConvParams {
+                    stride: 1,
+                    padding: 2,
+                    dilation: 2,
+                },
+            ),
+        ]
+    }
+
+    #[test]
+    fn forward_matches_candles_convolution() {
+        for (i, (xd, kd, p)) in cases().into_iter().enumerate() {
+            let (x, k) = (rand(&xd, i as u64), rand(&kd, 100 + i as u64));
+            let ours = conv2d(&x, &k, p).unwrap();
+            let theirs = x.conv2d(&k, p.padding, p.stride, p.dilation, 1).unwrap();
+            assert_eq!(ours.dims(), theirs.dims(), "case {i}");
+            let d = max_diff(&vec(&ours), &vec(&theirs));
+            assert!(d < 1e-12, "case {i}: max difference {d}");
+            // f32 as well.
+            let (xf, kf) = (
+                x.to_dtype(candle_core::DType::F32).unwrap(),
+                k.to_dtype(candle_core::DType::F32).unwrap(),
+            );
+            let of: Vec<f32> = conv2d(&xf, &kf, p)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            let d = of
+                .iter()
+                .zip(vec(&theirs))
+                .map(|(a, b)| (*a as f64 - b).abs())
+                .fold(0.0, f64::max);
+            assert!(d < 1e-5, "case {i} f32: max difference {d}");
+        }
+    }
+
+    /// Central differences of `Σ conv(x, k) ⊙ r` against both gradients.
+    #[test]
+    fn gradients_match_finite_differences() {
+        for (i, (xd, kd, p)) in cases().into_iter().enumerate() {
+            let x = Var::from_tensor(&rand(&xd, i as u64)).unwrap();
+            let k = Var::from_tensor(&rand(&kd, 100 + i as u64)).unwrap();
+            let y = conv2d(x.as_tensor(), k.as_tensor(), p).unwrap();
+            let r = rand(y.dims(), 200 + i as u64);
+            let loss = |x: &Tensor, k: &Tensor| -> f64 {
+                (conv2d(x, k, p).unwrap() * &r)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar()
+                    .unwrap()
+            };
+            let grads = (y * &r).unwrap().sum_all().unwrap().backward().unwrap();
+            let (gx, gk) = (vec(grads.get(&x).unwrap()), vec(grads.get(&k).unwrap()));
+            assert_eq!(
+                grads.get(&x).unwrap().dims(),
+                &xd,
+                "case {i}: input gradient shape"
+            );
+            for (which, var, g) in [("input", &x, &gx), ("kernel", &k, &gk)] {
+                let base = vec(var.as_tensor());
+                // Every element for small tensors, a stride through big ones.
+                let step = (base.len() / 40).max(1);
+                for e in (0..base.len()).step_by(step) {
+                    let at = |d: f64| {
+                        let mut v = base.clone();
+                        v[e] += d;
+                        let t = Tensor::from_vec(v, var.dims(), &Device::Cpu).unwrap();
+                        if which == "input" {
+                            loss(&t, k.as_tensor())
+                        } else {
+                            loss(x.as_tensor(), &t)
+                        }
+                    };
+                    let num = (at(1e-5) - at(-1e-5)) / 2e-5;
+                    assert!(
+                        (num - g[e]).abs() < 1e-7 * (1.0 + num.abs()),
+                        "case {i} {which} element {e}: analytic {} numeric {num}",
+                        g[e]
+                    );
+                }
+            }
+        }
+    }
+
+    /// Where candle's backward is right (same parity of height and width),
+    /// both give the same gradients; at 15×20 with stride 2 candle's fails
+    /// and ours does not.
+    #[test]
+    fn gradients_match_candles_where_candles_are_right_and_fix_the_parity_bug() {
+        let p = ConvParams {
+            stride: 2,
+            padding: 1,
+            dilation: 1,
+        };
+        let grads_of = |xd: [usize; 4], ours: bool| {
+            let x = Var::from_tensor(&rand(&xd, 1)).unwrap();
+            let k = Var::from_tensor(&rand(&[3, xd[1], 3, 3], 2)).unwrap();
+            let y = if ours {
+                conv2d(x.as_tensor(), k.as_tensor(), p)
+            } else {
+                x.as_tensor().conv2d(k.as_tensor(), 1, 2, 1, 1)
+            }?;
+            let r = rand(y.dims(), 3);
+            let g = (y * &r)?.sum_all()?.backward()?;
+            Ok::<_, candle_core::Error>((vec(g.get(&x).unwrap()), vec(g.get(&k).unwrap())))
+        };
+        let (ax, ak) = grads_of([2, 4, 16, 20], true).unwrap();
+        let (bx, bk) = grads_of([2, 4, 16, 20], false).unwrap();
+        assert!(max_diff(&ax, &bx) < 1e-12);
+        assert!(max_diff(&ak, &bk) < 1e-12);
+        let err = grads_of([2, 4, 15, 20], false).unwrap_err().to_string();
+        assert!(err.contains("shape mismatch"), "{err}");
+        let (gx, _) = grads_of([2, 4, 15, 20], true).unwrap();
+        assert_eq!(gx.len(), 2 * 4 * 15 * 20);
+    }
+
+    #[test]
+    fn bad_shapes_are_errors_not_panics() {
+        let x = rand(&[1, 3, 4, 4], 0);
+        let e = conv2d(&x, &rand(&[2, 2, 3, 3], 1), ConvParams::default()).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("conv2d: input has 3 channels, kernel expects 2"),
+            "{e}"
+        );
+        let e = conv2d(&x, &rand(&[2, 3, 7, 7], 1), ConvParams::default()).unwrap_err();
+        assert!(e.to_string().contains("smaller than the kernel"), "{e}");
+    }
+}
