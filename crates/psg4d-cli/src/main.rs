@@ -1395,7 +1395,7 @@ fn train_seg(
 }
 
 fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
-    let (m, _vm, _cfg) = psg4d_model::train::load_model(model).map_err(anyhow::Error::msg)?;
+    let (m, _cfg) = psg4d_model::train::load_model(model).map_err(anyhow::Error::msg)?;
     let (vid, ground_truth) = open_video(video, id)?;
     let vocab = ground_truth(false)
         .with_context(|| {

@@ -12,7 +12,8 @@
 //!    128×160, with our convolution and with candle's.
 //!
 //! Medians over repeated runs; weights are random (speed does not depend
-//! on them). `PSG4D_BENCH_REPS` sets the repetitions (default 5).
+//! on them). `PSG4D_BENCH_REPS` sets the repetitions (default 5);
+//! `PSG4D_BENCH_PROFILE=1` runs only our 128×160 step (for `perf record`).
 
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
@@ -346,6 +347,14 @@ fn inference_table() {
 }
 
 fn main() {
+    // `PSG4D_BENCH_PROFILE=1`: only our 128×160 training step, repeated,
+    // for `perf record`.
+    if std::env::var("PSG4D_BENCH_PROFILE").is_ok() {
+        let mut s = step_setup([128, 160], 4);
+        let t = time_step(&mut s, false).expect("step runs");
+        println!("step {:.0} ms", t[4] * 1e3);
+        return;
+    }
     let ceiling = gemm_ceiling();
     println!(
         "GEMM ceiling (1024³ f32, {} threads): {ceiling:.1} GFLOP/s",

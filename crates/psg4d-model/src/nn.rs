@@ -2,8 +2,9 @@
 //! last-dim softmax have no backward pass, so training uses these).
 
 use crate::kernels::conv::{conv2d_layer, Conv2d, ConvParams};
-use candle_core::{DType, Module, ModuleT, Result, Tensor, D};
-use candle_nn::{BatchNorm, Linear, VarBuilder};
+use crate::kernels::norm::BatchNorm2d;
+use candle_core::{DType, Module, Result, Tensor, D};
+use candle_nn::{Linear, VarBuilder};
 
 /// Layer norm over the last dimension, from composed (differentiable) ops.
 #[derive(Debug, Clone)]
@@ -41,7 +42,7 @@ pub fn softmax(x: &Tensor) -> Result<Tensor> {
 #[derive(Debug, Clone)]
 pub struct ConvBn {
     conv: Conv2d,
-    bn: BatchNorm,
+    bn: BatchNorm2d,
     relu: bool,
 }
 
@@ -62,21 +63,21 @@ impl ConvBn {
             ..Default::default()
         };
         let conv = conv2d_layer(cin, cout, k, params, false, vb_conv)?;
-        let bn = candle_nn::batch_norm(
-            cout,
-            candle_nn::BatchNormConfig {
-                eps: 1e-5,
-                remove_mean: true,
-                affine: true,
-                momentum: 0.1,
-            },
-            vb_bn,
-        )?;
+        let bn = BatchNorm2d::new(cout, vb_bn)?;
         Ok(ConvBn { conv, bn, relu })
     }
 
+    /// In evaluation the batch norm is folded into the convolution
+    /// (`W·γ/σ`, bias `β − μ·γ/σ`), one pass over the output instead of two.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let y = self.bn.forward_t(&self.conv.forward(x)?, train)?;
+        let y = if train {
+            self.bn.forward_t(&self.conv.forward(x)?, true)?
+        } else {
+            let (scale, shift) = self.bn.eval_affine()?;
+            let w = self.conv.weight();
+            let folded = w.broadcast_mul(&scale.reshape((w.dim(0)?, 1, 1, 1))?)?;
+            Conv2d::new(folded, Some(shift), self.conv.params()).forward(x)?
+        };
         if self.relu {
             y.relu()
         } else {

@@ -37,7 +37,7 @@ pub struct Stage1 {
 impl Stage1 {
     /// From a stage-1 run or model folder.
     pub fn load(dir: &Path) -> Res<Self> {
-        let (model, _vm, _cfg) = load_model(dir)?;
+        let (model, _cfg) = load_model(dir)?;
         let cp = dir.join("config.json");
         let v: Value = serde_json::from_str(
             &std::fs::read_to_string(&cp).map_err(ctx(&cp.display().to_string()))?,

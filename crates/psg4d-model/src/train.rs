@@ -178,21 +178,23 @@ impl Checkpoint<'_> {
     }
 }
 
-/// A model and its weights in a run or model folder (`config.json`, `model.safetensors`).
-pub fn load_model(dir: &Path) -> Res<(SegModel, VarMap, SegConfig)> {
+/// A model and its weights in a run or model folder (`config.json`,
+/// `model.safetensors`), for inference: the weights are plain tensors, so
+/// no autograd graph is built as frames run through it.
+pub fn load_model(dir: &Path) -> Res<(SegModel, SegConfig)> {
     let dev = &Device::Cpu;
     let cp = dir.join("config.json");
     let text = std::fs::read_to_string(&cp).map_err(ctx(&cp.display().to_string()))?;
     let v: Value = serde_json::from_str(&text).map_err(ctx(&cp.display().to_string()))?;
     let cfg: SegConfig = serde_json::from_value(v.get("model").cloned().unwrap_or(Value::Null))
         .map_err(ctx(&format!("{}: model", cp.display())))?;
-    let mut vm = VarMap::new();
-    let model = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, dev))
-        .map_err(ctx("building the model"))?;
     let wp = dir.join("model.safetensors");
-    vm.load(&wp)
+    let bytes = std::fs::read(&wp).map_err(ctx(&wp.display().to_string()))?;
+    let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, dev)
+        .map_err(|e| format!("{}: {e}", wp.display()))?;
+    let model = SegModel::new(&cfg, vb)
         .map_err(|e| format!("{}: weights do not match config.json ({e})", wp.display()))?;
-    Ok((model, vm, cfg))
+    Ok((model, cfg))
 }
 
 /// The network on frame `t` of a video (resized to the model's input).

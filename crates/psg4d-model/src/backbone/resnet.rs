@@ -101,11 +101,16 @@ impl Block {
     }
 }
 
-/// torchvision's stem pool (3×3, stride 2, padding 1) from differentiable
-/// ops: the maximum of nine shifted views, then every other row and column
-/// (candle's own 3×3/2 pool has no backward pass). Edge replication equals
-/// −∞ padding for a maximum.
+/// torchvision's stem pool (3×3, stride 2, padding 1).
 pub fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
+    crate::kernels::pool::max_pool2d(x, 3, 2, 1)
+}
+
+/// The same pool from differentiable candle ops (the maximum of nine
+/// shifted views, then every other row and column; edge replication equals
+/// −∞ padding for a maximum): the reference the kernel is tested against.
+#[cfg(test)]
+pub(crate) fn max_pool_3x3_s2_reference(x: &Tensor) -> Result<Tensor> {
     let (_, _, h, w) = x.dims4()?;
     let p = x.pad_with_same(2, 1, 1)?.pad_with_same(3, 1, 1)?;
     let mut m: Option<Tensor> = None;

@@ -592,6 +592,10 @@ impl Conv2d {
     pub fn weight(&self) -> &Tensor {
         &self.weight
     }
+
+    pub fn params(&self) -> ConvParams {
+        self.params
+    }
 }
 
 impl candle_core::Module for Conv2d {

@@ -1,0 +1,485 @@
+//! Batch norm over `B×C×H×W` in training mode as one op: statistics and
+//! the normalised output in two passes, the backward in two more, spread
+//! over channels and planes. candle's composed version makes about ten
+//! allocating single-threaded passes forward and twice that backward.
+//!
+//! Backward, per channel over its `N = B·H·W` values, with
+//! `x̂ = (x − μ)/σ`: `dβ = Σ dy`, `dγ = Σ dy·x̂`,
+//! `dx = γ/(σN) · (N·dy − dβ − x̂·dγ)`.
+
+use super::conv::Float;
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+/// Conversions the statistics need (accumulated in f64).
+pub trait Real: Float {
+    fn to_f64(self) -> f64;
+    fn from_f64(v: f64) -> Self;
+}
+
+impl Real for f32 {
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+    fn from_f64(v: f64) -> Self {
+        v as f32
+    }
+}
+
+impl Real for f64 {
+    fn to_f64(self) -> f64 {
+        self
+    }
+    fn from_f64(v: f64) -> Self {
+        v
+    }
+}
+
+/// Per-channel `(mean, biased variance)` of `x: B×C×HW`.
+fn stats<T: Real>(x: &[T], b: usize, c: usize, hw: usize) -> Vec<(f64, f64)> {
+    (0..c)
+        .into_par_iter()
+        .map(|ch| {
+            let n = (b * hw) as f64;
+            let (mut s, mut s2) = (0f64, 0f64);
+            for bi in 0..b {
+                for &v in &x[(bi * c + ch) * hw..(bi * c + ch + 1) * hw] {
+                    let v = v.to_f64();
+                    s += v;
+                    s2 += v * v;
+                }
+            }
+            let mean = s / n;
+            (mean, (s2 / n - mean * mean).max(0.0))
+        })
+        .collect()
+}
+
+fn dims(l: &Layout) -> Result<(usize, usize, usize)> {
+    match l.dims() {
+        [b, c, rest @ ..] => Ok((*b, *c, rest.iter().product())),
+        d => candle_core::bail!("batch norm: expected B×C×…, got {d:?}"),
+    }
+}
+
+fn slice<'a, T>(v: &'a [T], l: &Layout) -> Result<&'a [T]> {
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&v[a..b]),
+        None => candle_core::bail!("batch norm: inputs must be contiguous"),
+    }
+}
+
+/// `(x, γ, β) → y`.
+struct BatchNormOp {
+    eps: f64,
+}
+
+fn bn_forward<T: Real>(
+    x: &[T],
+    g: &[T],
+    bt: &[T],
+    (b, c, hw): (usize, usize, usize),
+    eps: f64,
+) -> Vec<T> {
+    let st = stats(x, b, c, hw);
+    let mut y = vec![T::default(); x.len()];
+    y.par_chunks_mut(hw).enumerate().for_each(|(plane, out)| {
+        let ch = plane % c;
+        let (mean, var) = st[ch];
+        let scale = g[ch].to_f64() / (var + eps).sqrt();
+        let shift = bt[ch].to_f64() - mean * scale;
+        for (o, &v) in out.iter_mut().zip(&x[plane * hw..(plane + 1) * hw]) {
+            *o = T::from_f64(v.to_f64() * scale + shift);
+        }
+    });
+    y
+}
+
+/// `[dx (len x), dγ (C), dβ (C)]`.
+fn bn_backward<T: Real>(
+    x: &[T],
+    g: &[T],
+    dy: &[T],
+    (b, c, hw): (usize, usize, usize),
+    eps: f64,
+) -> Vec<T> {
+    let st = stats(x, b, c, hw);
+    let n = (b * hw) as f64;
+    // Σ dy and Σ dy·x̂ per channel.
+    let sums: Vec<(f64, f64)> = (0..c)
+        .into_par_iter()
+        .map(|ch| {
+            let (mean, var) = st[ch];
+            let inv = 1.0 / (var + eps).sqrt();
+            let (mut sd, mut sdx) = (0f64, 0f64);
+            for bi in 0..b {
+                let r = (bi * c + ch) * hw..(bi * c + ch + 1) * hw;
+                for (&d, &v) in dy[r.clone()].iter().zip(&x[r]) {
+                    let d = d.to_f64();
+                    sd += d;
+                    sdx += d * (v.to_f64() - mean) * inv;
+                }
+            }
+            (sd, sdx)
+        })
+        .collect();
+    let mut out = vec![T::default(); x.len() + 2 * c];
+    let (dx, rest) = out.split_at_mut(x.len());
+    dx.par_chunks_mut(hw).enumerate().for_each(|(plane, o)| {
+        let ch = plane % c;
+        let (mean, var) = st[ch];
+        let inv = 1.0 / (var + eps).sqrt();
+        let (sd, sdx) = sums[ch];
+        let k = g[ch].to_f64() * inv / n;
+        let r = plane * hw..(plane + 1) * hw;
+        for ((o, &d), &v) in o.iter_mut().zip(&dy[r.clone()]).zip(&x[r]) {
+            let xh = (v.to_f64() - mean) * inv;
+            *o = T::from_f64(k * (n * d.to_f64() - sd - xh * sdx));
+        }
+    });
+    for ch in 0..c {
+        rest[ch] = T::from_f64(sums[ch].1);
+        rest[c + ch] = T::from_f64(sums[ch].0);
+    }
+    out
+}
+
+impl CustomOp3 for BatchNormOp {
+    fn name(&self) -> &'static str {
+        "psg4d-batch-norm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let d = dims(l1)?;
+        let y = match (s1, s2, s3) {
+            (CpuStorage::F32(x), CpuStorage::F32(g), CpuStorage::F32(b)) => CpuStorage::F32(
+                bn_forward(slice(x, l1)?, slice(g, l2)?, slice(b, l3)?, d, self.eps),
+            ),
+            (CpuStorage::F64(x), CpuStorage::F64(g), CpuStorage::F64(b)) => CpuStorage::F64(
+                bn_forward(slice(x, l1)?, slice(g, l2)?, slice(b, l3)?, d, self.eps),
+            ),
+            _ => candle_core::bail!("batch norm: expected f32 or f64 tensors of one type"),
+        };
+        Ok((y, l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        g: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let dy = dy.contiguous()?;
+        let all = x.apply_op3_no_bwd(g, &dy, &BatchNormGrad { eps: self.eps })?;
+        let (n, c) = (x.elem_count(), g.elem_count());
+        let dx = all.narrow(0, 0, n)?.reshape(x.shape())?;
+        let dg = all.narrow(0, n, c)?;
+        let db = all.narrow(0, n + c, c)?;
+        Ok((Some(dx), Some(dg), Some(db)))
+    }
+}
+
+/// `(x, γ, dy) → [dx, dγ, dβ]` flattened.
+struct BatchNormGrad {
+    eps: f64,
+}
+
+impl CustomOp3 for BatchNormGrad {
+    fn name(&self) -> &'static str {
+        "psg4d-batch-norm-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let d = dims(l1)?;
+        let n = l1.shape().elem_count() + 2 * d.1;
+        let out = match (s1, s2, s3) {
+            (CpuStorage::F32(x), CpuStorage::F32(g), CpuStorage::F32(dy)) => CpuStorage::F32(
+                bn_backward(slice(x, l1)?, slice(g, l2)?, slice(dy, l3)?, d, self.eps),
+            ),
+            (CpuStorage::F64(x), CpuStorage::F64(g), CpuStorage::F64(dy)) => CpuStorage::F64(
+                bn_backward(slice(x, l1)?, slice(g, l2)?, slice(dy, l3)?, d, self.eps),
+            ),
+            _ => candle_core::bail!("batch norm backward: expected f32 or f64 tensors of one type"),
+        };
+        Ok((out, Shape::from(n)))
+    }
+}
+
+/// Batch norm with torchvision's names (`weight`, `bias`, `running_mean`,
+/// `running_var`) and PyTorch's semantics: in training, batch statistics
+/// normalise and the running ones move by `momentum` (the variance
+/// unbiased); in evaluation the running statistics normalise.
+#[derive(Debug, Clone)]
+pub struct BatchNorm2d {
+    weight: Tensor,
+    bias: Tensor,
+    running_mean: candle_core::Var,
+    running_var: candle_core::Var,
+    eps: f64,
+    momentum: f64,
+}
+
+impl BatchNorm2d {
+    pub fn new(c: usize, vb: candle_nn::VarBuilder) -> Result<Self> {
+        use candle_nn::Init::Const;
+        let get = |n: &str, v: f64| vb.get_with_hints(c, n, Const(v));
+        Ok(BatchNorm2d {
+            weight: get("weight", 1.0)?,
+            bias: get("bias", 0.0)?,
+            running_mean: candle_core::Var::from_tensor(&get("running_mean", 0.0)?)?,
+            running_var: candle_core::Var::from_tensor(&get("running_var", 1.0)?)?,
+            eps: 1e-5,
+            momentum: 0.1,
+        })
+    }
+
+    /// `(scale, shift)` per channel of the evaluation-mode affine map.
+    pub fn eval_affine(&self) -> Result<(Tensor, Tensor)> {
+        let scale = self
+            .weight
+            .broadcast_div(&(self.running_var.as_detached_tensor() + self.eps)?.sqrt()?)?;
+        let shift = (&self.bias
+            - self
+                .running_mean
+                .as_detached_tensor()
+                .broadcast_mul(&scale)?)?;
+        Ok((scale, shift))
+    }
+
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        let c = self.weight.dim(0)?;
+        if !train {
+            let (scale, shift) = self.eval_affine()?;
+            return x
+                .broadcast_mul(&scale.reshape((1, c, 1, 1))?)?
+                .broadcast_add(&shift.reshape((1, c, 1, 1))?);
+        }
+        let x = x.contiguous()?;
+        let (b, _, h, w) = x.dims4()?;
+        let y = if x.device().is_cpu() {
+            x.apply_op3_arc(
+                &self.weight,
+                &self.bias,
+                std::sync::Arc::new(Box::new(BatchNormOp { eps: self.eps })),
+            )?
+        } else {
+            let mean = x.mean_keepdim(0)?.mean_keepdim(2)?.mean_keepdim(3)?;
+            let xc = x.broadcast_sub(&mean)?;
+            let var = xc
+                .sqr()?
+                .mean_keepdim(0)?
+                .mean_keepdim(2)?
+                .mean_keepdim(3)?;
+            xc.broadcast_div(&(var + self.eps)?.sqrt()?)?
+                .broadcast_mul(&self.weight.reshape((1, c, 1, 1))?)?
+                .broadcast_add(&self.bias.reshape((1, c, 1, 1))?)?
+        };
+        // Running statistics from the same batch (no gradient).
+        let xd = x.detach();
+        let mean = xd
+            .transpose(0, 1)?
+            .flatten_from(1)?
+            .mean_keepdim(1)?
+            .flatten_all()?;
+        let n = (b * h * w) as f64;
+        let var = xd
+            .transpose(0, 1)?
+            .flatten_from(1)?
+            .broadcast_sub(&mean.unsqueeze(1)?)?
+            .sqr()?
+            .mean_keepdim(1)?
+            .flatten_all()?;
+        let m = self.momentum;
+        self.running_mean
+            .set(&((self.running_mean.as_tensor() * (1.0 - m))? + (mean * m)?)?)?;
+        self.running_var.set(
+            &((self.running_var.as_tensor() * (1.0 - m))? + (var * (m * n / (n - 1.0).max(1.0)))?)?,
+        )?;
+        Ok(y)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device, Module, ModuleT, Var};
+    use candle_nn::{VarBuilder, VarMap};
+
+    fn rand(dims: &[usize], seed: u64) -> Tensor {
+        let mut rng = psg4d_data::sim::math::Rng::new(seed);
+        let n: usize = dims.iter().product();
+        let v: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 2.0)).collect();
+        Tensor::from_vec(v, dims, &Device::Cpu).unwrap()
+    }
+
+    fn vec(t: &Tensor) -> Vec<f64> {
+        t.flatten_all().unwrap().to_vec1().unwrap()
+    }
+
+    fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// Ours and candle's batch norm on the same variables: outputs, input
+    /// and parameter gradients, running statistics, and evaluation mode.
+    #[test]
+    fn matches_candles_batch_norm_in_training_and_evaluation() {
+        let dev = Device::Cpu;
+        let (vm_a, vm_b) = (VarMap::new(), VarMap::new());
+        let ours = BatchNorm2d::new(3, VarBuilder::from_varmap(&vm_a, DType::F64, &dev)).unwrap();
+        let cfg = candle_nn::BatchNormConfig {
+            eps: 1e-5,
+            remove_mean: true,
+            affine: true,
+            momentum: 0.1,
+        };
+        let theirs =
+            candle_nn::batch_norm(3, cfg, VarBuilder::from_varmap(&vm_b, DType::F64, &dev))
+                .unwrap();
+        // Same non-trivial affine parameters in both.
+        for vm in [&vm_a, &vm_b] {
+            let d = vm.data().lock().unwrap();
+            d["weight"]
+                .set(&Tensor::new(&[0.5f64, 1.5, -2.0], &dev).unwrap())
+                .unwrap();
+            d["bias"]
+                .set(&Tensor::new(&[0.1f64, -0.3, 0.7], &dev).unwrap())
+                .unwrap();
+        }
+        let x = Var::from_tensor(&rand(&[2, 3, 5, 7], 1)).unwrap();
+        let r = rand(&[2, 3, 5, 7], 2);
+        let (ya, yb) = (
+            ours.forward_t(x.as_tensor(), true).unwrap(),
+            theirs.forward_t(x.as_tensor(), true).unwrap(),
+        );
+        assert!(max_diff(&vec(&ya), &vec(&yb)) < 1e-12);
+        let ga = (ya * &r).unwrap().sum_all().unwrap().backward().unwrap();
+        let gb = (yb * &r).unwrap().sum_all().unwrap().backward().unwrap();
+        assert!(max_diff(&vec(ga.get(&x).unwrap()), &vec(gb.get(&x).unwrap())) < 1e-12);
+        for n in ["weight", "bias"] {
+            let (va, vb) = (
+                &vm_a.data().lock().unwrap()[n],
+                &vm_b.data().lock().unwrap()[n],
+            );
+            assert!(
+                max_diff(&vec(ga.get(va).unwrap()), &vec(gb.get(vb).unwrap())) < 1e-12,
+                "{n}"
+            );
+        }
+        for n in ["running_mean", "running_var"] {
+            let (a, b) = (
+                vec(vm_a.data().lock().unwrap()[n].as_tensor()),
+                vec(vm_b.data().lock().unwrap()[n].as_tensor()),
+            );
+            assert!(max_diff(&a, &b) < 1e-12, "{n}: {a:?} vs {b:?}");
+            assert!(a
+                .iter()
+                .any(|v| (v - if n == "running_var" { 1.0 } else { 0.0 }).abs() > 1e-3));
+        }
+        let (ea, eb) = (
+            ours.forward_t(x.as_tensor(), false).unwrap(),
+            theirs.forward_t(x.as_tensor(), false).unwrap(),
+        );
+        assert!(max_diff(&vec(&ea), &vec(&eb)) < 1e-12);
+    }
+
+    #[test]
+    fn gradients_match_finite_differences() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let bn = BatchNorm2d::new(2, VarBuilder::from_varmap(&vm, DType::F64, &dev)).unwrap();
+        vm.data().lock().unwrap()["weight"]
+            .set(&Tensor::new(&[0.7f64, -1.3], &dev).unwrap())
+            .unwrap();
+        let x = Var::from_tensor(&rand(&[3, 2, 2, 3], 5)).unwrap();
+        let r = rand(&[3, 2, 2, 3], 6);
+        let f = |t: &Tensor| -> f64 {
+            (bn.forward_t(t, true).unwrap() * &r)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar()
+                .unwrap()
+        };
+        let g = vec((bn.forward_t(x.as_tensor(), true).unwrap() * &r)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap()
+            .get(&x)
+            .unwrap());
+        let base = vec(x.as_tensor());
+        for i in 0..base.len() {
+            let at = |d: f64| {
+                let mut v = base.clone();
+                v[i] += d;
+                f(&Tensor::from_vec(v, x.dims(), &dev).unwrap())
+            };
+            let num = (at(1e-6) - at(-1e-6)) / 2e-6;
+            assert!(
+                (num - g[i]).abs() < 1e-6 * (1.0 + num.abs()),
+                "element {i}: {} vs {num}",
+                g[i]
+            );
+        }
+    }
+
+    /// The folded convolution + batch norm of evaluation mode equals the
+    /// two applied one after the other.
+    #[test]
+    fn folded_evaluation_equals_convolution_then_batch_norm() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F64, &dev);
+        let cb = crate::nn::ConvBn::new(3, 4, 3, 2, false, vb.pp("conv"), vb.pp("bn")).unwrap();
+        {
+            let d = vm.data().lock().unwrap();
+            d["conv.weight"].set(&rand(&[4, 3, 3, 3], 9)).unwrap();
+            d["bn.running_mean"]
+                .set(&Tensor::new(&[0.1f64, -0.2, 0.3, 0.0], &dev).unwrap())
+                .unwrap();
+            d["bn.running_var"]
+                .set(&Tensor::new(&[0.5f64, 2.0, 1.0, 0.25], &dev).unwrap())
+                .unwrap();
+            d["bn.weight"]
+                .set(&Tensor::new(&[1.5f64, -0.5, 1.0, 2.0], &dev).unwrap())
+                .unwrap();
+        }
+        let x = rand(&[2, 3, 7, 6], 10);
+        let got = cb.forward_t(&x, false).unwrap();
+        let conv = crate::kernels::Conv2d::new(
+            vm.data().lock().unwrap()["conv.weight"].as_tensor().clone(),
+            None,
+            crate::kernels::ConvParams {
+                stride: 2,
+                padding: 1,
+                dilation: 1,
+            },
+        );
+        let bn = BatchNorm2d::new(4, vb.pp("bn")).unwrap();
+        let want = bn.forward_t(&conv.forward(&x).unwrap(), false).unwrap();
+        assert!(max_diff(&vec(&got), &vec(&want)) < 1e-12);
+    }
+}

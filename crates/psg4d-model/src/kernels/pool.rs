@@ -1,0 +1,230 @@
+//! Max pooling (`k×k`, stride, padding with −∞) with a backward pass that
+//! sends each output's gradient to the first maximum of its window in
+//! row-major order, as PyTorch's CPU kernel does. Planes run in parallel.
+//!
+//! It replaces the stem pool built from nine shifted full-resolution
+//! `maximum`s and two `index_select`s (candle's own pool has no backward),
+//! which with its backward took about a fifth of a `cpu_small` training
+//! step.
+
+use super::norm::Real;
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+#[derive(Debug, Clone, Copy)]
+struct Pool {
+    k: usize,
+    stride: usize,
+    pad: usize,
+}
+
+impl Pool {
+    fn out(&self, n: usize) -> Result<usize> {
+        if n + 2 * self.pad < self.k || self.stride == 0 || self.pad >= self.k {
+            candle_core::bail!(
+                "max pool: size {n} with padding {} and kernel {}",
+                self.pad,
+                self.k
+            );
+        }
+        Ok((n + 2 * self.pad - self.k) / self.stride + 1)
+    }
+
+    /// Flat index (in the plane) of the window's first maximum.
+    fn argmax<T: Real>(&self, plane: &[T], (h, w): (usize, usize), oy: usize, ox: usize) -> usize {
+        let (y0, x0) = (
+            (oy * self.stride) as isize - self.pad as isize,
+            (ox * self.stride) as isize - self.pad as isize,
+        );
+        let mut best = usize::MAX;
+        let mut bv = f64::NEG_INFINITY;
+        for y in y0.max(0)..(y0 + self.k as isize).min(h as isize) {
+            for x in x0.max(0)..(x0 + self.k as isize).min(w as isize) {
+                let i = y as usize * w + x as usize;
+                let v = plane[i].to_f64();
+                if best == usize::MAX || v > bv || v.is_nan() {
+                    best = i;
+                    bv = v;
+                    if v.is_nan() {
+                        return i;
+                    }
+                }
+            }
+        }
+        best
+    }
+}
+
+fn dims4(l: &Layout) -> Result<(usize, usize, usize, usize)> {
+    match *l.dims() {
+        [b, c, h, w] => Ok((b, c, h, w)),
+        ref d => candle_core::bail!("max pool: expected B×C×H×W, got {d:?}"),
+    }
+}
+
+fn slice<'a, T>(v: &'a [T], l: &Layout) -> Result<&'a [T]> {
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&v[a..b]),
+        None => candle_core::bail!("max pool: inputs must be contiguous"),
+    }
+}
+
+fn forward<T: Real>(x: &[T], p: Pool, (h, w): (usize, usize), (oh, ow): (usize, usize)) -> Vec<T> {
+    let mut y = vec![T::default(); x.len() / (h * w) * oh * ow];
+    y.par_chunks_mut(oh * ow).enumerate().for_each(|(pl, out)| {
+        let plane = &x[pl * h * w..(pl + 1) * h * w];
+        for oy in 0..oh {
+            for ox in 0..ow {
+                out[oy * ow + ox] = plane[p.argmax(plane, (h, w), oy, ox)];
+            }
+        }
+    });
+    y
+}
+
+fn backward<T: Real>(
+    x: &[T],
+    dy: &[T],
+    p: Pool,
+    (h, w): (usize, usize),
+    (oh, ow): (usize, usize),
+) -> Vec<T> {
+    let mut dx = vec![T::default(); x.len()];
+    dx.par_chunks_mut(h * w).enumerate().for_each(|(pl, d)| {
+        let plane = &x[pl * h * w..(pl + 1) * h * w];
+        let g = &dy[pl * oh * ow..(pl + 1) * oh * ow];
+        for oy in 0..oh {
+            for ox in 0..ow {
+                d[p.argmax(plane, (h, w), oy, ox)] += g[oy * ow + ox];
+            }
+        }
+    });
+    dx
+}
+
+struct MaxPoolOp(Pool);
+
+impl CustomOp1 for MaxPoolOp {
+    fn name(&self) -> &'static str {
+        "psg4d-max-pool"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (b, c, h, w) = dims4(l)?;
+        let (oh, ow) = (self.0.out(h)?, self.0.out(w)?);
+        let y = match s {
+            CpuStorage::F32(v) => CpuStorage::F32(forward(slice(v, l)?, self.0, (h, w), (oh, ow))),
+            CpuStorage::F64(v) => CpuStorage::F64(forward(slice(v, l)?, self.0, (h, w), (oh, ow))),
+            _ => candle_core::bail!("max pool: expected f32 or f64"),
+        };
+        Ok((y, Shape::from((b, c, oh, ow))))
+    }
+
+    fn bwd(&self, x: &Tensor, _res: &Tensor, dy: &Tensor) -> Result<Option<Tensor>> {
+        Ok(Some(x.apply_op2_no_bwd(
+            &dy.contiguous()?,
+            &MaxPoolGrad(self.0),
+        )?))
+    }
+}
+
+struct MaxPoolGrad(Pool);
+
+impl CustomOp2 for MaxPoolGrad {
+    fn name(&self) -> &'static str {
+        "psg4d-max-pool-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (_, _, h, w) = dims4(l1)?;
+        let (oh, ow) = (self.0.out(h)?, self.0.out(w)?);
+        let dx = match (s1, s2) {
+            (CpuStorage::F32(x), CpuStorage::F32(g)) => CpuStorage::F32(backward(
+                slice(x, l1)?,
+                slice(g, l2)?,
+                self.0,
+                (h, w),
+                (oh, ow),
+            )),
+            (CpuStorage::F64(x), CpuStorage::F64(g)) => CpuStorage::F64(backward(
+                slice(x, l1)?,
+                slice(g, l2)?,
+                self.0,
+                (h, w),
+                (oh, ow),
+            )),
+            _ => candle_core::bail!("max pool backward: expected f32 or f64 tensors of one type"),
+        };
+        Ok((dx, l1.shape().clone()))
+    }
+}
+
+/// `k×k` max pooling of `x: B×C×H×W` with `stride` and `pad` (−∞ padding).
+pub fn max_pool2d(x: &Tensor, k: usize, stride: usize, pad: usize) -> Result<Tensor> {
+    x.contiguous()?
+        .apply_op1(MaxPoolOp(Pool { k, stride, pad }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    fn rand(dims: &[usize], seed: u64) -> Tensor {
+        let mut rng = psg4d_data::sim::math::Rng::new(seed);
+        let n: usize = dims.iter().product();
+        let v: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+        Tensor::from_vec(v, dims, &Device::Cpu).unwrap()
+    }
+
+    #[test]
+    fn equals_the_nine_view_pool_and_its_gradient_is_exact() {
+        for dims in [[2, 3, 8, 10], [1, 2, 7, 9], [1, 1, 15, 20]] {
+            let x = Var::from_tensor(&rand(&dims, 1)).unwrap();
+            let ours = max_pool2d(x.as_tensor(), 3, 2, 1).unwrap();
+            let old = crate::backbone::resnet::max_pool_3x3_s2_reference(x.as_tensor()).unwrap();
+            assert_eq!(ours.dims(), old.dims());
+            let (a, b): (Vec<f64>, Vec<f64>) = (
+                ours.flatten_all().unwrap().to_vec1().unwrap(),
+                old.flatten_all().unwrap().to_vec1().unwrap(),
+            );
+            assert_eq!(a, b, "{dims:?}");
+            // Random inputs have no ties: both gradients agree exactly.
+            let r = rand(ours.dims(), 2);
+            let ga = (ours * &r).unwrap().sum_all().unwrap().backward().unwrap();
+            let gb = (old * &r).unwrap().sum_all().unwrap().backward().unwrap();
+            let (ga, gb): (Vec<f64>, Vec<f64>) = (
+                ga.get(&x)
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap(),
+                gb.get(&x)
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap(),
+            );
+            assert_eq!(ga, gb, "{dims:?}");
+        }
+    }
+
+    #[test]
+    fn a_tie_sends_the_gradient_to_the_first_maximum_only() {
+        let dev = Device::Cpu;
+        let x =
+            Var::from_tensor(&Tensor::new(&[[[[1f64, 1.0], [1.0, 1.0]]]], &dev).unwrap()).unwrap();
+        let y = max_pool2d(x.as_tensor(), 2, 2, 0).unwrap();
+        let g = y.sum_all().unwrap().backward().unwrap();
+        let g: Vec<f64> = g.get(&x).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        assert_eq!(g, vec![1.0, 0.0, 0.0, 0.0]);
+    }
+}
