@@ -8,8 +8,9 @@
 //!    backward, ours and candle's, GFLOP/s and the fraction of the GEMM
 //!    ceiling.
 //! 3. The whole `cpu_small()` training step (forward, loss, backward,
-//!    AdamW) at batch 4, 128×160 and 256×320, and one inference frame at
-//!    128×160, with our convolution and with candle's.
+//!    AdamW) at batch 4, 128×160, 240×320 (padded to 256×320 inside) and
+//!    256×320, and one inference frame at 128×160 and 240×320, with our
+//!    convolution and with candle's.
 //!
 //! Medians over repeated runs; weights are random (speed does not depend
 //! on them). `PSG4D_BENCH_REPS` sets the repetitions (default 5);
@@ -286,7 +287,7 @@ fn cpu_seconds() -> f64 {
 fn step_table() {
     println!("\n| training step, batch 4 | conv | forward ms | loss ms | backward ms | AdamW ms | total ms | CPU busy | speed-up |");
     println!("|---|---|---|---|---|---|---|---|---|");
-    for size in [[128, 160], [256, 320]] {
+    for size in [[128, 160], [240, 320], [256, 320]] {
         let mut s = step_setup(size, 4);
         let mut row = |candle: bool| {
             let (c0, w0) = (cpu_seconds(), Instant::now());
@@ -327,17 +328,24 @@ fn step_table() {
 }
 
 fn inference_table() {
-    println!("\n| inference, batch 1, 128×160 | frames/s | ms per frame |");
+    println!("\n| inference, batch 1 | frames/s | ms per frame |");
     println!("|---|---|---|");
-    let s = step_setup([128, 160], 1);
-    for candle in [false, true] {
+    for (size, candle) in [
+        ([128, 160], false),
+        ([128, 160], true),
+        ([240, 320], false),
+        ([240, 320], true),
+    ] {
+        let s = step_setup(size, 1);
         use_candle_convolution(candle);
         let t = median(reps() * 4, || {
             let out = s.model.forward_t(&s.rgb, &s.depth, false).unwrap();
             let _ = out.queries.sum_all().unwrap().to_scalar::<f32>();
         });
         println!(
-            "| {} | {:.1} | {:.1} |",
+            "| {}×{}, {} | {:.1} | {:.1} |",
+            size[0],
+            size[1],
             if candle { "candle conv" } else { "our conv" },
             1.0 / t,
             t * 1e3

@@ -20,7 +20,7 @@ pub struct Sample {
     pub depth: Vec<f32>,
     /// Class index per target segment.
     pub labels: Vec<usize>,
-    /// `M×h×w` binary masks at 1/4 of the input.
+    /// `M×h×w` binary masks at 1/4 of the input ([`SegConfig::mask_size`]).
     pub masks: Vec<f32>,
     /// Entity id per target (for evaluation).
     pub ids: Vec<u32>,
@@ -79,8 +79,7 @@ pub fn load(
     cfg: &SegConfig,
 ) -> psg4d_data::Result<Vec<Sample>> {
     let vocab = ds.vocabulary().clone();
-    let [h, w] = cfg.input_size;
-    let (mh, mw) = (h / 4, w / 4);
+    let [mh, mw] = cfg.mask_size();
     let mut out = Vec::new();
     for id in ids {
         let video = ds.video(id)?;
@@ -140,7 +139,8 @@ pub fn augment(s: &Sample, cfg: &SegConfig, r: &mut dyn FnMut() -> f32) -> Sampl
     if r() < 0.5 {
         flip(&mut a.rgb, 3, h, w);
         flip(&mut a.depth, 2, h, w);
-        flip(&mut a.masks, s.labels.len(), h / 4, w / 4);
+        let [mh, mw] = cfg.mask_size();
+        flip(&mut a.masks, s.labels.len(), mh, mw);
     }
     let (gain, bias) = (0.8 + 0.4 * r(), 0.3 * (r() - 0.5));
     for v in a.rgb.iter_mut() {

@@ -84,8 +84,7 @@ impl Stage1 {
         gt: &SceneGraph4D,
     ) -> Res<Vec<TrackOut>> {
         let cfg = &self.model.cfg;
-        let [ih, iw] = cfg.input_size;
-        let (mh, mw) = (ih / 4, iw / 4);
+        let [mh, mw] = cfg.mask_size();
         let (h, w) = (gt.height as usize, gt.width as usize);
         let t_n = gt.num_frames as usize;
         let d = cfg.hidden_dim;

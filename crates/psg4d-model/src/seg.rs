@@ -46,8 +46,11 @@ pub struct SegOutput {
 
 impl SegModel {
     pub fn new(cfg: &SegConfig, vb: VarBuilder) -> Result<Self> {
-        if cfg.input_size.iter().any(|&s| s == 0 || s % 32 != 0) {
-            bail!("input_size: expected height and width that are multiples of 32 (five stride-2 stages), got {:?}", cfg.input_size);
+        if cfg.input_size.contains(&0) {
+            bail!(
+                "input_size: expected a positive height and width, got {:?}",
+                cfg.input_size
+            );
         }
         let rgb = ResNet::new(cfg, 3, vb.pp("backbone_rgb"))?;
         let depth = if cfg.use_depth {
@@ -96,20 +99,7 @@ impl SegModel {
         rgb: &Tensor,
         depth: &Tensor,
     ) -> Result<(SegOutput, [std::time::Duration; 3])> {
-        let t0 = std::time::Instant::now();
-        let feats = self.backbone(rgb, depth, false)?;
-        let t1 = std::time::Instant::now();
-        let (scales, mask_feat) = self.pixel.forward(&feats)?;
-        let t2 = std::time::Instant::now();
-        let (predictions, queries) = self.decoder.forward(&scales, &mask_feat)?;
-        let t3 = std::time::Instant::now();
-        Ok((
-            SegOutput {
-                predictions,
-                queries,
-            },
-            [t1 - t0, t2 - t1, t3 - t2],
-        ))
+        self.forward_timed(rgb, depth, false)
     }
 
     /// The fused feature maps at 1/4, 1/8, 1/16, 1/32.
@@ -140,14 +130,50 @@ impl SegModel {
 
     /// `rgb`: `B×3×H×W` (ImageNet-normalised); `depth`: `B×2×H×W` (depth /
     /// max_depth, and 1 where depth is valid), ignored by the `/d` variant.
+    /// Any `H×W`: the frames are padded with zeros to multiples of 32, the
+    /// padding is kept out of the decoder's attention, and the mask logits
+    /// come back cropped to `⌈H/4⌉×⌈W/4⌉`.
     pub fn forward_t(&self, rgb: &Tensor, depth: &Tensor, train: bool) -> Result<SegOutput> {
-        let feats = self.backbone(rgb, depth, train)?;
+        Ok(self.forward_timed(rgb, depth, train)?.0)
+    }
+
+    fn forward_timed(
+        &self,
+        rgb: &Tensor,
+        depth: &Tensor,
+        train: bool,
+    ) -> Result<(SegOutput, [std::time::Duration; 3])> {
+        let t0 = std::time::Instant::now();
+        let (_, _, h, w) = rgb.dims4()?;
+        let (ph, pw) = (h.next_multiple_of(32), w.next_multiple_of(32));
+        let pad = |x: &Tensor| -> Result<Tensor> {
+            if (ph, pw) == (h, w) {
+                return Ok(x.clone());
+            }
+            x.pad_with_zeros(2, 0, ph - h)?.pad_with_zeros(3, 0, pw - w)
+        };
+        let feats = self.backbone(&pad(rgb)?, &pad(depth)?, train)?;
+        let t1 = std::time::Instant::now();
         let (scales, mask_feat) = self.pixel.forward(&feats)?;
-        let (predictions, queries) = self.decoder.forward(&scales, &mask_feat)?;
-        Ok(SegOutput {
-            predictions,
-            queries,
-        })
+        let t2 = std::time::Instant::now();
+        let (predictions, queries) = self.decoder.forward(&scales, &mask_feat, [h, w])?;
+        let (mh, mw) = (h.div_ceil(4), w.div_ceil(4));
+        let predictions = if (mh, mw) == (ph / 4, pw / 4) {
+            predictions
+        } else {
+            predictions
+                .into_iter()
+                .map(|(c, m)| Ok((c, m.narrow(2, 0, mh)?.narrow(3, 0, mw)?)))
+                .collect::<Result<_>>()?
+        };
+        let t3 = std::time::Instant::now();
+        Ok((
+            SegOutput {
+                predictions,
+                queries,
+            },
+            [t1 - t0, t2 - t1, t3 - t2],
+        ))
     }
 }
 
@@ -200,6 +226,44 @@ mod tests {
                 .to_scalar::<f32>()
                 .unwrap();
             assert!(n > 0.0, "{name}: zero gradient");
+        }
+    }
+
+    /// Frames of any size: padded inside, mask logits cropped to ⌈H/4⌉×⌈W/4⌉,
+    /// and a training step's gradient reaches the stem (the 240×320 case
+    /// once crashed in candle's convolution backward).
+    #[test]
+    fn any_frame_size_runs_trains_and_crops_to_a_quarter() {
+        let dev = Device::Cpu;
+        for [h, w] in [[60, 76], [50, 33]] {
+            let mut cfg = SegConfig::cpu_small(5);
+            cfg.input_size = [h, w];
+            let vm = VarMap::new();
+            let m = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+            crate::init::seeded_init(&vm, 1).unwrap();
+            let rgb = Tensor::randn(0f32, 1.0, (2, 3, h, w), &dev).unwrap();
+            let depth = Tensor::rand(0f32, 1.0, (2, 2, h, w), &dev).unwrap();
+            let out = m.forward_t(&rgb, &depth, true).unwrap();
+            let [mh, mw] = cfg.mask_size();
+            assert_eq!([mh, mw], [h.div_ceil(4), w.div_ceil(4)]);
+            for (_, k) in &out.predictions {
+                assert_eq!(k.dims(), &[2, 24, mh, mw]);
+            }
+            let t = Target {
+                labels: vec![1],
+                masks: Tensor::ones((1, mh, mw), DType::F32, &dev).unwrap(),
+            };
+            let loss = batch_loss(
+                &out.predictions,
+                &[t.clone(), t],
+                &LossWeights::default(),
+                1,
+            )
+            .unwrap();
+            let grads = loss.backward().unwrap();
+            let data = vm.data().lock().unwrap();
+            let g = grads.get(&data["backbone_rgb.conv1.weight"]).unwrap();
+            assert_eq!(g.dims(), &[16, 3, 7, 7]);
         }
     }
 

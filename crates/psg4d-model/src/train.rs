@@ -401,17 +401,13 @@ pub fn train_seg(
                 .collect();
             let refs: Vec<&Sample> = aug.iter().collect();
             let (r, d) = batch(&refs, mcfg, &dev).map_err(ctx("batch"))?;
-            let [ih, iw] = mcfg.input_size;
+            let [mh, mw] = mcfg.mask_size();
             let targets: Vec<Target> = aug
                 .iter()
                 .map(|s| {
                     Ok(Target {
                         labels: s.labels.clone(),
-                        masks: Tensor::from_vec(
-                            s.masks.clone(),
-                            (s.labels.len(), ih / 4, iw / 4),
-                            &dev,
-                        )?,
+                        masks: Tensor::from_vec(s.masks.clone(), (s.labels.len(), mh, mw), &dev)?,
                     })
                 })
                 .collect::<candle_core::Result<_>>()

@@ -84,8 +84,15 @@ impl TransformerDecoder {
     }
 
     /// Additive attention mask from mask logits resized to `h×w`: −1e4
-    /// where the previous mask is below 0.5, none for queries masked everywhere.
-    fn attention_mask(masks: &Tensor, h: usize, w: usize) -> Result<Tensor> {
+    /// where the previous mask is below 0.5, none for queries masked
+    /// everywhere. `valid`: where the level's cells hold the image rather
+    /// than padding (`1×1×h·w`, 1 or 0); padding is never attended to.
+    fn attention_mask(
+        masks: &Tensor,
+        h: usize,
+        w: usize,
+        valid: Option<&Tensor>,
+    ) -> Result<Tensor> {
         let m = masks.detach();
         let (b, q, mh, mw) = m.dims4()?;
         let small = if mh % h == 0 && mw % w == 0 {
@@ -97,9 +104,18 @@ impl TransformerDecoder {
             .ge(0.0)?
             .to_dtype(DType::F32)?
             .reshape((b, q, h * w))?;
+        let keep = match valid {
+            Some(v) => keep.broadcast_mul(v)?,
+            None => keep,
+        };
         let any = keep.sum_keepdim(2)?.gt(0.0)?.to_dtype(DType::F32)?;
-        // Where nothing is kept, keep everything.
-        let keep = keep.broadcast_mul(&any)?.broadcast_add(&(1.0 - any)?)?;
+        // Where nothing is kept, keep everything (that is not padding).
+        let keep = match valid {
+            None => keep.broadcast_mul(&any)?.broadcast_add(&(1.0 - any)?)?,
+            Some(v) => keep
+                .broadcast_mul(&any)?
+                .broadcast_add(&(1.0 - any)?.broadcast_mul(v)?)?,
+        };
         ((keep - 1.0)? * 1e4)?.unsqueeze(1)
     }
 
@@ -127,14 +143,17 @@ impl TransformerDecoder {
         l.norms[2].forward(&(q + f)?)
     }
 
-    /// `scales`: the three coarse maps `B×D×h×w`; `mask_feat`: `B×D×H4×W4`.
-    /// Returns every layer's prediction (the initial one first) and the
-    /// final query embeddings `B×Q×D`.
+    /// `scales`: the three coarse maps `B×D×h×w`; `mask_feat`: `B×D×H4×W4`
+    /// of an input padded to `4·H4×4·W4` whose image is `image` (height,
+    /// width). Returns every layer's prediction (the initial one first, at
+    /// the padded size) and the final query embeddings `B×Q×D`.
     pub fn forward(
         &self,
         scales: &[Tensor],
         mask_feat: &Tensor,
+        image: [usize; 2],
     ) -> Result<(Vec<Prediction>, Tensor)> {
+        let (ph, pw) = (4 * mask_feat.dim(2)?, 4 * mask_feat.dim(3)?);
         let b = mask_feat.dim(0)?;
         let qn = self.query_feat.dim(0)?;
         let mut q = self
@@ -147,7 +166,7 @@ impl TransformerDecoder {
             .unsqueeze(0)?
             .broadcast_as((b, qn, self.dim))?
             .contiguous()?;
-        let srcs: Vec<(Tensor, Tensor, usize, usize)> = scales
+        let srcs: Vec<(Tensor, Tensor, usize, usize, Option<Tensor>)> = scales
             .iter()
             .enumerate()
             .map(|(lvl, s)| {
@@ -161,17 +180,63 @@ impl TransformerDecoder {
                     .unsqueeze(0)?
                     .broadcast_as((b, h * w, d))?
                     .contiguous()?;
-                Ok((flat, pos, h, w))
+                // Cells whose top-left pixel lies in the image.
+                let valid = if image == [ph, pw] {
+                    None
+                } else {
+                    let (sy, sx) = (ph / h, pw / w);
+                    let v: Vec<f32> = (0..h * w)
+                        .map(|i| ((i / w) * sy < image[0] && (i % w) * sx < image[1]) as u8 as f32)
+                        .collect();
+                    Some(Tensor::from_vec(v, (1, 1, h * w), s.device())?)
+                };
+                Ok((flat, pos, h, w, valid))
             })
             .collect::<Result<_>>()?;
         let mut preds = vec![self.predict(&q, mask_feat)?];
         for i in 0..self.layers.len() {
-            let (src, pos, h, w) = &srcs[i % srcs.len()];
-            let am = Self::attention_mask(&preds.last().expect("initial").1, *h, *w)?;
+            let (src, pos, h, w, valid) = &srcs[i % srcs.len()];
+            let am =
+                Self::attention_mask(&preds.last().expect("initial").1, *h, *w, valid.as_ref())?;
             q = self.layer_forward(i, &q, &qpos, src, pos, &am)?;
             preds.push(self.predict(&q, mask_feat)?);
         }
         let out = self.norm.forward(&q)?;
         Ok((preds, out))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    /// Padding cells get −1e4 always; a query whose mask misses every
+    /// image cell attends to all image cells, never to padding.
+    #[test]
+    fn attention_masks_keep_padding_out() {
+        let dev = Device::Cpu;
+        // One image, two queries, a 2×2 level; masks at 4×4 (2×2 pooling).
+        let m = Tensor::new(
+            &[[
+                [
+                    [1f32, 1., -1., -1.],
+                    [1., 1., -1., -1.],
+                    [-1., -1., 1., 1.],
+                    [-1., -1., 1., 1.],
+                ],
+                [[-1f32; 4], [-1.; 4], [-1.; 4], [-1.; 4]],
+            ]],
+            &dev,
+        )
+        .unwrap();
+        // The right column of cells is padding.
+        let valid = Tensor::new(&[[[1f32, 0., 1., 0.]]], &dev).unwrap();
+        let am = TransformerDecoder::attention_mask(&m, 2, 2, Some(&valid)).unwrap();
+        let v: Vec<f32> = am.flatten_all().unwrap().to_vec1().unwrap();
+        assert_eq!(v, vec![0., -1e4, -1e4, -1e4, 0., -1e4, 0., -1e4]);
+        let plain = TransformerDecoder::attention_mask(&m, 2, 2, None).unwrap();
+        let v: Vec<f32> = plain.flatten_all().unwrap().to_vec1().unwrap();
+        assert_eq!(v, vec![0., -1e4, -1e4, 0., 0., 0., 0., 0.]);
     }
 }
