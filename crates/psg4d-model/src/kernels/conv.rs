@@ -102,11 +102,21 @@ impl Geom {
         self.kh == 1 && self.kw == 1 && self.p.stride == 1 && self.p.padding == 0
     }
 
-    /// The input coordinate of output `o` under kernel tap `k`, if inside.
+    /// The outputs `lo..hi` along an axis of `n` inputs whose source
+    /// under kernel tap `k` is inside, and the source of output `lo`.
     #[inline]
-    fn src(&self, o: usize, k: usize, n: usize) -> Option<usize> {
-        let i = (o * self.p.stride + k * self.p.dilation) as isize - self.p.padding as isize;
-        (i >= 0 && (i as usize) < n).then_some(i as usize)
+    fn span(&self, k: usize, n: usize, outs: usize) -> (usize, usize, usize) {
+        let (s, off) = (self.p.stride, k * self.p.dilation);
+        let lo = self.p.padding.saturating_sub(off).div_ceil(s);
+        // Largest o with o·s + off − p ≤ n − 1.
+        let top = n + self.p.padding;
+        let hi = if top > off {
+            ((top - off - 1) / s + 1).min(outs)
+        } else {
+            0
+        };
+        let lo = lo.min(hi);
+        (lo, hi, (lo * s + off).saturating_sub(self.p.padding))
     }
 }
 
@@ -132,25 +142,29 @@ impl Float for f64 {
 
 /// `x` (one image, `cin×h×w`) into `col` (`ckk × ohw`).
 fn im2col<T: Float>(x: &[T], g: &Geom, col: &mut [T]) {
-    let ohw = g.ohw();
+    let (ohw, s) = (g.ohw(), g.p.stride);
     for c in 0..g.cin {
         let plane = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
         for ki in 0..g.kh {
+            let (ylo, yhi, y0) = g.span(ki, g.h, g.oh);
             for kj in 0..g.kw {
+                let (xlo, xhi, x0) = g.span(kj, g.w, g.ow);
                 let row = ((c * g.kh + ki) * g.kw + kj) * ohw;
                 let dst = &mut col[row..row + ohw];
-                for oy in 0..g.oh {
+                dst[..ylo * g.ow].fill(T::default());
+                dst[yhi * g.ow..].fill(T::default());
+                for oy in ylo..yhi {
+                    let iy = y0 + (oy - ylo) * s;
                     let d = &mut dst[oy * g.ow..(oy + 1) * g.ow];
-                    let Some(iy) = g.src(oy, ki, g.h) else {
-                        d.fill(T::default());
-                        continue;
-                    };
                     let src = &plane[iy * g.w..(iy + 1) * g.w];
-                    for (ox, v) in d.iter_mut().enumerate() {
-                        *v = match g.src(ox, kj, g.w) {
-                            Some(ix) => src[ix],
-                            None => T::default(),
-                        };
+                    d[..xlo].fill(T::default());
+                    d[xhi..].fill(T::default());
+                    if s == 1 {
+                        d[xlo..xhi].copy_from_slice(&src[x0..x0 + (xhi - xlo)]);
+                    } else {
+                        for (v, &x) in d[xlo..xhi].iter_mut().zip(src[x0..].iter().step_by(s)) {
+                            *v = x;
+                        }
                     }
                 }
             }
@@ -160,23 +174,21 @@ fn im2col<T: Float>(x: &[T], g: &Geom, col: &mut [T]) {
 
 /// Adds `col` (`ckk × ohw`) back into `dx` (one image, `cin×h×w`).
 fn col2im<T: Float>(col: &[T], g: &Geom, dx: &mut [T]) {
-    let ohw = g.ohw();
+    let (ohw, s) = (g.ohw(), g.p.stride);
     for c in 0..g.cin {
         let plane = &mut dx[c * g.h * g.w..(c + 1) * g.h * g.w];
         for ki in 0..g.kh {
+            let (ylo, yhi, y0) = g.span(ki, g.h, g.oh);
             for kj in 0..g.kw {
+                let (xlo, xhi, x0) = g.span(kj, g.w, g.ow);
                 let row = ((c * g.kh + ki) * g.kw + kj) * ohw;
                 let src = &col[row..row + ohw];
-                for oy in 0..g.oh {
-                    let Some(iy) = g.src(oy, ki, g.h) else {
-                        continue;
-                    };
-                    let s = &src[oy * g.ow..(oy + 1) * g.ow];
-                    let d = &mut plane[iy * g.w..(iy + 1) * g.w];
-                    for (ox, &v) in s.iter().enumerate() {
-                        if let Some(ix) = g.src(ox, kj, g.w) {
-                            d[ix] += v;
-                        }
+                for oy in ylo..yhi {
+                    let iy = y0 + (oy - ylo) * s;
+                    let sr = &src[oy * g.ow + xlo..oy * g.ow + xhi];
+                    let d = &mut plane[iy * g.w + x0..(iy + 1) * g.w];
+                    for (v, &x) in d.iter_mut().step_by(s).zip(sr) {
+                        *v += x;
                     }
                 }
             }
