@@ -30,6 +30,13 @@
 //! - A predicted entity of a category the ground-truth vocabulary lacks is a
 //!   false positive of that category (classified by the prediction's
 //!   vocabulary).
+//! - **Recall** of a category is `TP / (TP + FN)` of the per-frame matching.
+//! - **Size buckets** (thing segments only) use COCO's 32² and 96² pixel
+//!   thresholds scaled from a 640×480 frame to the video's frame area: a
+//!   segment is *small* below `area·32²/(640·480)`, *large* above
+//!   `area·96²/(640·480)`, else *medium*. A match counts in the bucket of its
+//!   ground truth, a missed ground truth in its own, an unmatched prediction
+//!   in the bucket of its own area (COCO's area ranges do the same).
 
 use crate::recall::EvalError;
 use psg4d_core::assign::hungarian;
@@ -81,6 +88,26 @@ pub struct CategoryCounts {
     pub thing: bool,
     pub frame: PqCounts,
     pub tube: PqCounts,
+    /// Frame-level counts of thing segments by size: small, medium, large
+    /// (absent in shard files written before they existed: zero).
+    #[serde(default)]
+    pub by_size: [PqCounts; 3],
+}
+
+/// Names of the size buckets, in [`CategoryCounts::by_size`] order.
+pub const SIZE_BUCKETS: [&str; 3] = ["small", "medium", "large"];
+
+/// The size bucket of a segment of `area` pixels in a `frame_area` frame.
+pub fn size_bucket(area: u64, frame_area: u64) -> usize {
+    let scale = frame_area as f64 / (640.0 * 480.0);
+    let a = area as f64;
+    if a < 32.0 * 32.0 * scale {
+        0
+    } else if a <= 96.0 * 96.0 * scale {
+        1
+    } else {
+        2
+    }
 }
 
 /// Identity counts of thing tracks.
@@ -211,6 +238,9 @@ pub fn stage1_video(
         .filter(|(e, &t)| t && !e.tube.is_void())
         .count() as u64;
     let mut frame_counts: BTreeMap<String, PqCounts> = BTreeMap::new();
+    let mut size_counts: BTreeMap<String, [PqCounts; 3]> = BTreeMap::new();
+    let frame_area = gt.width as u64 * gt.height as u64;
+    let bucket = |a: u64| size_bucket(a, frame_area);
     let num_frames = gt.num_frames.max(pred.map_or(0, |p| p.num_frames));
     for f in 0..num_frames {
         let gm: Vec<(usize, &Mask, u64)> = gents
@@ -286,26 +316,33 @@ pub fn stage1_video(
         for &(iou, k, gk) in &matched {
             pu[k] = true;
             gu[gk] = true;
-            let c = frame_counts
-                .entry(gents[gm[gk].0].category.clone())
-                .or_default();
+            let (gi, _, ga) = gm[gk];
+            let cat = &gents[gi].category;
+            let c = frame_counts.entry(cat.clone()).or_default();
             c.tp += 1;
             c.iou_sum += iou;
+            if gthing[gi] {
+                let b = &mut size_counts.entry(cat.clone()).or_default()[bucket(ga)];
+                b.tp += 1;
+                b.iou_sum += iou;
+            }
         }
-        for (gk, &(gi, _, _)) in gm.iter().enumerate() {
+        for (gk, &(gi, _, ga)) in gm.iter().enumerate() {
             if !gu[gk] {
-                frame_counts
-                    .entry(gents[gi].category.clone())
-                    .or_default()
-                    .fn_ += 1;
+                let cat = &gents[gi].category;
+                frame_counts.entry(cat.clone()).or_default().fn_ += 1;
+                if gthing[gi] {
+                    size_counts.entry(cat.clone()).or_default()[bucket(ga)].fn_ += 1;
+                }
             }
         }
         for (k, &(pi, _, a)) in pm.iter().enumerate() {
             if !pu[k] && 2 * pvoid[k] <= a {
-                frame_counts
-                    .entry(pents[pi].category.clone())
-                    .or_default()
-                    .fp += 1;
+                let cat = &pents[pi].category;
+                frame_counts.entry(cat.clone()).or_default().fp += 1;
+                if pth[pi] {
+                    size_counts.entry(cat.clone()).or_default()[bucket(a)].fp += 1;
+                }
             }
         }
         // CLEAR MOT: keep last frame's partners that still cover, then the best free ones.
@@ -387,6 +424,12 @@ pub fn stage1_video(
     for (cat, c) in tube_counts {
         out.categories.get_mut(&cat).expect("category listed").tube = c;
     }
+    for (cat, c) in size_counts {
+        out.categories
+            .get_mut(&cat)
+            .expect("category listed")
+            .by_size = c;
+    }
     // IDF1: best one-to-one track assignment.
     let gt_tr: Vec<usize> = (0..ng).filter(|&g| gthing[g]).collect();
     let pr_tr: Vec<usize> = (0..np).filter(|&p| pth[p]).collect();
@@ -430,6 +473,28 @@ fn group(counts: &[&PqCounts]) -> Value {
     json!({"PQ": mean(|q| q.0), "SQ": mean(|q| q.1), "RQ": mean(|q| q.2), "categories": n})
 }
 
+/// `TP / (TP + FN)` as a fraction (0 without ground truth).
+fn recall(c: &PqCounts) -> f64 {
+    let n = c.tp + c.fn_;
+    if n == 0 {
+        0.0
+    } else {
+        c.tp as f64 / n as f64
+    }
+}
+
+fn size_json(b: &[PqCounts; 3]) -> Value {
+    let mut m = Map::new();
+    for (name, c) in SIZE_BUCKETS.iter().zip(b) {
+        let (pq, sq, _) = c.quality();
+        m.insert(
+            name.to_string(),
+            json!({"PQ": pct(pq), "SQ": pct(sq), "recall": pct(recall(c)), "tp": c.tp, "fp": c.fp, "fn": c.fn_}),
+        );
+    }
+    Value::Object(m)
+}
+
 /// Stage-1 numbers summed over videos (in the given order; callers sort).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Stage1Summary {
@@ -454,6 +519,9 @@ impl Stage1Summary {
                     });
                 e.frame.add(&c.frame);
                 e.tube.add(&c.tube);
+                for (a, b) in e.by_size.iter_mut().zip(&c.by_size) {
+                    a.add(b);
+                }
             }
             s.tracks.add(&v.tracks);
         }
@@ -506,16 +574,25 @@ impl Stage1Summary {
         for (cat, c) in &self.categories {
             let (pq, sq, rq) = c.frame.quality();
             let (vpq, vsq, vrq) = c.tube.quality();
-            per.insert(
-                cat.clone(),
-                json!({
-                    "thing": c.thing,
-                    "PQ": pct(pq), "SQ": pct(sq), "RQ": pct(rq),
-                    "tp": c.frame.tp, "fp": c.frame.fp, "fn": c.frame.fn_,
-                    "VPQ": pct(vpq), "VSQ": pct(vsq), "VRQ": pct(vrq),
-                    "tube_tp": c.tube.tp, "tube_fp": c.tube.fp, "tube_fn": c.tube.fn_,
-                }),
-            );
+            let mut entry = json!({
+                "thing": c.thing,
+                "PQ": pct(pq), "SQ": pct(sq), "RQ": pct(rq),
+                "recall": pct(recall(&c.frame)),
+                "tp": c.frame.tp, "fp": c.frame.fp, "fn": c.frame.fn_,
+                "VPQ": pct(vpq), "VSQ": pct(vsq), "VRQ": pct(vrq),
+                "tube_tp": c.tube.tp, "tube_fp": c.tube.fp, "tube_fn": c.tube.fn_,
+            });
+            if c.thing {
+                entry["by_size"] = size_json(&c.by_size);
+            }
+            per.insert(cat.clone(), entry);
+        }
+        // Thing segments of all categories together, by size.
+        let mut sizes: [PqCounts; 3] = Default::default();
+        for c in self.categories.values().filter(|c| c.thing) {
+            for (a, b) in sizes.iter_mut().zip(&c.by_size) {
+                a.add(b);
+            }
         }
         let (idf1, idp, idr, mota) = self.identity();
         let t = &self.tracks;
@@ -530,6 +607,7 @@ impl Stage1Summary {
                 "idtp": t.idtp, "matches": t.matches,
             },
             "per_category": per,
+            "things_by_size": size_json(&sizes),
         })
     }
 
@@ -566,6 +644,50 @@ impl Stage1Summary {
             "  tracks: IDF1 {:.2}  MOTA {:.2}  ID switches {}  ({} ground-truth / {} predicted thing tracks)",
             idf1, mota, self.tracks.id_switches, self.tracks.gt_tracks, self.tracks.pred_tracks
         );
+        s.push_str(&self.category_table());
+        s
+    }
+
+    /// Per-category lines (things first, then stuff, each by name) and
+    /// thing recall by size.
+    pub fn category_table(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "  {:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7}",
+            "category", "kind", "recall", "PQ", "SQ", "RQ", "gt", "pred"
+        );
+        let mut rows: Vec<(&String, &CategoryCounts)> = self.categories.iter().collect();
+        rows.sort_by_key(|(name, c)| (!c.thing, name.as_str()));
+        for (name, c) in rows {
+            let (pq, sq, rq) = c.frame.quality();
+            let f = &c.frame;
+            let _ = writeln!(
+                s,
+                "  {:<16} {:>6} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>7} {:>7}",
+                name,
+                if c.thing { "thing" } else { "stuff" },
+                pct(recall(f)),
+                pct(pq),
+                pct(sq),
+                pct(rq),
+                f.tp + f.fn_,
+                f.tp + f.fp
+            );
+        }
+        let mut sizes: [PqCounts; 3] = Default::default();
+        for c in self.categories.values().filter(|c| c.thing) {
+            for (a, b) in sizes.iter_mut().zip(&c.by_size) {
+                a.add(b);
+            }
+        }
+        let parts: Vec<String> = SIZE_BUCKETS
+            .iter()
+            .zip(&sizes)
+            .map(|(n, c)| format!("{n} {:.2} % of {}", pct(recall(c)), c.tp + c.fn_))
+            .collect();
+        let _ = writeln!(s, "  thing recall by size: {}", parts.join(", "));
         s
     }
 }

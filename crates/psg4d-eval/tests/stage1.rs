@@ -174,3 +174,86 @@ fn no_prediction_and_perfect_prediction() {
     assert_eq!(j["tracks"]["IDF1"], 100.0);
     assert_eq!(j["tracks"]["MOTA"], 100.0);
 }
+
+/// A 48×64 frame: COCO's thresholds scale to 32²·0.01 = 10.24 and
+/// 96²·0.01 = 92.16 pixels.
+fn rect(y: Range<u32>, x: Range<u32>) -> Mask {
+    let mut bits = Vec::with_capacity(48 * 64);
+    for r in 0..48u32 {
+        for c in 0..64u32 {
+            bits.push((y.contains(&r) && x.contains(&c)) as u8);
+        }
+    }
+    Mask::Pixels(Rle::encode_row_major(48, 64, &bits).unwrap())
+}
+
+fn big_graph(entities: Vec<(u32, &str, Mask)>) -> SceneGraph4D {
+    let vocab = Vocabulary::from_strs(&["person", "bottle", "cup"], &["floor"], &["holding"]);
+    let mut g = SceneGraph4D::new("v", 1, 48, 64, Modality::Rgbd, vocab);
+    for (id, cat, m) in entities {
+        let mut t = MaskTube::new();
+        t.push(0, m).unwrap();
+        g.entities.push(Entity::new(id, cat, t));
+    }
+    g
+}
+
+#[test]
+fn recall_and_size_buckets_by_hand() {
+    assert_eq!(psg4d_eval::stage1::size_bucket(10, 48 * 64), 0);
+    assert_eq!(psg4d_eval::stage1::size_bucket(11, 48 * 64), 1);
+    assert_eq!(psg4d_eval::stage1::size_bucket(92, 48 * 64), 1);
+    assert_eq!(psg4d_eval::stage1::size_bucket(93, 48 * 64), 2);
+    let gt = big_graph(vec![
+        (1, "bottle", rect(0..2, 0..4)),    // 8 px: small, found exactly
+        (2, "bottle", rect(10..15, 0..10)), // 50 px: medium, missed
+        (3, "person", rect(20..40, 0..10)), // 200 px: large
+        (4, "floor", rect(40..48, 0..64)),  // stuff: no size bucket
+    ]);
+    let pred = big_graph(vec![
+        (7, "bottle", rect(0..2, 0..4)),
+        (8, "person", rect(20..36, 0..10)), // IoU 160/200 = 0.8
+        (9, "cup", rect(20..23, 20..23)),   // 9 px on void: not counted
+        (10, "cup", rect(36..39, 0..3)),    // 9 px on the person: a small FP
+        (11, "floor", rect(40..48, 0..64)),
+    ]);
+    let j = summary(&gt, Some(&pred));
+    let bottle = &j["per_category"]["bottle"];
+    assert_eq!(bottle["recall"], 50.0);
+    assert_eq!(bottle["by_size"]["small"]["tp"], 1);
+    assert_eq!(bottle["by_size"]["medium"]["fn"], 1);
+    assert_eq!(bottle["by_size"]["large"]["tp"], 0);
+    assert_eq!(j["per_category"]["person"]["by_size"]["large"]["SQ"], 80.0);
+    assert_eq!(j["per_category"]["cup"]["by_size"]["small"]["fp"], 1);
+    assert!(j["per_category"]["floor"].get("by_size").is_none());
+    let s = &j["things_by_size"];
+    assert_eq!(
+        (
+            s["small"]["tp"].as_u64(),
+            s["small"]["fp"].as_u64(),
+            s["small"]["fn"].as_u64()
+        ),
+        (Some(1), Some(1), Some(0))
+    );
+    assert_eq!(s["small"]["PQ"], 100.0 * (1.0 / 1.5));
+    assert_eq!(s["small"]["recall"], 100.0);
+    assert_eq!(s["medium"]["recall"], 0.0);
+    assert_eq!(s["large"]["recall"], 100.0);
+    // The table lists things first, then stuff, and recall by size.
+    let table =
+        Stage1Summary::from_videos([&stage1_video(&gt, Some(&pred)).unwrap()]).category_table();
+    let lines: Vec<&str> = table.lines().collect();
+    assert!(lines[1].trim_start().starts_with("bottle"), "{table}");
+    assert!(
+        lines[1].contains("thing") && lines[1].contains("50.00"),
+        "{table}"
+    );
+    assert!(
+        lines[4].trim_start().starts_with("floor") && lines[4].contains("stuff"),
+        "{table}"
+    );
+    assert_eq!(
+        lines[5],
+        "  thing recall by size: small 100.00 % of 1, medium 0.00 % of 1, large 100.00 % of 1"
+    );
+}
