@@ -1593,6 +1593,7 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
         Vec<String>,
         bool,
         psg4d_eval::VideoStage1,
+        std::collections::BTreeMap<String, Vec<String>>,
     );
     let results: Vec<Result<One>> = ids
         .par_iter()
@@ -1607,13 +1608,22 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
                 psg4d_eval::evaluate_video(protocol, &args.k, &g, p.as_ref())?;
             let s1 = psg4d_eval::stage1_video(&g, p.as_ref())?;
             bar.inc(1);
-            Ok((records, warnings, p.is_none(), s1))
+            Ok((
+                records,
+                warnings,
+                p.is_none(),
+                s1,
+                g.vocabulary.predicate_groups(),
+            ))
         })
         .collect();
     bar.finish_and_clear();
     let mut partial = psg4d_eval::Partial::new(protocol, args.k.clone());
     for (id, r) in ids.iter().zip(results) {
-        let (records, warnings, missing, s1) = r?;
+        let (records, warnings, missing, s1, groups) = r?;
+        if partial.predicate_groups.is_empty() {
+            partial.predicate_groups = groups;
+        }
         partial.stage1.push(s1);
         partial.videos.push(id.clone());
         if missing {

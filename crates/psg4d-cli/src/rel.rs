@@ -392,7 +392,7 @@ pub fn bench_table(
     }
     let mut results = Vec::new();
     let mut table = String::new();
-    table.push_str("| # | method | R/mR@20 | R/mR@50 | R/mR@100 | stage-1 ceiling R | training |\n|---|---|---|---|---|---|---|\n");
+    table.push_str("| # | method | R/mR@20 | R/mR@50 | R/mR@100 | R@20 static / temporal | stage-1 ceiling R | training |\n|---|---|---|---|---|---|---|---|\n");
     for row in &rows {
         let stage1 = Stage1::load(&row.seg).map_err(anyhow::Error::msg)?;
         let (cfg, mut tcfg) = rel_configs(&stage1, ds.as_ref(), config, row.variant, epochs)?;
@@ -500,8 +500,17 @@ pub fn bench_table(
         let ceiling = stage1_ceiling(&test);
         let r = |k| psg4d_model::relation::train::recall(&report, k);
         let mr = |k| psg4d_model::relation::train::mean_recall(&report, k);
+        // Recall of the vocabulary's predicate groups (static and
+        // temporal-only in simulated data), when it has them.
+        let groups = match (
+            report.group_recall_at(20, "static"),
+            report.group_recall_at(20, "temporal"),
+        ) {
+            (Some(s), Some(t)) => format!("{:.2} / {:.2}", s.1, t.1),
+            _ => "—".to_string(),
+        };
         let line = format!(
-            "| {num} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} | {:.0} s |",
+            "| {num} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} | {groups} | {:.2} | {:.0} s |",
             row.name,
             r(20),
             mr(20),

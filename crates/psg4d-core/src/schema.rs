@@ -112,6 +112,9 @@ pub fn validate(g: &SceneGraph4D) -> Vec<Problem> {
             format!("{name:?} is listed more than once"),
         );
     }
+    for (at, message) in g.vocabulary.predicate_group_problems() {
+        push(format!("$.vocabulary.{at}"), message);
+    }
 
     let mut first_index: HashMap<u32, usize> = HashMap::new();
     for (i, e) in g.entities.iter().enumerate() {

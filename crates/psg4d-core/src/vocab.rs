@@ -138,6 +138,79 @@ impl Vocabulary {
         self.predicates.get(index).map(String::as_str)
     }
 
+    /// Named groups of predicates (`"predicate_groups": {"temporal": [...],
+    /// ...}` in the vocabulary's JSON), for recall by group. Empty when the
+    /// vocabulary has none; entries that are not lists of strings are left
+    /// out (`schema::validate` reports them).
+    pub fn predicate_groups(&self) -> std::collections::BTreeMap<String, Vec<String>> {
+        let mut out = std::collections::BTreeMap::new();
+        if let Some(Value::Object(m)) = self.extra.get("predicate_groups") {
+            for (name, v) in m {
+                if let Some(list) = v.as_array() {
+                    let names: Option<Vec<String>> = list
+                        .iter()
+                        .map(|x| x.as_str().map(str::to_string))
+                        .collect();
+                    if let Some(names) = names {
+                        out.insert(name.clone(), names);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Problems with `predicate_groups`, as `(JSON path below the
+    /// vocabulary, message)`: not an object of string lists, or a name
+    /// that is not one of the predicates.
+    pub fn predicate_group_problems(&self) -> Vec<(String, String)> {
+        let mut out = Vec::new();
+        let Some(v) = self.extra.get("predicate_groups") else {
+            return out;
+        };
+        let Value::Object(m) = v else {
+            out.push((
+                "predicate_groups".into(),
+                format!("expected an object of predicate lists, found {v}"),
+            ));
+            return out;
+        };
+        for (name, list) in m {
+            let at = format!("predicate_groups.{name}");
+            let Some(items) = list.as_array() else {
+                out.push((
+                    at,
+                    format!("expected a list of predicate names, found {list}"),
+                ));
+                continue;
+            };
+            for (i, x) in items.iter().enumerate() {
+                match x.as_str() {
+                    Some(p) if self.predicate_index(p).is_some() => {}
+                    Some(p) => out.push((
+                        format!("{at}[{i}]"),
+                        format!("{p:?} is not in the vocabulary's predicates"),
+                    )),
+                    None => out.push((
+                        format!("{at}[{i}]"),
+                        format!("expected a predicate name, found {x}"),
+                    )),
+                }
+            }
+        }
+        out
+    }
+
+    /// Sets the predicate groups (written as `predicate_groups`).
+    pub fn set_predicate_groups(&mut self, groups: &[(&str, &[&str])]) {
+        let mut m = Map::new();
+        for (name, preds) in groups {
+            m.insert(name.to_string(), Value::from(preds.to_vec()));
+        }
+        self.extra
+            .insert("predicate_groups".into(), Value::Object(m));
+    }
+
     /// Names that occur more than once, as `(list, name)`; a category that is
     /// both thing and stuff is reported under `"stuff"`.
     pub fn duplicates(&self) -> Vec<(&'static str, String)> {
@@ -177,6 +250,41 @@ mod tests {
         assert_eq!(v.predicate_name(0), Some("holding"));
         let d = Vocabulary::from_strs(&["chair", "bed", "chair"], &["bed"], &["on", "on"]);
         assert_eq!(d.category_index("chair"), Some(0));
+        let mut g = Vocabulary::from_strs(&["hand"], &[], &["holding", "picking up"]);
+        assert!(g.predicate_groups().is_empty());
+        g.set_predicate_groups(&[("temporal", &["picking up"]), ("static", &["holding"])]);
+        let text = serde_json::to_string(&g).unwrap();
+        assert_eq!(
+            text,
+            r#"{"thing":["hand"],"stuff":[],"predicates":["holding","picking up"],"predicate_groups":{"temporal":["picking up"],"static":["holding"]}}"#
+        );
+        let back: Vocabulary = serde_json::from_str(&text).unwrap();
+        assert!(back.predicate_group_problems().is_empty());
+        let bad: Vocabulary = serde_json::from_str(
+            r#"{"thing":[],"stuff":[],"predicates":["on"],"predicate_groups":{"temporal":["on","flying",3],"x":1}}"#,
+        )
+        .unwrap();
+        assert_eq!(
+            bad.predicate_group_problems(),
+            vec![
+                (
+                    "predicate_groups.temporal[1]".to_string(),
+                    "\"flying\" is not in the vocabulary's predicates".to_string()
+                ),
+                (
+                    "predicate_groups.temporal[2]".to_string(),
+                    "expected a predicate name, found 3".to_string()
+                ),
+                (
+                    "predicate_groups.x".to_string(),
+                    "expected a list of predicate names, found 1".to_string()
+                ),
+            ]
+        );
+        assert_eq!(
+            back.predicate_groups()["temporal"],
+            vec!["picking up".to_string()]
+        );
         assert_eq!(
             d.duplicates(),
             vec![

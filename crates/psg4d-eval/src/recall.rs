@@ -316,6 +316,10 @@ pub struct Partial {
     pub stage1: Vec<crate::stage1::VideoStage1>,
     #[serde(default)]
     pub inputs: Map<String, Value>,
+    /// Predicate groups of the ground truth's vocabulary (for recall by
+    /// group; empty when it has none).
+    #[serde(default)]
+    pub predicate_groups: BTreeMap<String, Vec<String>>,
 }
 
 /// The `format` tag of partial-count files.
@@ -335,6 +339,7 @@ impl Partial {
             records: Vec::new(),
             stage1: Vec::new(),
             inputs: Map::new(),
+            predicate_groups: BTreeMap::new(),
         }
     }
 
@@ -359,6 +364,14 @@ impl Partial {
             out.stage1.extend(p.stage1);
             for (k, v) in p.inputs {
                 out.inputs.entry(k).or_insert(v);
+            }
+            if out.predicate_groups.is_empty() {
+                out.predicate_groups = p.predicate_groups;
+            } else if !p.predicate_groups.is_empty() && p.predicate_groups != out.predicate_groups {
+                return Err(EvalError::Merge(
+                    "cannot merge partial results whose vocabularies group predicates differently"
+                        .into(),
+                ));
             }
         }
         let mut seen = std::collections::HashSet::new();
@@ -397,6 +410,7 @@ impl Partial {
             unknown_predictions: self.unknown_predictions.clone(),
             warnings: self.warnings.clone(),
             inputs: self.inputs.clone(),
+            predicate_groups: self.predicate_groups.clone(),
         }
     }
 }
@@ -414,6 +428,8 @@ pub struct Report {
     pub inputs: Map<String, Value>,
     /// Stage-1 metrics, when the run computed them.
     pub stage1: Option<crate::stage1::Stage1Summary>,
+    /// Predicate groups of the ground truth's vocabulary.
+    pub predicate_groups: BTreeMap<String, Vec<String>>,
 }
 
 /// `(R, mR, predicate → (ground truths, R))`, in percent.
@@ -465,6 +481,25 @@ impl Report {
         }
     }
 
+    /// `(ground truths, R, mR)` at `k` over the relations whose predicate
+    /// is in `group` (the primary variant: soft recall for the paper's
+    /// protocol, hits for OpenPVSG's); `None` for an unknown K or group.
+    pub fn group_recall_at(&self, k: usize, group: &str) -> Option<(usize, f64, f64)> {
+        let ki = self.k.iter().position(|&x| x == k)?;
+        let members = self.predicate_groups.get(group)?;
+        let recs: Vec<GtRecord> = self
+            .records
+            .iter()
+            .filter(|r| members.contains(&r.predicate))
+            .cloned()
+            .collect();
+        let (r, mr, _) = match self.protocol {
+            Protocol::Psg4d => recall(&recs, |r| r.soft[ki]),
+            Protocol::Pvsg => recall(&recs, |r| r.hit[ki] as u8 as f64),
+        };
+        Some((recs.len(), r, mr))
+    }
+
     /// `(R, mR)` at `k` for the variant suffix (`""`, `"_strict"`, `"_weak"`,
     /// `"_soft"`, `"_soft_weak"`), in percent.
     pub fn recall_at(&self, k: usize, variant: &str) -> Option<(f64, f64)> {
@@ -512,6 +547,19 @@ impl Report {
             "warnings": self.warnings,
             "inputs": self.inputs,
         });
+        if !self.predicate_groups.is_empty() {
+            let mut groups = Map::new();
+            for k in &self.k {
+                let mut m = Map::new();
+                for g in self.predicate_groups.keys() {
+                    let (n, r, mr) = self.group_recall_at(*k, g).expect("known K and group");
+                    m.insert(g.clone(), json!({"gt": n, "R": r, "mR": mr}));
+                }
+                groups.insert(k.to_string(), Value::Object(m));
+            }
+            out["per_group"] = Value::Object(groups);
+            out["predicate_groups"] = json!(self.predicate_groups);
+        }
         if let Some(s1) = &self.stage1 {
             out["stage1"] = s1.to_json();
         }
@@ -574,6 +622,19 @@ impl Report {
                     let _ = write!(line, " {:>8.2}", pk[&p].1);
                 }
                 let _ = writeln!(s, "{line}");
+            }
+        }
+        if !self.predicate_groups.is_empty() && !self.k.is_empty() {
+            let _ = writeln!(s, "per predicate group (R / mR):");
+            for g in self.predicate_groups.keys() {
+                let mut line = String::new();
+                let mut gt = 0;
+                for k in &self.k {
+                    let (n, r, mr) = self.group_recall_at(*k, g).expect("known K and group");
+                    gt = n;
+                    let _ = write!(line, "  @{k} {r:.2} / {mr:.2}");
+                }
+                let _ = writeln!(s, "  {g:<12} gt {gt:>5}{line}");
             }
         }
         if let Some(s1) = &self.stage1 {

@@ -495,3 +495,63 @@ fn prediction_matches_names_the_right_predictions_and_their_tiou() {
     without.entities.retain(|e| e.id != 2);
     assert_eq!(psg4d_eval::reachable_relations(&gt, &without), (0, 1));
 }
+
+/// Recall by predicate group: the relations of a group's predicates only,
+/// with that group's mean over predicates; groups travel through a
+/// shard merge.
+#[test]
+fn recall_by_predicate_group() {
+    let rels: &[Rel] = &[
+        (1, 2, "holding", &[(0, 9)], None),
+        (1, 2, "drinking from", &[(0, 4)], None),
+        (2, 3, "on", &[(0, 9)], None),
+    ];
+    let ents = || {
+        vec![
+            (1, "person", tube(0..10, 0..4)),
+            (2, "bottle", tube(0..10, 6..8)),
+            (3, "floor", tube(0..10, 8..10)),
+        ]
+    };
+    let mut gt = graph(ents(), rels);
+    gt.vocabulary.set_predicate_groups(&[
+        ("static", &["holding", "on"]),
+        ("temporal", &["drinking from"]),
+    ]);
+    // Predicted: holding (exact) and drinking from over frames 0..9 (tIoU 5/10).
+    let pred = graph(
+        ents(),
+        &[
+            (1, 2, "holding", &[(0, 9)], Some(0.9)),
+            (1, 2, "drinking from", &[(0, 9)], Some(0.8)),
+        ],
+    );
+    let (records, warnings) = evaluate_video(Protocol::Psg4d, &[20], &gt, Some(&pred)).unwrap();
+    let mut p = Partial::new(Protocol::Psg4d, vec![20]);
+    p.videos.push(gt.video_id.clone());
+    p.records = records;
+    p.warnings = warnings;
+    p.predicate_groups = gt.vocabulary.predicate_groups();
+    // Through a merge with an empty shard of the same protocol.
+    let p = Partial::merge(vec![Partial::new(Protocol::Psg4d, vec![20]), p]).unwrap();
+    let rep = p.report();
+    // static: holding 1.0, on 0.0 → R 50, mR 50; temporal: drinking from 0.5.
+    assert_eq!(rep.group_recall_at(20, "static"), Some((2, 50.0, 50.0)));
+    assert_eq!(rep.group_recall_at(20, "temporal"), Some((1, 50.0, 50.0)));
+    assert_eq!(rep.group_recall_at(20, "nope"), None);
+    let j = rep.to_json();
+    assert_eq!(j["per_group"]["20"]["temporal"]["gt"], 1);
+    assert!(
+        rep.table()
+            .contains("  temporal     gt     1  @20 50.00 / 50.00\n"),
+        "{}",
+        rep.table()
+    );
+    // Shards with different groups do not merge.
+    let mut other = Partial::new(Protocol::Psg4d, vec![20]);
+    other.predicate_groups.insert("x".into(), vec!["on".into()]);
+    let mut one = Partial::new(Protocol::Psg4d, vec![20]);
+    one.predicate_groups.insert("y".into(), vec!["on".into()]);
+    let e = Partial::merge(vec![one, other]).unwrap_err().to_string();
+    assert!(e.contains("group predicates differently"), "{e}");
+}

@@ -43,6 +43,16 @@ pub const THINGS: &[&str] = &[
 pub const STUFF: &[&str] = &[
     "sky", "floor", "ceiling", "ground", "wall", "grass", "fence", "stair", "window",
 ];
+/// The predicates only time tells apart (see `Preset::vocabulary`).
+pub const TEMPORAL: &[&str] = &[
+    "getting on",
+    "getting off",
+    "walking toward",
+    "walking away from",
+    "picking up",
+    "putting down",
+    "pushing",
+];
 pub const PREDICATES: &[&str] = &[
     "walking on",
     "standing on",

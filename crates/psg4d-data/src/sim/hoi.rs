@@ -30,6 +30,15 @@ pub const THINGS: &[&str] = &[
     "drawer",
 ];
 pub const STUFF: &[&str] = &["floor", "wall", "table"];
+/// The predicates only time tells apart (see `Preset::vocabulary`).
+pub const TEMPORAL: &[&str] = &[
+    "picking up",
+    "putting down",
+    "opening",
+    "closing",
+    "pushing",
+    "pulling",
+];
 pub const PREDICATES: &[&str] = &[
     "reaching for",
     "picking up",

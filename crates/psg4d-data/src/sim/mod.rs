@@ -46,11 +46,24 @@ impl Preset {
     }
 
     /// The preset's vocabulary (fixed, so every video shares it).
+    /// Its predicates come in two groups: `temporal`, the pairs that only
+    /// the order of frames tells apart (picking up / putting down, opening
+    /// / closing, pushing / pulling, getting on / off, walking toward /
+    /// away from), and `static`, the rest (decided by one frame's
+    /// geometry or contact, or by a short event).
     pub fn vocabulary(self) -> Vocabulary {
-        match self {
-            Preset::Hoi => Vocabulary::from_strs(hoi::THINGS, hoi::STUFF, hoi::PREDICATES),
-            Preset::Gta => Vocabulary::from_strs(gta::THINGS, gta::STUFF, gta::PREDICATES),
-        }
+        let (things, stuff, predicates, temporal) = match self {
+            Preset::Hoi => (hoi::THINGS, hoi::STUFF, hoi::PREDICATES, hoi::TEMPORAL),
+            Preset::Gta => (gta::THINGS, gta::STUFF, gta::PREDICATES, gta::TEMPORAL),
+        };
+        let mut v = Vocabulary::from_strs(things, stuff, predicates);
+        let fixed: Vec<&str> = predicates
+            .iter()
+            .copied()
+            .filter(|p| !temporal.contains(p))
+            .collect();
+        v.set_predicate_groups(&[("temporal", temporal), ("static", &fixed)]);
+        v
     }
 }
 
@@ -404,6 +417,31 @@ pub fn simulate(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_predicate_is_in_exactly_one_group() {
+        for preset in [Preset::Hoi, Preset::Gta] {
+            let v = preset.vocabulary();
+            let g = v.predicate_groups();
+            assert_eq!(g.keys().collect::<Vec<_>>(), ["static", "temporal"]);
+            assert!(v.predicate_group_problems().is_empty());
+            for p in v.predicates() {
+                let n = g.values().filter(|list| list.contains(p)).count();
+                assert_eq!(n, 1, "{p}");
+            }
+        }
+        assert_eq!(
+            Preset::Hoi.vocabulary().predicate_groups()["temporal"],
+            [
+                "picking up",
+                "putting down",
+                "opening",
+                "closing",
+                "pushing",
+                "pulling"
+            ]
+        );
+    }
 
     fn cfg(videos: usize) -> SimConfig {
         SimConfig {

@@ -153,6 +153,9 @@ pub fn evaluate_rel(
                 .map_err(|e| e.to_string())?;
         partial.videos.push(s.gt.video_id.clone());
         partial.records.extend(records);
+        if partial.predicate_groups.is_empty() {
+            partial.predicate_groups = s.gt.vocabulary.predicate_groups();
+        }
     }
     Ok(partial.report())
 }
