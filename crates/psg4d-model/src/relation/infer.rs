@@ -1,7 +1,10 @@
 //! From per-frame predicate probabilities to ranked relations: frames at
 //! or above a threshold (or, for a predicate that never reaches it, a
-//! fraction of its own peak) form runs, gaps of at most `gap` frames are
-//! filled, runs shorter than `min_len` are dropped; a triplet's score is
+//! fraction of its own peak) form runs; with hysteresis (`low` < 1) a run
+//! extends over neighbouring frames while they stay at or above `low` ×
+//! that level, so a flickering probability gives one span instead of
+//! pieces; gaps of at most `gap` frames are filled, runs shorter than
+//! `min_len` are dropped; a triplet's score is
 //! its pair's score times the mean probability over its spans' frames.
 //! The `top` best triplets of a video are kept.
 
@@ -33,10 +36,46 @@ pub struct RelInferConfig {
     /// confident relations.
     #[serde(default = "default_relative")]
     pub relative: f32,
+    /// Hysteresis: a run that reached the level extends while frames stay
+    /// at or above `low` × the level. 1 (the default) turns it off.
+    #[serde(default = "default_low")]
+    pub low: f32,
 }
 
 fn default_relative() -> f32 {
     0.0
+}
+
+fn default_low() -> f32 {
+    1.0
+}
+
+/// Frames at or above `level`, grown over neighbours at or above `low`
+/// (hysteresis: every kept frame is connected to a frame above `level`
+/// through frames above `low`).
+pub fn hysteresis(p: &[f32], valid: &[bool], level: f32, low: f32) -> Vec<bool> {
+    let high: Vec<bool> = (0..p.len()).map(|t| valid[t] && p[t] >= level).collect();
+    if low >= level {
+        return high;
+    }
+    let weak: Vec<bool> = (0..p.len()).map(|t| valid[t] && p[t] >= low).collect();
+    let mut on = high.clone();
+    let mut t = 0;
+    while t < p.len() {
+        if !weak[t] {
+            t += 1;
+            continue;
+        }
+        // A run of weak frames: on if it holds a high one.
+        let start = t;
+        while t < p.len() && weak[t] {
+            t += 1;
+        }
+        if high[start..t].iter().any(|&h| h) {
+            on[start..t].iter_mut().for_each(|v| *v = true);
+        }
+    }
+    on
 }
 
 impl Default for RelInferConfig {
@@ -48,6 +87,7 @@ impl Default for RelInferConfig {
             pairs: 100,
             top: 100,
             relative: default_relative(),
+            low: default_low(),
         }
     }
 }
@@ -94,9 +134,8 @@ pub fn pair_relations(
         } else {
             continue;
         };
-        let on: Vec<bool> = (0..probs.len())
-            .map(|t| valid[t] && probs[t][k] >= level)
-            .collect();
+        let pk: Vec<f32> = probs.iter().map(|p| p[k]).collect();
+        let on = hysteresis(&pk, valid, level, cfg.low * level);
         let mut sp = spans(&on, cfg.gap, cfg.min_len);
         if sp.is_empty() {
             // Only short runs: keep them rather than nothing.
@@ -256,5 +295,38 @@ mod tests {
             ..cfg.clone()
         };
         assert!(pair_relations(&weak, &valid, 1.0, &strict).is_empty());
+    }
+
+    #[test]
+    fn hysteresis_joins_a_flickering_run_and_ignores_weak_runs() {
+        let p = [0.1, 0.35, 0.6, 0.4, 0.55, 0.2, 0.42, 0.44, 0.1];
+        let valid = [true; 9];
+        let bits = |v: Vec<bool>| {
+            v.iter()
+                .map(|&b| if b { '1' } else { '0' })
+                .collect::<String>()
+        };
+        // Without hysteresis: frames 2 and 4 only.
+        assert_eq!(bits(hysteresis(&p, &valid, 0.5, 0.5)), "001010000");
+        // Low 0.3: frames 1..4 join the high frames 2 and 4; 6..7 are weak
+        // but hold no high frame.
+        assert_eq!(bits(hysteresis(&p, &valid, 0.5, 0.3)), "011110000");
+        // An invalid frame cuts the run.
+        let mut v = valid;
+        v[3] = false;
+        assert_eq!(bits(hysteresis(&p, &v, 0.5, 0.3)), "011010000");
+        // Through pair_relations: one span instead of two.
+        let probs: Vec<Vec<f32>> = p.iter().map(|&x| vec![x]).collect();
+        let cfg = RelInferConfig {
+            threshold: 0.5,
+            gap: 0,
+            min_len: 1,
+            ..Default::default()
+        };
+        let r = pair_relations(&probs, &valid, 1.0, &cfg);
+        assert_eq!(r[0].1, vec![Span::new(2, 2), Span::new(4, 4)]);
+        let smooth = RelInferConfig { low: 0.6, ..cfg };
+        let r = pair_relations(&probs, &valid, 1.0, &smooth);
+        assert_eq!(r[0].1, vec![Span::new(1, 4)]);
     }
 }
