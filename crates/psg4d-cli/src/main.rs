@@ -1553,15 +1553,26 @@ fn finish_report(report: &psg4d_eval::Report, json: Option<&Path>) -> Result<Exi
     Ok(ExitCode::SUCCESS)
 }
 
+/// A dataset or folder of scene graphs, for the evaluation engine.
+struct Store(psg4d_data::graphs::GraphSource);
+
+impl psg4d_eval::GraphStore for Store {
+    fn ids(&self) -> Vec<String> {
+        self.0.ids()
+    }
+    fn contains(&self, id: &str) -> bool {
+        self.0.contains(id)
+    }
+    fn load(&self, id: &str) -> std::result::Result<psg4d_core::SceneGraph4D, String> {
+        self.0.load(id).map_err(|e| e.to_string())
+    }
+}
+
 fn eval(args: EvalArgs) -> Result<ExitCode> {
     use psg4d_data::graphs::GraphSource;
-    use rayon::prelude::*;
     let (Some(gt_path), Some(pred_path)) = (args.gt.as_deref(), args.pred.as_deref()) else {
         bail!("eval needs --gt and --pred (or the merge subcommand)");
     };
-    if args.k.is_empty() || args.k.contains(&0) {
-        bail!("--k: expected positive K values, e.g. 20,50,100");
-    }
     let protocol = match args.protocol {
         ProtocolArg::Psg4d => psg4d_eval::Protocol::Psg4d,
         ProtocolArg::Pvsg => psg4d_eval::Protocol::Pvsg,
@@ -1570,73 +1581,28 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
     if shard.is_some() && args.partial.is_none() {
         bail!("--shard needs --partial FILE for the partial counts");
     }
-    let gt = GraphSource::open(gt_path)?;
-    let pred = GraphSource::open(pred_path)?;
-    let all_ids = gt.ids();
-    let ids: Vec<String> = match shard {
-        Some((i, n)) => all_ids
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| j % n == i)
-            .map(|(_, v)| v.clone())
-            .collect(),
-        None => all_ids.clone(),
+    let gt = Store(GraphSource::open(gt_path)?);
+    let pred = Store(GraphSource::open(pred_path)?);
+    let n = match shard {
+        Some((i, n)) => psg4d_eval::GraphStore::ids(&gt)
+            .len()
+            .saturating_sub(i)
+            .div_ceil(n),
+        None => psg4d_eval::GraphStore::ids(&gt).len(),
     };
-    let bar = ProgressBar::new(ids.len() as u64);
+    let bar = ProgressBar::new(n as u64);
     bar.set_style(
         ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} videos ({eta})")
             .expect("valid template")
             .progress_chars("=> "),
     );
-    type One = (
-        Vec<psg4d_eval::GtRecord>,
-        Vec<String>,
-        bool,
-        psg4d_eval::VideoStage1,
-        std::collections::BTreeMap<String, Vec<String>>,
-    );
-    let results: Vec<Result<One>> = ids
-        .par_iter()
-        .map(|id| {
-            let g = gt.load(id)?;
-            let p = if pred.contains(id) {
-                Some(pred.load(id)?)
-            } else {
-                None
-            };
-            let (records, warnings) =
-                psg4d_eval::evaluate_video(protocol, &args.k, &g, p.as_ref())?;
-            let s1 = psg4d_eval::stage1_video(&g, p.as_ref())?;
-            bar.inc(1);
-            Ok((
-                records,
-                warnings,
-                p.is_none(),
-                s1,
-                g.vocabulary.predicate_groups(),
-            ))
-        })
-        .collect();
+    let opts = psg4d_eval::RunOptions {
+        protocol,
+        k: args.k.clone(),
+        shard,
+    };
+    let mut partial = psg4d_eval::run(&gt, &pred, &opts, &|| bar.inc(1))?;
     bar.finish_and_clear();
-    let mut partial = psg4d_eval::Partial::new(protocol, args.k.clone());
-    for (id, r) in ids.iter().zip(results) {
-        let (records, warnings, missing, s1, groups) = r?;
-        if partial.predicate_groups.is_empty() {
-            partial.predicate_groups = groups;
-        }
-        partial.stage1.push(s1);
-        partial.videos.push(id.clone());
-        if missing {
-            partial.missing_predictions.push(id.clone());
-        }
-        partial.records.extend(records);
-        partial.warnings.extend(warnings);
-    }
-    partial.unknown_predictions = pred
-        .ids()
-        .into_iter()
-        .filter(|v| all_ids.binary_search(v).is_err())
-        .collect();
     partial
         .inputs
         .insert("ground_truth".into(), gt_path.display().to_string().into());

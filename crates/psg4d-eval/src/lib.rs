@@ -10,6 +10,7 @@
 //! caller's job (`psg4d-data`), never this crate's.
 
 pub mod recall;
+pub mod run;
 pub mod stage1;
 
 pub use psg4d_core::assign::hungarian;
@@ -17,4 +18,5 @@ pub use recall::{
     evaluate_video, prediction_matches, rank_relations, reachable_relations, EvalError, GtRecord,
     Partial, Protocol, Report,
 };
+pub use run::{run, GraphStore, RunError, RunOptions};
 pub use stage1::{stage1_video, Stage1Summary, VideoStage1};
