@@ -8,12 +8,14 @@
 
 pub mod actions;
 pub mod agent;
+pub mod bridge;
 pub mod llm;
 pub mod planner;
 pub mod window;
 
 pub use actions::{validate, Action, ActionList, Choice, Target};
 pub use agent::{run, update_text, ActionOut, AgentConfig, Session, OPENING};
+pub use bridge::{Bridge, BridgeError, BridgeOptions, Collect, JsonLines, PlannerKind, Sink};
 pub use llm::{LlmClient, LlmConfig, LlmError, Message};
 pub use planner::{Decision, Planner};
 pub use window::{entity_name, events, grounding, window_text, windows, Event, Window};

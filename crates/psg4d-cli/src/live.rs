@@ -3,8 +3,9 @@
 //! relation model runs over each window as it closes, and the bridge turns
 //! each window's graph into an update, advice and one validated action.
 
-use crate::{parse_seconds, AgentOpts, Bridge};
+use crate::{parse_seconds, AgentOpts};
 use anyhow::{bail, Context, Result};
+use psg4d_agent::Bridge;
 use psg4d_data::stream::{StreamEnd, StreamVideo};
 use psg4d_data::Video;
 use std::path::PathBuf;
@@ -52,7 +53,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         ),
     };
     let window_frames = ((window_s * fps).round() as u32).max(1);
-    let mut bridge = Bridge::new(&a.opts, &a.llm_model, window_s)?;
+    let mut bridge = Bridge::new(&a.opts.bridge(&a.llm_model, window_s))?;
     if let Some(d) = &a.graphs {
         std::fs::create_dir_all(d).with_context(|| format!("{}", d.display()))?;
     }
@@ -90,7 +91,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         lat_sum / t.max(1) as f64,
         lat_max
     );
-    bridge.finish(&outs)?;
+    eprintln!("{}", bridge.finish(&outs)?);
     Ok(ExitCode::SUCCESS)
 }
 
@@ -110,5 +111,5 @@ fn window(
         start: wg.start as f64 / fps,
         end: wg.end as f64 / fps,
     };
-    bridge.window(session, &wg.graph, fps, &w)
+    Ok(bridge.window(session, &wg.graph, fps, &w, &mut |t| eprintln!("{t}"))?)
 }

@@ -856,160 +856,30 @@ fn parse_seconds(s: &str, what: &str) -> Result<f64> {
     }
 }
 
-/// The robot bridge's parts, built from its options.
-struct Bridge {
-    actions: psg4d_agent::ActionList,
-    planner: psg4d_agent::Planner,
-    client: Option<psg4d_agent::LlmClient>,
-    sink: Box<dyn std::io::Write>,
-    transcript: Option<std::fs::File>,
-    cfg: psg4d_agent::AgentConfig,
-    log_err: Option<std::io::Error>,
-}
-
-impl Bridge {
-    fn new(a: &AgentOpts, llm_model: &str, window: f64) -> Result<Self> {
-        use psg4d_agent::{ActionList, AgentConfig, LlmClient, LlmConfig, Planner};
-        let actions = match &a.actions {
-            Some(p) => ActionList::parse(
-                &std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?,
-                &p.display().to_string(),
-            )
-            .map_err(anyhow::Error::msg)?,
-            None => ActionList::default_list(),
-        };
-        let planner = match &a.rules {
-            Some(p) => Planner::parse(
-                &std::fs::read_to_string(p).with_context(|| format!("{}", p.display()))?,
-                &p.display().to_string(),
-                &actions,
-            )
-            .map_err(anyhow::Error::msg)?,
-            None => Planner::default_rules(&actions).map_err(anyhow::Error::msg)?,
-        };
-        let client = if a.planner == PlannerArg::Llm {
-            let url = a
-                .llm_url
-                .clone()
-                .or_else(|| std::env::var("PSG4D_LLM_URL").ok())
-                .ok_or_else(|| {
-                    anyhow::anyhow!("--planner llm needs --llm-url URL or PSG4D_LLM_URL")
-                })?;
-            if !(a.timeout.is_finite() && a.timeout > 0.0) {
-                bail!("--timeout: expected positive seconds, got {}", a.timeout);
-            }
-            let mut cfg = LlmConfig::new(&url, llm_model);
-            cfg.api_key_env = a.api_key_env.clone();
-            cfg.timeout = std::time::Duration::from_secs_f64(a.timeout);
-            cfg.retries = a.retries;
-            cfg.temperature = a.temperature;
-            cfg.max_tokens = a.max_tokens;
-            Some(LlmClient::new(cfg))
-        } else {
-            None
-        };
-        let sink: Box<dyn std::io::Write> = if a.emit == "-" {
-            Box::new(std::io::stdout())
-        } else if let Some(sock) = a.emit.strip_prefix("unix:") {
-            Box::new(
-                std::os::unix::net::UnixStream::connect(sock)
-                    .with_context(|| format!("--emit: cannot connect to the socket {sock}"))?,
-            )
-        } else {
-            Box::new(
-                std::fs::OpenOptions::new()
-                    .create(true)
-                    .append(true)
-                    .open(&a.emit)
-                    .with_context(|| format!("--emit: {}", a.emit))?,
-            )
-        };
-        let transcript: Option<std::fs::File> = match &a.transcript {
-            Some(p) => Some(
-                std::fs::OpenOptions::new()
-                    .create(true)
-                    .append(true)
-                    .open(p)
-                    .with_context(|| format!("--transcript: {}", p.display()))?,
-            ),
-            None => None,
-        };
-        let mut cfg = AgentConfig {
+impl AgentOpts {
+    /// The bridge's options for LLM model `llm_model` and windows of
+    /// `window` seconds.
+    fn bridge(&self, llm_model: &str, window: f64) -> psg4d_agent::BridgeOptions {
+        psg4d_agent::BridgeOptions {
+            planner: match self.planner {
+                PlannerArg::Rules => psg4d_agent::PlannerKind::Rules,
+                PlannerArg::Llm => psg4d_agent::PlannerKind::Llm,
+            },
+            llm_url: self.llm_url.clone(),
+            llm_model: llm_model.to_string(),
+            api_key_env: self.api_key_env.clone(),
+            timeout: self.timeout,
+            retries: self.retries,
+            temperature: self.temperature,
+            max_tokens: self.max_tokens,
+            memory: self.memory,
+            opening: self.opening.clone(),
+            actions: self.actions.clone(),
+            rules: self.rules.clone(),
+            emit: self.emit.clone(),
+            transcript: self.transcript.clone(),
             window,
-            memory: a.memory,
-            ..AgentConfig::default()
-        };
-        if let Some(o) = &a.opening {
-            cfg.opening = o.clone();
         }
-        Ok(Bridge {
-            actions,
-            planner,
-            client,
-            sink,
-            transcript,
-            cfg,
-            log_err: None,
-        })
-    }
-
-    /// Writes one transcript record (the first error is kept for the end).
-    fn log(&mut self, v: serde_json::Value) {
-        use std::io::Write;
-        if let Some(f) = self.transcript.as_mut() {
-            if let Err(e) = writeln!(f, "{v}") {
-                self.log_err.get_or_insert(e);
-            }
-        }
-    }
-
-    /// Sends one action line to the robot's controller.
-    fn emit(&mut self, o: &psg4d_agent::ActionOut) -> std::io::Result<()> {
-        let mut line = serde_json::to_vec(o)?;
-        line.push(b'\n');
-        self.sink.write_all(&line)?;
-        self.sink.flush()
-    }
-
-    /// One window through the planner or the model, emitted.
-    fn window(
-        &mut self,
-        session: &mut psg4d_agent::Session,
-        g: &psg4d_core::SceneGraph4D,
-        fps: f64,
-        w: &psg4d_agent::Window,
-    ) -> Result<psg4d_agent::ActionOut> {
-        let mut records = Vec::new();
-        let out = session.window(
-            g,
-            fps,
-            w,
-            &self.cfg,
-            &self.actions,
-            &self.planner,
-            self.client.as_ref(),
-            &mut |v| records.push(v),
-            &mut |text| eprintln!("{text}"),
-        );
-        for r in records {
-            self.log(r);
-        }
-        self.emit(&out).context("--emit: writing an action")?;
-        Ok(out)
-    }
-
-    fn finish(self, outs: &[psg4d_agent::ActionOut]) -> Result<()> {
-        if let Some(e) = self.log_err {
-            bail!("--transcript: {e}");
-        }
-        let by_llm = outs.iter().filter(|o| o.source == "llm").count();
-        eprintln!(
-            "{} windows, {} actions chosen by the model, {} by the offline planner",
-            outs.len(),
-            by_llm,
-            outs.len() - by_llm
-        );
-        Ok(())
     }
 }
 
@@ -1029,13 +899,13 @@ fn agent(a: AgentArgs) -> Result<ExitCode> {
             path.display()
         ),
     };
-    let mut bridge = Bridge::new(&a.opts, &a.model, window)?;
+    let mut bridge = psg4d_agent::Bridge::new(&a.opts.bridge(&a.model, window))?;
     let mut session = psg4d_agent::Session::new();
     let mut outs = Vec::new();
     for w in psg4d_agent::windows(g.num_frames, fps, window) {
-        outs.push(bridge.window(&mut session, &g, fps, &w)?);
+        outs.push(bridge.window(&mut session, &g, fps, &w, &mut |t| eprintln!("{t}"))?);
     }
-    bridge.finish(&outs)?;
+    eprintln!("{}", bridge.finish(&outs)?);
     Ok(ExitCode::SUCCESS)
 }
 
