@@ -192,11 +192,11 @@ fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
         text.contains("2. running the shipped PSG4DFormer"),
         "{text}"
     );
-    // The shipped model finds the person and what it stands and walks on,
-    // and the demo marks those relations as matching the ground truth.
+    // The shipped model finds the person and what it stands on, and the
+    // demo marks that relation as matching the ground truth.
     assert!(
         text.lines().any(|l| l.trim_start().starts_with("✓ frames")
-            && l.contains(": person-6 standing on floor-3 ")),
+            && l.contains(": person-5 standing on floor-3 ")),
         "{text}"
     );
     assert!(text.contains("-> action: "), "{text}");
@@ -206,6 +206,17 @@ fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
     );
     let pred = psg4d_core::read_scene_graph(&out.join("scene_graph.pred.json")).unwrap();
     assert!(pred.entities.iter().any(|e| e.category == "person"));
+    // It finds the bottle on the floor after the drop (frames 126-149).
+    assert!(
+        pred.entities
+            .iter()
+            .any(|e| e.category == "bottle" && e.tube.len() >= 20),
+        "{:?}",
+        pred.entities
+            .iter()
+            .map(|e| (&e.category, e.tube.len()))
+            .collect::<Vec<_>>()
+    );
     let gif = out.join("viz/preview.gif");
     use image::AnimationDecoder;
     let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(

@@ -106,7 +106,7 @@ fn infer_handles_bad_models_and_odd_videos_with_clear_messages() {
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(
-        err.contains("note: the video is 320x240; frames are resized to the model's 160x128 input and masks come back at 320x240"),
+        err.contains("note: the video is 320x240; frames are resized to the model's 320x256 input and masks come back at 320x240"),
         "{err}"
     );
     // A config that does not match the weights.
