@@ -98,6 +98,15 @@ impl Geom {
         self.oh * self.ow
     }
 
+    /// That `dims` is this convolution's output shape (of a gradient).
+    fn check_output(&self, dims: &[usize]) -> Result<()> {
+        let want = [self.b, self.cout, self.oh, self.ow];
+        if dims != want {
+            candle_core::bail!("conv2d backward: output gradient {dims:?}, expected {want:?}");
+        }
+        Ok(())
+    }
+
     fn pointwise(&self) -> bool {
         self.kh == 1 && self.kw == 1 && self.p.stride == 1 && self.p.padding == 0
     }
@@ -501,13 +510,7 @@ impl CustomOp2 for InputGrad {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let g = Geom::new(&self.x_dims, l2.dims(), self.p)?;
-        if l1.dims() != [g.b, g.cout, g.oh, g.ow] {
-            candle_core::bail!(
-                "conv2d backward: output gradient {:?}, expected {:?}",
-                l1.dims(),
-                [g.b, g.cout, g.oh, g.ow]
-            );
-        }
+        g.check_output(l1.dims())?;
         let out = dispatch(
             self.name(),
             s1,
@@ -540,13 +543,7 @@ impl CustomOp2 for KernelGrad {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let g = Geom::new(l1.dims(), &self.k_dims, self.p)?;
-        if l2.dims() != [g.b, g.cout, g.oh, g.ow] {
-            candle_core::bail!(
-                "conv2d backward: output gradient {:?}, expected {:?}",
-                l2.dims(),
-                [g.b, g.cout, g.oh, g.ow]
-            );
-        }
+        g.check_output(l2.dims())?;
         let out = dispatch(
             self.name(),
             s1,
@@ -656,25 +653,11 @@ pub fn conv2d_layer(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::testing::{max_diff, vec};
     use candle_core::{Device, Var};
 
     fn rand(dims: &[usize], seed: u64) -> Tensor {
-        let mut rng = psg4d_data::sim::math::Rng::new(seed);
-        let n: usize = dims.iter().product();
-        let v: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
-        Tensor::from_vec(v, dims, &Device::Cpu).unwrap()
-    }
-
-    fn vec(t: &Tensor) -> Vec<f64> {
-        t.flatten_all().unwrap().to_vec1().unwrap()
-    }
-
-    fn max_diff(a: &[f64], b: &[f64]) -> f64 {
-        assert_eq!(a.len(), b.len());
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f64::max)
+        crate::kernels::testing::rand(dims, seed, -1.0, 1.0)
     }
 
     /// `(input dims, kernel dims, params)`: odd sizes, strides 1 and 2,

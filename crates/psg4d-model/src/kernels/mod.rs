@@ -5,4 +5,30 @@ pub mod conv;
 pub mod norm;
 pub mod pool;
 
+/// Helpers of the kernels' tests.
+#[cfg(test)]
+mod testing {
+    use candle_core::{Device, Tensor};
+
+    /// Seeded uniform values in `[lo, hi)` as an f64 tensor.
+    pub fn rand(dims: &[usize], seed: u64, lo: f64, hi: f64) -> Tensor {
+        let mut rng = psg4d_data::sim::math::Rng::new(seed);
+        let n: usize = dims.iter().product();
+        let v: Vec<f64> = (0..n).map(|_| rng.range(lo, hi)).collect();
+        Tensor::from_vec(v, dims, &Device::Cpu).unwrap()
+    }
+
+    pub fn vec(t: &Tensor) -> Vec<f64> {
+        t.flatten_all().unwrap().to_vec1().unwrap()
+    }
+
+    pub fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    }
+}
+
 pub use conv::{conv2d, Conv2d, ConvParams};

@@ -320,25 +320,12 @@ impl BatchNorm2d {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::testing::{max_diff, vec};
     use candle_core::{DType, Device, Module, ModuleT, Var};
     use candle_nn::{VarBuilder, VarMap};
 
     fn rand(dims: &[usize], seed: u64) -> Tensor {
-        let mut rng = psg4d_data::sim::math::Rng::new(seed);
-        let n: usize = dims.iter().product();
-        let v: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 2.0)).collect();
-        Tensor::from_vec(v, dims, &Device::Cpu).unwrap()
-    }
-
-    fn vec(t: &Tensor) -> Vec<f64> {
-        t.flatten_all().unwrap().to_vec1().unwrap()
-    }
-
-    fn max_diff(a: &[f64], b: &[f64]) -> f64 {
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f64::max)
+        crate::kernels::testing::rand(dims, seed, -1.0, 2.0)
     }
 
     /// Ours and candle's batch norm on the same variables: outputs, input

@@ -177,10 +177,7 @@ mod tests {
     use candle_core::{Device, Var};
 
     fn rand(dims: &[usize], seed: u64) -> Tensor {
-        let mut rng = psg4d_data::sim::math::Rng::new(seed);
-        let n: usize = dims.iter().product();
-        let v: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
-        Tensor::from_vec(v, dims, &Device::Cpu).unwrap()
+        crate::kernels::testing::rand(dims, seed, -1.0, 1.0)
     }
 
     #[test]
