@@ -5,6 +5,8 @@ pub mod conv;
 pub mod norm;
 pub mod pool;
 
+pub use conv::{conv2d, Conv2d, ConvParams};
+
 /// Helpers of the kernels' tests.
 #[cfg(test)]
 mod testing {
@@ -30,5 +32,3 @@ mod testing {
             .fold(0.0, f64::max)
     }
 }
-
-pub use conv::{conv2d, Conv2d, ConvParams};
