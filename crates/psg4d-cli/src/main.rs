@@ -445,9 +445,9 @@ struct EvalArgs {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum ProtocolArg {
-    /// The paper's: vIoU > 0.5 on both tubes, soft temporal recall (FORMATS.md 3.1).
+    /// The paper's: vIoU > 0.5 on both tubes, soft temporal recall (docs/formats.md 3.1).
     Psg4d,
-    /// OpenPVSG's test script, reproduced exactly (FORMATS.md 3.2).
+    /// OpenPVSG's test script, reproduced exactly (docs/formats.md 3.2).
     Pvsg,
 }
 

@@ -1,4 +1,4 @@
-//! The PSG-4D representation (`DESIGN.md` §1): scene graphs of entities with
+//! The PSG-4D representation (`ARCHITECTURE.md`): scene graphs of entities with
 //! 4D mask tubes and categories, relations with predicates and time spans,
 //! COCO-compatible RLE masks, tube measures and the native JSON schema.
 //!

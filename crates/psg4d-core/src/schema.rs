@@ -1,4 +1,4 @@
-//! Reading, writing and validating the native scene-graph JSON (`FORMATS.md` §2).
+//! Reading, writing and validating the native scene-graph JSON (`docs/formats.md` §2).
 
 use crate::error::SchemaError;
 use crate::graph::{Modality, SceneGraph4D};

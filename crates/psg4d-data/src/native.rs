@@ -1,4 +1,4 @@
-//! The native layout (`FORMATS.md` §2): what psg4d writes and reads fastest.
+//! The native layout (`docs/formats.md` §2): what psg4d writes and reads fastest.
 
 use crate::error::{DataError, Result};
 use crate::frame::{

@@ -1,4 +1,4 @@
-//! Evaluation of PSG-4D predictions against ground truth (`FORMATS.md` §3):
+//! Evaluation of PSG-4D predictions against ground truth (`docs/formats.md` §3):
 //! R@K and mR@K under the paper protocol (volume-IoU matching, soft temporal
 //! recall, strict variants) and the OpenPVSG protocol, and stage-1
 //! panoptic metrics (PQ / SQ / RQ per frame, video PQ with tube IoU, IDF1,

@@ -1,4 +1,4 @@
-//! Stage-1 metrics (`FORMATS.md` §3.3): per-frame panoptic quality, video
+//! Stage-1 metrics (`docs/formats.md` §3.3): per-frame panoptic quality, video
 //! panoptic quality with tube IoU, and identity metrics for tracks.
 //!
 //! The rules, fixed here so the numbers can be reproduced:

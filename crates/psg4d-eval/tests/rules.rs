@@ -1,4 +1,4 @@
-//! Hand-computed cases for every rule of FORMATS.md §3.1 and §3.2.
+//! Hand-computed cases for every rule of docs/formats.md §3.1 and §3.2.
 //! Masks are 1×10 pixel rows, so every IoU is a small fraction.
 
 use psg4d_core::{Entity, Mask, MaskTube, Modality, Relation, Rle, SceneGraph4D, Span, Vocabulary};

@@ -1,4 +1,4 @@
-//! Hand-computed stage-1 cases (FORMATS.md §3.3, rules in `stage1.rs`).
+//! Hand-computed stage-1 cases (docs/formats.md §3.3, rules in `stage1.rs`).
 //! Masks are 1×10 pixel rows; pixels no ground-truth entity covers are void.
 
 use psg4d_core::{Entity, Mask, MaskTube, Modality, Rle, SceneGraph4D, Vocabulary};

@@ -1,5 +1,5 @@
 //! Camera geometry for psg4d: pinhole intrinsics, 4×4 transforms, and the
-//! SAIL-VOS 3D (PSG4D-GTA) NDC depth convention (`FORMATS.md` §1).
+//! SAIL-VOS 3D (PSG4D-GTA) NDC depth convention (`docs/formats.md` §1).
 //!
 //! Not for image or file I/O (`psg4d-data`) nor tensors (`psg4d-model`).
 
@@ -112,7 +112,7 @@ pub fn transform_point(m: &Mat4, p: [f64; 3]) -> [f64; 3] {
     [out[0] / out[3], out[1] / out[3], out[2] / out[3]]
 }
 
-/// The SAIL-VOS 3D conventions used by PSG4D-GTA (`FORMATS.md` §1):
+/// The SAIL-VOS 3D conventions used by PSG4D-GTA (`docs/formats.md` §1):
 /// row-vector matrices, scaled NDC depth, camera looking down −Z.
 pub mod sailvos {
     use super::{Intrinsics, Mat4};
