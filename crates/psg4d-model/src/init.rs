@@ -89,97 +89,62 @@ pub fn rule(name: &str, dims: &[usize], weight_dims: &dyn Fn(&str) -> Option<Vec
         return Rule::Keep;
     }
     let (fan_in, fan_out) = fans(&wd);
-    let is_weight = leaf == "weight";
+    // The rule of a layer's weight, or of its bias.
+    let pick = |weight: Rule, bias: Rule| if leaf == "weight" { weight } else { bias };
     let default_bias = pytorch_default(fan_in);
     let in_pixel_decoder = name.starts_with("pixel_decoder.");
     let in_predictor = name.starts_with("predictor.");
-    let attn_proj = ["q_proj", "k_proj", "v_proj"].contains(&parent_leaf);
-    let attn_out = parent_leaf == "out_proj";
 
     // Deformable attention (Deformable DETR's `_reset_parameters`).
     if parent_leaf == "sampling_offsets" {
-        if is_weight {
-            return Rule::Zero;
-        }
         let attn_rows = weight_dims(&format!(
             "{}.attention_weights.weight",
             module.trim_end_matches(".sampling_offsets")
         ))
         .map(|a| a[0]);
-        return match attn_rows.and_then(|a| offset_grid(a, wd[0])) {
-            Some(grid) => grid,
-            None => Rule::Zero,
-        };
+        let grid = attn_rows.and_then(|a| offset_grid(a, wd[0]));
+        return pick(Rule::Zero, grid.unwrap_or(Rule::Zero));
     }
     if parent_leaf == "attention_weights" {
         return Rule::Zero;
     }
     if in_pixel_decoder && (parent_leaf == "value_proj" || parent_leaf == "output_proj") {
-        return if is_weight {
-            xavier(fan_in, fan_out)
-        } else {
-            Rule::Zero
-        };
+        return pick(xavier(fan_in, fan_out), Rule::Zero);
     }
-    // Mask2Former's pixel decoder.
-    if in_pixel_decoder {
-        // `c2_xavier_fill` is √3 × PyTorch's bound. The reference follows
-        // its lateral and output convolutions with GroupNorm, which ours
-        // lack, so only `mask_features` (no norm in the reference either)
-        // takes it; the others keep PyTorch's default (with c2_xavier_fill
-        // on them the first mask logits averaged 2.9 instead of 0.3).
-        if module == "pixel_decoder.mask_features" {
-            return if is_weight {
-                Rule::Uniform((3.0 / fan_in.max(1) as f64).sqrt())
-            } else {
-                Rule::Zero
-            };
-        }
-        if module.starts_with("pixel_decoder.input_proj.") {
-            return if is_weight {
-                xavier(fan_in, fan_out)
-            } else {
-                Rule::Zero
-            };
-        }
-        if module.contains(".ffn.") {
-            return if is_weight {
-                xavier(fan_in, fan_out)
-            } else {
-                default_bias
-            };
-        }
+    // `c2_xavier_fill` is √3 × PyTorch's bound. The reference follows the
+    // pixel decoder's lateral and output convolutions with GroupNorm, which
+    // ours lack, so only `mask_features` (no norm in the reference either)
+    // takes it; the others keep PyTorch's default (with c2_xavier_fill on
+    // them the first mask logits averaged 2.9; without, 0.45).
+    if module == "pixel_decoder.mask_features" {
+        return pick(
+            Rule::Uniform((3.0 / fan_in.max(1) as f64).sqrt()),
+            Rule::Zero,
+        );
     }
-    // Attention: q, k, v are slices of one 3D×D in-projection.
-    if attn_proj {
-        return if is_weight {
-            xavier(fan_in, 3 * fan_out)
-        } else {
-            Rule::Zero
-        };
+    if module.starts_with("pixel_decoder.input_proj.") {
+        return pick(xavier(fan_in, fan_out), Rule::Zero);
     }
-    if attn_out {
-        return if !is_weight {
-            Rule::Zero
-        } else if in_predictor {
+    // Mask2Former's FFNs (decoder and deformable encoder): Xavier weights.
+    if (in_pixel_decoder || in_predictor) && module.contains(".ffn.") {
+        return pick(xavier(fan_in, fan_out), default_bias);
+    }
+    // Attention: q, k, v are slices of one 3D×D in-projection; biases 0.
+    if ["q_proj", "k_proj", "v_proj"].contains(&parent_leaf) {
+        return pick(xavier(fan_in, 3 * fan_out), Rule::Zero);
+    }
+    if parent_leaf == "out_proj" {
+        // Mask2Former resets it with Xavier; `nn.MultiheadAttention`
+        // (the relation model) keeps Linear's default weight.
+        let w = if in_predictor {
             xavier(fan_in, fan_out)
         } else {
             pytorch_default(fan_in)
         };
-    }
-    if in_predictor && module.contains(".ffn.") {
-        return if is_weight {
-            xavier(fan_in, fan_out)
-        } else {
-            default_bias
-        };
+        return pick(w, Rule::Zero);
     }
     // PyTorch's defaults for conv and linear layers.
-    if is_weight {
-        pytorch_default(fan_in)
-    } else {
-        default_bias
-    }
+    pick(pytorch_default(fan_in), default_bias)
 }
 
 /// The offset grid of a sampling-offset layer with `rows` outputs whose
@@ -396,7 +361,7 @@ mod tests {
         assert!(mean < 1.0, "initial mask logits |mean| {mean}");
         assert!(mm < 5.0, "initial mask logits up to {mm}");
         assert!(cm < 5.0, "initial class logits up to {cm}");
-        // And the init is not degenerate: the masks differ between queries.
+        // And the mask logits are not all zero.
         assert!(mm > 0.01, "initial mask logits up to {mm}");
         // The same seed gives the same weights.
         let vm2 = VarMap::new();
