@@ -288,19 +288,44 @@ fn split(b: usize) -> (usize, usize) {
     }
 }
 
+/// Runs `f(image index, its output chunk, a scratch buffer)` over the
+/// `chunk`-sized pieces of `out`, in parallel when `parallel`; each thread
+/// keeps one scratch buffer.
+fn each_image<T: Float>(
+    out: &mut [T],
+    chunk: usize,
+    parallel: bool,
+    f: impl Fn((usize, &mut [T]), &mut Vec<T>) + Sync,
+) {
+    if parallel {
+        out.par_chunks_mut(chunk)
+            .enumerate()
+            .for_each_init(Vec::new, |col, item| f(item, col));
+    } else {
+        let mut col = Vec::new();
+        for item in out.chunks_mut(chunk).enumerate() {
+            f(item, &mut col);
+        }
+    }
+}
+
+/// The column matrix (`ckk × ohw`) of one image: the image itself for a
+/// pointwise convolution, else im2col into `col`.
+fn columns<'a, T: Float>(xb: &'a [T], g: &Geom, col: &'a mut Vec<T>) -> &'a [T] {
+    if g.pointwise() {
+        return xb;
+    }
+    col.resize(g.ckk() * g.ohw(), T::default());
+    im2col(xb, g, col);
+    col
+}
+
 fn forward<T: Float>(x: &[T], k: &[T], g: &Geom) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let mut out = vec![T::default(); g.b * g.cout * ohw];
     let (par_images, gemm_threads) = split(g.b);
-    let per_image = |(bi, o): (usize, &mut [T]), col: &mut Vec<T>| {
-        let xb = &x[bi * chw..(bi + 1) * chw];
-        let src: &[T] = if g.pointwise() {
-            xb
-        } else {
-            col.resize(ckk * ohw, T::default());
-            im2col(xb, g, col);
-            col
-        };
+    each_image(&mut out, g.cout * ohw, par_images > 1, |(bi, o), col| {
+        let src = columns(&x[bi * chw..(bi + 1) * chw], g, col);
         matmul(
             o,
             (g.cout, ohw, ckk),
@@ -309,17 +334,7 @@ fn forward<T: Float>(x: &[T], k: &[T], g: &Geom) -> Vec<T> {
             false,
             gemm_threads,
         );
-    };
-    if par_images > 1 {
-        out.par_chunks_mut(g.cout * ohw)
-            .enumerate()
-            .for_each_init(Vec::new, |col, item| per_image(item, col));
-    } else {
-        let mut col = Vec::new();
-        for item in out.chunks_mut(g.cout * ohw).enumerate() {
-            per_image(item, &mut col);
-        }
-    }
+    });
     out
 }
 
@@ -328,7 +343,7 @@ fn backward_input<T: Float>(dy: &[T], k: &[T], g: &Geom) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let mut dx = vec![T::default(); g.b * chw];
     let (par_images, gemm_threads) = split(g.b);
-    let per_image = |(bi, d): (usize, &mut [T]), col: &mut Vec<T>| {
+    each_image(&mut dx, chw, par_images > 1, |(bi, d), col| {
         let dyb = &dy[bi * g.cout * ohw..(bi + 1) * g.cout * ohw];
         let (lhs, rhs) = (Mat::transposed(k, ckk), Mat::rows(dyb, ohw));
         if g.pointwise() {
@@ -338,17 +353,7 @@ fn backward_input<T: Float>(dy: &[T], k: &[T], g: &Geom) -> Vec<T> {
             matmul(col, (ckk, ohw, g.cout), lhs, rhs, false, gemm_threads);
             col2im(col, g, d);
         }
-    };
-    if par_images > 1 {
-        dx.par_chunks_mut(chw)
-            .enumerate()
-            .for_each_init(Vec::new, |col, item| per_image(item, col));
-    } else {
-        let mut col = Vec::new();
-        for item in dx.chunks_mut(chw).enumerate() {
-            per_image(item, &mut col);
-        }
-    }
+    });
     dx
 }
 
@@ -357,14 +362,7 @@ fn backward_kernel<T: Float>(x: &[T], dy: &[T], g: &Geom) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let (par_images, gemm_threads) = split(g.b);
     let add_image = |dw: &mut Vec<T>, col: &mut Vec<T>, bi: usize| {
-        let xb = &x[bi * chw..(bi + 1) * chw];
-        let src: &[T] = if g.pointwise() {
-            xb
-        } else {
-            col.resize(ckk * ohw, T::default());
-            im2col(xb, g, col);
-            col
-        };
+        let src = columns(&x[bi * chw..(bi + 1) * chw], g, col);
         let dyb = &dy[bi * g.cout * ohw..(bi + 1) * g.cout * ohw];
         matmul(
             dw,
@@ -405,13 +403,6 @@ fn backward_kernel<T: Float>(x: &[T], dy: &[T], g: &Geom) -> Vec<T> {
     }
 }
 
-fn slice<'a, T>(v: &'a [T], l: &Layout, what: &str) -> Result<&'a [T]> {
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&v[a..b]),
-        None => candle_core::bail!("conv2d: {what} must be contiguous"),
-    }
-}
-
 /// Runs `f` on the two operands as f32 or f64 slices.
 fn dispatch(
     name: &str,
@@ -423,12 +414,14 @@ fn dispatch(
     f64f: impl FnOnce(&[f64], &[f64]) -> Vec<f64>,
 ) -> Result<CpuStorage> {
     match (s1, s2) {
-        (CpuStorage::F32(a), CpuStorage::F32(b)) => {
-            Ok(f32::storage(f32f(slice(a, l1, name)?, slice(b, l2, name)?)))
-        }
-        (CpuStorage::F64(a), CpuStorage::F64(b)) => {
-            Ok(f64::storage(f64f(slice(a, l1, name)?, slice(b, l2, name)?)))
-        }
+        (CpuStorage::F32(a), CpuStorage::F32(b)) => Ok(f32::storage(f32f(
+            super::contiguous(a, l1, name)?,
+            super::contiguous(b, l2, name)?,
+        ))),
+        (CpuStorage::F64(a), CpuStorage::F64(b)) => Ok(f64::storage(f64f(
+            super::contiguous(a, l1, name)?,
+            super::contiguous(b, l2, name)?,
+        ))),
         _ => candle_core::bail!(
             "{name}: expected two f32 or two f64 tensors, got {:?} and {:?}",
             s1.dtype(),

@@ -7,6 +7,19 @@ pub mod pool;
 
 pub use conv::{conv2d, Conv2d, ConvParams};
 
+/// The elements of a contiguous operand (our ops make their inputs
+/// contiguous before they run).
+pub(crate) fn contiguous<'a, T>(
+    v: &'a [T],
+    l: &candle_core::Layout,
+    op: &str,
+) -> candle_core::Result<&'a [T]> {
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&v[a..b]),
+        None => candle_core::bail!("{op}: inputs must be contiguous"),
+    }
+}
+
 /// Helpers of the kernels' tests.
 #[cfg(test)]
 mod testing {

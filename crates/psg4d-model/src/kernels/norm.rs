@@ -63,17 +63,16 @@ fn dims(l: &Layout) -> Result<(usize, usize, usize)> {
 }
 
 fn slice<'a, T>(v: &'a [T], l: &Layout) -> Result<&'a [T]> {
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&v[a..b]),
-        None => candle_core::bail!("batch norm: inputs must be contiguous"),
-    }
+    super::contiguous(v, l, "batch norm")
 }
 
-/// `(x, γ, β) → y`.
+/// `(x, γ, β) → [y, mean, variance]` (see [`bn_forward`]).
 struct BatchNormOp {
     eps: f64,
 }
 
+/// `[y (len x), mean (C), biased variance (C)]`: the statistics come out
+/// too, so the running ones need no second pass.
 fn bn_forward<T: Real>(
     x: &[T],
     g: &[T],
@@ -82,17 +81,22 @@ fn bn_forward<T: Real>(
     eps: f64,
 ) -> Vec<T> {
     let st = stats(x, b, c, hw);
-    let mut y = vec![T::default(); x.len()];
-    y.par_chunks_mut(hw).enumerate().for_each(|(plane, out)| {
+    let mut out = vec![T::default(); x.len() + 2 * c];
+    let (y, rest) = out.split_at_mut(x.len());
+    y.par_chunks_mut(hw).enumerate().for_each(|(plane, o)| {
         let ch = plane % c;
         let (mean, var) = st[ch];
         let scale = g[ch].to_f64() / (var + eps).sqrt();
         let shift = bt[ch].to_f64() - mean * scale;
-        for (o, &v) in out.iter_mut().zip(&x[plane * hw..(plane + 1) * hw]) {
+        for (o, &v) in o.iter_mut().zip(&x[plane * hw..(plane + 1) * hw]) {
             *o = T::from_f64(v.to_f64() * scale + shift);
         }
     });
-    y
+    for (ch, &(mean, var)) in st.iter().enumerate() {
+        rest[ch] = T::from_f64(mean);
+        rest[c + ch] = T::from_f64(var);
+    }
+    out
 }
 
 /// `[dx (len x), dγ (C), dβ (C)]`.
@@ -168,7 +172,7 @@ impl CustomOp3 for BatchNormOp {
             ),
             _ => candle_core::bail!("batch norm: expected f32 or f64 tensors of one type"),
         };
-        Ok((y, l1.shape().clone()))
+        Ok((y, Shape::from(l1.shape().elem_count() + 2 * d.1)))
     }
 
     fn bwd(
@@ -179,9 +183,10 @@ impl CustomOp3 for BatchNormOp {
         _res: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let dy = dy.contiguous()?;
-        let all = x.apply_op3_no_bwd(g, &dy, &BatchNormGrad { eps: self.eps })?;
+        // Only `y` has a gradient; the statistics are used detached.
         let (n, c) = (x.elem_count(), g.elem_count());
+        let dy = dy.narrow(0, 0, n)?.reshape(x.shape())?.contiguous()?;
+        let all = x.apply_op3_no_bwd(g, &dy, &BatchNormGrad { eps: self.eps })?;
         let dx = all.narrow(0, 0, n)?.reshape(x.shape())?;
         let dg = all.narrow(0, n, c)?;
         let db = all.narrow(0, n + c, c)?;
@@ -274,12 +279,19 @@ impl BatchNorm2d {
         }
         let x = x.contiguous()?;
         let (b, _, h, w) = x.dims4()?;
-        let y = if x.device().is_cpu() {
-            x.apply_op3_arc(
+        let (y, mean, var) = if x.device().is_cpu() {
+            let out = x.apply_op3_arc(
                 &self.weight,
                 &self.bias,
                 std::sync::Arc::new(Box::new(BatchNormOp { eps: self.eps })),
-            )?
+            )?;
+            let n = x.elem_count();
+            let stats = out.narrow(0, n, 2 * c)?.detach();
+            (
+                out.narrow(0, 0, n)?.reshape(x.shape())?,
+                stats.narrow(0, 0, c)?,
+                stats.narrow(0, c, c)?,
+            )
         } else {
             let mean = x.mean_keepdim(0)?.mean_keepdim(2)?.mean_keepdim(3)?;
             let xc = x.broadcast_sub(&mean)?;
@@ -288,25 +300,14 @@ impl BatchNorm2d {
                 .mean_keepdim(0)?
                 .mean_keepdim(2)?
                 .mean_keepdim(3)?;
-            xc.broadcast_div(&(var + self.eps)?.sqrt()?)?
+            let y = xc
+                .broadcast_div(&(&var + self.eps)?.sqrt()?)?
                 .broadcast_mul(&self.weight.reshape((1, c, 1, 1))?)?
-                .broadcast_add(&self.bias.reshape((1, c, 1, 1))?)?
+                .broadcast_add(&self.bias.reshape((1, c, 1, 1))?)?;
+            (y, mean.detach().flatten_all()?, var.detach().flatten_all()?)
         };
         // Running statistics from the same batch (no gradient).
-        let xd = x.detach();
-        let mean = xd
-            .transpose(0, 1)?
-            .flatten_from(1)?
-            .mean_keepdim(1)?
-            .flatten_all()?;
         let n = (b * h * w) as f64;
-        let var = xd
-            .transpose(0, 1)?
-            .flatten_from(1)?
-            .broadcast_sub(&mean.unsqueeze(1)?)?
-            .sqr()?
-            .mean_keepdim(1)?
-            .flatten_all()?;
         let m = self.momentum;
         self.running_mean
             .set(&((self.running_mean.as_tensor() * (1.0 - m))? + (mean * m)?)?)?;

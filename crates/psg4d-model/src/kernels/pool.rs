@@ -63,10 +63,7 @@ fn dims4(l: &Layout) -> Result<(usize, usize, usize, usize)> {
 }
 
 fn slice<'a, T>(v: &'a [T], l: &Layout) -> Result<&'a [T]> {
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&v[a..b]),
-        None => candle_core::bail!("max pool: inputs must be contiguous"),
-    }
+    super::contiguous(v, l, "max pool")
 }
 
 fn forward<T: Real>(x: &[T], p: Pool, (h, w): (usize, usize), (oh, ow): (usize, usize)) -> Vec<T> {
