@@ -1453,13 +1453,7 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
     }
     let gt = Store(GraphSource::open(gt_path)?);
     let pred = Store(GraphSource::open(pred_path)?);
-    let n = match shard {
-        Some((i, n)) => psg4d_eval::GraphStore::ids(&gt)
-            .len()
-            .saturating_sub(i)
-            .div_ceil(n),
-        None => psg4d_eval::GraphStore::ids(&gt).len(),
-    };
+    let n = psg4d_eval::shard_ids(&psg4d_eval::GraphStore::ids(&gt), shard).len();
     let bar = ProgressBar::new(n as u64);
     bar.set_style(
         ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} videos ({eta})")

@@ -18,5 +18,5 @@ pub use recall::{
     evaluate_video, prediction_matches, rank_relations, reachable_relations, EvalError, GtRecord,
     Partial, Protocol, Report,
 };
-pub use run::{run, GraphStore, RunError, RunOptions};
+pub use run::{run, shard_ids, GraphStore, RunError, RunOptions};
 pub use stage1::{stage1_video, Stage1Summary, VideoStage1};

@@ -58,6 +58,14 @@ pub enum RunError {
     Eval(#[from] EvalError),
 }
 
+/// The videos of shard `(i, n)` of sorted `ids` (all of them for `None`).
+pub fn shard_ids(ids: &[String], shard: Option<(usize, usize)>) -> Vec<String> {
+    match shard {
+        Some((i, n)) => ids.iter().skip(i).step_by(n.max(1)).cloned().collect(),
+        None => ids.to_vec(),
+    }
+}
+
 type One = (
     Vec<GtRecord>,
     Vec<String>,
@@ -87,15 +95,7 @@ pub fn run(
         }
     }
     let all_ids = gt.ids();
-    let ids: Vec<String> = match opts.shard {
-        Some((i, n)) => all_ids
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| j % n == i)
-            .map(|(_, v)| v.clone())
-            .collect(),
-        None => all_ids.clone(),
-    };
+    let ids = shard_ids(&all_ids, opts.shard);
     let results: Vec<Result<One, RunError>> = ids
         .par_iter()
         .map(|id| {

@@ -57,7 +57,8 @@ pub struct SegConfig {
     /// Categories (things then stuff) — from the dataset's vocabulary.
     pub num_classes: usize,
     /// Training/inference frame size (height, width): any size; the
-    /// network pads it to a multiple of 32 inside (see [`SegConfig::padded_size`]).
+    /// network pads frames at the bottom and right to multiples of 32 inside
+    /// (five stride-2 stages; detectron2's `size_divisibility`).
     pub input_size: [usize; 2],
     /// Depth is divided by this before the network (metres).
     pub max_depth: f64,
@@ -103,13 +104,6 @@ impl SegConfig {
             input_size: [128, 160],
             max_depth: 4.0,
         }
-    }
-
-    /// The size the network runs at: `input_size` padded at the bottom and
-    /// right to multiples of 32 (five stride-2 stages), as detectron2's
-    /// `size_divisibility`.
-    pub fn padded_size(&self) -> [usize; 2] {
-        self.input_size.map(|s| s.next_multiple_of(32))
     }
 
     /// Mask logits and targets: 1/4 of the input, rounded up.
