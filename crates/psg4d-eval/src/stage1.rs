@@ -545,6 +545,17 @@ impl Stage1Summary {
         json!({"all": group(&all), "things": group(&things), "stuff": group(&stuff)})
     }
 
+    /// Thing segments of all categories together, by size bucket.
+    fn things_by_size(&self) -> [PqCounts; 3] {
+        let mut sizes: [PqCounts; 3] = Default::default();
+        for c in self.categories.values().filter(|c| c.thing) {
+            for (a, b) in sizes.iter_mut().zip(&c.by_size) {
+                a.add(b);
+            }
+        }
+        sizes
+    }
+
     /// `(IDF1, IDP, IDR, MOTA)` in percent.
     pub fn identity(&self) -> (f64, f64, f64, f64) {
         let t = &self.tracks;
@@ -587,13 +598,7 @@ impl Stage1Summary {
             }
             per.insert(cat.clone(), entry);
         }
-        // Thing segments of all categories together, by size.
-        let mut sizes: [PqCounts; 3] = Default::default();
-        for c in self.categories.values().filter(|c| c.thing) {
-            for (a, b) in sizes.iter_mut().zip(&c.by_size) {
-                a.add(b);
-            }
-        }
+        let sizes = self.things_by_size();
         let (idf1, idp, idr, mota) = self.identity();
         let t = &self.tracks;
         json!({
@@ -676,12 +681,7 @@ impl Stage1Summary {
                 f.tp + f.fp
             );
         }
-        let mut sizes: [PqCounts; 3] = Default::default();
-        for c in self.categories.values().filter(|c| c.thing) {
-            for (a, b) in sizes.iter_mut().zip(&c.by_size) {
-                a.add(b);
-            }
-        }
+        let sizes = self.things_by_size();
         let parts: Vec<String> = SIZE_BUCKETS
             .iter()
             .zip(&sizes)
