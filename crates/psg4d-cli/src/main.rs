@@ -429,9 +429,9 @@ struct EvalArgs {
     /// Scoring rules.
     #[arg(long, value_enum, default_value = "psg4d")]
     protocol: ProtocolArg,
-    /// K values, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "20,50,100")]
-    k: Vec<usize>,
+    /// K values, comma-separated [default: 20,50,100; 10,20,50 for vidvrd].
+    #[arg(long, value_delimiter = ',')]
+    k: Option<Vec<usize>>,
     /// Write the report as JSON (the documented shape, percentages unrounded).
     #[arg(long)]
     json: Option<PathBuf>,
@@ -449,6 +449,8 @@ enum ProtocolArg {
     Psg4d,
     /// OpenPVSG's test script, reproduced exactly (docs/formats.md 3.2).
     Pvsg,
+    /// The PSG4D repository's metric.py: span-restricted vIoU, greedy one-to-one, mAP (docs/formats.md 3.4).
+    Vidvrd,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -1446,6 +1448,7 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
     let protocol = match args.protocol {
         ProtocolArg::Psg4d => psg4d_eval::Protocol::Psg4d,
         ProtocolArg::Pvsg => psg4d_eval::Protocol::Pvsg,
+        ProtocolArg::Vidvrd => psg4d_eval::Protocol::Vidvrd,
     };
     let shard = args.shard.as_deref().map(parse_shard).transpose()?;
     if shard.is_some() && args.partial.is_none() {
@@ -1462,7 +1465,7 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
     );
     let opts = psg4d_eval::RunOptions {
         protocol,
-        k: args.k.clone(),
+        k: args.k.clone().unwrap_or_else(|| protocol.default_k()),
         shard,
     };
     let mut partial = psg4d_eval::run(&gt, &pred, &opts, &|| bar.inc(1))?;

@@ -109,6 +109,29 @@ fn perfect_predictions_shards_and_merge() {
         serde_json::from_str(&std::fs::read_to_string(&single).unwrap()).unwrap();
     assert_eq!(one["recall"]["3"]["R"], 50.0);
 
+    // The PSG4D repository's metric.py: K defaults to 10, 20, 50; the
+    // present video's AP is 100, the missing one's 0.
+    let vid = d.path().join("vidvrd.json");
+    let (code, out, err) = psg4d(&[
+        "eval",
+        "--gt",
+        s(&native),
+        "--pred",
+        s(&pred),
+        "--protocol",
+        "vidvrd",
+        "--json",
+        s(&vid),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.starts_with("protocol: vidvrd   videos: 2   ground-truth relations: 6\nmAP 50.00 (mean of per-video VOC AP over 2 videos with ground truth"), "{out}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&vid).unwrap()).unwrap();
+    assert_eq!(v["k"], serde_json::json!([10, 20, 50]));
+    assert_eq!(v["recall"]["10"]["R"], 50.0);
+    assert_eq!(v["vidvrd"]["mAP"], 50.0);
+    assert_eq!(v["vidvrd"]["hits"]["10"], 3);
+
     let mut parts = Vec::new();
     for i in 0..2 {
         let part = d.path().join(format!("part{i}.json"));

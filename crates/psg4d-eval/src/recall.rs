@@ -1,4 +1,6 @@
-//! R@K / mR@K under the paper protocol (§3.1) and the OpenPVSG protocol (§3.2).
+//! R@K / mR@K under the paper protocol (docs/formats.md §3.1), the OpenPVSG
+//! protocol (§3.2) and the PSG4D repository's own VidVRD-style evaluator
+//! (§3.4, with mAP).
 
 use psg4d_core::span::normalize_spans;
 use psg4d_core::{temporal_iou, Entity, Mask, MaskTube, Relation, SceneGraph4D};
@@ -14,6 +16,19 @@ pub enum Protocol {
     Psg4d,
     /// OpenPVSG's test script: per-frame hits, weak hits, an index walk.
     Pvsg,
+    /// The PSG4D repository's `metric.py` (VidVRD style): span-restricted
+    /// vIoU, greedy one-to-one matching in score order, per-video top K, mAP.
+    Vidvrd,
+}
+
+impl Protocol {
+    /// The K values a protocol reports when none are given.
+    pub fn default_k(self) -> Vec<usize> {
+        match self {
+            Protocol::Psg4d | Protocol::Pvsg => vec![20, 50, 100],
+            Protocol::Vidvrd => vec![10, 20, 50],
+        }
+    }
 }
 
 impl std::fmt::Display for Protocol {
@@ -21,6 +36,7 @@ impl std::fmt::Display for Protocol {
         f.write_str(match self {
             Protocol::Psg4d => "psg4d",
             Protocol::Pvsg => "pvsg",
+            Protocol::Vidvrd => "vidvrd",
         })
     }
 }
@@ -50,6 +66,10 @@ pub struct GtRecord {
     /// PVSG only: sum of `iou` over weak hits.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub soft_weak: Vec<f64>,
+    /// VidVRD only: 0-based rank, among the video's predictions sorted by
+    /// score, of the prediction the greedy matching gave this ground truth.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rank: Option<u32>,
 }
 
 /// Ranks predicted relations: by score, highest first, ties and missing
@@ -195,8 +215,11 @@ pub fn evaluate_video(
             hit: vec![false; n],
             weak: Vec::new(),
             soft_weak: Vec::new(),
+            rank: None,
         };
         match protocol {
+            // Matched for the whole video below.
+            Protocol::Vidvrd => {}
             Protocol::Psg4d => {
                 for (rank, &pi) in order.iter().take(kmax).enumerate() {
                     let r = &pred.relations[pi];
@@ -294,7 +317,120 @@ pub fn evaluate_video(
         }
         records.push(rec);
     }
+    if protocol == Protocol::Vidvrd {
+        vidvrd_match(ks, gt, pred, &order, &mut records).map_err(err)?;
+    }
     Ok((records, warnings))
+}
+
+/// vIoU of two tubes restricted to the frames where each relation holds
+/// (§3.4): the intersection counts frames in both span sets, the union is
+/// the ground-truth tube on its spans plus the predicted tube on its spans
+/// minus the intersection; 0 when the union is empty.
+fn span_viou(
+    g: &MaskTube,
+    g_frames: &[u32],
+    p: &MaskTube,
+    p_frames: &[u32],
+) -> Result<f64, String> {
+    let on = |t: &MaskTube, frames: &[u32]| -> u64 {
+        t.iter()
+            .filter(|(f, _)| contains(frames, *f))
+            .map(|(_, m)| m.area())
+            .sum()
+    };
+    let mut inter = 0u64;
+    for (f, gm) in g.iter() {
+        if contains(g_frames, f) && contains(p_frames, f) {
+            if let Some(pm) = p.get(f) {
+                inter += gm.intersection_area(pm).map_err(|e| e.to_string())?;
+            }
+        }
+    }
+    let union = on(g, g_frames) + on(p, p_frames) - inter;
+    Ok(if union == 0 {
+        0.0
+    } else {
+        inter as f64 / union as f64
+    })
+}
+
+/// The greedy one-to-one matching of `metric.py`: every prediction in rank
+/// order takes the unmatched ground truth of the same (subject category,
+/// object category, predicate) with the largest `min(vIoU subject, vIoU
+/// object) ≥ 0.5` (the first on ties); hits at K are the matches made by
+/// the top K predictions.
+fn vidvrd_match(
+    ks: &[usize],
+    gt: &SceneGraph4D,
+    pred: &SceneGraph4D,
+    order: &[usize],
+    records: &mut [GtRecord],
+) -> Result<(), String> {
+    let gent: HashMap<u32, &Entity> = gt.entities.iter().map(|e| (e.id, e)).collect();
+    let pent: HashMap<u32, &Entity> = pred.entities.iter().map(|e| (e.id, e)).collect();
+    let g_frames: Vec<Vec<u32>> = gt
+        .relations
+        .iter()
+        .map(|g| frame_set(&g.spans, gt.num_frames))
+        .collect();
+    let mut matched = vec![false; gt.relations.len()];
+    for (rank, &pi) in order.iter().enumerate() {
+        let r = &pred.relations[pi];
+        let (ps, po) = (pent[&r.subject], pent[&r.object]);
+        let p_frames = frame_set(&r.spans, u32::MAX);
+        let mut best: Option<(usize, f64)> = None;
+        for (gi, g) in gt.relations.iter().enumerate() {
+            let (gs, go) = (gent[&g.subject], gent[&g.object]);
+            if matched[gi]
+                || g.predicate != r.predicate
+                || gs.category != ps.category
+                || go.category != po.category
+            {
+                continue;
+            }
+            let s = span_viou(&gs.tube, &g_frames[gi], &ps.tube, &p_frames)?;
+            let o = span_viou(&go.tube, &g_frames[gi], &po.tube, &p_frames)?;
+            let ov = s.min(o);
+            if ov >= 0.5 && best.is_none_or(|(_, b)| ov > b) {
+                best = Some((gi, ov));
+            }
+        }
+        if let Some((gi, _)) = best {
+            matched[gi] = true;
+            let rec = &mut records[gi];
+            rec.rank = Some(rank as u32);
+            for (ki, &k) in ks.iter().enumerate() {
+                let hit = rank < k;
+                rec.hit[ki] = hit;
+                rec.soft[ki] = hit as u8 as f64;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// VOC average precision (all-point interpolation) of one video from the
+/// ranks of its true positives and its number of ground truths: precision
+/// at each hit, made monotone from the right, times the recall step.
+pub fn voc_ap(hit_ranks: &[u32], ground_truths: usize) -> f64 {
+    if ground_truths == 0 {
+        return 0.0;
+    }
+    let mut ranks = hit_ranks.to_vec();
+    ranks.sort_unstable();
+    let precision: Vec<f64> = ranks
+        .iter()
+        .enumerate()
+        .map(|(i, &r)| (i + 1) as f64 / (r + 1) as f64)
+        .collect();
+    let mut ap = 0.0;
+    let mut running = 0.0f64;
+    for p in precision.iter().rev() {
+        running = running.max(*p);
+        ap += running;
+    }
+    ap / ground_truths as f64
 }
 
 /// Per-ground-truth records of one run or shard, mergeable exactly.
@@ -478,7 +614,27 @@ impl Report {
                 ("_soft", recall(rs, |r| r.soft[ki])),
                 ("_soft_weak", recall(rs, |r| r.soft_weak[ki])),
             ],
+            Protocol::Vidvrd => vec![("", recall(rs, |r| r.hit[ki] as u8 as f64))],
         }
+    }
+
+    /// VidVRD only: mean over videos with ground truth of each video's VOC
+    /// AP (percent), and the number of such videos.
+    pub fn mean_ap(&self) -> Option<(f64, usize)> {
+        if self.protocol != Protocol::Vidvrd {
+            return None;
+        }
+        let mut per: BTreeMap<&str, (Vec<u32>, usize)> = BTreeMap::new();
+        for r in &self.records {
+            let e = per.entry(&r.video).or_default();
+            e.1 += 1;
+            e.0.extend(r.rank);
+        }
+        if per.is_empty() {
+            return Some((0.0, 0));
+        }
+        let sum: f64 = per.values().map(|(ranks, n)| voc_ap(ranks, *n)).sum();
+        Some((100.0 * sum / per.len() as f64, per.len()))
     }
 
     /// `(ground truths, R, mR)` at `k` over the relations whose predicate
@@ -495,7 +651,7 @@ impl Report {
             .collect();
         let (r, mr, _) = match self.protocol {
             Protocol::Psg4d => recall(&recs, |r| r.soft[ki]),
-            Protocol::Pvsg => recall(&recs, |r| r.hit[ki] as u8 as f64),
+            Protocol::Pvsg | Protocol::Vidvrd => recall(&recs, |r| r.hit[ki] as u8 as f64),
         };
         Some((recs.len(), r, mr))
     }
@@ -560,6 +716,22 @@ impl Report {
             out["per_group"] = Value::Object(groups);
             out["predicate_groups"] = json!(self.predicate_groups);
         }
+        if let Some((map, videos)) = self.mean_ap() {
+            let hits: Map<String, Value> = self
+                .k
+                .iter()
+                .enumerate()
+                .map(|(ki, k)| {
+                    let n = self.records.iter().filter(|r| r.hit[ki]).count();
+                    (k.to_string(), json!(n))
+                })
+                .collect();
+            out["vidvrd"] = json!({
+                "mAP": map,
+                "videos_with_ground_truth": videos,
+                "hits": hits,
+            });
+        }
         if let Some(s1) = &self.stage1 {
             out["stage1"] = s1.to_json();
         }
@@ -581,6 +753,12 @@ impl Report {
         if self.protocol == Protocol::Pvsg {
             let _ = writeln!(s, "note: as in OpenPVSG, weak hits are not stopped by the walk, so R_weak can exceed 100");
         }
+        if let Some((map, videos)) = self.mean_ap() {
+            let _ = writeln!(
+                s,
+                "mAP {map:.2} (mean of per-video VOC AP over {videos} videos with ground truth; hits are one-to-one, so R is a plain recall)"
+            );
+        }
         let variants: Vec<&str> = self.metrics(0).iter().map(|(v, _)| *v).collect();
         let mut header = format!("{:>6}", "K");
         for v in &variants {
@@ -598,10 +776,9 @@ impl Report {
             let _ = writeln!(
                 s,
                 "per predicate (R{}):",
-                if self.protocol == Protocol::Psg4d {
-                    ", soft"
-                } else {
-                    ", hits"
+                match self.protocol {
+                    Protocol::Psg4d => ", soft",
+                    Protocol::Pvsg | Protocol::Vidvrd => ", hits",
                 }
             );
             let (_, (_, _, per)) = self.metrics(0).remove(0);

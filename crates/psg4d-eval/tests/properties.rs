@@ -79,7 +79,7 @@ proptest! {
 
     #[test]
     fn permutations_and_shards_do_not_change_numbers(seed in any::<u64>(), shards in 1usize..5, rot in 0usize..7) {
-        for protocol in [Protocol::Psg4d, Protocol::Pvsg] {
+        for protocol in [Protocol::Psg4d, Protocol::Pvsg, Protocol::Vidvrd] {
             let ks = [1, 3, 20];
             let pairs: Vec<_> = (0..7).map(|i| {
                 let g = video(i, seed);
@@ -100,13 +100,14 @@ proptest! {
             prop_assert_eq!(&single["recall"], &merged["recall"]);
             prop_assert_eq!(&single["per_predicate"], &merged["per_predicate"]);
             prop_assert_eq!(&single["stage1"], &merged["stage1"]);
+            prop_assert_eq!(&single["vidvrd"], &merged["vidvrd"]);
             prop_assert!(single["stage1"]["pq"]["all"]["PQ"].is_f64());
         }
     }
 
     #[test]
     fn copying_the_ground_truth_gives_100(seed in any::<u64>()) {
-        for protocol in [Protocol::Psg4d, Protocol::Pvsg] {
+        for protocol in [Protocol::Psg4d, Protocol::Pvsg, Protocol::Vidvrd] {
             let pairs: Vec<_> = (0..4).map(|i| {
                 let g = video(i, seed);
                 // Keep only relations whose tubes are visible together on
@@ -133,6 +134,9 @@ proptest! {
             for k in [20, 50, 100] {
                 let (r, mr) = rep.recall_at(k, "").unwrap();
                 prop_assert_eq!((r, mr), (100.0, 100.0), "{} @{}", protocol, k);
+            }
+            if protocol == Protocol::Vidvrd {
+                prop_assert_eq!(rep.mean_ap().unwrap().0, 100.0);
             }
             let s1 = &rep.to_json()["stage1"];
             prop_assert_eq!(&s1["pq"]["all"]["PQ"], 100.0);

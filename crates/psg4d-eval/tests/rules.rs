@@ -1,4 +1,4 @@
-//! Hand-computed cases for every rule of docs/formats.md §3.1 and §3.2.
+//! Hand-computed cases for every rule of docs/formats.md §3.1, §3.2 and §3.4.
 //! Masks are 1×10 pixel rows, so every IoU is a small fraction.
 
 use psg4d_core::{Entity, Mask, MaskTube, Modality, Relation, Rle, SceneGraph4D, Span, Vocabulary};
@@ -554,4 +554,244 @@ fn recall_by_predicate_group() {
     one.predicate_groups.insert("y".into(), vec!["on".into()]);
     let e = Partial::merge(vec![one, other]).unwrap_err().to_string();
     assert!(e.contains("group predicates differently"), "{e}");
+}
+
+// ---- §3.4: the PSG4D repository's metric.py (--protocol vidvrd) ----
+
+fn vidvrd(ks: &[usize], gt: &SceneGraph4D, pred: &SceneGraph4D) -> Report {
+    report(Protocol::Vidvrd, ks, gt, pred)
+}
+
+/// Ground truths matched by the top `k` predictions, from the JSON report.
+fn hits(rep: &Report, k: usize) -> u64 {
+    rep.to_json()["vidvrd"]["hits"][k.to_string()]
+        .as_u64()
+        .unwrap_or_else(|| panic!("no vidvrd hits at K = {k}"))
+}
+
+/// Subject and object on every frame; the ground truth holds on 0–4.
+fn gt_span_0_4() -> SceneGraph4D {
+    graph(
+        vec![
+            (1, "person", tube(0..10, 0..4)),
+            (2, "bottle", tube(0..10, 6..8)),
+        ],
+        &[(1, 2, "holding", &[(0, 4)], None)],
+    )
+}
+
+#[test]
+fn vidvrd_viou_is_restricted_to_each_relations_spans() {
+    let gt = gt_span_0_4();
+    // Same tubes, predicted span 2–6: both tubes on their spans have 5
+    // frames (person 5×4 = 20 px, bottle 5×2 = 10 px), frames 2–4 are in
+    // both: person 12 / (20 + 20 − 12) = 0.4286 < 0.5, so no match.
+    let mut pred = gt.clone();
+    pred.relations[0].spans = vec![Span::new(2, 6)];
+    pred.relations[0].score = Some(1.0);
+    let rep = vidvrd(&[10], &gt, &pred);
+    assert_eq!(hits(&rep, 10), 0);
+    assert_eq!(r(&rep, 10, ""), (0.0, 0.0));
+    // Span 1–5: 16 / (20 + 20 − 16) = 0.667 on both tubes: a hit.
+    pred.relations[0].spans = vec![Span::new(1, 5)];
+    let rep = vidvrd(&[10], &gt, &pred);
+    assert_eq!(hits(&rep, 10), 1);
+    assert_eq!(r(&rep, 10, ""), (100.0, 100.0));
+    // Outside the spans the tubes do not count: a predicted person that
+    // is wrong on frames 5–9 still matches a 0–4 prediction exactly.
+    let pred = graph(
+        vec![
+            (
+                1,
+                "person",
+                tube(0..5, 0..4)
+                    .iter()
+                    .chain(tube(5..10, 5..9).iter())
+                    .fold(MaskTube::new(), |mut t, (f, m)| {
+                        t.push(f, m.clone()).unwrap();
+                        t
+                    }),
+            ),
+            (2, "bottle", tube(0..10, 6..8)),
+        ],
+        &[(1, 2, "holding", &[(0, 4)], Some(1.0))],
+    );
+    assert_eq!(hits(&vidvrd(&[10], &gt, &pred), 10), 1);
+    // The paper's rule reads whole tubes: the person's vIoU is
+    // 20 / (40 + 20 + 20 − 20) = 0.333, no match.
+    assert_eq!(
+        r(&report(Protocol::Psg4d, &[10], &gt, &pred), 10, ""),
+        (0.0, 0.0)
+    );
+}
+
+#[test]
+fn vidvrd_takes_the_smaller_of_subject_and_object_viou() {
+    let gt = gt_span_0_4();
+    // Person exact (1.0), bottle shifted by one pixel: 5 / (10 + 10 − 5)
+    // = 0.333 on the spans, so min = 0.333: no match.
+    let pred = graph(
+        vec![
+            (1, "person", tube(0..10, 0..4)),
+            (2, "bottle", tube(0..10, 7..9)),
+        ],
+        &[(1, 2, "holding", &[(0, 4)], Some(1.0))],
+    );
+    assert_eq!(hits(&vidvrd(&[10], &gt, &pred), 10), 0);
+    // Category and predicate must agree too.
+    let mut wrong = gt.clone();
+    wrong.relations[0].predicate = "on".into();
+    wrong.relations[0].score = Some(1.0);
+    assert_eq!(hits(&vidvrd(&[10], &gt, &wrong), 10), 0);
+}
+
+/// Two ground truths of one triplet: A on frames 0–4, B on 5–9.
+fn gt_two_holdings() -> SceneGraph4D {
+    graph(
+        vec![
+            (1, "person", tube(0..10, 0..4)),
+            (2, "bottle", tube(0..10, 6..8)),
+        ],
+        &[
+            (1, 2, "holding", &[(0, 4)], None),
+            (1, 2, "holding", &[(5, 9)], None),
+        ],
+    )
+}
+
+#[test]
+fn vidvrd_matches_greedily_one_to_one_in_score_order() {
+    let gt = gt_two_holdings();
+    // Listed out of order; ranked by score: 0.9 (span 0–5), 0.8 (0–5), 0.7 (3–9).
+    // 0.9 against A: 5 frames in both / (5 + 6 − 5) = 0.833; against B:
+    // 1 / (5 + 6 − 1) = 0.1. It takes A. 0.8 (the same span) finds only
+    // B unmatched, 0.1 < 0.5: a false positive. 0.7 against B: 5 / (5 + 7
+    // − 5) = 0.714: takes B.
+    let pred = graph(
+        vec![
+            (1, "person", tube(0..10, 0..4)),
+            (2, "bottle", tube(0..10, 6..8)),
+        ],
+        &[
+            (1, 2, "holding", &[(3, 9)], Some(0.7)),
+            (1, 2, "holding", &[(0, 5)], Some(0.9)),
+            (1, 2, "holding", &[(0, 5)], Some(0.8)),
+        ],
+    );
+    let rep = vidvrd(&[1, 2, 3], &gt, &pred);
+    assert_eq!((hits(&rep, 1), hits(&rep, 2), hits(&rep, 3)), (1, 1, 2));
+    assert_eq!(r(&rep, 1, "").0, 50.0);
+    assert_eq!(r(&rep, 3, "").0, 100.0);
+    // AP: hits at ranks 0 and 2, precision 1/1 and 2/3: (1 + 2/3) / 2.
+    let (map, videos) = rep.mean_ap().unwrap();
+    assert_eq!(videos, 1);
+    assert!(
+        (map - 100.0 * (1.0 + 2.0 / 3.0) / 2.0).abs() < 1e-12,
+        "{map}"
+    );
+    assert_eq!(rep.to_json()["vidvrd"]["mAP"].as_f64().unwrap(), map);
+}
+
+#[test]
+fn vidvrd_takes_the_ground_truth_with_the_largest_overlap_and_the_first_on_ties() {
+    let gt = gt_two_holdings();
+    // Span 2–9: A 3 / (5 + 8 − 3) = 0.3, B 5 / (5 + 8 − 5) = 0.625: B,
+    // though A comes first in the file.
+    let pred = graph(
+        vec![
+            (1, "person", tube(0..10, 0..4)),
+            (2, "bottle", tube(0..10, 6..8)),
+        ],
+        &[(1, 2, "holding", &[(2, 9)], Some(0.9))],
+    );
+    let (records, _) = evaluate_video(Protocol::Vidvrd, &[10], &gt, Some(&pred)).unwrap();
+    assert_eq!(
+        records.iter().map(|r| r.rank).collect::<Vec<_>>(),
+        vec![None, Some(0)]
+    );
+    // Two ground truths with the same spans tie at 1.0: the first is taken.
+    let twins = graph(
+        vec![
+            (1, "person", tube(0..10, 0..4)),
+            (2, "bottle", tube(0..10, 6..8)),
+        ],
+        &[
+            (1, 2, "holding", &[(0, 4)], None),
+            (1, 2, "holding", &[(0, 4)], None),
+        ],
+    );
+    let mut one = twins.clone();
+    one.relations.truncate(1);
+    one.relations[0].score = Some(1.0);
+    let (records, _) = evaluate_video(Protocol::Vidvrd, &[10], &twins, Some(&one)).unwrap();
+    assert_eq!(
+        records.iter().map(|r| r.rank).collect::<Vec<_>>(),
+        vec![Some(0), None]
+    );
+}
+
+#[test]
+fn vidvrd_map_averages_per_video_ap_over_videos_with_ground_truth() {
+    // Video "v": two ground truths, hits at ranks 1 and 2 (after a false
+    // positive): precision 1/2 and 2/3, made monotone: 2/3 and 2/3, AP 2/3.
+    let gt = gt_two_holdings();
+    let pred = graph(
+        vec![
+            (1, "person", tube(0..10, 0..4)),
+            (2, "bottle", tube(0..10, 6..8)),
+        ],
+        &[
+            (1, 2, "on", &[(0, 4)], Some(0.9)),
+            (1, 2, "holding", &[(0, 4)], Some(0.8)),
+            (1, 2, "holding", &[(5, 9)], Some(0.7)),
+        ],
+    );
+    let (mut records, _) = evaluate_video(Protocol::Vidvrd, &[1, 10], &gt, Some(&pred)).unwrap();
+    // Video "w": one ground truth, no prediction: AP 0. Video "x": no
+    // ground truth: not in the mean.
+    let mut w = gt_basic();
+    w.video_id = "w".into();
+    let (more, _) = evaluate_video(Protocol::Vidvrd, &[1, 10], &w, None).unwrap();
+    records.extend(more);
+    let mut x = gt_basic();
+    x.video_id = "x".into();
+    x.relations.clear();
+    let (none, _) = evaluate_video(Protocol::Vidvrd, &[1, 10], &x, Some(&x)).unwrap();
+    assert!(none.is_empty());
+    let mut p = Partial::new(Protocol::Vidvrd, vec![1, 10]);
+    p.videos = vec!["v".into(), "w".into(), "x".into()];
+    p.records = records;
+    let rep = p.report();
+    let (map, videos) = rep.mean_ap().unwrap();
+    assert_eq!(videos, 2);
+    assert!(
+        (map - 100.0 * (2.0 / 3.0 + 0.0) / 2.0).abs() < 1e-12,
+        "{map}"
+    );
+    // R@K pools hits over videos: at K = 1 "v"'s first prediction is the
+    // false positive: 0 of 3; at K = 10 both of "v": 2 of 3.
+    assert_eq!(r(&rep, 1, "").0, 0.0);
+    assert!((r(&rep, 10, "").0 - 200.0 / 3.0).abs() < 1e-12);
+    assert!(rep
+        .table()
+        .contains("mAP 33.33 (mean of per-video VOC AP over 2 videos with ground truth"));
+}
+
+#[test]
+fn vidvrd_spans_are_zero_based_and_inclusive() {
+    // A one-frame relation at frame 0 predicted at frame 0 is exact; at
+    // frame 1 it shares no frame (a 1-based shift would be this error).
+    let gt = graph(
+        vec![
+            (1, "person", tube(0..10, 0..4)),
+            (2, "bottle", tube(0..10, 6..8)),
+        ],
+        &[(1, 2, "holding", &[(0, 0)], None)],
+    );
+    let mut pred = gt.clone();
+    pred.relations[0].score = Some(1.0);
+    assert_eq!(hits(&vidvrd(&[10], &gt, &pred), 10), 1);
+    pred.relations[0].spans = vec![Span::new(1, 1)];
+    assert_eq!(hits(&vidvrd(&[10], &gt, &pred), 10), 0);
+    assert_eq!(Protocol::Vidvrd.default_k(), vec![10, 20, 50]);
 }
