@@ -255,6 +255,7 @@ fn naive_video(ks: &[usize], gt: &SceneGraph4D, pred: &SceneGraph4D) -> Vec<GtRe
             hit: vec![false; ks.len()],
             weak: Vec::new(),
             soft_weak: Vec::new(),
+            rank: None,
         };
         for (rank, r) in pred.relations.iter().take(kmax).enumerate() {
             let (ps, po) = (pe(r.subject), pe(r.object));
