@@ -1,6 +1,7 @@
 //! Opening a dataset of any supported layout.
 
 use crate::error::{DataError, Result};
+use crate::lenient::ReadOptions;
 use crate::video::{Dataset, Layout};
 use crate::{gta, hoi, native};
 use std::path::Path;
@@ -11,7 +12,7 @@ pub fn detect_layout(root: &Path) -> Option<Layout> {
         Some(Layout::Native)
     } else if root.join(gta::ANNOTATION_FILE).is_file() {
         Some(Layout::Gta)
-    } else if root.join(hoi::ANNOTATION_FILE).is_file() {
+    } else if hoi::annotation_path(root).is_some() {
         Some(Layout::Hoi)
     } else {
         None
@@ -20,6 +21,15 @@ pub fn detect_layout(root: &Path) -> Option<Layout> {
 
 /// Opens a dataset folder in the given layout, or the detected one.
 pub fn open_dataset(root: &Path, layout: Option<Layout>) -> Result<Box<dyn Dataset>> {
+    open_dataset_with(root, layout, ReadOptions::default())
+}
+
+/// Opens a dataset folder with read options (`--lenient`).
+pub fn open_dataset_with(
+    root: &Path,
+    layout: Option<Layout>,
+    options: ReadOptions,
+) -> Result<Box<dyn Dataset>> {
     let layout = match layout.or_else(|| detect_layout(root)) {
         Some(l) => l,
         None => {
@@ -35,7 +45,7 @@ pub fn open_dataset(root: &Path, layout: Option<Layout>) -> Result<Box<dyn Datas
     };
     Ok(match layout {
         Layout::Native => Box::new(native::NativeDataset::open(root)?),
-        Layout::Gta => Box::new(gta::GtaDataset::open(root)?),
-        Layout::Hoi => Box::new(hoi::HoiDataset::open(root)?),
+        Layout::Gta => Box::new(gta::GtaDataset::open_with(root, options)?),
+        Layout::Hoi => Box::new(hoi::HoiDataset::open_with(root, options)?),
     })
 }

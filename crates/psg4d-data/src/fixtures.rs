@@ -239,3 +239,91 @@ pub fn write_hoi(root: &Path) -> Result<()> {
         }),
     )
 }
+
+/// Entity ids (`object_id`, what relations name) of (hand, bottle, floor,
+/// table) in the official-layout HOI fixture; their pixels hold
+/// [`HOI_IDS`] (`mask_id`), so the two differ as in a real download.
+pub const HOI_OBJECT_IDS: [u32; 4] = [1, 2, 3, 4];
+
+/// Writes a PSG4D-HOI dataset of two videos under `root` in the tree the
+/// PSG4D code reads: `HOI4D_release/<path>/align_rgb/00000.jpg` and
+/// `align_depth/00000.png`, masks at `HOI4D_mask/<path>/mask/00000.npz`
+/// stored transposed (W×H) with `mask_id` values, objects with `mask_id`
+/// and `object_id` and no category, relations by `object_id`, no `meta`,
+/// no vocabulary lists and no splits. The second video is named by a
+/// short id that `hoi4d_id.json` maps to its HOI4D path.
+pub fn write_hoi_official(root: &Path) -> Result<()> {
+    let (w, h) = (WIDTH, HEIGHT);
+    for (v, path) in HOI_VIDEOS.iter().enumerate() {
+        let camera = path.split('/').next().unwrap();
+        let k = [9.0f64, 0.0, 5.5, 0.0, 9.5, 3.5, 0.0, 0.0, 1.0];
+        write_npy(
+            &root.join("camera_params").join(camera).join("intrin.npy"),
+            &[3, 3],
+            &k,
+        )?;
+        let release = root.join("HOI4D_release").join(path);
+        for t in 0..FRAMES {
+            let lab = labels(t, v as u32, HOI_IDS);
+            let name = format!("{t:05}");
+            // array[x][y] = pixel (x, y): the image is array.T.
+            let mut transposed = vec![0i32; (w * h) as usize];
+            for y in 0..h {
+                for x in 0..w {
+                    transposed[(x * h + y) as usize] = lab[(y * w + x) as usize] as i32;
+                }
+            }
+            write_npz(
+                &root
+                    .join("HOI4D_mask")
+                    .join(path)
+                    .join("mask")
+                    .join(format!("{name}.npz")),
+                &[("array", npy_bytes(&[w as u64, h as u64], &transposed))],
+            )?;
+            let mm: Vec<u16> = (0..h * w)
+                .map(|i| (depth_at(i / w) * 1000.0).round() as u16)
+                .collect();
+            write_png16(
+                &release.join("align_depth").join(format!("{name}.png")),
+                w,
+                h,
+                mm,
+            )?;
+            write_rgb(
+                &release.join("align_rgb").join(format!("{name}.jpg")),
+                &rgb(&lab),
+            )?;
+        }
+    }
+    write_json(
+        &root.join(crate::hoi::CATEGORIES_FILE),
+        &json!({"1": "hand", "3": "floor", "4": "table", "5": "bottle", "6": "mug"}),
+    )?;
+    write_json(
+        &root.join(crate::hoi::ID_FILE),
+        &json!({"hoi-2": HOI_VIDEOS[1]}),
+    )?;
+    let [hand, bottle, floor, table] = HOI_OBJECT_IDS;
+    let objects: Vec<_> = HOI_OBJECT_IDS
+        .iter()
+        .zip(HOI_IDS)
+        .map(|(o, m)| json!({"mask_id": m, "object_id": o}))
+        .collect();
+    let video = |vid: &str| {
+        json!({
+            "video_id": vid,
+            "object": objects,
+            "relations": [
+                [hand, bottle, "picking up", 1, 2],
+                [hand, bottle, "holding", 2, 4],
+                [bottle, table, "on", 1, 1],
+                [hand, floor, "next to", 0, 4]
+            ]
+        })
+    };
+    write_json(
+        &root.join(crate::hoi::ANNOTATION_FILE),
+        &json!({"data": [video(HOI_VIDEOS[0]), video("hoi-2")]}),
+    )
+}

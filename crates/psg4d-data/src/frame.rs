@@ -49,6 +49,16 @@ fn decode(path: &Path, what: &str) -> Result<image::DynamicImage> {
         .map_err(|e| DataError::invalid(path, format!("cannot decode {what} ({e})")))
 }
 
+/// `(width, height)` of an image file, from its header alone.
+pub fn image_size(path: &Path) -> Result<(u32, u32)> {
+    image::ImageReader::open(path)
+        .map_err(|e| DataError::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| DataError::io(path, e))?
+        .into_dimensions()
+        .map_err(|e| DataError::invalid(path, format!("cannot read the image size ({e})")))
+}
+
 /// Reads an 8-bit RGB image (PNG, BMP or JPEG) and checks its size.
 pub fn read_rgb(path: &Path, width: u32, height: u32) -> Result<RgbImage> {
     let img = decode(path, "image")?;

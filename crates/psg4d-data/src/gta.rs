@@ -5,6 +5,7 @@ use crate::arrays::{
 };
 use crate::error::{DataError, Result};
 use crate::frame::{read_rgb, Camera, DepthMap, PanopticMap, RgbImage};
+use crate::lenient::{drop_bad_relations, renumber_spans, ReadOptions, Skip, SkipKind, Skips};
 use crate::native::read_json;
 use crate::tubes::fill_tubes;
 use crate::video::{Dataset, Layout, Video};
@@ -12,9 +13,9 @@ use psg4d_core::{Entity, MaskTube, Modality, Relation, SceneGraph4D, Span, Vocab
 use psg4d_geometry::{invert, mat_mul, sailvos, Mat4};
 use serde::Deserialize;
 use serde_json::Value;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 /// Annotation file name of the layout.
 pub const ANNOTATION_FILE: &str = "sailvos3d.json";
@@ -124,12 +125,46 @@ pub struct GtaDataset {
     vocabulary: Vocabulary,
     splits: BTreeMap<String, Vec<String>>,
     videos: Vec<VideoEntry>,
-    notes: Mutex<Vec<String>>,
+    options: ReadOptions,
+    notes: Notes,
+    skips: Skips,
+}
+
+/// Notes shared by a dataset and its open videos; each note once.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Notes(Arc<Mutex<Vec<String>>>);
+
+impl Notes {
+    fn new(list: Vec<String>) -> Self {
+        Notes(Arc::new(Mutex::new(list)))
+    }
+    fn push(&self, n: String) {
+        let mut list = self.0.lock().unwrap();
+        if !list.contains(&n) {
+            list.push(n);
+        }
+    }
+    /// Replaces the note starting with `key` (or adds it).
+    fn set(&self, key: &str, n: String) {
+        let mut list = self.0.lock().unwrap();
+        match list.iter_mut().find(|x| x.starts_with(key)) {
+            Some(x) => *x = n,
+            None => list.push(n),
+        }
+    }
+    fn list(&self) -> Vec<String> {
+        self.0.lock().unwrap().clone()
+    }
 }
 
 impl GtaDataset {
-    /// Reads `root/sailvos3d.json`; frames are read on demand.
+    /// Reads `root/sailvos3d.json` (strictly); frames are read on demand.
     pub fn open(root: &Path) -> Result<Self> {
+        Self::open_with(root, ReadOptions::default())
+    }
+
+    /// Reads the dataset with the given options.
+    pub fn open_with(root: &Path, options: ReadOptions) -> Result<Self> {
         let path = root.join(ANNOTATION_FILE);
         let ann: Annotation = read_json(&path)?;
         let mut notes = Vec::new();
@@ -157,8 +192,20 @@ impl GtaDataset {
             vocabulary,
             splits: ann.split,
             videos: ann.data,
-            notes: Mutex::new(notes),
+            options,
+            notes: Notes::new(notes),
+            skips: Skips::default(),
         })
+    }
+
+    fn open_video(&self, id: &str, meta: &Meta) -> GtaVideo {
+        GtaVideo::new(
+            &self.root,
+            id,
+            meta,
+            self.notes.clone(),
+            self.options.lenient.then_some(&self.skips),
+        )
     }
 
     fn entry(&self, id: &str) -> Result<(usize, &VideoEntry)> {
@@ -207,7 +254,15 @@ impl GtaDataset {
             };
             g.relations.push(Relation::new(s, o, p, spans));
         }
-        check_graph(&g, &path, index)?;
+        if self.options.lenient {
+            drop_bad_relations(
+                &mut g,
+                &self.vocabulary,
+                &path,
+                |k| format!("data[{index}].relations[{k}]"),
+                &self.skips,
+            );
+        }
         Ok(g)
     }
 }
@@ -248,22 +303,36 @@ impl Dataset for GtaDataset {
     }
     fn video(&self, id: &str) -> Result<Box<dyn Video>> {
         let (_, v) = self.entry(id)?;
-        Ok(Box::new(GtaVideo::new(&self.root, id, &v.meta)))
+        Ok(Box::new(self.open_video(id, &v.meta)))
     }
     fn scene_graph(&self, id: &str, tubes: bool) -> Result<SceneGraph4D> {
         let (i, v) = self.entry(id)?;
         let mut g = self.graph_without_tubes(i, v)?;
+        let video = (tubes || self.options.lenient).then(|| self.open_video(id, &v.meta));
+        if let Some(video) = &video {
+            if video.kept.len() as u32 != v.meta.num_frames {
+                let dropped = renumber_spans(&mut g, &video.kept);
+                g.num_frames = video.kept.len() as u32;
+                if dropped > 0 {
+                    self.notes.push(format!("video {id}: {dropped} relation(s) held only on skipped frames and were dropped with them"));
+                }
+            }
+        }
+        check_graph(&g, &self.root.join(ANNOTATION_FILE), i)?;
         if tubes {
-            let video = GtaVideo::new(&self.root, id, &v.meta);
-            let unknown = fill_tubes(&mut g, &video)?;
+            let video = video.as_ref().expect("opened above");
+            let unknown = fill_tubes(&mut g, video)?;
             if let Some(s) = unknown.summary(id) {
-                self.notes.lock().unwrap().push(s);
+                self.notes.push(s);
             }
         }
         Ok(g)
     }
     fn notes(&self) -> Vec<String> {
-        self.notes.lock().unwrap().clone()
+        self.notes.list()
+    }
+    fn skipped(&self) -> Vec<Skip> {
+        self.skips.list()
     }
 }
 
@@ -272,43 +341,162 @@ pub struct GtaVideo {
     root: PathBuf,
     id: String,
     meta: Meta,
+    /// Original index of each frame read (all of them unless `--lenient`
+    /// skipped frames with missing files).
+    kept: Vec<u32>,
+    notes: Notes,
+    /// Frames whose `masks/` file is missing, read from `visible/`.
+    fallback: Mutex<BTreeSet<u32>>,
 }
 
-/// Parses the world-to-camera rows `[r r r t]` from lines 6–8 of a
-/// SAIL-VOS 3D camera YAML.
-pub fn parse_camera_yaml(text: &str, path: &Path) -> Result<Mat4> {
+/// What a SAIL-VOS 3D camera YAML gave.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraYaml {
+    /// World-to-camera, in the engine's convention.
+    pub world_to_camera: Mat4,
+    /// The `K` matrix, when the file has one.
+    pub k: Option<[[f64; 3]; 3]>,
+    /// Where the extrinsics came from (`key Rt`, `lines 6-8`, ...).
+    pub source: String,
+}
+
+fn numbers(line: &str) -> (Vec<f64>, bool) {
+    let cleaned: String = line
+        .chars()
+        .map(|c| if matches!(c, ',' | '[' | ']') { ' ' } else { c })
+        .collect();
+    // Tokens are numbers, a YAML list dash, or a leading `key:`.
+    let mut nums = Vec::new();
+    let mut stray = false;
+    for tok in cleaned.split_whitespace() {
+        match tok.parse::<f64>() {
+            Ok(v) => nums.push(v),
+            Err(_) if tok == "-" || (tok.ends_with(':') && nums.is_empty()) => {}
+            Err(_) => stray = true,
+        }
+    }
+    (nums, stray)
+}
+
+fn indent(line: &str) -> usize {
+    line.len() - line.trim_start().len()
+}
+
+/// The numbers of the YAML block under the key on line `at`: inline after
+/// the colon, a `data:` list of an OpenCV matrix (possibly over several
+/// lines), or `- [..]` rows below it. `None` when it holds no numbers.
+fn block_numbers(lines: &[&str], at: usize) -> Option<Vec<f64>> {
+    let head = lines[at];
+    let rest = head.split_once(':').map(|(_, r)| r).unwrap_or("");
+    let (inline, stray) = numbers(rest);
+    if !inline.is_empty() && !stray {
+        return Some(inline);
+    }
+    let base = indent(head);
+    let mut out = Vec::new();
+    let mut in_data = false;
+    for line in &lines[at + 1..] {
+        let t = line.trim_start();
+        if t.is_empty() {
+            continue;
+        }
+        // The block ends at a line indented no deeper than its key, except
+        // the `- [..]` rows YAML allows at the key's own indentation.
+        if indent(line) <= base && !t.starts_with('-') {
+            break;
+        }
+        if let Some(data) = t.strip_prefix("data:") {
+            in_data = true;
+            out.extend(numbers(data).0);
+        } else if in_data && !t.contains(':') {
+            out.extend(numbers(t).0);
+        } else if t.starts_with('-') {
+            let (n, stray) = numbers(t);
+            if stray {
+                return None;
+            }
+            out.extend(n);
+        } else if in_data {
+            break;
+        }
+    }
+    (!out.is_empty()).then_some(out)
+}
+
+/// Parses a SAIL-VOS 3D camera YAML: the world-to-camera extrinsics by key
+/// (`Rt`, `extrinsic` or `extrinsics`: inline, an OpenCV matrix's `data`,
+/// or rows `[r r r t]`), else from lines 6–8 as early loaders read them;
+/// `K` when present.
+pub fn parse_camera_yaml(text: &str, path: &Path) -> Result<CameraYaml> {
     let lines: Vec<&str> = text.lines().collect();
+    let key_at = |names: &[&str]| {
+        lines.iter().position(|l| {
+            l.trim_start()
+                .split_once(':')
+                .is_some_and(|(k, _)| names.contains(&k.trim()))
+        })
+    };
+    let k = match key_at(&["K"]) {
+        Some(at) => {
+            let n = block_numbers(&lines, at).unwrap_or_default();
+            if n.len() != 9 || n.iter().any(|v| !v.is_finite()) {
+                return Err(DataError::invalid(
+                    path,
+                    format!(
+                        "K (line {}): expected 9 finite numbers (3x3), found {}",
+                        at + 1,
+                        n.len()
+                    ),
+                ));
+            }
+            Some([[n[0], n[1], n[2]], [n[3], n[4], n[5]], [n[6], n[7], n[8]]])
+        }
+        None => None,
+    };
     let mut m = psg4d_geometry::IDENTITY;
+    if let Some(at) = key_at(&["Rt", "extrinsic", "extrinsics"]) {
+        let key = lines[at].trim_start().split_once(':').map(|(k, _)| k.trim()).unwrap_or("");
+        let n = block_numbers(&lines, at).unwrap_or_default();
+        if !(n.len() == 12 || n.len() == 16) || n.iter().any(|v| !v.is_finite()) {
+            return Err(DataError::invalid(
+                path,
+                format!(
+                    "{key} (line {}): expected world-to-camera extrinsics of 12 numbers (3x4 [r r r t]) or 16 (4x4), found {}",
+                    at + 1,
+                    n.len()
+                ),
+            ));
+        }
+        for (r, row) in m.iter_mut().take(3).enumerate() {
+            row.copy_from_slice(&n[4 * r..4 * r + 4]);
+        }
+        return Ok(CameraYaml {
+            world_to_camera: m,
+            k,
+            source: format!("key {key}"),
+        });
+    }
     for (row, m_row) in m.iter_mut().take(3).enumerate() {
         let n = 6 + row;
         let line = lines.get(n - 1).copied().unwrap_or("");
-        let cleaned: String = line
-            .chars()
-            .map(|c| if matches!(c, ',' | '[' | ']') { ' ' } else { c })
-            .collect();
-        // Tokens are numbers, a YAML list dash, or a leading `key:`.
-        let mut nums = Vec::new();
-        let mut stray = false;
-        for tok in cleaned.split_whitespace() {
-            match tok.parse::<f64>() {
-                Ok(v) => nums.push(v),
-                Err(_) if tok == "-" || (tok.ends_with(':') && nums.is_empty()) => {}
-                Err(_) => stray = true,
-            }
-        }
+        let (nums, stray) = numbers(line);
         let nums: Vec<f64> = if stray { Vec::new() } else { nums };
         if nums.len() != 4 || nums.iter().any(|v| !v.is_finite()) {
             return Err(DataError::invalid(
                 path,
                 format!(
-                    "line {n}: expected a world-to-camera extrinsics row of 4 numbers [r r r t] (lines 6-8), found {:?}",
+                    "no Rt, extrinsic or extrinsics key, and line {n} is not an extrinsics row of 4 numbers [r r r t] (lines 6-8), found {:?}",
                     line.trim()
                 ),
             ));
         }
         m_row.copy_from_slice(&nums);
     }
-    Ok(m)
+    Ok(CameraYaml {
+        world_to_camera: m,
+        k,
+        source: "lines 6-8".into(),
+    })
 }
 
 /// Flips camera axes between the engine's (+Y up, −Z forward) and the
@@ -320,25 +508,68 @@ const GL_TO_CV: Mat4 = [
     [0.0, 0.0, 0.0, 1.0],
 ];
 
+/// The per-frame files of a GTA frame, as (folder, extension).
+const FRAME_FILES: [(&str, &str); 4] = [
+    ("images", "bmp"),
+    ("depth", "npy"),
+    ("camera", "yaml"),
+    ("rage_matrices", "npz"),
+];
+
 impl GtaVideo {
-    fn new(root: &Path, id: &str, meta: &Meta) -> Self {
+    fn new(root: &Path, id: &str, meta: &Meta, notes: Notes, lenient: Option<&Skips>) -> Self {
+        let file = |kind: &str, t: u32, ext: &str| {
+            root.join(kind).join(id).join(format!("{t:06}.{ext}"))
+        };
+        let kept = (0..meta.num_frames)
+            .filter(|&t| {
+                let Some(skips) = lenient else {
+                    return true;
+                };
+                let mut missing: Vec<PathBuf> = FRAME_FILES
+                    .iter()
+                    .map(|(k, e)| file(k, t, e))
+                    .filter(|p| !p.is_file())
+                    .collect();
+                let (m, v) = (file("masks", t, "npy"), file("visible", t, "npy"));
+                if !m.is_file() && !v.is_file() {
+                    missing.push(m);
+                }
+                for p in &missing {
+                    skips.push(Skip {
+                        kind: SkipKind::MissingFrame,
+                        file: p.clone(),
+                        field: format!("frame {t}"),
+                        detail: format!(
+                            "video {id} has no such file for frame {t} of {}; frame skipped, later frames renumbered",
+                            meta.num_frames
+                        ),
+                    });
+                }
+                missing.is_empty()
+            })
+            .collect();
         Self {
             root: root.to_path_buf(),
             id: id.to_string(),
             meta: meta.clone(),
+            kept,
+            notes,
+            fallback: Mutex::new(BTreeSet::new()),
         }
     }
 
     fn path(&self, kind: &str, t: u32, ext: &str) -> Result<PathBuf> {
+        let original = self.kept.get(t as usize).copied().unwrap_or(t);
         let p = self
             .root
             .join(kind)
             .join(&self.id)
-            .join(format!("{t:06}.{ext}"));
-        if t >= self.meta.num_frames {
+            .join(format!("{original:06}.{ext}"));
+        if t as usize >= self.kept.len() {
             return Err(DataError::invalid(
                 &p,
-                format!("frame {t} outside [0, {})", self.meta.num_frames),
+                format!("frame {t} outside [0, {})", self.kept.len()),
             ));
         }
         Ok(p)
@@ -379,7 +610,7 @@ impl Video for GtaVideo {
         &self.id
     }
     fn num_frames(&self) -> u32 {
-        self.meta.num_frames
+        self.kept.len() as u32
     }
     fn size(&self) -> (u32, u32) {
         (self.meta.height, self.meta.width)
@@ -435,12 +666,30 @@ impl Video for GtaVideo {
     fn camera(&self, t: u32) -> Result<Camera> {
         let path = self.path("camera", t, "yaml")?;
         let text = std::fs::read_to_string(&path).map_err(|e| DataError::io(&path, e))?;
-        let w2c = parse_camera_yaml(&text, &path)?;
-        let c2w_gl = invert(&w2c)
-            .ok_or_else(|| DataError::invalid(&path, "extrinsics rows (lines 6-8) are singular"))?;
-        let (p, _) = self.matrices(t)?;
+        let cam = parse_camera_yaml(&text, &path)?;
+        let c2w_gl = invert(&cam.world_to_camera).ok_or_else(|| {
+            DataError::invalid(
+                &path,
+                format!("extrinsics ({}) are singular", cam.source),
+            )
+        })?;
+        self.notes.push(format!(
+            "camera YAML extrinsics read from {}",
+            cam.source
+        ));
+        let intrinsics = match cam.k {
+            Some(k) => {
+                self.notes
+                    .push("camera YAML has K: intrinsics taken from it".to_string());
+                psg4d_geometry::Intrinsics::from_matrix(k, self.meta.width, self.meta.height)
+            }
+            None => {
+                let (p, _) = self.matrices(t)?;
+                sailvos::intrinsics(&p, self.meta.width, self.meta.height)
+            }
+        };
         Ok(Camera {
-            intrinsics: sailvos::intrinsics(&p, self.meta.width, self.meta.height),
+            intrinsics,
             camera_to_world: mat_mul(&c2w_gl, &GL_TO_CV),
         })
     }
@@ -459,6 +708,17 @@ impl Video for GtaVideo {
             let things = self.path("visible", t, "npy")?;
             if things.exists() {
                 path = things;
+                let mut frames = self.fallback.lock().unwrap();
+                frames.insert(self.kept[t as usize]);
+                let list: Vec<String> = frames.iter().map(|f| f.to_string()).collect();
+                let key = format!("video {}: masks/ has no file for frame", self.id);
+                self.notes.set(
+                    &key,
+                    format!(
+                        "{key}(s) {}; read visible/ instead (things only, stuff unlabelled there)",
+                        list.join(", ")
+                    ),
+                );
             }
         }
         let (h, w) = self.size();
@@ -479,14 +739,43 @@ mod tests {
     #[test]
     fn camera_yaml_rows() {
         let text = "%YAML:1.0\n---\ncamera:\n  width: 4\n  extrinsics:\n  - [1, 0, 0, 0.5]\n  - [0, 1, 0, -2]\n  - [0, 0, 1, 3e-1]\n";
-        let m = parse_camera_yaml(text, Path::new("c.yaml")).unwrap();
+        let c = parse_camera_yaml(text, Path::new("c.yaml")).unwrap();
+        let m = c.world_to_camera;
         assert_eq!(m[0], [1.0, 0.0, 0.0, 0.5]);
         assert_eq!(m[1], [0.0, 1.0, 0.0, -2.0]);
         assert_eq!(m[2], [0.0, 0.0, 1.0, 0.3]);
+        assert_eq!((c.source.as_str(), c.k), ("key extrinsics", None));
+        // No key: lines 6-8, as early loaders read them.
+        let bare = "%YAML:1.0\n---\ncamera:\n  width: 4\n  rows:\n  - [1, 0, 0, 0.5]\n  - [0, 1, 0, -2]\n  - [0, 0, 1, 3e-1]\n";
+        let c = parse_camera_yaml(bare, Path::new("c.yaml")).unwrap();
+        assert_eq!((c.world_to_camera, c.source.as_str()), (m, "lines 6-8"));
         let short = "a\nb\nc\nd\ne\n  - [1, 0, 0, 0.5]\n";
         assert_eq!(
             parse_camera_yaml(short, Path::new("c.yaml")).unwrap_err().to_string(),
-            "c.yaml: line 7: expected a world-to-camera extrinsics row of 4 numbers [r r r t] (lines 6-8), found \"\""
+            "c.yaml: no Rt, extrinsic or extrinsics key, and line 7 is not an extrinsics row of 4 numbers [r r r t] (lines 6-8), found \"\""
+        );
+    }
+
+    #[test]
+    fn camera_yaml_by_key_in_opencv_form() {
+        // OpenCV FileStorage: keys in any order, data over several lines.
+        let text = "%YAML:1.0\n---\nK: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 500., 0., 320., 0., 500.,\n       240., 0., 0., 1. ]\nRt: !!opencv-matrix\n   rows: 3\n   cols: 4\n   dt: d\n   data: [ 1., 0., 0., 0.5, 0., 1., 0., -2.,\n       0., 0., 1., 0.3 ]\n";
+        let c = parse_camera_yaml(text, Path::new("c.yaml")).unwrap();
+        assert_eq!(c.source, "key Rt");
+        assert_eq!(c.world_to_camera[1], [0.0, 1.0, 0.0, -2.0]);
+        assert_eq!(c.world_to_camera[2], [0.0, 0.0, 1.0, 0.3]);
+        assert_eq!(
+            c.k,
+            Some([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
+        );
+        // Inline 4x4 under `extrinsic`.
+        let text = "extrinsic: [1, 0, 0, 1, 0, 1, 0, 2, 0, 0, 1, 3, 0, 0, 0, 1]\n";
+        let c = parse_camera_yaml(text, Path::new("c.yaml")).unwrap();
+        assert_eq!(c.world_to_camera[2], [0.0, 0.0, 1.0, 3.0]);
+        let bad = "Rt: [1, 0, 0]\n";
+        assert_eq!(
+            parse_camera_yaml(bad, Path::new("c.yaml")).unwrap_err().to_string(),
+            "c.yaml: Rt (line 1): expected world-to-camera extrinsics of 12 numbers (3x4 [r r r t]) or 16 (4x4), found 3"
         );
     }
 

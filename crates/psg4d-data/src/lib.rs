@@ -14,6 +14,7 @@ pub mod frame;
 pub mod graphs;
 pub mod gta;
 pub mod hoi;
+pub mod lenient;
 pub mod native;
 pub mod points;
 pub mod sim;
@@ -23,7 +24,8 @@ pub mod tubes;
 pub mod video;
 
 pub use convert::{convert_to_native, ConvertReport, Progress, Silent};
-pub use dataset::{detect_layout, open_dataset};
+pub use dataset::{detect_layout, open_dataset, open_dataset_with};
+pub use lenient::ReadOptions;
 pub use error::{DataError, Result};
 pub use frame::{Camera, DepthMap, PanopticMap};
 pub use video::{Dataset, Layout, Video};

@@ -72,4 +72,8 @@ pub trait Dataset: Send + Sync {
     /// Which variants of the layout were found, and anything the reader
     /// had to decide (shown to the user, never silently applied).
     fn notes(&self) -> Vec<String>;
+    /// What lenient reading skipped so far (empty when reading strictly).
+    fn skipped(&self) -> Vec<crate::lenient::Skip> {
+        Vec::new()
+    }
 }

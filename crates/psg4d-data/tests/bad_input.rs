@@ -125,7 +125,7 @@ fn yaml_without_extrinsics_rows() {
     assert_error(
         &read_all(d.path(), GTA_VIDEOS[0]),
         &p,
-        "line 6: expected a world-to-camera extrinsics row of 4 numbers [r r r t] (lines 6-8), found \"\"",
+        "no Rt, extrinsic or extrinsics key, and line 6 is not an extrinsics row of 4 numbers [r r r t] (lines 6-8), found \"\"",
     );
 }
 

@@ -94,7 +94,10 @@ fn hoi_fixture_reads_with_class_rule() {
     check_graph(ds.as_ref(), fixtures::HOI_IDS, &fixtures::HOI_VIDEOS);
     assert_eq!(
         ds.notes(),
-        vec!["masks found under 2Dseg/ with 5-digit frame names"]
+        vec![
+            "layout: the dataset README's tree (videos/, HOI4D_depth_video/, HOI4D_annotations/<path>/2Dseg)",
+            "masks found under 2Dseg/ with 5-digit frame names"
+        ]
     );
     let g = ds.scene_graph(fixtures::HOI_VIDEOS[0], false).unwrap();
     let r = &g.relations[0];
@@ -161,4 +164,93 @@ fn gta_converts_to_native_losslessly() {
 #[test]
 fn hoi_converts_to_native_losslessly() {
     round_trip(fixtures::write_hoi);
+}
+
+#[test]
+fn hoi_official_layout_reads_as_the_psg4d_code_does() {
+    let dir = tempfile::tempdir().unwrap();
+    fixtures::write_hoi_official(dir.path()).unwrap();
+    let ds = open_dataset(dir.path(), None).unwrap();
+    assert_eq!(ds.layout(), Layout::Hoi);
+    let ids = [fixtures::HOI_VIDEOS[0], "hoi-2"];
+    assert_eq!(ds.video_ids(), ids);
+    // No "objects" list: the classes of categories.json, in id order.
+    assert_eq!(
+        ds.vocabulary().thing(),
+        &["hand", "floor", "table", "bottle", "mug"]
+    );
+    for (v, vid) in ids.iter().enumerate() {
+        let g = ds.scene_graph(vid, true).unwrap();
+        assert_eq!((g.num_frames, g.height, g.width), (FRAMES, HEIGHT, WIDTH));
+        assert_eq!(g.fps, Some(15.0));
+        // Entities are object_ids; their tubes are the pixels holding the
+        // matching mask_id, read through the transpose.
+        for (oid, mid) in fixtures::HOI_OBJECT_IDS.iter().zip(fixtures::HOI_IDS) {
+            assert_eq!(
+                tube_of(&g, *oid),
+                expected_tube(v as u32, mid, fixtures::HOI_IDS),
+                "entity {oid} of {vid}"
+            );
+        }
+        let cats: Vec<&str> = g.entities.iter().map(|e| e.category.as_str()).collect();
+        assert_eq!(cats, ["hand", "bottle", "floor", "table"]);
+        let r = &g.relations[0];
+        assert_eq!(
+            (r.subject, r.object, r.predicate.as_str(), r.spans.clone()),
+            (1, 2, "picking up", vec![Span::new(1, 2)])
+        );
+    }
+    // pycocotools on the stored array, frame 2 of the first video:
+    // mask.encode(np.asfortranarray((array.T == mask_id).astype(np.uint8))).
+    let g = ds.scene_graph(ids[0], true).unwrap();
+    let coco = |oid: u32| match g.entity(oid).unwrap().tube.get(2).unwrap() {
+        Mask::Pixels(r) => r.to_coco_string(),
+        Mask::Points(_) => unreachable!(),
+    };
+    assert_eq!(
+        [coco(1), coco(2), coco(3), coco(4)],
+        [
+            "a053000g1",
+            "d12Z1",
+            "626000000000000000000000",
+            "02600O100001O000000000000"
+        ]
+    );
+    let video = ds.video("hoi-2").unwrap();
+    assert_eq!(video.depth(4).unwrap().at(0, 7), Some(2.7));
+    assert_eq!(video.camera(0).unwrap().intrinsics.fy, 9.5);
+    assert_eq!(
+        ds.notes(),
+        vec![
+            "psg4d_hoi.json has no \"objects\": categories.json names used as thing classes, in class-id order",
+            "psg4d_hoi.json has no \"relations\" list: predicates collected from the videos in order of appearance",
+            "layout: the PSG4D code's tree (HOI4D_release/<path>/align_rgb, align_depth; HOI4D_mask/<path>/mask, masks stored transposed)",
+            "no \"meta\": frame count and size taken from the RGB files (ZY20210800001/H1/C5/N19/S100/s02/T1: 5 frames of 12x8), 15 fps assumed (the decoding rate)",
+            "masks found under HOI4D_mask/<path>/mask/ with 5-digit frame names",
+            "no \"meta\": frame count and size taken from the RGB files (hoi-2: 5 frames of 12x8), 15 fps assumed (the decoding rate)",
+        ]
+    );
+}
+
+#[test]
+fn hoi_official_layout_converts_to_native_losslessly() {
+    round_trip(fixtures::write_hoi_official);
+}
+
+#[test]
+fn hoi_readme_spelling_of_the_annotation_file_is_read() {
+    let dir = tempfile::tempdir().unwrap();
+    fixtures::write_hoi_official(dir.path()).unwrap();
+    std::fs::rename(
+        dir.path().join("psg4d_hoi.json"),
+        dir.path().join("pag4d_hoi.json"),
+    )
+    .unwrap();
+    let ds = open_dataset(dir.path(), None).unwrap();
+    assert_eq!(ds.layout(), Layout::Hoi);
+    assert_eq!(
+        ds.notes()[0],
+        "annotations read from pag4d_hoi.json (the README's spelling of psg4d_hoi.json)"
+    );
+    assert_eq!(ds.scene_graph("hoi-2", true).unwrap().relations.len(), 4);
 }
