@@ -11,6 +11,7 @@ use psg4d_data::{convert_to_native, open_dataset, Layout, Progress};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod datasets;
 mod live;
 mod rel;
 
@@ -36,6 +37,9 @@ enum Command {
     Validate {
         /// A dataset folder or a scene-graph .json file.
         path: PathBuf,
+        /// Skip and report missing frames, unknown predicates and spans past the end (a dataset's).
+        #[arg(long)]
+        lenient: bool,
     },
     /// Convert a published layout into the native layout. Resumable: a
     /// rerun skips videos already finished; every file is written atomically.
@@ -48,6 +52,8 @@ enum Command {
         /// Destination folder (created).
         #[arg(long)]
         out: PathBuf,
+        #[command(flatten)]
+        data: datasets::DataOpts,
     },
     /// Score predicted scene graphs against ground truth: R@K and mR@K
     /// (paper protocol by default, or OpenPVSG's), a table on stdout and
@@ -283,6 +289,8 @@ enum TrainCommand {
         /// Torchvision ResNet weights (.safetensors or .pth) for both branches (needs "width": 1.0).
         #[arg(long)]
         pretrained: Option<PathBuf>,
+        #[command(flatten)]
+        data_opts: datasets::DataOpts,
     },
     /// Stage 2: the relation model on a stage-1 model's tubes (train split),
     /// validated by R@K on the val split each epoch. The run folder is a
@@ -309,6 +317,8 @@ enum TrainCommand {
         /// Continue killed runs.
         #[arg(long)]
         resume: bool,
+        #[command(flatten)]
+        data_opts: datasets::DataOpts,
     },
 }
 
@@ -441,6 +451,9 @@ struct EvalArgs {
     /// Where a shard writes its partial counts (required with --shard).
     #[arg(long)]
     partial: Option<PathBuf>,
+    /// Read a ground-truth dataset leniently: skip and report missing frames, unknown predicates and spans past the end.
+    #[arg(long)]
+    lenient: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -480,8 +493,13 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info { path } => info(&path),
-        Command::Validate { path } => validate_cmd(&path),
-        Command::Convert { from, src, out } => convert(from, &src, &out),
+        Command::Validate { path, lenient } => validate_cmd(&path, lenient),
+        Command::Convert {
+            from,
+            src,
+            out,
+            data,
+        } => convert(from, &src, &out, &data),
         Command::ExampleData { layout, out } => example_data(layout, &out),
         Command::Simulate(args) => simulate(args),
         Command::Agent(args) => agent(args),
@@ -506,6 +524,7 @@ fn main() -> ExitCode {
                     resume,
                     stop_after,
                     pretrained,
+                    data_opts,
                 },
         } => train_seg(
             &data,
@@ -516,6 +535,7 @@ fn main() -> ExitCode {
             resume,
             stop_after,
             pretrained.as_deref(),
+            &data_opts,
         ),
         Command::Segment {
             model,
@@ -563,6 +583,7 @@ fn main() -> ExitCode {
                     seg_variant,
                     variant,
                     resume,
+                    data_opts,
                 },
         } => {
             let seg = out.join("seg");
@@ -575,6 +596,7 @@ fn main() -> ExitCode {
                 resume,
                 None,
                 None,
+                &data_opts,
             )
             .and_then(|_| {
                 rel::train_rel(&rel::RelArgs {
@@ -588,6 +610,7 @@ fn main() -> ExitCode {
                     epochs: None,
                     resume,
                     stop_after: None,
+                    data_opts,
                 })
             })
         }
@@ -1194,10 +1217,11 @@ fn train_seg(
     resume: bool,
     stop_after: Option<usize>,
     pretrained: Option<&Path>,
+    data_opts: &datasets::DataOpts,
 ) -> Result<ExitCode> {
     use psg4d_model::config::SegConfig;
     use psg4d_model::train::{Event, TrainConfig};
-    let ds = open_dataset(data, None)?;
+    let ds = datasets::open_data(data, None, data_opts)?;
     let splits = ds.splits();
     let train_ids = splits.get("train").cloned().unwrap_or_default();
     let val_ids = splits
@@ -1318,7 +1342,7 @@ fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<E
     Ok(ExitCode::SUCCESS)
 }
 
-fn validate_cmd(path: &Path) -> Result<ExitCode> {
+fn validate_cmd(path: &Path, lenient: bool) -> Result<ExitCode> {
     let problems: Vec<String> = if is_graph_file(path) {
         let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
         match parse_scene_graph(&bytes, path) {
@@ -1329,7 +1353,7 @@ fn validate_cmd(path: &Path) -> Result<ExitCode> {
             Err(e) => vec![e.to_string()],
         }
     } else {
-        match open_dataset(path, None) {
+        match psg4d_data::open_dataset_with(path, None, psg4d_data::ReadOptions { lenient }) {
             Err(e) => vec![e.to_string()],
             Ok(ds) => {
                 let total =
@@ -1338,6 +1362,7 @@ fn validate_cmd(path: &Path) -> Result<ExitCode> {
                 let p = validate_dataset(ds.as_ref(), &bar);
                 bar.0.finish_and_clear();
                 print_notes(&ds.notes());
+                datasets::print_skipped(ds.as_ref());
                 p
             }
         }
@@ -1354,7 +1379,12 @@ fn validate_cmd(path: &Path) -> Result<ExitCode> {
     }
 }
 
-fn convert(from: FromLayout, src: &Path, out: &Path) -> Result<ExitCode> {
+fn convert(
+    from: FromLayout,
+    src: &Path,
+    out: &Path,
+    opts: &datasets::DataOpts,
+) -> Result<ExitCode> {
     let layout = match from {
         FromLayout::Gta => Layout::Gta,
         FromLayout::Hoi => Layout::Hoi,
@@ -1367,7 +1397,7 @@ fn convert(from: FromLayout, src: &Path, out: &Path) -> Result<ExitCode> {
             );
         }
     }
-    let ds = open_dataset(src, Some(layout))?;
+    let ds = datasets::open_data(src, Some(layout), opts)?;
     let total = psg4d_data::convert::total_frames(ds.as_ref(), &ds.video_ids())?;
     let bar = Bar::new(total, "convert");
     let report = convert_to_native(ds.as_ref(), out, &bar)?;
@@ -1385,6 +1415,7 @@ fn convert(from: FromLayout, src: &Path, out: &Path) -> Result<ExitCode> {
         );
     }
     print_notes(&report.notes);
+    datasets::print_skipped(ds.as_ref());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -1454,7 +1485,12 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
     if shard.is_some() && args.partial.is_none() {
         bail!("--shard needs --partial FILE for the partial counts");
     }
-    let gt = Store(GraphSource::open(gt_path)?);
+    let gt = Store(GraphSource::open_with(
+        gt_path,
+        psg4d_data::ReadOptions {
+            lenient: args.lenient,
+        },
+    )?);
     let pred = Store(GraphSource::open(pred_path)?);
     let n = psg4d_eval::shard_ids(&psg4d_eval::GraphStore::ids(&gt), shard).len();
     let bar = ProgressBar::new(n as u64);
@@ -1470,6 +1506,9 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
     };
     let mut partial = psg4d_eval::run(&gt, &pred, &opts, &|| bar.inc(1))?;
     bar.finish_and_clear();
+    if let GraphSource::Dataset(d) = &gt.0 {
+        datasets::print_skipped(d.as_ref());
+    }
     partial
         .inputs
         .insert("ground_truth".into(), gt_path.display().to_string().into());

@@ -44,6 +44,8 @@ pub struct RelArgs {
     /// Stop after this many epochs in this invocation.
     #[arg(long)]
     pub stop_after: Option<usize>,
+    #[command(flatten)]
+    pub data_opts: crate::datasets::DataOpts,
 }
 
 #[derive(Clone, Copy, PartialEq, clap::ValueEnum)]
@@ -202,7 +204,7 @@ pub fn rel_configs(
 }
 
 pub fn train_rel(a: &RelArgs) -> Result<ExitCode> {
-    let ds = open_dataset(&a.data, None)?;
+    let ds = crate::datasets::open_data(&a.data, None, &a.data_opts)?;
     let (train_ids, val_ids) = split_ids(ds.as_ref(), &a.data)?;
     let stage1 = Stage1::load(&a.seg).map_err(anyhow::Error::msg)?;
     if stage1.model.cfg.num_classes != ds.vocabulary().num_categories() {

@@ -52,6 +52,17 @@ pub fn total_frames(src: &dyn Dataset, ids: &[String]) -> Result<u64> {
     Ok(n)
 }
 
+/// What `--lenient` skipped, kept in `dataset.json` (key `"skipped"`) so
+/// the converted dataset says what it lacks.
+fn skipped_extra(src: &dyn Dataset) -> serde_json::Map<String, serde_json::Value> {
+    let mut extra = serde_json::Map::new();
+    let skipped: Vec<String> = src.skipped().iter().map(|s| s.to_string()).collect();
+    if !skipped.is_empty() {
+        extra.insert("skipped".into(), skipped.into());
+    }
+    extra
+}
+
 /// Converts every video of `src` into a native dataset at `dst`. Each file
 /// is written atomically and `scene_graph.json` last, so a rerun after a
 /// crash skips finished videos and redoes the one in progress.
@@ -111,6 +122,11 @@ pub fn convert_to_native(
             graph.fps = video.fps();
         }
         write_graph(&dir, &graph)?;
+        for (vid, (px, fr)) in video.void_ids().ids {
+            let e = unknown.ids.entry(vid).or_default();
+            e.0 += px;
+            e.1 += fr;
+        }
         if let Some(s) = unknown.summary(id) {
             report.notes.push(s);
         }
@@ -124,7 +140,7 @@ pub fn convert_to_native(
             vocabulary: src.vocabulary().clone(),
             splits: src.splits().clone(),
             videos: ids,
-            extra: Default::default(),
+            extra: skipped_extra(src),
         },
     )?;
     let mut notes = src.notes();

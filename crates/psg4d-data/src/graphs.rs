@@ -34,9 +34,16 @@ impl GraphSource {
     /// Opens `path`: a dataset folder, a folder of scene-graph files, a
     /// `.json` scene graph or a `.jsonl` file of scene graphs.
     pub fn open(path: &Path) -> Result<Self> {
+        Self::open_with(path, crate::ReadOptions::default())
+    }
+
+    /// Opens `path`, reading a dataset with `options` (`--lenient`).
+    pub fn open_with(path: &Path, options: crate::ReadOptions) -> Result<Self> {
         if path.is_dir() {
             if crate::detect_layout(path).is_some() {
-                return Ok(GraphSource::Dataset(crate::open_dataset(path, None)?));
+                return Ok(GraphSource::Dataset(crate::open_dataset_with(
+                    path, None, options,
+                )?));
             }
             let mut files = BTreeMap::new();
             let entries = std::fs::read_dir(path).map_err(|e| DataError::io(path, e))?;

@@ -455,7 +455,11 @@ pub fn parse_camera_yaml(text: &str, path: &Path) -> Result<CameraYaml> {
     };
     let mut m = psg4d_geometry::IDENTITY;
     if let Some(at) = key_at(&["Rt", "extrinsic", "extrinsics"]) {
-        let key = lines[at].trim_start().split_once(':').map(|(k, _)| k.trim()).unwrap_or("");
+        let key = lines[at]
+            .trim_start()
+            .split_once(':')
+            .map(|(k, _)| k.trim())
+            .unwrap_or("");
         let n = block_numbers(&lines, at).unwrap_or_default();
         if !(n.len() == 12 || n.len() == 16) || n.iter().any(|v| !v.is_finite()) {
             return Err(DataError::invalid(
@@ -518,9 +522,8 @@ const FRAME_FILES: [(&str, &str); 4] = [
 
 impl GtaVideo {
     fn new(root: &Path, id: &str, meta: &Meta, notes: Notes, lenient: Option<&Skips>) -> Self {
-        let file = |kind: &str, t: u32, ext: &str| {
-            root.join(kind).join(id).join(format!("{t:06}.{ext}"))
-        };
+        let file =
+            |kind: &str, t: u32, ext: &str| root.join(kind).join(id).join(format!("{t:06}.{ext}"));
         let kept = (0..meta.num_frames)
             .filter(|&t| {
                 let Some(skips) = lenient else {
@@ -668,15 +671,10 @@ impl Video for GtaVideo {
         let text = std::fs::read_to_string(&path).map_err(|e| DataError::io(&path, e))?;
         let cam = parse_camera_yaml(&text, &path)?;
         let c2w_gl = invert(&cam.world_to_camera).ok_or_else(|| {
-            DataError::invalid(
-                &path,
-                format!("extrinsics ({}) are singular", cam.source),
-            )
+            DataError::invalid(&path, format!("extrinsics ({}) are singular", cam.source))
         })?;
-        self.notes.push(format!(
-            "camera YAML extrinsics read from {}",
-            cam.source
-        ));
+        self.notes
+            .push(format!("camera YAML extrinsics read from {}", cam.source));
         let intrinsics = match cam.k {
             Some(k) => {
                 self.notes

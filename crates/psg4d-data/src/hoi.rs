@@ -389,10 +389,7 @@ impl Dataset for HoiDataset {
         let original_frames = video.as_ref().map(|v| v.original_frames());
         // Spans are checked against the annotated length: the original
         // frame count before lenient skips.
-        let annotated = original_frames
-            .as_ref()
-            .map(|f| f.total)
-            .unwrap_or(frames);
+        let annotated = original_frames.as_ref().map(|f| f.total).unwrap_or(frames);
         for (k, r) in v.relations.iter().enumerate() {
             let bad = || {
                 DataError::invalid(
@@ -579,7 +576,9 @@ impl HoiVideo {
                 let depth = first_dir(
                     &[
                         official.join("align_depth"),
-                        root.join("HOI4D_depth_video").join(path).join("align_depth"),
+                        root.join("HOI4D_depth_video")
+                            .join(path)
+                            .join("align_depth"),
                     ],
                     "depth",
                     "decode depth_video.avi with ffmpeg; see `psg4d prepare hoi`",
@@ -721,7 +720,7 @@ impl HoiVideo {
     }
 
     /// Mask values read as void because no object entry names them.
-    fn unknown(&self) -> UnknownIds {
+    pub fn unknown(&self) -> UnknownIds {
         let mut out = UnknownIds::default();
         for list in self.unknown.lock().unwrap().values() {
             for &(id, px) in list {
@@ -777,6 +776,9 @@ impl Video for HoiVideo {
             height: self.height,
             metres: raw.into_iter().map(|d| d as f32 / 1000.0).collect(),
         })
+    }
+    fn void_ids(&self) -> UnknownIds {
+        self.unknown()
     }
     fn camera(&self, _t: u32) -> Result<Camera> {
         // HOI4D ships intrinsics only; poses stay in the camera frame.

@@ -18,6 +18,7 @@ pub mod lenient;
 pub mod native;
 pub mod points;
 pub mod sim;
+pub mod splits;
 pub mod stats;
 pub mod stream;
 pub mod tubes;
@@ -25,7 +26,7 @@ pub mod video;
 
 pub use convert::{convert_to_native, ConvertReport, Progress, Silent};
 pub use dataset::{detect_layout, open_dataset, open_dataset_with};
-pub use lenient::ReadOptions;
 pub use error::{DataError, Result};
 pub use frame::{Camera, DepthMap, PanopticMap};
+pub use lenient::ReadOptions;
 pub use video::{Dataset, Layout, Video};

@@ -25,6 +25,12 @@ pub trait Video: Send + Sync {
     fn camera(&self, t: u32) -> Result<Camera>;
     /// Panoptic entity ids of frame `t` (0 = void).
     fn panoptic(&self, t: u32) -> Result<PanopticMap>;
+    /// Mask values the reader read as void because the annotation names no
+    /// entity for them, with their pixels and frames (over the frames read
+    /// so far), so a caller can say so.
+    fn void_ids(&self) -> crate::tubes::UnknownIds {
+        crate::tubes::UnknownIds::default()
+    }
     /// How frame `t`'s pixels map to camera rays: pinhole intrinsics, or a
     /// layout's own convention (the SAIL-VOS NDC rule for PSG4D-GTA).
     fn projection(&self, t: u32) -> Result<psg4d_geometry::Projection> {

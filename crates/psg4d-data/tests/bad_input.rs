@@ -253,3 +253,193 @@ fn not_a_dataset() {
         )
     );
 }
+
+fn hoi_official() -> tempfile::TempDir {
+    let d = tempfile::tempdir().unwrap();
+    fixtures::write_hoi_official(d.path()).unwrap();
+    d
+}
+
+fn official_mask(root: &Path, vid: &str, name: &str) -> std::path::PathBuf {
+    root.join("HOI4D_mask").join(vid).join("mask").join(name)
+}
+
+#[test]
+fn hoi_official_mask_not_transposed() {
+    let h = hoi_official();
+    let p = official_mask(h.path(), HOI_VIDEOS[0], "00003.npz");
+    let arr = vec![0i32; 96];
+    write_npz(&p, &[("array", npy_bytes(&[8, 12], &arr))]).unwrap();
+    assert_error(
+        &read_all(h.path(), HOI_VIDEOS[0]),
+        &p,
+        "array (the official layout stores masks transposed, width x height): expected shape [12, 8], found [8, 12]",
+    );
+}
+
+#[test]
+fn hoi_official_missing_mask_release() {
+    let h = hoi_official();
+    std::fs::remove_dir_all(h.path().join("HOI4D_mask").join(HOI_VIDEOS[0])).unwrap();
+    let dir = h.path().join("HOI4D_mask").join(HOI_VIDEOS[0]).join("mask");
+    assert_error(
+        &read_all(h.path(), HOI_VIDEOS[0]),
+        &dir,
+        &format!(
+            "no mask folder: looked for {} (HOI4D_mask comes from the PSG4D authors' separate download)",
+            dir.display()
+        ),
+    );
+}
+
+#[test]
+fn hoi_official_object_without_class() {
+    let h = hoi_official();
+    let p = h.path().join("psg4d_hoi.json");
+    edit_json(&p, |v| v["data"][0]["object"][1]["mask_id"] = 1007.into());
+    assert_error(
+        &read_all(h.path(), HOI_VIDEOS[0]),
+        &p,
+        "data[0].object[1]: no \"category\", and class 7 of mask_id 1007 (value % 1000) is not in categories.json",
+    );
+}
+
+/// Rewrites a JSON file through `f`.
+fn edit_json(path: &Path, f: impl FnOnce(&mut serde_json::Value)) {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    f(&mut v);
+    std::fs::write(path, serde_json::to_string(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn hoi_lenient_skips_and_reports_each_defect() {
+    use psg4d_data::lenient::summary;
+    use psg4d_data::{open_dataset_with, ReadOptions};
+    let h = hoi_official();
+    let rgb = h
+        .path()
+        .join("HOI4D_release")
+        .join(HOI_VIDEOS[0])
+        .join("align_rgb");
+    // Frame 3's RGB goes; the predicate list leaves out "on"; "next to"
+    // ends at frame 9 of a 5-frame video.
+    std::fs::remove_file(rgb.join("00003.jpg")).unwrap();
+    let p = h.path().join("psg4d_hoi.json");
+    edit_json(&p, |v| {
+        v["relations"] = serde_json::json!(["picking up", "holding", "next to"]);
+        v["data"][0]["relations"][3][4] = 9.into();
+    });
+    // Strict: the first defect stops with what was expected.
+    let strict = open_dataset(h.path(), None).unwrap();
+    let err = strict
+        .scene_graph(HOI_VIDEOS[0], false)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("\"on\""), "{err}");
+    let err = read_all(h.path(), HOI_VIDEOS[0]);
+    assert_error(
+        &err,
+        &rgb,
+        "missing RGB file for frame 3 (the video has 5 frames); --lenient skips such frames",
+    );
+    // Lenient: every defect skipped and reported.
+    let ds = open_dataset_with(h.path(), None, ReadOptions { lenient: true }).unwrap();
+    let g = ds.scene_graph(HOI_VIDEOS[0], true).unwrap();
+    assert_eq!(g.num_frames, 4);
+    let got: Vec<(String, Vec<(u32, u32)>)> = g
+        .relations
+        .iter()
+        .map(|r| {
+            (
+                r.predicate.clone(),
+                r.spans.iter().map(|s| (s.start, s.end)).collect(),
+            )
+        })
+        .collect();
+    // holding 2–4 keeps frames 2 and 4, now 2–3.
+    assert_eq!(
+        got,
+        vec![
+            ("picking up".to_string(), vec![(1, 2)]),
+            ("holding".to_string(), vec![(2, 3)])
+        ]
+    );
+    // The hand's tube: frames 0, 1, 2, 4 of the file, renumbered 0–3.
+    assert_eq!(g.entity(1).unwrap().tube.frames(), &[0, 1, 2, 3]);
+    let lines = summary(&ds.skipped());
+    let ann = p.display();
+    assert_eq!(
+        lines,
+        vec![
+            "--lenient skipped 3 defect(s); strict reading would have stopped at the first".to_string(),
+            "  1 missing frames".to_string(),
+            format!("    {}: frame 3: video {} has no RGB file for frame 3 of 5; frame skipped, later frames renumbered", rgb.display(), HOI_VIDEOS[0]),
+            "  1 relations with a predicate outside the vocabulary".to_string(),
+            format!("    {ann}: data[0].relations[2]: predicate \"on\" is not in the vocabulary; relation skipped"),
+            "  1 spans past the video's end".to_string(),
+            format!("    {ann}: data[0].relations[3]: span [0, 9] ends past the video's last frame 4; span skipped; the relation has no other span and is skipped"),
+        ]
+    );
+    // Reading again records nothing twice.
+    ds.scene_graph(HOI_VIDEOS[0], false).unwrap();
+    assert_eq!(ds.skipped().len(), 3);
+}
+
+#[test]
+fn gta_lenient_skips_and_reports_each_defect() {
+    use psg4d_data::lenient::summary;
+    use psg4d_data::{open_dataset_with, ReadOptions};
+    let d = gta();
+    let depth = frame(d.path(), "depth", GTA_VIDEOS[1], "000000.npy");
+    std::fs::remove_file(&depth).unwrap();
+    let p = d.path().join("sailvos3d.json");
+    // The first video's "holding" becomes a predicate outside the list;
+    // the second video's "standing on" gets a span past its last frame.
+    edit_json(&p, |v| {
+        v["data"][0]["relations"][0][1] = "juggling".into();
+        v["data"][1]["relations"][2][3] = serde_json::json!([[0, 1], [3, 7]]);
+    });
+    let strict = open_dataset(d.path(), None).unwrap();
+    assert!(strict.scene_graph(GTA_VIDEOS[0], false).is_err());
+    let ds = open_dataset_with(d.path(), None, ReadOptions { lenient: true }).unwrap();
+    let a = ds.scene_graph(GTA_VIDEOS[0], true).unwrap();
+    assert_eq!(a.relations.len(), 2);
+    let b = ds.scene_graph(GTA_VIDEOS[1], true).unwrap();
+    // Frame 0 gone: 4 frames; "standing on" keeps [0,1] → [0,0].
+    assert_eq!(b.num_frames, 4);
+    let standing = b
+        .relations
+        .iter()
+        .find(|r| r.predicate == "standing on")
+        .unwrap();
+    assert_eq!(standing.spans, vec![psg4d_core::Span::new(0, 0)]);
+    let lines = summary(&ds.skipped());
+    assert_eq!(
+        lines[0],
+        "--lenient skipped 3 defect(s); strict reading would have stopped at the first"
+    );
+    assert_eq!(lines[1], "  1 missing frames");
+    assert_eq!(
+        lines[2],
+        format!(
+            "    {}: frame 0: video {} has no such file for frame 0 of 5; frame skipped, later frames renumbered",
+            depth.display(),
+            GTA_VIDEOS[1]
+        )
+    );
+    assert_eq!(
+        lines[4],
+        format!(
+            "    {}: data[0].relations[0]: predicate \"juggling\" is not in the vocabulary; relation skipped",
+            p.display()
+        )
+    );
+    assert_eq!(
+        lines[6],
+        format!(
+            "    {}: data[1].relations[2]: span [3, 7] ends past the video's last frame 4; span skipped",
+            p.display()
+        )
+    );
+}
