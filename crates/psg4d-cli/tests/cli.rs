@@ -106,10 +106,23 @@ fn validate_lists_every_problem() {
     assert_eq!(
         out,
         format!(
-            "note: masks found under 2Dseg/ with 5-digit frame names\n{}: 2 problem(s)\n- {}: depth: expected a 16-bit grayscale PNG, found Rgb8\n- {}: missing RGB file for frame 4 (the video has 5 frames)\n",
+            "note: layout: the dataset README's tree (videos/, HOI4D_depth_video/, HOI4D_annotations/<path>/2Dseg)\nnote: masks found under 2Dseg/ with 5-digit frame names\n{}: 2 problem(s)\n- {}: depth: expected a 16-bit grayscale PNG, found Rgb8\n- {}: missing RGB file for frame 4 (the video has 5 frames); --lenient skips such frames\n",
             src.display(),
             depth.display(),
             src.join("videos").join(vid).display()
+        )
+    );
+    // --lenient skips the missing frame and says so; the bad depth file
+    // is still a problem (only the three listed defects are skipped).
+    let (code, out, _) = psg4d(&["validate", "--lenient", s(&src)]);
+    assert_eq!(code, 1);
+    assert_eq!(
+        out,
+        format!(
+            "note: layout: the dataset README's tree (videos/, HOI4D_depth_video/, HOI4D_annotations/<path>/2Dseg)\nnote: masks found under 2Dseg/ with 5-digit frame names\n--lenient skipped 1 defect(s); strict reading would have stopped at the first\n  1 missing frames\n    {}: frame 4: video {vid} has no RGB file for frame 4 of 5; frame skipped, later frames renumbered\n{}: 1 problem(s)\n- {}: depth: expected a 16-bit grayscale PNG, found Rgb8\n",
+            src.join("videos").join(vid).display(),
+            src.display(),
+            depth.display(),
         )
     );
 
@@ -127,5 +140,101 @@ fn validate_lists_every_problem() {
     assert!(
         out.contains("not a dataset: expected dataset.json"),
         "{out}"
+    );
+}
+
+#[test]
+fn official_hoi_layout_converts_validates_and_makes_points() {
+    let d = tempfile::tempdir().unwrap();
+    let src = d.path().join("HOI");
+    fixtures::write_hoi_official(&src).unwrap();
+    let dst = d.path().join("native");
+    let (code, out, err) = psg4d(&["convert", "--from", "hoi", s(&src), "--out", s(&dst)]);
+    assert_eq!(code, 0, "{err}");
+    // No split anywhere: the 70/15/15 rule, said so.
+    assert!(out.starts_with("note: no split in the annotation and no official list (e.g. prepare_4Dseg/datalists/train_all.txt): split by the 70/15/15 rule in annotation order: train 1, val 0, test 1\nconverted 2 video(s)"), "{out}");
+    assert!(out.contains("note: layout: the PSG4D code's tree"), "{out}");
+    let (code, out, _) = psg4d(&["validate", s(&dst)]);
+    assert_eq!((code, out), (0, format!("{}: valid\n", dst.display())));
+    // Relations name object_ids, and so do the converted entities.
+    let g: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dst.join("hoi-2").join("scene_graph.json")).unwrap())
+            .unwrap();
+    assert_eq!(g["relations"][0]["subject"], 1);
+    assert_eq!(g["relations"][0]["object"], 2);
+    let ids: Vec<i64> = g["entities"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["id"].as_i64().unwrap())
+        .collect();
+    assert_eq!(ids, [1, 2, 3, 4]);
+    let pts = d.path().join("pts");
+    let (code, out, err) = psg4d(&["points", s(&dst), "--video", "hoi-2", "--out", s(&pts)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.starts_with("wrote 5 point clouds"), "{out}");
+    let (code, out, err) = psg4d(&[
+        "points",
+        s(&src),
+        "--video",
+        "hoi-2",
+        "--frames",
+        "0",
+        "--out",
+        s(&d.path().join("pts2")),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.starts_with("wrote 1 point clouds"), "{out}");
+}
+
+#[test]
+fn split_files_name_the_splits() {
+    let d = tempfile::tempdir().unwrap();
+    let src = d.path().join("HOI");
+    fixtures::write_hoi_official(&src).unwrap();
+    // Official lists carried by the dataset are used and named.
+    let lists = src.join("prepare_4Dseg/datalists");
+    std::fs::create_dir_all(&lists).unwrap();
+    std::fs::write(
+        lists.join("train_all.txt"),
+        format!("{}\n", fixtures::HOI_VIDEOS[0]),
+    )
+    .unwrap();
+    std::fs::write(lists.join("test_all.txt"), "# held out\nhoi-2\n").unwrap();
+    let dst = d.path().join("native");
+    let (code, out, err) = psg4d(&["convert", "--from", "hoi", s(&src), "--out", s(&dst)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.starts_with(&format!(
+            "note: splits from the dataset's official lists: train 1 ({}), test 1 ({})\n",
+            lists.join("train_all.txt").display(),
+            lists.join("test_all.txt").display()
+        )),
+        "{out}"
+    );
+    let ds: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dst.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(ds["splits"]["test"], serde_json::json!(["hoi-2"]));
+    // --split-file wins; a name not in the dataset is an error with its line.
+    let mine = d.path().join("val_list.txt");
+    std::fs::write(&mine, "hoi-2\nhoi-3\n").unwrap();
+    let (code, _, err) = psg4d(&[
+        "convert",
+        "--from",
+        "hoi",
+        s(&src),
+        "--out",
+        s(&d.path().join("n2")),
+        "--split-file",
+        s(&mine),
+    ]);
+    assert_eq!(code, 2);
+    assert_eq!(
+        err,
+        format!(
+            "error: {}: line 2: video \"hoi-3\" is not in the dataset (2 videos, e.g. \"{}\")\n",
+            mine.display(),
+            fixtures::HOI_VIDEOS[0]
+        )
     );
 }
