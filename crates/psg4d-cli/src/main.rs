@@ -188,6 +188,36 @@ enum Command {
         /// Destination folder (created).
         #[arg(long)]
         out: PathBuf,
+        /// For PSG4D-HOI: the tree the PSG4D code reads (HOI4D_release, transposed HOI4D_mask, mask_id / object_id) instead of the README's.
+        #[arg(long)]
+        official: bool,
+    },
+    /// Look at a folder that should hold PSG4D-GTA or PSG4D-HOI: which
+    /// layout it looks like, what is present, and for each missing piece
+    /// the step that produces it. Exits 1 when a required piece is missing.
+    Doctor {
+        /// The dataset folder.
+        path: PathBuf,
+    },
+    /// Make the frames a published layout needs from what its download ships.
+    Prepare {
+        #[command(subcommand)]
+        what: PrepareCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum PrepareCommand {
+    /// Decode HOI4D's image.mp4 and depth_video.avi into align_rgb/00000.jpg
+    /// and align_depth/00000.png (ffmpeg, 15 fps, as the official steps do)
+    /// for every annotated video that lacks frames. Without ffmpeg on the
+    /// PATH, prints the commands instead (and exits 1).
+    Hoi {
+        /// The PSG4D-HOI root (with psg4d_hoi.json and HOI4D_release/).
+        path: PathBuf,
+        /// Only print the commands.
+        #[arg(long)]
+        dry_run: bool,
     },
 }
 
@@ -500,7 +530,15 @@ fn main() -> ExitCode {
             out,
             data,
         } => convert(from, &src, &out, &data),
-        Command::ExampleData { layout, out } => example_data(layout, &out),
+        Command::ExampleData {
+            layout,
+            out,
+            official,
+        } => example_data(layout, &out, official),
+        Command::Doctor { path } => doctor(&path),
+        Command::Prepare {
+            what: PrepareCommand::Hoi { path, dry_run },
+        } => prepare_hoi(&path, dry_run),
         Command::Simulate(args) => simulate(args),
         Command::Agent(args) => agent(args),
         Command::Viz {
@@ -1419,13 +1457,129 @@ fn convert(
     Ok(ExitCode::SUCCESS)
 }
 
-fn example_data(layout: FromLayout, out: &Path) -> Result<ExitCode> {
-    match layout {
-        FromLayout::Gta => psg4d_data::fixtures::write_gta(out)?,
-        FromLayout::Hoi => psg4d_data::fixtures::write_hoi(out)?,
+fn example_data(layout: FromLayout, out: &Path, official: bool) -> Result<ExitCode> {
+    match (layout, official) {
+        (FromLayout::Gta, false) => psg4d_data::fixtures::write_gta(out)?,
+        (FromLayout::Gta, true) => bail!("--official: only PSG4D-HOI has two trees"),
+        (FromLayout::Hoi, false) => psg4d_data::fixtures::write_hoi(out)?,
+        (FromLayout::Hoi, true) => psg4d_data::fixtures::write_hoi_official(out)?,
     }
     println!("wrote an example dataset to {}", out.display());
     Ok(ExitCode::SUCCESS)
+}
+
+fn doctor(path: &Path) -> Result<ExitCode> {
+    if !path.is_dir() {
+        bail!("{}: not a folder", path.display());
+    }
+    let d = psg4d_data::doctor::diagnose(path);
+    println!("psg4d doctor: {}", path.display());
+    for line in d.lines() {
+        println!("{line}");
+    }
+    Ok(if d.missing() == 0 && !d.checks.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+/// `program` on the PATH, if there.
+fn on_path(program: &str) -> Option<PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .map(|d| d.join(program))
+        .find(|p| p.is_file())
+}
+
+fn prepare_hoi(root: &Path, dry_run: bool) -> Result<ExitCode> {
+    use psg4d_data::doctor::{hoi_decodes, shell_line};
+    let (steps, lacking) = hoi_decodes(root)?;
+    for l in &lacking {
+        println!("warning: {l}");
+    }
+    if steps.is_empty() {
+        println!("nothing to decode: every annotated video has its frames or nothing to decode them from");
+        return Ok(if lacking.is_empty() {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::from(1)
+        });
+    }
+    let ffmpeg = on_path("ffmpeg");
+    let Some(ffmpeg) = ffmpeg.filter(|_| !dry_run) else {
+        if !dry_run {
+            println!(
+                "ffmpeg is not on the PATH; run these {} command(s):",
+                steps.len()
+            );
+        }
+        for s in &steps {
+            println!(
+                "mkdir -p {} && {}",
+                s.dir.display(),
+                shell_line("ffmpeg", &s.args)
+            );
+        }
+        return Ok(ExitCode::from(1));
+    };
+    let bar = Bar::new(steps.len() as u64, "decode");
+    for s in &steps {
+        std::fs::create_dir_all(&s.dir).with_context(|| format!("{}", s.dir.display()))?;
+        let out = std::process::Command::new(&ffmpeg)
+            .args(["-loglevel", "error", "-y"])
+            .args(&s.args)
+            .output()
+            .with_context(|| format!("running {}", ffmpeg.display()))?;
+        if !out.status.success() {
+            bail!(
+                "{}: ffmpeg failed ({}): {}",
+                s.video.display(),
+                out.status,
+                String::from_utf8_lossy(&out.stderr).trim()
+            );
+        }
+        let frames = std::fs::read_dir(&s.dir)
+            .map(|d| {
+                d.filter_map(|e| e.ok())
+                    .filter(|e| {
+                        e.path()
+                            .file_stem()
+                            .and_then(|x| x.to_str())
+                            .is_some_and(|x| x.parse::<u32>().is_ok())
+                    })
+                    .count()
+            })
+            .unwrap_or(0);
+        if frames == 0 {
+            bail!(
+                "{}: ffmpeg wrote no frames into {}",
+                s.video.display(),
+                s.dir.display()
+            );
+        }
+        say(
+            &bar.0,
+            format!(
+                "decoded {} into {} frames in {}",
+                s.video.display(),
+                frames,
+                s.dir.display()
+            ),
+        );
+        bar.0.inc(1);
+    }
+    bar.0.finish_and_clear();
+    println!(
+        "decoded {} video(s); check with psg4d doctor {}",
+        steps.len(),
+        root.display()
+    );
+    Ok(if lacking.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
 fn parse_shard(s: &str) -> Result<(usize, usize)> {

@@ -29,10 +29,13 @@ pub struct RelArgs {
     /// full, no-temporal (/t) or sgg3d (the 3DSGG baseline).
     #[arg(long, value_enum, default_value = "full")]
     pub variant: RelVariantArg,
-    /// Tubes the model reads: predicted (stage 1, end to end) or ground-truth.
+    /// Tubes the model trains on: predicted (stage 1, end to end),
+    /// ground-truth, or both (the train videos twice, once with each; the
+    /// val split is scored on predicted tubes).
     #[arg(long, value_enum, default_value = "predicted")]
     pub tubes: TubesArg,
-    /// Where stage-1 outputs per video are cached (default: OUT/cache/TUBES).
+    /// Where stage-1 outputs per video are cached (default: OUT/cache/TUBES;
+    /// with --tubes both, the folder holding predicted/ and ground-truth/).
     #[arg(long)]
     pub cache: Option<PathBuf>,
     /// Epochs (overrides the config).
@@ -59,6 +62,7 @@ pub enum RelVariantArg {
 pub enum TubesArg {
     Predicted,
     GroundTruth,
+    Both,
 }
 
 impl From<RelVariantArg> for RelVariant {
@@ -74,7 +78,7 @@ impl From<RelVariantArg> for RelVariant {
 impl From<TubesArg> for TubeSource {
     fn from(v: TubesArg) -> Self {
         match v {
-            TubesArg::Predicted => TubeSource::Predicted,
+            TubesArg::Predicted | TubesArg::Both => TubeSource::Predicted,
             TubesArg::GroundTruth => TubeSource::GroundTruth,
         }
     }
@@ -224,14 +228,18 @@ pub fn train_rel(a: &RelArgs) -> Result<ExitCode> {
         a.epochs,
     )?;
     let source: TubeSource = a.tubes.into();
-    let cache = a.cache.clone().unwrap_or_else(|| {
-        a.out.join("cache").join(match source {
-            TubeSource::Predicted => "predicted",
-            TubeSource::GroundTruth => "ground-truth",
-        })
-    });
+    let leaf = |s: TubeSource| match s {
+        TubeSource::Predicted => "predicted",
+        TubeSource::GroundTruth => "ground-truth",
+    };
+    let cache_for = |s: TubeSource| match (&a.cache, a.tubes) {
+        (Some(c), TubesArg::Both) => c.join(leaf(s)),
+        (Some(c), _) => c.clone(),
+        (None, _) => a.out.join("cache").join(leaf(s)),
+    };
+    let cache = cache_for(source);
     let t0 = std::time::Instant::now();
-    let train = samples(
+    let mut train = samples(
         &stage1,
         ds.as_ref(),
         &train_ids,
@@ -240,6 +248,17 @@ pub fn train_rel(a: &RelArgs) -> Result<ExitCode> {
         &cache,
         "stage 1 (train)",
     )?;
+    if a.tubes == TubesArg::Both {
+        train.extend(samples(
+            &stage1,
+            ds.as_ref(),
+            &train_ids,
+            TubeSource::GroundTruth,
+            &cfg,
+            &cache_for(TubeSource::GroundTruth),
+            "ground-truth tubes (train)",
+        )?);
+    }
     let val = samples(
         &stage1,
         ds.as_ref(),
@@ -254,7 +273,10 @@ pub fn train_rel(a: &RelArgs) -> Result<ExitCode> {
     let extra = serde_json::json!({
         "vocabulary": ds.vocabulary(),
         "stage1": a.seg.display().to_string(),
-        "tubes": source,
+        "tubes": match a.tubes {
+            TubesArg::Both => serde_json::json!("both"),
+            _ => serde_json::json!(source),
+        },
         "data": a.data.display().to_string(),
         "train_videos": train_ids,
         "val_videos": val_ids,

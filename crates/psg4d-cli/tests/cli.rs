@@ -2,7 +2,7 @@
 
 use psg4d_data::fixtures;
 mod common;
-use common::{psg4d, s};
+use common::{psg4d, psg4d_env, s};
 
 #[test]
 fn info_validate_convert_on_gta() {
@@ -237,4 +237,80 @@ fn split_files_name_the_splits() {
             fixtures::HOI_VIDEOS[0]
         )
     );
+}
+
+#[test]
+fn doctor_names_what_is_missing_and_prepare_decodes_it() {
+    let d = tempfile::tempdir().unwrap();
+    let src = d.path().join("HOI");
+    fixtures::write_hoi_official(&src).unwrap();
+    let (code, out, _) = psg4d(&["doctor", s(&src)]);
+    assert_eq!(code, 0, "{out}");
+    assert!(
+        out.ends_with("verdict: every required piece is present\n"),
+        "{out}"
+    );
+    // As downloaded: the second video has image.mp4 but no decoded frames,
+    // and the first has no HOI4D_mask folder.
+    let rgb = src
+        .join("HOI4D_release")
+        .join(fixtures::HOI_VIDEOS[1])
+        .join("align_rgb");
+    for t in 0..fixtures::FRAMES {
+        std::fs::remove_file(rgb.join(format!("{t:05}.jpg"))).unwrap();
+    }
+    std::fs::write(rgb.join("image.mp4"), b"not decoded here").unwrap();
+    std::fs::remove_dir_all(src.join("HOI4D_mask").join(fixtures::HOI_VIDEOS[0])).unwrap();
+    let (code, out, _) = psg4d(&["doctor", s(&src)]);
+    assert_eq!(code, 1);
+    assert!(out.contains(&format!("  MISSING  HOI4D_release/<path>/align_rgb/00000.jpg: 1 of 2 videos\n           decode image.mp4: ffmpeg -i 'HOI4D_release/<path>/align_rgb/image.mp4' -f image2 -start_number 0 -vf fps=fps=15 -qscale:v 2 'HOI4D_release/<path>/align_rgb/%05d.jpg'\n           or run `psg4d prepare hoi <root>`, which does this for every video (HOI4D itself is a separate download)\n           missing for: {}\n", fixtures::HOI_VIDEOS[1])), "{out}");
+    assert!(out.contains(&format!("  MISSING  HOI4D_mask/<path>/mask/00000.npz: 1 of 2 videos\n           HOI4D_mask (and video_cut.json) come from the PSG4D authors' separate mask download; users report it is partial: --lenient skips frames it lacks\n           missing for: {}\n", fixtures::HOI_VIDEOS[0])), "{out}");
+    assert!(out.ends_with("verdict: 2 required piece(s) missing; convert and training stop at the first (missing frames alone can be skipped with --lenient)\n"), "{out}");
+
+    // Without ffmpeg: the commands, exit 1.
+    let empty = d.path().join("bin-empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let (code, out, _) = psg4d_env(&["prepare", "hoi", s(&src)], &[("PATH", s(&empty))]);
+    assert_eq!(code, 1);
+    let cmd = format!(
+        "mkdir -p {dir} && ffmpeg -i {dir}/image.mp4 -f image2 -start_number 0 -vf fps=fps=15 -qscale:v 2 {dir}/%05d.jpg\n",
+        dir = rgb.display()
+    );
+    assert_eq!(
+        out,
+        format!("ffmpeg is not on the PATH; run these 1 command(s):\n{cmd}")
+    );
+    // With an ffmpeg on the PATH (here a stand-in that records its
+    // arguments and writes three frames), prepare runs it.
+    let bin = d.path().join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    let log = d.path().join("ffmpeg.log");
+    let fake = bin.join("ffmpeg");
+    std::fs::write(
+        &fake,
+        format!("#!/bin/sh\necho \"$@\" >> {}\nfor last; do :; done\nfor i in 00000 00001 00002; do : > \"${{last%/*}}/$i.jpg\"; done\n", log.display()),
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let (code, out, err) = psg4d_env(&["prepare", "hoi", s(&src)], &[("PATH", s(&bin))]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains(&format!(
+            "decoded {} into 3 frames in {}",
+            rgb.join("image.mp4").display(),
+            rgb.display()
+        )),
+        "{out}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&log).unwrap(),
+        format!(
+            "-loglevel error -y -i {dir}/image.mp4 -f image2 -start_number 0 -vf fps=fps=15 -qscale:v 2 {dir}/%05d.jpg\n",
+            dir = rgb.display()
+        )
+    );
+    // Nothing left to decode.
+    let (code, out, _) = psg4d_env(&["prepare", "hoi", s(&src)], &[("PATH", s(&bin))]);
+    assert_eq!((code, out.as_str()), (0, "nothing to decode: every annotated video has its frames or nothing to decode them from\n"));
 }

@@ -8,6 +8,7 @@
 pub mod arrays;
 pub mod convert;
 pub mod dataset;
+pub mod doctor;
 pub mod error;
 pub mod fixtures;
 pub mod frame;

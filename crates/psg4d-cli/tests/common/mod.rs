@@ -5,8 +5,15 @@ use std::process::Command;
 
 /// Runs `psg4d` with `args`: (exit code, stdout, stderr).
 pub fn psg4d(args: &[&str]) -> (i32, String, String) {
+    psg4d_env(args, &[])
+}
+
+/// Runs `psg4d` with `args` and extra environment variables.
+#[allow(dead_code)]
+pub fn psg4d_env(args: &[&str], env: &[(&str, &str)]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_psg4d"))
         .args(args)
+        .envs(env.iter().copied())
         .output()
         .unwrap();
     (
