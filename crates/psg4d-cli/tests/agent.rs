@@ -199,7 +199,17 @@ fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
             && l.contains(": person-5 standing on floor-3 ")),
         "{text}"
     );
-    assert!(text.contains("-> action: "), "{text}");
+    // From the predicted graph alone, the robot sees the dropped bottle
+    // on the floor in the second window and picks it up.
+    assert!(
+        text.contains("[0-5 s] In the past 5s")
+            && text.contains("-> action: do_nothing (planner)\n"),
+        "{text}"
+    );
+    assert!(
+        text.contains("-> action: pick_up_litter bottle-15 (planner, rule: litter on the floor)"),
+        "{text}"
+    );
     assert!(
         text.contains("on the simulator's ground-truth graph instead (a perfect stage 1) the offline planner chooses: [0-5 s] do_nothing, [5-10 s] pick_up_litter bottle-7"),
         "{text}"
