@@ -3,6 +3,7 @@
 
 mod common;
 use common::{psg4d, s};
+use psg4d_data::fixtures;
 
 #[test]
 fn perfect_predictions_shards_and_merge() {
@@ -220,4 +221,61 @@ fn bad_eval_inputs() {
         (code, err.as_str()),
         (2, "error: --shard \"2/2\": expected 0 <= i < n\n")
     );
+}
+
+#[test]
+fn lenient_ground_truth_in_eval() {
+    let d = tempfile::tempdir().unwrap();
+    let src = d.path().join("HOI");
+    fixtures::write_hoi_official(&src).unwrap();
+    // The predicate list leaves out "next to": strict reading stops.
+    let ann = src.join("psg4d_hoi.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&ann).unwrap()).unwrap();
+    v["relations"] = serde_json::json!(["picking up", "holding", "on"]);
+    std::fs::write(&ann, serde_json::to_string(&v).unwrap()).unwrap();
+    let native = d.path().join("native");
+    let (code, _, err) = psg4d(&["convert", "--from", "hoi", s(&src), "--out", s(&native)]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("\"next to\" is not in the vocabulary's predicates"),
+        "{err}"
+    );
+    let (code, out, err) = psg4d(&[
+        "convert",
+        "--from",
+        "hoi",
+        s(&src),
+        "--out",
+        s(&native),
+        "--lenient",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("  2 relations with a predicate outside the vocabulary\n"),
+        "{out}"
+    );
+    // The converted dataset keeps what was skipped.
+    let ds: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(native.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(
+        ds["skipped"][0],
+        format!(
+            "{}: data[0].relations[3]: predicate \"next to\" is not in the vocabulary; relation skipped",
+            ann.display()
+        )
+    );
+    // Its graphs as predictions, scored against the lenient ground truth.
+    let (code, out, err) = psg4d(&["eval", "--gt", s(&src), "--pred", s(&native), "--lenient"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.starts_with("--lenient skipped 2 defect(s); strict reading would have stopped at the first\n  2 relations with a predicate outside the vocabulary\n"),
+        "{out}"
+    );
+    assert!(
+        out.contains("protocol: psg4d   videos: 2   ground-truth relations: 6\n"),
+        "{out}"
+    );
+    let (code, _, err) = psg4d(&["eval", "--gt", s(&src), "--pred", s(&native)]);
+    assert_eq!(code, 2, "{err}");
 }
