@@ -512,7 +512,11 @@ pub fn hoi_decodes(root: &Path) -> crate::Result<(Vec<Decode>, Vec<String>)> {
             ),
             (base.join("align_depth"), depth, &["png"][..], "png"),
         ] {
-            if has_frames(&dir, exts) {
+            let unpacked = root
+                .join("HOI4D_depth_video")
+                .join(&path)
+                .join("align_depth");
+            if has_frames(&dir, exts) || (ext == "png" && has_frames(&unpacked, exts)) {
                 continue;
             }
             match src {
