@@ -3,7 +3,7 @@
 //! lists or the 70/15/15 rule — and saying which, and what was skipped.
 
 use anyhow::Result;
-use psg4d_data::splits::{resolve, WithSplits};
+use psg4d_data::splits::{resolve, SplitSource, WithSplits};
 use psg4d_data::{open_dataset_with, Dataset, Layout, ReadOptions};
 use std::path::{Path, PathBuf};
 
@@ -32,8 +32,8 @@ pub fn open_data(path: &Path, layout: Option<Layout>, opts: &DataOpts) -> Result
             lenient: opts.lenient,
         },
     )?;
-    let (splits, how) = resolve(ds.as_ref(), &opts.split_file)?;
-    if !(opts.split_file.is_empty() && how == "splits from the annotation file") {
+    let (splits, source, how) = resolve(ds.as_ref(), &opts.split_file)?;
+    if source != SplitSource::Annotation {
         println!("note: {how}");
     }
     Ok(Box::new(WithSplits::new(ds, splits)))

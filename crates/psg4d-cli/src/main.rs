@@ -1539,18 +1539,7 @@ fn prepare_hoi(root: &Path, dry_run: bool) -> Result<ExitCode> {
                 String::from_utf8_lossy(&out.stderr).trim()
             );
         }
-        let frames = std::fs::read_dir(&s.dir)
-            .map(|d| {
-                d.filter_map(|e| e.ok())
-                    .filter(|e| {
-                        e.path()
-                            .file_stem()
-                            .and_then(|x| x.to_str())
-                            .is_some_and(|x| x.parse::<u32>().is_ok())
-                    })
-                    .count()
-            })
-            .unwrap_or(0);
+        let frames = psg4d_data::doctor::count_frames(&s.dir, &["jpg", "png"]);
         if frames == 0 {
             bail!(
                 "{}: ffmpeg wrote no frames into {}",

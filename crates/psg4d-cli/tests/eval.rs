@@ -237,10 +237,12 @@ fn lenient_ground_truth_in_eval() {
     let native = d.path().join("native");
     let (code, _, err) = psg4d(&["convert", "--from", "hoi", s(&src), "--out", s(&native)]);
     assert_eq!(code, 2);
-    assert!(
-        err.contains("\"next to\" is not in the vocabulary's predicates"),
-        "{err}"
+    let strict = format!(
+        "error: {}: data[0] (video {}): 1 problem(s) (paths in the scene-graph form):\n  $.relations[3].predicate: \"next to\" is not in the vocabulary's predicates\n",
+        ann.display(),
+        fixtures::HOI_VIDEOS[0]
     );
+    assert_eq!(err, strict);
     let (code, out, err) = psg4d(&[
         "convert",
         "--from",
@@ -278,4 +280,5 @@ fn lenient_ground_truth_in_eval() {
     );
     let (code, _, err) = psg4d(&["eval", "--gt", s(&src), "--pred", s(&native)]);
     assert_eq!(code, 2, "{err}");
+    assert_eq!(err, strict);
 }

@@ -122,11 +122,7 @@ pub fn convert_to_native(
             graph.fps = video.fps();
         }
         write_graph(&dir, &graph)?;
-        for (vid, (px, fr)) in video.void_ids().ids {
-            let e = unknown.ids.entry(vid).or_default();
-            e.0 += px;
-            e.1 += fr;
-        }
+        unknown.merge(video.void_ids());
         if let Some(s) = unknown.summary(id) {
             report.notes.push(s);
         }

@@ -63,18 +63,62 @@ fn check(ok: bool, what: String, fix: Vec<String>) -> Check {
     }
 }
 
-fn has_frames(dir: &Path, exts: &[&str]) -> bool {
-    std::fs::read_dir(dir).is_ok_and(|d| {
-        d.filter_map(|e| e.ok()).any(|e| {
-            let p = e.path();
-            p.extension()
-                .and_then(|x| x.to_str())
-                .is_some_and(|x| exts.contains(&x))
-                && p.file_stem()
-                    .and_then(|s| s.to_str())
-                    .is_some_and(|s| s.parse::<u32>().is_ok())
-        })
+/// Frame files in `dir`: numeric stems with one of `exts`.
+pub fn count_frames(dir: &Path, exts: &[&str]) -> usize {
+    std::fs::read_dir(dir).map_or(0, |d| {
+        d.filter_map(|e| e.ok())
+            .filter(|e| {
+                let p = e.path();
+                p.extension()
+                    .and_then(|x| x.to_str())
+                    .is_some_and(|x| exts.contains(&x))
+                    && p.file_stem()
+                        .and_then(|s| s.to_str())
+                        .is_some_and(|s| s.parse::<u32>().is_ok())
+            })
+            .count()
     })
+}
+
+fn has_frames(dir: &Path, exts: &[&str]) -> bool {
+    count_frames(dir, exts) > 0
+}
+
+/// RGB frame names of the HOI trees.
+const RGB_EXTS: [&str; 3] = ["jpg", "jpeg", "png"];
+
+/// Where the official tree keeps a video's RGB frames, and whether any are there.
+fn hoi_rgb(root: &Path, path: &str) -> (PathBuf, bool) {
+    let dir = root.join("HOI4D_release").join(path).join("align_rgb");
+    let ok = has_frames(&dir, &RGB_EXTS);
+    (dir, ok)
+}
+
+/// Where the official tree keeps a video's depth frames, and whether any
+/// are there or in the unpacked `HOI4D_depth_video/<path>/align_depth`.
+fn hoi_depth(root: &Path, path: &str) -> (PathBuf, bool) {
+    let dir = root.join("HOI4D_release").join(path).join("align_depth");
+    let unpacked = root
+        .join("HOI4D_depth_video")
+        .join(path)
+        .join("align_depth");
+    let ok = has_frames(&dir, &["png"]) || has_frames(&unpacked, &["png"]);
+    (dir, ok)
+}
+
+/// `(video id, HOI4D path)` of every annotated video, short ids mapped
+/// through `hoi4d_id.json` when it is there.
+fn hoi_paths(root: &Path, videos: &[String]) -> crate::Result<Vec<(String, String)>> {
+    let ids = root.join(hoi::ID_FILE);
+    let map: std::collections::BTreeMap<String, String> = if ids.is_file() {
+        crate::native::read_json(&ids)?
+    } else {
+        Default::default()
+    };
+    Ok(videos
+        .iter()
+        .map(|id| (id.clone(), map.get(id).cloned().unwrap_or(id.clone())))
+        .collect())
 }
 
 /// Video ids (and HOI4D paths) named by an annotation file, if readable.
@@ -89,14 +133,18 @@ fn annotated_videos(path: &Path) -> Option<Vec<String>> {
     )
 }
 
-/// How many of `videos` satisfy `present`, and a line naming the first
-/// that do not.
-fn coverage(videos: &[String], present: impl Fn(&str) -> bool) -> (usize, Vec<String>) {
+/// A piece every video needs: `what: {ok} of {n} videos`; when some lack
+/// it, the `fix` lines, then the first videos that lack it.
+fn per_video(
+    what: &str,
+    videos: &[String],
+    present: impl Fn(&str) -> bool,
+    mut fix: Vec<String>,
+) -> Check {
     let missing: Vec<&String> = videos.iter().filter(|v| !present(v)).collect();
-    let mut ex = Vec::new();
     if !missing.is_empty() {
         let list: Vec<&str> = missing.iter().take(3).map(|s| s.as_str()).collect();
-        ex.push(format!(
+        fix.push(format!(
             "missing for: {}{}",
             list.join(", "),
             if missing.len() > 3 {
@@ -106,7 +154,19 @@ fn coverage(videos: &[String], present: impl Fn(&str) -> bool) -> (usize, Vec<St
             }
         ));
     }
-    (videos.len() - missing.len(), ex)
+    let n = videos.len();
+    check(
+        missing.is_empty(),
+        format!("{what}: {} of {n} videos", n - missing.len()),
+        fix,
+    )
+}
+
+/// The decode line `doctor` shows for a kind of frame.
+fn decode_hint(source: &str, folder: &str, ext: &str) -> String {
+    let dir = format!("HOI4D_release/<path>/{folder}");
+    let args = decode_args(&Path::new(&dir).join(source), Path::new(&dir), ext);
+    format!("decode {source}: {}", shell_line("ffmpeg", &args))
 }
 
 /// Where HOI4D ships a video's encoded RGB and depth, if present.
@@ -199,125 +259,82 @@ fn diagnose_hoi(root: &Path, annotation: Option<PathBuf>) -> Vec<Check> {
         fix: Vec::new(),
         optional: true,
     });
-    let paths: Vec<String> = match (&videos, ids.is_file()) {
-        (Some(v), true) => {
-            let map: std::collections::BTreeMap<String, String> = std::fs::read(&ids)
-                .ok()
-                .and_then(|b| serde_json::from_slice(&b).ok())
-                .unwrap_or_default();
-            v.iter()
-                .map(|id| map.get(id).cloned().unwrap_or(id.clone()))
-                .collect()
-        }
-        (Some(v), false) => v.clone(),
-        (None, _) => Vec::new(),
+    let paths: Vec<String> = match &videos {
+        Some(v) => match hoi_paths(root, v) {
+            Ok(p) => p.into_iter().map(|(_, path)| path).collect(),
+            Err(e) => {
+                checks.push(check(
+                    false,
+                    format!("{} (unreadable: {e})", hoi::ID_FILE),
+                    Vec::new(),
+                ));
+                return checks;
+            }
+        },
+        None => Vec::new(),
     };
     if paths.is_empty() {
         return checks;
     }
-    let n = paths.len();
-    let release = root.join("HOI4D_release");
     let readme = root.join("videos");
-    let official = release.is_dir() || root.join("HOI4D_mask").is_dir() || !readme.is_dir();
+    let official =
+        root.join("HOI4D_release").is_dir() || root.join("HOI4D_mask").is_dir() || !readme.is_dir();
     if official {
-        let (ok, mut ex) = coverage(&paths, |p| {
-            has_frames(&release.join(p).join("align_rgb"), &["jpg", "jpeg", "png"])
-        });
-        ex.insert(
-            0,
-            format!(
-                "decode image.mp4: {}",
-                shell_line(
-                    "ffmpeg",
-                    &decode_args(
-                        Path::new("HOI4D_release/<path>/align_rgb/image.mp4"),
-                        Path::new("HOI4D_release/<path>/align_rgb"),
-                        "jpg"
-                    )
-                )
-            ),
-        );
-        ex.insert(1, "or run `psg4d prepare hoi <root>`, which does this for every video (HOI4D itself is a separate download)".into());
-        checks.push(check(
-            ok == n,
-            format!("HOI4D_release/<path>/align_rgb/00000.jpg: {ok} of {n} videos"),
-            ex,
+        checks.push(per_video(
+            "HOI4D_release/<path>/align_rgb/00000.jpg",
+            &paths,
+            |p| hoi_rgb(root, p).1,
+            vec![
+                decode_hint("image.mp4", "align_rgb", "jpg"),
+                "or run `psg4d prepare hoi <root>`, which does this for every video (HOI4D itself is a separate download)".into(),
+            ],
         ));
-        let (ok, mut ex) = coverage(&paths, |p| {
-            has_frames(&release.join(p).join("align_depth"), &["png"])
-                || has_frames(
-                    &root.join("HOI4D_depth_video").join(p).join("align_depth"),
-                    &["png"],
-                )
-        });
-        ex.insert(
-            0,
-            format!(
-                "decode depth_video.avi: {}",
-                shell_line(
-                    "ffmpeg",
-                    &decode_args(
-                        Path::new("HOI4D_release/<path>/align_depth/depth_video.avi"),
-                        Path::new("HOI4D_release/<path>/align_depth"),
-                        "png"
-                    )
-                )
-            ),
-        );
-        ex.insert(1, "or run `psg4d prepare hoi <root>`".into());
-        checks.push(check(
-            ok == n,
-            format!("HOI4D_release/<path>/align_depth/00000.png: {ok} of {n} videos"),
-            ex,
+        checks.push(per_video(
+            "HOI4D_release/<path>/align_depth/00000.png",
+            &paths,
+            |p| hoi_depth(root, p).1,
+            vec![
+                decode_hint("depth_video.avi", "align_depth", "png"),
+                "or run `psg4d prepare hoi <root>`".into(),
+            ],
         ));
-        let (ok, mut ex) = coverage(&paths, |p| {
-            has_frames(&root.join("HOI4D_mask").join(p).join("mask"), &["npz"])
-        });
-        ex.insert(0, "HOI4D_mask (and video_cut.json) come from the PSG4D authors' separate mask download; users report it is partial: --lenient skips frames it lacks".into());
-        checks.push(check(
-            ok == n,
-            format!("HOI4D_mask/<path>/mask/00000.npz: {ok} of {n} videos"),
-            ex,
+        checks.push(per_video(
+            "HOI4D_mask/<path>/mask/00000.npz",
+            &paths,
+            |p| has_frames(&root.join("HOI4D_mask").join(p).join("mask"), &["npz"]),
+            vec!["HOI4D_mask (and video_cut.json) come from the PSG4D authors' separate mask download; users report it is partial: --lenient skips frames it lacks".into()],
         ));
     } else {
-        let (ok, ex) = coverage(&paths, |p| {
-            has_frames(&readme.join(p), &["jpg", "jpeg", "png"])
-        });
-        checks.push(check(
-            ok == n,
-            format!("videos/<path>/00000.jpg: {ok} of {n} videos"),
-            ex,
+        checks.push(per_video(
+            "videos/<path>/00000.jpg",
+            &paths,
+            |p| has_frames(&readme.join(p), &RGB_EXTS),
+            Vec::new(),
         ));
-        let (ok, ex) = coverage(&paths, |p| {
-            has_frames(&root.join("HOI4D_depth_video").join(p), &["png"])
-        });
-        checks.push(check(
-            ok == n,
-            format!("HOI4D_depth_video/<path>/00000.png: {ok} of {n} videos"),
-            ex,
+        checks.push(per_video(
+            "HOI4D_depth_video/<path>/00000.png",
+            &paths,
+            |p| has_frames(&root.join("HOI4D_depth_video").join(p), &["png"]),
+            Vec::new(),
         ));
-        let (ok, ex) = coverage(&paths, |p| {
-            let a = root.join("HOI4D_annotations").join(p).join("2Dseg");
-            has_frames(&a, &["npz"]) || has_frames(&a.join("mask"), &["npz"])
-        });
-        checks.push(check(
-            ok == n,
-            format!("HOI4D_annotations/<path>/2Dseg/00000.npz: {ok} of {n} videos"),
-            ex,
+        checks.push(per_video(
+            "HOI4D_annotations/<path>/2Dseg/00000.npz",
+            &paths,
+            |p| {
+                let a = root.join("HOI4D_annotations").join(p).join("2Dseg");
+                has_frames(&a, &["npz"]) || has_frames(&a.join("mask"), &["npz"])
+            },
+            Vec::new(),
         ));
     }
-    let (ok, mut ex) = coverage(&paths, |p| {
-        let cam = p.split('/').next().unwrap_or(p);
-        root.join("camera_params")
-            .join(cam)
-            .join("intrin.npy")
-            .is_file()
-    });
-    ex.insert(0, "camera_params/<camera>/intrin.npy ships with HOI4D (<camera> is the path's first component)".into());
-    checks.push(check(
-        ok == n,
-        format!("camera_params/<camera>/intrin.npy: {ok} of {n} videos"),
-        ex,
+    checks.push(per_video(
+        "camera_params/<camera>/intrin.npy",
+        &paths,
+        |p| {
+            let cam = p.split('/').next().unwrap_or(p);
+            root.join("camera_params").join(cam).join("intrin.npy").is_file()
+        },
+        vec!["camera_params/<camera>/intrin.npy ships with HOI4D (<camera> is the path's first component)".into()],
     ));
     let lists = crate::splits::official_lists(root);
     checks.push(Check {
@@ -350,7 +367,6 @@ fn diagnose_gta(root: &Path) -> Vec<Check> {
     let Some(videos) = videos else {
         return checks;
     };
-    let n = videos.len();
     for (kind, ext, fix) in [
         ("images", "bmp", "RGB frames of the SAIL-VOS 3D release"),
         ("depth", "npy", "depth of the SAIL-VOS 3D release"),
@@ -366,23 +382,25 @@ fn diagnose_gta(root: &Path) -> Vec<Check> {
             "instance masks of the SAIL-VOS 3D release",
         ),
     ] {
-        let (ok, mut ex) = coverage(&videos, |v| has_frames(&root.join(kind).join(v), &[ext]));
-        ex.insert(0, fix.to_string());
-        checks.push(check(
-            ok == n,
-            format!("{kind}/<video>/000000.{ext}: {ok} of {n} videos"),
-            ex,
+        checks.push(per_video(
+            &format!("{kind}/<video>/000000.{ext}"),
+            &videos,
+            |v| has_frames(&root.join(kind).join(v), &[ext]),
+            vec![fix.to_string()],
         ));
     }
-    let (ok, _) = coverage(&videos, |v| {
-        has_frames(&root.join("masks").join(v), &["npy"])
-    });
-    checks.push(Check {
-        ok: ok == n,
-        what: format!("masks/<video>/000000.npy (things over stuff): {ok} of {n} videos; visible/ (things only) is read where it lacks a frame"),
-        fix: Vec::new(),
-        optional: true,
-    });
+    let mut masks = per_video(
+        "masks/<video>/000000.npy (things over stuff)",
+        &videos,
+        |v| has_frames(&root.join("masks").join(v), &["npy"]),
+        Vec::new(),
+    );
+    masks
+        .what
+        .push_str("; visible/ (things only) is read where it lacks a frame");
+    masks.fix.clear();
+    masks.optional = true;
+    checks.push(masks);
     checks
 }
 
@@ -491,32 +509,15 @@ pub fn hoi_decodes(root: &Path) -> crate::Result<(Vec<Decode>, Vec<String>)> {
     let videos = annotated_videos(&ann).ok_or_else(|| {
         crate::DataError::invalid(&ann, "expected {\"data\": [{\"video_id\": ...}, ...]}")
     })?;
-    let ids = root.join(hoi::ID_FILE);
-    let map: std::collections::BTreeMap<String, String> = if ids.is_file() {
-        crate::native::read_json(&ids)?
-    } else {
-        Default::default()
-    };
     let mut steps = Vec::new();
     let mut lacking = Vec::new();
-    for id in &videos {
-        let path = map.get(id).cloned().unwrap_or(id.clone());
-        let base = root.join("HOI4D_release").join(&path);
+    for (id, path) in hoi_paths(root, &videos)? {
         let (rgb, depth) = hoi_sources(root, &path);
-        for (dir, src, exts, ext) in [
-            (
-                base.join("align_rgb"),
-                rgb,
-                &["jpg", "jpeg", "png"][..],
-                "jpg",
-            ),
-            (base.join("align_depth"), depth, &["png"][..], "png"),
+        for ((dir, present), src, ext) in [
+            (hoi_rgb(root, &path), rgb, "jpg"),
+            (hoi_depth(root, &path), depth, "png"),
         ] {
-            let unpacked = root
-                .join("HOI4D_depth_video")
-                .join(&path)
-                .join("align_depth");
-            if has_frames(&dir, exts) || (ext == "png" && has_frames(&unpacked, exts)) {
+            if present {
                 continue;
             }
             match src {

@@ -8,7 +8,7 @@ use crate::frame::{write_png16, write_rgb, RgbImage};
 use crate::native::write_json;
 use psg4d_geometry::{invert, sailvos};
 use serde_json::json;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Frames of each fixture video.
 pub const FRAMES: u32 = 5;
@@ -166,11 +166,17 @@ pub const HOI_VIDEOS: [&str; 2] = [
 /// `instance * 1000 + class`.
 pub const HOI_IDS: [u32; 4] = [1001, 1005, 2003, 1004];
 
-/// Writes a PSG4D-HOI dataset of two videos under `root`.
-pub fn write_hoi(root: &Path) -> Result<()> {
+/// Writes what both HOI trees share: each video's camera intrinsics and,
+/// per frame, the mask `mask` writes (given the video's path,
+/// the frame's 5-digit name and its labels), depth in millimetres and RGB
+/// at the paths it returns; then `categories.json`.
+fn write_hoi_common(
+    root: &Path,
+    mask: impl Fn(&str, &str, &[u32]) -> Result<(PathBuf, PathBuf)>,
+) -> Result<()> {
     let (w, h) = (WIDTH, HEIGHT);
-    for (v, vid) in HOI_VIDEOS.iter().enumerate() {
-        let camera = vid.split('/').next().unwrap();
+    for (v, path) in HOI_VIDEOS.iter().enumerate() {
+        let camera = path.split('/').next().unwrap();
         let k = [9.0f64, 0.0, 5.5, 0.0, 9.5, 3.5, 0.0, 0.0, 1.0];
         write_npy(
             &root.join("camera_params").join(camera).join("intrin.npy"),
@@ -180,37 +186,40 @@ pub fn write_hoi(root: &Path) -> Result<()> {
         for t in 0..FRAMES {
             let lab = labels(t, v as u32, HOI_IDS);
             let name = format!("{t:05}");
-            let arr: Vec<i32> = lab.iter().map(|&l| l as i32).collect();
-            write_npz(
-                &root
-                    .join("HOI4D_annotations")
-                    .join(vid)
-                    .join("2Dseg")
-                    .join(format!("{name}.npz")),
-                &[("array", npy_bytes(&[h as u64, w as u64], &arr))],
-            )?;
+            let (depth, color) = mask(path, &name, &lab)?;
             let mm: Vec<u16> = (0..h * w)
                 .map(|i| (depth_at(i / w) * 1000.0).round() as u16)
                 .collect();
-            write_png16(
-                &root
-                    .join("HOI4D_depth_video")
-                    .join(vid)
-                    .join(format!("{name}.png")),
-                w,
-                h,
-                mm,
-            )?;
-            write_rgb(
-                &root.join("videos").join(vid).join(format!("{name}.png")),
-                &rgb(&lab),
-            )?;
+            write_png16(&depth, w, h, mm)?;
+            write_rgb(&color, &rgb(&lab))?;
         }
     }
     write_json(
         &root.join(crate::hoi::CATEGORIES_FILE),
         &json!({"1": "hand", "3": "floor", "4": "table", "5": "bottle", "6": "mug"}),
-    )?;
+    )
+}
+
+/// Writes a PSG4D-HOI dataset of two videos under `root`.
+pub fn write_hoi(root: &Path) -> Result<()> {
+    let (w, h) = (WIDTH, HEIGHT);
+    write_hoi_common(root, |vid, name, lab| {
+        let arr: Vec<i32> = lab.iter().map(|&l| l as i32).collect();
+        write_npz(
+            &root
+                .join("HOI4D_annotations")
+                .join(vid)
+                .join("2Dseg")
+                .join(format!("{name}.npz")),
+            &[("array", npy_bytes(&[h as u64, w as u64], &arr))],
+        )?;
+        Ok((
+            root.join("HOI4D_depth_video")
+                .join(vid)
+                .join(format!("{name}.png")),
+            root.join("videos").join(vid).join(format!("{name}.png")),
+        ))
+    })?;
     let [hand, bottle, floor, table] = HOI_IDS;
     let video = |vid: &str| {
         json!({
@@ -254,52 +263,28 @@ pub const HOI_OBJECT_IDS: [u32; 4] = [1, 2, 3, 4];
 /// short id that `hoi4d_id.json` maps to its HOI4D path.
 pub fn write_hoi_official(root: &Path) -> Result<()> {
     let (w, h) = (WIDTH, HEIGHT);
-    for (v, path) in HOI_VIDEOS.iter().enumerate() {
-        let camera = path.split('/').next().unwrap();
-        let k = [9.0f64, 0.0, 5.5, 0.0, 9.5, 3.5, 0.0, 0.0, 1.0];
-        write_npy(
-            &root.join("camera_params").join(camera).join("intrin.npy"),
-            &[3, 3],
-            &k,
+    write_hoi_common(root, |path, name, lab| {
+        // array[x][y] = pixel (x, y): the image is array.T.
+        let mut transposed = vec![0i32; (w * h) as usize];
+        for y in 0..h {
+            for x in 0..w {
+                transposed[(x * h + y) as usize] = lab[(y * w + x) as usize] as i32;
+            }
+        }
+        write_npz(
+            &root
+                .join("HOI4D_mask")
+                .join(path)
+                .join("mask")
+                .join(format!("{name}.npz")),
+            &[("array", npy_bytes(&[w as u64, h as u64], &transposed))],
         )?;
         let release = root.join("HOI4D_release").join(path);
-        for t in 0..FRAMES {
-            let lab = labels(t, v as u32, HOI_IDS);
-            let name = format!("{t:05}");
-            // array[x][y] = pixel (x, y): the image is array.T.
-            let mut transposed = vec![0i32; (w * h) as usize];
-            for y in 0..h {
-                for x in 0..w {
-                    transposed[(x * h + y) as usize] = lab[(y * w + x) as usize] as i32;
-                }
-            }
-            write_npz(
-                &root
-                    .join("HOI4D_mask")
-                    .join(path)
-                    .join("mask")
-                    .join(format!("{name}.npz")),
-                &[("array", npy_bytes(&[w as u64, h as u64], &transposed))],
-            )?;
-            let mm: Vec<u16> = (0..h * w)
-                .map(|i| (depth_at(i / w) * 1000.0).round() as u16)
-                .collect();
-            write_png16(
-                &release.join("align_depth").join(format!("{name}.png")),
-                w,
-                h,
-                mm,
-            )?;
-            write_rgb(
-                &release.join("align_rgb").join(format!("{name}.jpg")),
-                &rgb(&lab),
-            )?;
-        }
-    }
-    write_json(
-        &root.join(crate::hoi::CATEGORIES_FILE),
-        &json!({"1": "hand", "3": "floor", "4": "table", "5": "bottle", "6": "mug"}),
-    )?;
+        Ok((
+            release.join("align_depth").join(format!("{name}.png")),
+            release.join("align_rgb").join(format!("{name}.jpg")),
+        ))
+    })?;
     write_json(
         &root.join(crate::hoi::ID_FILE),
         &json!({"hoi-2": HOI_VIDEOS[1]}),

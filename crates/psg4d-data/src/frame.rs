@@ -39,22 +39,24 @@ pub struct Camera {
     pub camera_to_world: Mat4,
 }
 
-/// Opens and decodes an image file, whatever its format.
-fn decode(path: &Path, what: &str) -> Result<image::DynamicImage> {
+/// Opens an image file, its format guessed from its bytes.
+fn open_image(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
     image::ImageReader::open(path)
         .map_err(|e| DataError::io(path, e))?
         .with_guessed_format()
-        .map_err(|e| DataError::io(path, e))?
+        .map_err(|e| DataError::io(path, e))
+}
+
+/// Opens and decodes an image file, whatever its format.
+fn decode(path: &Path, what: &str) -> Result<image::DynamicImage> {
+    open_image(path)?
         .decode()
         .map_err(|e| DataError::invalid(path, format!("cannot decode {what} ({e})")))
 }
 
 /// `(width, height)` of an image file, from its header alone.
 pub fn image_size(path: &Path) -> Result<(u32, u32)> {
-    image::ImageReader::open(path)
-        .map_err(|e| DataError::io(path, e))?
-        .with_guessed_format()
-        .map_err(|e| DataError::io(path, e))?
+    open_image(path)?
         .into_dimensions()
         .map_err(|e| DataError::invalid(path, format!("cannot read the image size ({e})")))
 }

@@ -8,14 +8,14 @@ use crate::frame::{read_rgb, Camera, DepthMap, PanopticMap, RgbImage};
 use crate::lenient::{drop_bad_relations, renumber_spans, ReadOptions, Skip, SkipKind, Skips};
 use crate::native::read_json;
 use crate::tubes::fill_tubes;
-use crate::video::{Dataset, Layout, Video};
+use crate::video::{Dataset, Layout, Notes, Video};
 use psg4d_core::{Entity, MaskTube, Modality, Relation, SceneGraph4D, Span, Vocabulary};
 use psg4d_geometry::{invert, mat_mul, sailvos, Mat4};
 use serde::Deserialize;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::Mutex;
 
 /// Annotation file name of the layout.
 pub const ANNOTATION_FILE: &str = "sailvos3d.json";
@@ -128,33 +128,6 @@ pub struct GtaDataset {
     options: ReadOptions,
     notes: Notes,
     skips: Skips,
-}
-
-/// Notes shared by a dataset and its open videos; each note once.
-#[derive(Debug, Default, Clone)]
-pub(crate) struct Notes(Arc<Mutex<Vec<String>>>);
-
-impl Notes {
-    fn new(list: Vec<String>) -> Self {
-        Notes(Arc::new(Mutex::new(list)))
-    }
-    fn push(&self, n: String) {
-        let mut list = self.0.lock().unwrap();
-        if !list.contains(&n) {
-            list.push(n);
-        }
-    }
-    /// Replaces the note starting with `key` (or adds it).
-    fn set(&self, key: &str, n: String) {
-        let mut list = self.0.lock().unwrap();
-        match list.iter_mut().find(|x| x.starts_with(key)) {
-            Some(x) => *x = n,
-            None => list.push(n),
-        }
-    }
-    fn list(&self) -> Vec<String> {
-        self.0.lock().unwrap().clone()
-    }
 }
 
 impl GtaDataset {

@@ -17,7 +17,7 @@ use crate::gta::{as_id, check_graph, vocabulary, Objects};
 use crate::lenient::{drop_bad_relations, renumber_spans, ReadOptions, Skip, SkipKind, Skips};
 use crate::native::read_json;
 use crate::tubes::{fill_tubes, UnknownIds};
-use crate::video::{Dataset, Layout, Video};
+use crate::video::{Dataset, Layout, Notes, Video};
 use psg4d_core::{Entity, MaskTube, Modality, Relation, SceneGraph4D, Span, Vocabulary};
 use psg4d_geometry::{Intrinsics, IDENTITY};
 use serde::Deserialize;
@@ -110,7 +110,7 @@ pub struct HoiDataset {
     splits: BTreeMap<String, Vec<String>>,
     videos: Vec<VideoEntry>,
     options: ReadOptions,
-    notes: Mutex<Vec<String>>,
+    notes: Notes,
     skips: Skips,
 }
 
@@ -207,7 +207,7 @@ impl HoiDataset {
             splits: ann.split,
             videos: ann.data,
             options,
-            notes: Mutex::new(notes),
+            notes: Notes::new(notes),
             skips: Skips::default(),
         })
     }
@@ -218,13 +218,6 @@ impl HoiDataset {
             .enumerate()
             .find(|(_, v)| v.video_id == id)
             .ok_or_else(|| DataError::invalid(&self.annotation, format!("no video {id:?} in data")))
-    }
-
-    fn note(&self, n: String) {
-        let mut notes = self.notes.lock().unwrap();
-        if !notes.contains(&n) {
-            notes.push(n);
-        }
     }
 
     /// The HOI4D path of a video: its id, or the path `hoi4d_id.json` gives
@@ -292,7 +285,7 @@ impl HoiDataset {
             self.options.lenient.then_some(&self.skips),
         )?;
         for n in notes {
-            self.note(n);
+            self.notes.push(n);
         }
         Ok(video)
     }
@@ -383,7 +376,7 @@ impl Dataset for HoiDataset {
                     })?;
                     g.entities.push(Entity::new(mval, class, MaskTube::new()));
                 }
-                self.note(format!("video {id}: no \"object\" list; entities taken from mask values (class = value % 1000)"));
+                self.notes.push(format!("video {id}: no \"object\" list; entities taken from mask values (class = value % 1000)"));
             }
         }
         let original_frames = video.as_ref().map(|v| v.original_frames());
@@ -423,7 +416,7 @@ impl Dataset for HoiDataset {
                 if f.kept.len() as u32 != f.total {
                     let dropped = renumber_spans(&mut g, &f.kept);
                     if dropped > 0 {
-                        self.note(format!("video {id}: {dropped} relation(s) held only on skipped frames and were dropped with them"));
+                        self.notes.push(format!("video {id}: {dropped} relation(s) held only on skipped frames and were dropped with them"));
                     }
                 }
             }
@@ -434,19 +427,15 @@ impl Dataset for HoiDataset {
             let video = video.as_ref().expect("opened above");
             let unknown = fill_tubes(&mut g, video)?;
             let mut all = video.unknown();
-            for (id, (px, fr)) in unknown.ids {
-                let e = all.ids.entry(id).or_default();
-                e.0 += px;
-                e.1 += fr;
-            }
+            all.merge(unknown);
             if let Some(s) = all.summary(id) {
-                self.note(s);
+                self.notes.push(s);
             }
         }
         Ok(g)
     }
     fn notes(&self) -> Vec<String> {
-        self.notes.lock().unwrap().clone()
+        self.notes.list()
     }
     fn skipped(&self) -> Vec<Skip> {
         self.skips.list()
@@ -662,30 +651,30 @@ impl HoiVideo {
                 Tree::Readme => "2Dseg/",
             }
         ));
-        let mut kept = Vec::with_capacity(total as usize);
-        for t in 0..total {
-            let missing: Vec<(&Files, &str)> = [(&rgb, "RGB"), (&depth, "depth"), (&masks, "mask")]
-                .into_iter()
-                .filter(|(f, _)| !f.by_frame.contains_key(&t))
-                .collect();
-            match (missing.is_empty(), lenient) {
-                (true, _) => kept.push(t),
-                (false, Some(skips)) => {
-                    for (f, what) in missing {
-                        skips.push(Skip {
-                            kind: SkipKind::MissingFrame,
-                            file: f.dir.clone(),
-                            field: format!("frame {t}"),
-                            detail: format!(
-                                "video {id} has no {what} file for frame {t} of {total}; frame skipped, later frames renumbered"
-                            ),
-                        });
+        // Strict reading keeps every frame; a missing file is an error when
+        // the frame is read.
+        let kept: Vec<u32> = match lenient {
+            None => (0..total).collect(),
+            Some(skips) => (0..total)
+                .filter(|&t| {
+                    let mut complete = true;
+                    for (f, what) in [(&rgb, "RGB"), (&depth, "depth"), (&masks, "mask")] {
+                        if !f.by_frame.contains_key(&t) {
+                            complete = false;
+                            skips.push(Skip {
+                                kind: SkipKind::MissingFrame,
+                                file: f.dir.clone(),
+                                field: format!("frame {t}"),
+                                detail: format!(
+                                    "video {id} has no {what} file for frame {t} of {total}; frame skipped, later frames renumbered"
+                                ),
+                            });
+                        }
                     }
-                }
-                // Strict: the error comes when the frame is read.
-                (false, None) => kept.push(t),
-            }
-        }
+                    complete
+                })
+                .collect(),
+        };
         let km = [
             [k.data[0], k.data[1], k.data[2]],
             [k.data[3], k.data[4], k.data[5]],
@@ -712,15 +701,12 @@ impl HoiVideo {
     }
 
     /// The frames kept out of those annotated.
-    pub fn original_frames(&self) -> FrameIndex {
-        FrameIndex {
-            total: self.frames.total,
-            kept: self.frames.kept.clone(),
-        }
+    pub fn original_frames(&self) -> &FrameIndex {
+        &self.frames
     }
 
     /// Mask values read as void because no object entry names them.
-    pub fn unknown(&self) -> UnknownIds {
+    fn unknown(&self) -> UnknownIds {
         let mut out = UnknownIds::default();
         for list in self.unknown.lock().unwrap().values() {
             for &(id, px) in list {

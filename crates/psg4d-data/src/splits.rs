@@ -6,7 +6,7 @@ use crate::error::{DataError, Result};
 use crate::lenient::Skip;
 use crate::video::{Dataset, Layout, Video};
 use psg4d_core::{SceneGraph4D, Vocabulary};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
 
 /// Official split lists, relative to a dataset root: HOI4D's 4D
@@ -43,6 +43,8 @@ pub fn official_lists(root: &Path) -> Vec<PathBuf> {
 /// first field is the id.
 pub fn read_list(path: &Path, known: &[String]) -> Result<Vec<String>> {
     let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+    let ids: HashSet<&str> = known.iter().map(String::as_str).collect();
+    let mut seen = HashSet::new();
     let mut out = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -51,7 +53,7 @@ pub fn read_list(path: &Path, known: &[String]) -> Result<Vec<String>> {
         }
         let id = line.split_whitespace().next().unwrap_or(line);
         let id = id.trim_end_matches('/');
-        if !known.iter().any(|k| k == id) {
+        if !ids.contains(id) {
             return Err(DataError::invalid(
                 path,
                 format!(
@@ -62,7 +64,7 @@ pub fn read_list(path: &Path, known: &[String]) -> Result<Vec<String>> {
                 ),
             ));
         }
-        if !out.iter().any(|o: &String| o == id) {
+        if seen.insert(id) {
             out.push(id.to_string());
         }
     }
@@ -82,13 +84,26 @@ pub fn default_splits(ids: &[String]) -> BTreeMap<String, Vec<String>> {
     out
 }
 
-/// Splits for a dataset and a sentence saying where they came from:
+/// Where a dataset's splits came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SplitSource {
+    /// Lists the user named (`--split-file`).
+    Files,
+    /// The annotation file's own `split`.
+    Annotation,
+    /// Official lists the dataset carries.
+    Official,
+    /// The 70/15/15 rule.
+    Rule,
+}
+
+/// Splits for a dataset, where they came from, and a sentence saying so:
 /// `files` (from `--split-file`) first, then the annotation's own splits,
 /// then official lists found in the dataset, then the 70/15/15 rule.
 pub fn resolve(
     ds: &dyn Dataset,
     files: &[PathBuf],
-) -> Result<(BTreeMap<String, Vec<String>>, String)> {
+) -> Result<(BTreeMap<String, Vec<String>>, SplitSource, String)> {
     let ids = ds.video_ids();
     let from_lists = |lists: &[PathBuf]| -> Result<BTreeMap<String, Vec<String>>> {
         let mut out: BTreeMap<String, Vec<String>> = BTreeMap::new();
@@ -117,11 +132,12 @@ pub fn resolve(
     if !files.is_empty() {
         let m = from_lists(files)?;
         let how = format!("splits from --split-file: {}", describe(files, &m));
-        return Ok((m, how));
+        return Ok((m, SplitSource::Files, how));
     }
     if ds.splits().values().any(|v| !v.is_empty()) {
         return Ok((
             ds.splits().clone(),
+            SplitSource::Annotation,
             "splits from the annotation file".into(),
         ));
     }
@@ -132,7 +148,7 @@ pub fn resolve(
             "splits from the dataset's official lists: {}",
             describe(&found, &m)
         );
-        return Ok((m, how));
+        return Ok((m, SplitSource::Official, how));
     }
     let m = default_splits(&ids);
     let how = format!(
@@ -142,7 +158,7 @@ pub fn resolve(
         m["val"].len(),
         m["test"].len()
     );
-    Ok((m, how))
+    Ok((m, SplitSource::Rule, how))
 }
 
 /// A dataset seen through other splits; everything else is the original's.

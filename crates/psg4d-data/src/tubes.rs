@@ -14,6 +14,15 @@ pub struct UnknownIds {
 }
 
 impl UnknownIds {
+    /// Adds another count of unknown ids (pixels and frames add up).
+    pub fn merge(&mut self, other: UnknownIds) {
+        for (id, (px, fr)) in other.ids {
+            let e = self.ids.entry(id).or_default();
+            e.0 += px;
+            e.1 += fr;
+        }
+    }
+
     /// A one-line summary for notes, or `None` when every pixel was known.
     pub fn summary(&self, video: &str) -> Option<String> {
         if self.ids.is_empty() {

@@ -40,6 +40,33 @@ pub trait Video: Send + Sync {
     }
 }
 
+/// Notes a dataset and its open videos share, each kept once, in order.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Notes(std::sync::Arc<std::sync::Mutex<Vec<String>>>);
+
+impl Notes {
+    pub(crate) fn new(list: Vec<String>) -> Self {
+        Notes(std::sync::Arc::new(std::sync::Mutex::new(list)))
+    }
+    pub(crate) fn push(&self, n: String) {
+        let mut list = self.0.lock().unwrap();
+        if !list.contains(&n) {
+            list.push(n);
+        }
+    }
+    /// Replaces the note starting with `key` (or adds it).
+    pub(crate) fn set(&self, key: &str, n: String) {
+        let mut list = self.0.lock().unwrap();
+        match list.iter_mut().find(|x| x.starts_with(key)) {
+            Some(x) => *x = n,
+            None => list.push(n),
+        }
+    }
+    pub(crate) fn list(&self) -> Vec<String> {
+        self.0.lock().unwrap().clone()
+    }
+}
+
 /// Which on-disk layout a dataset uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Layout {

@@ -336,7 +336,14 @@ fn hoi_lenient_skips_and_reports_each_defect() {
         .scene_graph(HOI_VIDEOS[0], false)
         .unwrap_err()
         .to_string();
-    assert!(err.contains("\"on\""), "{err}");
+    assert_eq!(
+        err,
+        format!(
+            "{}: data[0] (video {}): 2 problem(s) (paths in the scene-graph form):\n  $.relations[2].predicate: \"on\" is not in the vocabulary's predicates\n  $.relations[3].spans[0]: span [0, 9] outside [0, 5)",
+            p.display(),
+            HOI_VIDEOS[0]
+        )
+    );
     let err = read_all(h.path(), HOI_VIDEOS[0]);
     assert_error(
         &err,
@@ -401,7 +408,14 @@ fn gta_lenient_skips_and_reports_each_defect() {
         v["data"][1]["relations"][2][3] = serde_json::json!([[0, 1], [3, 7]]);
     });
     let strict = open_dataset(d.path(), None).unwrap();
-    assert!(strict.scene_graph(GTA_VIDEOS[0], false).is_err());
+    assert_eq!(
+        strict.scene_graph(GTA_VIDEOS[0], false).unwrap_err().to_string(),
+        format!(
+            "{}: data[0] (video {}): 1 problem(s) (paths in the scene-graph form):\n  $.relations[0].predicate: \"juggling\" is not in the vocabulary's predicates",
+            p.display(),
+            GTA_VIDEOS[0]
+        )
+    );
     let ds = open_dataset_with(d.path(), None, ReadOptions { lenient: true }).unwrap();
     let a = ds.scene_graph(GTA_VIDEOS[0], true).unwrap();
     assert_eq!(a.relations.len(), 2);

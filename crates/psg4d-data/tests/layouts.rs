@@ -254,3 +254,41 @@ fn hoi_readme_spelling_of_the_annotation_file_is_read() {
     );
     assert_eq!(ds.scene_graph("hoi-2", true).unwrap().relations.len(), 4);
 }
+
+#[test]
+fn hoi_official_mask_values_without_an_object_are_void_and_said() {
+    let dir = tempfile::tempdir().unwrap();
+    fixtures::write_hoi_official(dir.path()).unwrap();
+    // Drop the table's object entry (mask_id 1004) and its relation. Its
+    // pixels: the top two rows (24 px) less the hand's 3 in row 1, in 5
+    // frames.
+    let p = dir.path().join("psg4d_hoi.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    for video in v["data"].as_array_mut().unwrap() {
+        video["object"].as_array_mut().unwrap().truncate(3);
+        video["relations"].as_array_mut().unwrap().remove(2);
+    }
+    std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
+    let src = open_dataset(dir.path(), None).unwrap();
+    let g = src.scene_graph(fixtures::HOI_VIDEOS[0], true).unwrap();
+    assert_eq!(g.entities.len(), 3);
+    let want = format!(
+        "video {}: mask ids not in the annotation's object list, treated as void: 1004 (105 px in 5 frames)",
+        fixtures::HOI_VIDEOS[0]
+    );
+    assert!(src.notes().contains(&want), "{:?}", src.notes());
+    // A fresh reader: convert reports it itself, and writes those pixels
+    // as unlabelled.
+    let fresh = open_dataset(dir.path(), None).unwrap();
+    let dst = tempfile::tempdir().unwrap();
+    let report = convert_to_native(fresh.as_ref(), dst.path(), &Silent).unwrap();
+    assert!(report.notes.contains(&want), "{:?}", report.notes);
+    let native = open_dataset(dst.path(), None).unwrap();
+    let pan = native
+        .video(fixtures::HOI_VIDEOS[0])
+        .unwrap()
+        .panoptic(0)
+        .unwrap();
+    assert_eq!(pan.ids[0], 0);
+}

@@ -318,7 +318,7 @@ pub fn evaluate_video(
         records.push(rec);
     }
     if protocol == Protocol::Vidvrd {
-        vidvrd_match(ks, gt, pred, &order, &mut records).map_err(err)?;
+        vidvrd_match(ks, gt, pred, &gent, &pent, &order, &mut records).map_err(err)?;
     }
     Ok((records, warnings))
 }
@@ -364,11 +364,11 @@ fn vidvrd_match(
     ks: &[usize],
     gt: &SceneGraph4D,
     pred: &SceneGraph4D,
+    gent: &HashMap<u32, &Entity>,
+    pent: &HashMap<u32, &Entity>,
     order: &[usize],
     records: &mut [GtRecord],
 ) -> Result<(), String> {
-    let gent: HashMap<u32, &Entity> = gt.entities.iter().map(|e| (e.id, e)).collect();
-    let pent: HashMap<u32, &Entity> = pred.entities.iter().map(|e| (e.id, e)).collect();
     let g_frames: Vec<Vec<u32>> = gt
         .relations
         .iter()

@@ -223,21 +223,11 @@ mod tests {
             .unwrap();
         let base: Vec<f64> = x.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
         let shape = x.as_tensor().shape().clone();
-        for i in 0..base.len() {
-            let at = |d: f64| {
-                let mut v = base.clone();
-                v[i] += d;
-                f(&Tensor::from_vec(v, shape.clone(), &Device::Cpu).unwrap())
-                    .to_scalar::<f64>()
-                    .unwrap()
-            };
-            let num = (at(1e-6) - at(-1e-6)) / 2e-6;
-            assert!(
-                (num - grad[i]).abs() < 1e-5 * (1.0 + num.abs()),
-                "element {i}: analytic {} numeric {num}",
-                grad[i]
-            );
-        }
+        crate::kernels::testing::check_gradient("input", &base, &grad, (1e-6, 1e-5, 1), |v| {
+            f(&Tensor::from_vec(v, shape.clone(), &Device::Cpu).unwrap())
+                .to_scalar::<f64>()
+                .unwrap()
+        });
     }
 
     #[test]

@@ -646,7 +646,7 @@ pub fn conv2d_layer(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::testing::{max_diff, vec};
+    use crate::kernels::testing::{check_gradient, max_diff, vec};
     use candle_core::{Device, Var};
 
     fn rand(dims: &[usize], seed: u64) -> Tensor {
@@ -738,24 +738,20 @@ mod tests {
                 let base = vec(var.as_tensor());
                 // Every element for small tensors, a stride through big ones.
                 let step = (base.len() / 40).max(1);
-                for e in (0..base.len()).step_by(step) {
-                    let at = |d: f64| {
-                        let mut v = base.clone();
-                        v[e] += d;
+                check_gradient(
+                    &format!("case {i} {which}"),
+                    &base,
+                    g,
+                    (1e-5, 1e-7, step),
+                    |v| {
                         let t = Tensor::from_vec(v, var.dims(), &Device::Cpu).unwrap();
                         if which == "input" {
                             loss(&t, k.as_tensor())
                         } else {
                             loss(x.as_tensor(), &t)
                         }
-                    };
-                    let num = (at(1e-5) - at(-1e-5)) / 2e-5;
-                    assert!(
-                        (num - g[e]).abs() < 1e-7 * (1.0 + num.abs()),
-                        "case {i} {which} element {e}: analytic {} numeric {num}",
-                        g[e]
-                    );
-                }
+                    },
+                );
             }
         }
     }

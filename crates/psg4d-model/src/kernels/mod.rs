@@ -20,9 +20,9 @@ pub(crate) fn contiguous<'a, T>(
     }
 }
 
-/// Helpers of the kernels' tests.
+/// Helpers of the model's gradient tests.
 #[cfg(test)]
-mod testing {
+pub(crate) mod testing {
     use candle_core::{Device, Tensor};
 
     /// Seeded uniform values in `[lo, hi)` as an f64 tensor.
@@ -35,6 +35,32 @@ mod testing {
 
     pub fn vec(t: &Tensor) -> Vec<f64> {
         t.flatten_all().unwrap().to_vec1().unwrap()
+    }
+
+    /// Checks `analytic`, the gradient of `f` at `base`, against central
+    /// differences of step `eps` at every `stride`-th element, to `tol`
+    /// relative to `1 + |numeric|`. `f` gets the perturbed values.
+    pub fn check_gradient(
+        what: &str,
+        base: &[f64],
+        analytic: &[f64],
+        (eps, tol, stride): (f64, f64, usize),
+        f: impl Fn(Vec<f64>) -> f64,
+    ) {
+        assert_eq!(base.len(), analytic.len(), "{what}: gradient size");
+        for e in (0..base.len()).step_by(stride.max(1)) {
+            let at = |d: f64| {
+                let mut v = base.to_vec();
+                v[e] += d;
+                f(v)
+            };
+            let num = (at(eps) - at(-eps)) / (2.0 * eps);
+            assert!(
+                (num - analytic[e]).abs() < tol * (1.0 + num.abs()),
+                "{what} element {e}: analytic {} numeric {num}",
+                analytic[e]
+            );
+        }
     }
 
     pub fn max_diff(a: &[f64], b: &[f64]) -> f64 {

@@ -321,7 +321,7 @@ impl BatchNorm2d {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::testing::{max_diff, vec};
+    use crate::kernels::testing::{check_gradient, max_diff, vec};
     use candle_core::{DType, Device, Module, ModuleT, Var};
     use candle_nn::{VarBuilder, VarMap};
 
@@ -418,20 +418,9 @@ mod tests {
             .unwrap()
             .get(&x)
             .unwrap());
-        let base = vec(x.as_tensor());
-        for i in 0..base.len() {
-            let at = |d: f64| {
-                let mut v = base.clone();
-                v[i] += d;
-                f(&Tensor::from_vec(v, x.dims(), &dev).unwrap())
-            };
-            let num = (at(1e-6) - at(-1e-6)) / 2e-6;
-            assert!(
-                (num - g[i]).abs() < 1e-6 * (1.0 + num.abs()),
-                "element {i}: {} vs {num}",
-                g[i]
-            );
-        }
+        check_gradient("input", &vec(x.as_tensor()), &g, (1e-6, 1e-6, 1), |v| {
+            f(&Tensor::from_vec(v, x.dims(), &dev).unwrap())
+        });
     }
 
     /// The folded convolution + batch norm of evaluation mode equals the

@@ -275,25 +275,15 @@ mod tests {
                 .unwrap();
             let base: Vec<f64> = var.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
             let shape = var.as_tensor().shape().clone();
-            for i in 0..base.len() {
-                let at = |d: f64| {
-                    let mut x = base.clone();
-                    x[i] += d;
-                    let t = Tensor::from_vec(x, shape.clone(), &dev).unwrap();
-                    if is_loc {
-                        f(v.as_tensor(), &t)
-                    } else {
-                        f(&t, l.as_tensor())
-                    }
-                };
-                let num = (at(1e-6) - at(-1e-6)) / 2e-6;
-                assert!(
-                    (num - g[i]).abs() < 1e-5 * (1.0 + num.abs()),
-                    "{} element {i}: analytic {} numeric {num}",
-                    if is_loc { "location" } else { "value" },
-                    g[i]
-                );
-            }
+            let what = if is_loc { "location" } else { "value" };
+            crate::kernels::testing::check_gradient(what, &base, &g, (1e-6, 1e-5, 1), |x| {
+                let t = Tensor::from_vec(x, shape.clone(), &dev).unwrap();
+                if is_loc {
+                    f(v.as_tensor(), &t)
+                } else {
+                    f(&t, l.as_tensor())
+                }
+            });
         }
     }
 
