@@ -879,7 +879,7 @@ fn points(
         voxel,
         world,
     };
-    std::fs::create_dir_all(out).with_context(|| format!("{}", out.display()))?;
+    let _claim = psg4d_core::io::claim_output(out)?;
     let bar = Bar::new(range.len() as u64, "points");
     let mut total = 0usize;
     let graph = psg4d_data::points::point_video(ds.as_ref(), video, &opts, &mut |t, cloud| {

@@ -208,6 +208,8 @@ pub fn rel_configs(
 }
 
 pub fn train_rel(a: &RelArgs) -> Result<ExitCode> {
+    // Held through the tube cache and training (which claims it again).
+    let _claim = psg4d_core::io::claim_output(&a.out)?;
     let ds = crate::datasets::open_data(&a.data, None, &a.data_opts)?;
     let (train_ids, val_ids) = split_ids(ds.as_ref(), &a.data)?;
     let stage1 = Stage1::load(&a.seg).map_err(anyhow::Error::msg)?;

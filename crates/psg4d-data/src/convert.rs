@@ -1,6 +1,6 @@
 //! Conversion of any readable layout into the native layout, resumable.
 
-use crate::error::{DataError, Result};
+use crate::error::Result;
 use crate::native::{
     video_dir_name, write_camera, write_dataset_file, write_frame, write_graph, CameraFile,
     DatasetFile, DATASET_FORMAT,
@@ -71,7 +71,7 @@ pub fn convert_to_native(
     dst: &Path,
     progress: &dyn Progress,
 ) -> Result<ConvertReport> {
-    std::fs::create_dir_all(dst).map_err(|e| DataError::io(dst, e))?;
+    let _claim = psg4d_core::io::claim_output(dst)?;
     let mut report = ConvertReport::default();
     let ids = src.video_ids();
     for id in &ids {

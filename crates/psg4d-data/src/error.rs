@@ -14,6 +14,9 @@ pub enum DataError {
     Invalid { path: PathBuf, message: String },
     #[error(transparent)]
     Schema(#[from] psg4d_core::SchemaError),
+    /// An output folder that cannot be claimed (locked, or a link out of it).
+    #[error(transparent)]
+    Output(#[from] psg4d_core::io::OutputError),
     /// A simulation option or internal step that failed.
     #[error("{0}")]
     Sim(String),

@@ -16,7 +16,7 @@ use psg4d_core::Rle;
 use psg4d_data::Dataset;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Optimisation settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -81,19 +81,93 @@ fn atomic(path: &Path, bytes: &[u8]) -> Res<()> {
 }
 
 fn save_tensors(path: &Path, map: &std::collections::HashMap<String, Tensor>) -> Res<()> {
-    let tmp = path.with_extension("safetensors.tmp");
+    let tmp = psg4d_core::io::temp_path(path);
     candle_core::safetensors::save(map, &tmp).map_err(ctx(&tmp.display().to_string()))?;
-    std::fs::rename(&tmp, path).map_err(ctx(&path.display().to_string()))
+    psg4d_core::io::commit(&tmp, path).map_err(ctx(&path.display().to_string()))
+}
+
+/// The files a checkpoint replaces together: each epoch writes them under
+/// a pending name first (see [`Checkpoint::save`]).
+const CHECKPOINT_FILES: [&str; 3] = ["model.safetensors", "optim.safetensors", "metrics.jsonl"];
+
+/// The pending name of checkpoint file `name` for `epoch`: `.NAME.epoch-E`.
+fn pending(dir: &Path, name: &str, epoch: usize) -> PathBuf {
+    dir.join(format!(".{name}.epoch-{epoch}"))
+}
+
+/// The epoch of a pending checkpoint file's name, with its final name.
+fn parse_pending(name: &str) -> Option<(&'static str, usize)> {
+    let rest = name.strip_prefix('.')?;
+    CHECKPOINT_FILES.iter().find_map(|f| {
+        let e = rest.strip_prefix(f)?.strip_prefix(".epoch-")?;
+        e.bytes()
+            .all(|b| b.is_ascii_digit())
+            .then(|| e.parse().ok())
+            .flatten()
+            .map(|e| (*f, e))
+    })
 }
 
 /// A run folder's checkpoint: `config.json`, `model.safetensors`,
-/// `optim.safetensors`, `state.json` (written last, pointing at the
-/// finished epoch) and `metrics.jsonl`.
-pub(crate) struct Checkpoint<'a> {
-    pub dir: &'a Path,
+/// `optim.safetensors`, `state.json` (the epoch they hold) and
+/// `metrics.jsonl`. The folder is claimed (locked, temporary files of a
+/// killed run removed) for as long as this lives.
+///
+/// An epoch's files are written under pending names, then `state.json`
+/// is replaced (the commit), then the pending files are renamed into
+/// place. A run killed at any moment resumes from a consistent epoch:
+/// [`Checkpoint::open`] finishes the renames of a committed epoch and
+/// deletes the pending files of an uncommitted one.
+pub(crate) struct Checkpoint {
+    dir: PathBuf,
+    _claim: psg4d_core::io::OutputLock,
 }
 
-impl Checkpoint<'_> {
+impl Checkpoint {
+    /// Claims `dir` and brings it to a consistent epoch.
+    pub fn open(dir: &Path) -> Res<Self> {
+        let claim = psg4d_core::io::claim_output(dir).map_err(|e| e.to_string())?;
+        let ck = Checkpoint {
+            dir: dir.to_path_buf(),
+            _claim: claim,
+        };
+        let committed = ck.saved_epoch()?;
+        let mut found = Vec::new();
+        for e in std::fs::read_dir(dir).map_err(ctx(&dir.display().to_string()))? {
+            let e = e.map_err(ctx(&dir.display().to_string()))?;
+            if let Some((name, epoch)) = parse_pending(&e.file_name().to_string_lossy()) {
+                found.push((e.path(), name, epoch));
+            }
+        }
+        for (path, name, epoch) in found {
+            if Some(epoch) == committed {
+                std::fs::rename(&path, dir.join(name)).map_err(ctx(&path.display().to_string()))?;
+            } else {
+                std::fs::remove_file(&path).map_err(ctx(&path.display().to_string()))?;
+            }
+        }
+        Ok(ck)
+    }
+
+    /// The epoch `state.json` says is saved, if any.
+    fn saved_epoch(&self) -> Res<Option<usize>> {
+        let path = self.dir.join("state.json");
+        if !path.is_file() {
+            return Ok(None);
+        }
+        let st: Value = serde_json::from_str(
+            &std::fs::read_to_string(&path).map_err(ctx(&path.display().to_string()))?,
+        )
+        .map_err(ctx(&path.display().to_string()))?;
+        match st["epoch"].as_u64() {
+            Some(e) => Ok(Some(e as usize)),
+            None => Err(format!(
+                "{}: epoch: expected the number of the saved epoch",
+                path.display()
+            )),
+        }
+    }
+
     /// Writes the resolved config; on `resume` with a saved state, first
     /// checks that the config matches the run's (only `train.epochs` may
     /// change) and loads weights and optimiser moments. Returns the first
@@ -105,7 +179,7 @@ impl Checkpoint<'_> {
         vm: &mut VarMap,
         opt: &mut AdamW,
     ) -> Res<usize> {
-        let out = self.dir;
+        let out = &self.dir;
         let state_path = out.join("state.json");
         let cfg_path = out.join("config.json");
         let mut first_epoch = 0usize;
@@ -143,7 +217,15 @@ impl Checkpoint<'_> {
             opt.load_state(moments, st["step"].as_u64().unwrap_or(0));
             first_epoch = st["epoch"].as_u64().unwrap_or(0) as usize + 1;
         } else {
-            let _ = std::fs::remove_file(out.join("metrics.jsonl"));
+            // A fresh run: nothing of an earlier run may be resumed later.
+            for f in ["state.json", "metrics.jsonl"] {
+                match std::fs::remove_file(out.join(f)) {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                        return Err(format!("{}: {e}", out.join(f).display()))
+                    }
+                    _ => {}
+                }
+            }
         }
         atomic(
             &cfg_path,
@@ -154,27 +236,34 @@ impl Checkpoint<'_> {
         Ok(first_epoch)
     }
 
-    /// Saves weights, optimiser moments, then the state that points at
-    /// them, and appends the epoch's metrics.
+    /// Saves weights, optimiser moments and the metrics with this epoch's
+    /// line under pending names, commits them by replacing `state.json`,
+    /// then renames them into place.
     pub fn save(&self, epoch: usize, vm: &VarMap, opt: &AdamW, metrics: &Value) -> Res<()> {
-        let out = self.dir;
-        let tmp = out.join("model.safetensors.tmp");
+        let out = &self.dir;
+        let model = pending(out, CHECKPOINT_FILES[0], epoch);
+        let tmp = psg4d_core::io::temp_path(&model);
         vm.save(&tmp).map_err(ctx("saving weights"))?;
-        std::fs::rename(&tmp, out.join("model.safetensors")).map_err(ctx("model.safetensors"))?;
-        save_tensors(&out.join("optim.safetensors"), &opt.state())?;
+        psg4d_core::io::commit(&tmp, &model).map_err(ctx(&model.display().to_string()))?;
+        save_tensors(&pending(out, CHECKPOINT_FILES[1], epoch), &opt.state())?;
+        let mut lines = match std::fs::read(out.join("metrics.jsonl")) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
+            Err(e) => return Err(format!("{}: {e}", out.join("metrics.jsonl").display())),
+        };
+        lines.extend_from_slice(format!("{metrics}\n").as_bytes());
+        atomic(&pending(out, CHECKPOINT_FILES[2], epoch), &lines)?;
         atomic(
             &out.join("state.json"),
             json!({"epoch": epoch, "step": opt.step})
                 .to_string()
                 .as_bytes(),
         )?;
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(out.join("metrics.jsonl"))
-            .map_err(ctx("metrics.jsonl"))?;
-        use std::io::Write;
-        writeln!(f, "{metrics}").map_err(ctx("metrics.jsonl"))
+        for name in CHECKPOINT_FILES {
+            let p = pending(out, name, epoch);
+            std::fs::rename(&p, out.join(name)).map_err(ctx(&p.display().to_string()))?;
+        }
+        Ok(())
     }
 }
 
@@ -352,7 +441,6 @@ pub fn train_seg(
     report: &mut dyn FnMut(Event),
 ) -> Res<Value> {
     let dev = Device::Cpu;
-    std::fs::create_dir_all(out).map_err(ctx(&out.display().to_string()))?;
     let config = json!({"format": "psg4d-seg-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": train_ids, "val_videos": val_ids});
     let mut vm = VarMap::new();
     let model = SegModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))
@@ -369,7 +457,7 @@ pub fn train_seg(
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect();
     let mut opt = AdamW::new(vars, tcfg.weight_decay);
-    let ck = Checkpoint { dir: out };
+    let ck = Checkpoint::open(out)?;
     let first_epoch = ck.start(&config, resume, &mut vm, &mut opt)?;
     let samples: Vec<Sample> =
         load(ds, train_ids, tcfg.frame_stride, mcfg).map_err(|e| e.to_string())?;

@@ -305,9 +305,7 @@ pub fn write_gif(path: &Path, frames: &[RgbImage], fps: f64) -> Result<(), VizEr
                 .map_err(|e| err(e.to_string()))?;
         }
     }
-    let tmp = path.with_extension("gif.tmp");
-    std::fs::write(&tmp, &buf).map_err(|e| err(e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+    psg4d_core::io::write_atomic(path, &buf).map_err(|e| err(e.to_string()))
 }
 
 /// The scene graph as readable lines: `frames 12–40: person-1 holding bottle-2`.

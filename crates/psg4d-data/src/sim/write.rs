@@ -289,6 +289,7 @@ pub fn simulate(
     out: &Path,
     progress: &dyn crate::Progress,
 ) -> Result<SimReport> {
+    let _claim = psg4d_core::io::claim_output(out)?;
     let run_path = out.join(RUN_FILE);
     let want = run_json(cfg, layout);
     if run_path.exists() {
@@ -300,7 +301,6 @@ pub fn simulate(
             ));
         }
     } else {
-        std::fs::create_dir_all(out).map_err(|e| DataError::io(out, e))?;
         native::write_json(&run_path, &want)?;
     }
     let plan = cfg.plan();

@@ -193,7 +193,6 @@ pub fn train_rel(
     stop_after: Option<usize>,
     report: &mut dyn FnMut(Event),
 ) -> Res<Value> {
-    std::fs::create_dir_all(out).map_err(ctx(&out.display().to_string()))?;
     let mut config = json!({"format": "psg4d-rel-run", "version": 1, "model": cfg, "train": tcfg});
     if let (Some(c), Value::Object(e)) = (config.as_object_mut(), extra) {
         c.extend(e);
@@ -208,7 +207,7 @@ pub fn train_rel(
             .collect(),
         tcfg.weight_decay,
     );
-    let ck = Checkpoint { dir: out };
+    let ck = Checkpoint::open(out)?;
     let first_epoch = ck.start(&config, resume, &mut vm, &mut opt)?;
     let per_epoch = train.len() as u64;
     let total = per_epoch * tcfg.epochs as u64;
