@@ -2,6 +2,7 @@
 //! model's choice: the action must be in the list and its target an
 //! entity of the current graph. Nothing else is ever emitted.
 
+use crate::llm::inert_quoted;
 use crate::window::entity_name;
 use psg4d_core::SceneGraph4D;
 use serde::{Deserialize, Serialize};
@@ -162,7 +163,7 @@ pub fn validate(
     let action = list.get(name).ok_or_else(|| {
         format!(
             "\"{}\" is not an action of the list ({})",
-            name.chars().take(60).collect::<String>(),
+            inert_quoted(name, 60),
             list.actions
                 .iter()
                 .map(|a| a.name.as_str())
@@ -199,7 +200,7 @@ pub fn validate(
                 }),
                 None => Err(format!(
                     "target \"{}\" is not an entity in the current scene ({})",
-                    t.chars().take(60).collect::<String>(),
+                    inert_quoted(t, 60),
                     graph
                         .entities
                         .iter()

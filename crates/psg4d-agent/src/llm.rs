@@ -1,9 +1,22 @@
 //! A small blocking client for the OpenAI-compatible chat-completions API
 //! (OpenAI, llama.cpp, vLLM, Ollama), with timeouts and retries. The API
 //! key is read from an environment variable and never logged or echoed.
+//!
+//! The server is not trusted: every attempt has a total deadline (not an
+//! idle timeout), the reply body is read only up to a size limit, it must
+//! be UTF-8, redirects are never followed, and whatever the server says
+//! that ends up in an error message is cut short and has its control
+//! characters escaped.
 
 use serde_json::{json, Value};
+use std::io::Read;
 use std::time::{Duration, Instant};
+
+/// The default [`LlmConfig::max_reply_bytes`]: 10 MiB.
+pub const DEFAULT_MAX_REPLY_BYTES: usize = 10 * 1024 * 1024;
+
+/// At most this much of an error reply (4xx, 5xx) is read.
+const ERROR_BODY_BYTES: u64 = 4096;
 
 /// Client settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -15,12 +28,18 @@ pub struct LlmConfig {
     pub api_key_env: String,
     pub temperature: f64,
     pub max_tokens: u32,
-    /// Per-request timeout.
+    /// Total deadline of one attempt: connecting, sending, the headers and
+    /// the whole body together (a server that drips bytes cannot stretch it).
     pub timeout: Duration,
-    /// Attempts after the first on 429, 5xx, timeouts and connection errors.
+    /// Attempts after the first on 429, 5xx, timeouts and connection errors
+    /// (a body cut short included); never on a redirect, an oversized or
+    /// malformed reply, or another 4xx.
     pub retries: u32,
     /// First back-off; doubles each retry.
     pub backoff: Duration,
+    /// The largest reply body accepted, in bytes (after gzip decoding); a
+    /// longer one is refused as soon as the limit is crossed, unbuffered.
+    pub max_reply_bytes: usize,
 }
 
 impl LlmConfig {
@@ -34,6 +53,7 @@ impl LlmConfig {
             timeout: Duration::from_secs(30),
             retries: 2,
             backoff: Duration::from_millis(500),
+            max_reply_bytes: DEFAULT_MAX_REPLY_BYTES,
         }
     }
 }
@@ -65,6 +85,46 @@ pub enum LlmError {
     Transport(String),
     #[error("the reply is not a chat completion: {0}")]
     Format(String),
+    /// The body is longer than [`LlmConfig::max_reply_bytes`].
+    #[error("the reply is larger than the {0}-byte limit")]
+    TooLarge(usize),
+    /// A 3xx answer; the client never follows one. `location` is the
+    /// `Location` header ([`inert_quoted`]), `None` when absent or not
+    /// printable ASCII.
+    #[error(
+        "HTTP {status} redirect {} refused: redirects are not followed",
+        match location { Some(l) => format!("to \"{l}\""), None => "without a readable Location".into() }
+    )]
+    Redirect {
+        status: u16,
+        location: Option<String>,
+    },
+}
+
+/// Text from the server made safe to show: at most `max` characters, with
+/// control and bidirectional-override characters escaped the way Rust
+/// writes them (`\n`, `\u{1b}`), so it can neither break a line nor move
+/// a terminal's cursor.
+pub fn inert(text: &str, max: usize) -> String {
+    escape(text, max, false)
+}
+
+/// [`inert`], also escaping `"` and `\`, for text shown between quotes.
+pub fn inert_quoted(text: &str, max: usize) -> String {
+    escape(text, max, true)
+}
+
+fn escape(text: &str, max: usize, quotes: bool) -> String {
+    let mut out = String::new();
+    for c in text.chars().take(max) {
+        let bidi = matches!(c, '\u{200e}' | '\u{200f}' | '\u{202a}'..='\u{202e}' | '\u{2066}'..='\u{2069}');
+        if c.is_control() || bidi || (quotes && matches!(c, '"' | '\\')) {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }
 
 /// One attempt's outcome, for the transcript.
@@ -83,7 +143,13 @@ pub struct LlmClient {
 
 impl LlmClient {
     pub fn new(cfg: LlmConfig) -> Self {
-        let agent = ureq::AgentBuilder::new().timeout(cfg.timeout).build();
+        // `timeout` is ureq's overall deadline (it re-arms the socket
+        // timeouts before every read with the time left); no redirects, so
+        // a 3xx comes back as a response and is refused below.
+        let agent = ureq::AgentBuilder::new()
+            .timeout(cfg.timeout)
+            .redirects(0)
+            .build();
         LlmClient { cfg, agent }
     }
 
@@ -111,11 +177,30 @@ impl LlmClient {
         match req.send_string(&body.to_string()) {
             Ok(resp) => {
                 let status = resp.status();
-                let text = resp
-                    .into_string()
-                    .map_err(|e| (LlmError::Transport(e.to_string()), true, Some(status)))?;
-                let v: Value = serde_json::from_str(&text)
-                    .map_err(|e| (LlmError::Format(e.to_string()), false, Some(status)))?;
+                if (300..400).contains(&status) {
+                    let location = resp.header("location").map(|l| inert_quoted(l, 200));
+                    return Err((LlmError::Redirect { status, location }, false, Some(status)));
+                }
+                let bytes = self
+                    .body(resp)
+                    .map_err(|(e, retry)| (e, retry, Some(status)))?;
+                let text = std::str::from_utf8(&bytes).map_err(|e| {
+                    let msg = format!(
+                        "the body is not UTF-8 (invalid byte at offset {})",
+                        e.valid_up_to()
+                    );
+                    (LlmError::Format(msg), false, Some(status))
+                })?;
+                let v: Value = serde_json::from_str(text).map_err(|e| {
+                    if e.is_eof() {
+                        // A body cut short: what a connection lost
+                        // mid-chunk looks like; retried like one.
+                        let msg = format!("reading the reply: the body ended early ({e})");
+                        (LlmError::Transport(msg), true, Some(status))
+                    } else {
+                        (LlmError::Format(e.to_string()), false, Some(status))
+                    }
+                })?;
                 v.pointer("/choices/0/message/content")
                     .and_then(Value::as_str)
                     .map(str::to_string)
@@ -126,12 +211,12 @@ impl LlmClient {
                     ))
             }
             Err(ureq::Error::Status(code, resp)) => {
-                let body: String = resp
-                    .into_string()
-                    .unwrap_or_default()
-                    .chars()
-                    .take(200)
-                    .collect();
+                let mut raw = Vec::new();
+                let _ = resp
+                    .into_reader()
+                    .take(ERROR_BODY_BYTES)
+                    .read_to_end(&mut raw);
+                let body = inert(&String::from_utf8_lossy(&raw), 200);
                 let retry = code == 429 || code >= 500;
                 Err((LlmError::Status { status: code, body }, retry, Some(code)))
             }
@@ -142,15 +227,52 @@ impl LlmClient {
                 let e = if timeout {
                     LlmError::Timeout(self.cfg.timeout)
                 } else {
-                    LlmError::Transport(msg)
+                    LlmError::Transport(inert(&msg, 300))
                 };
                 Err((e, true, None))
             }
         }
     }
 
+    /// Reads a reply body: refused unread when its declared length is over
+    /// the limit, else read through the limit and one byte more, never
+    /// further. A read past the deadline is a timeout; a broken read is
+    /// retried like a connection error.
+    fn body(&self, resp: ureq::Response) -> Result<Vec<u8>, (LlmError, bool)> {
+        let limit = self.cfg.max_reply_bytes;
+        let declared = resp
+            .header("content-length")
+            .and_then(|v| v.trim().parse::<u64>().ok());
+        if declared.is_some_and(|n| n > limit as u64) {
+            return Err((LlmError::TooLarge(limit), false));
+        }
+        let mut buf = Vec::new();
+        resp.into_reader()
+            .take(limit as u64 + 1)
+            .read_to_end(&mut buf)
+            .map_err(|e| {
+                let err = if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
+                ) {
+                    LlmError::Timeout(self.cfg.timeout)
+                } else {
+                    LlmError::Transport(format!(
+                        "reading the reply: {}",
+                        inert(&e.to_string(), 200)
+                    ))
+                };
+                (err, true)
+            })?;
+        if buf.len() > limit {
+            return Err((LlmError::TooLarge(limit), false));
+        }
+        Ok(buf)
+    }
+
     /// Sends a conversation; retries with back-off on 429, 5xx, timeouts
-    /// and connection errors. Returns the reply and every attempt.
+    /// and connection errors (see [`LlmConfig::retries`]). Returns the
+    /// reply and every attempt.
     pub fn chat(&self, messages: &[Message]) -> (Result<String, LlmError>, Vec<Attempt>) {
         let mut attempts = Vec::new();
         let mut wait = self.cfg.backoff;
@@ -180,5 +302,24 @@ impl LlmClient {
             }
         }
         unreachable!("the loop returns on its last attempt")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inert_text_escapes_what_could_steer_a_terminal() {
+        let hostile = "ok\u{1b}[2J\r\n\u{7f}\u{9b}\u{202e}txt.exe \"q\" \\ é";
+        assert_eq!(
+            inert(hostile, 100),
+            r#"ok\u{1b}[2J\r\n\u{7f}\u{9b}\u{202e}txt.exe "q" \ é"#
+        );
+        assert_eq!(
+            inert_quoted(hostile, 100),
+            r#"ok\u{1b}[2J\r\n\u{7f}\u{9b}\u{202e}txt.exe \"q\" \\ é"#
+        );
+        assert_eq!(inert("abcdef", 3), "abc");
     }
 }
