@@ -690,7 +690,8 @@ fn is_graph_file(path: &Path) -> bool {
 
 fn info(path: &Path) -> Result<ExitCode> {
     if is_graph_file(path) {
-        let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
+        let bytes = psg4d_core::io::read_limited(path, psg4d_core::io::max_json_bytes())
+            .with_context(|| format!("{}", path.display()))?;
         let g = parse_scene_graph(&bytes, path)?;
         let mut stats = Stats::default();
         stats.add(&g);
@@ -1382,7 +1383,8 @@ fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<E
 
 fn validate_cmd(path: &Path, lenient: bool) -> Result<ExitCode> {
     let problems: Vec<String> = if is_graph_file(path) {
-        let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
+        let bytes = psg4d_core::io::read_limited(path, psg4d_core::io::max_json_bytes())
+            .with_context(|| format!("{}", path.display()))?;
         match parse_scene_graph(&bytes, path) {
             Ok(g) => validate(&g)
                 .iter()
@@ -1677,7 +1679,8 @@ fn eval(args: EvalArgs) -> Result<ExitCode> {
 fn eval_merge(parts: &[PathBuf], json: Option<&Path>) -> Result<ExitCode> {
     let mut list = Vec::new();
     for p in parts {
-        let bytes = std::fs::read(p).with_context(|| format!("{}", p.display()))?;
+        let bytes = psg4d_core::io::read_limited(p, psg4d_core::io::max_json_bytes())
+            .with_context(|| format!("{}", p.display()))?;
         let part: psg4d_eval::Partial = serde_json::from_slice(&bytes).with_context(|| {
             format!(
                 "{}: not a partial result of psg4d eval --shard",

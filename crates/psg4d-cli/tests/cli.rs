@@ -106,7 +106,7 @@ fn validate_lists_every_problem() {
     assert_eq!(
         out,
         format!(
-            "note: layout: the dataset README's tree (videos/, HOI4D_depth_video/, HOI4D_annotations/<path>/2Dseg)\nnote: masks found under 2Dseg/ with 5-digit frame names\n{}: 2 problem(s)\n- {}: depth: expected a 16-bit grayscale PNG, found Rgb8\n- {}: missing RGB file for frame 4 (the video has 5 frames); --lenient skips such frames\n",
+            "note: layout: the dataset README's tree (videos/, HOI4D_depth_video/, HOI4D_annotations/<path>/2Dseg)\nnote: masks found under 2Dseg/ with 5-digit frame names\n{}: 2 problem(s)\n- {}: depth image is 3x3, expected 12x8 (the video's size)\n- {}: missing RGB file for frame 4 (the video has 5 frames); --lenient skips such frames\n",
             src.display(),
             depth.display(),
             src.join("videos").join(vid).display()
@@ -119,7 +119,7 @@ fn validate_lists_every_problem() {
     assert_eq!(
         out,
         format!(
-            "note: layout: the dataset README's tree (videos/, HOI4D_depth_video/, HOI4D_annotations/<path>/2Dseg)\nnote: masks found under 2Dseg/ with 5-digit frame names\n--lenient skipped 1 defect(s); strict reading would have stopped at the first\n  1 missing frames\n    {}: frame 4: video {vid} has no RGB file for frame 4 of 5; frame skipped, later frames renumbered\n{}: 1 problem(s)\n- {}: depth: expected a 16-bit grayscale PNG, found Rgb8\n",
+            "note: layout: the dataset README's tree (videos/, HOI4D_depth_video/, HOI4D_annotations/<path>/2Dseg)\nnote: masks found under 2Dseg/ with 5-digit frame names\n--lenient skipped 1 defect(s); strict reading would have stopped at the first\n  1 missing frames\n    {}: frame 4: video {vid} has no RGB file for frame 4 of 5; frame skipped, later frames renumbered\n{}: 1 problem(s)\n- {}: depth image is 3x3, expected 12x8 (the video's size)\n",
             src.join("videos").join(vid).display(),
             src.display(),
             depth.display(),

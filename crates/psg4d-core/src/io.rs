@@ -67,6 +67,70 @@ pub fn is_temp_name(name: &str) -> bool {
     }
 }
 
+/// Why `name`, a path that a dataset file gives relative to the dataset
+/// root (a video id, a HOI4D path, a camera name), could lead outside it:
+/// `None` when it is a plain relative path.
+pub fn unsafe_relative(name: &str) -> Option<&'static str> {
+    if name.is_empty() {
+        return Some("it is empty");
+    }
+    if name.contains('\0') {
+        return Some("it holds a NUL character");
+    }
+    let p = Path::new(name);
+    if p.has_root() {
+        return Some("it is an absolute path");
+    }
+    for c in p.components() {
+        match c {
+            std::path::Component::ParentDir => return Some("it has a '..' component"),
+            std::path::Component::Normal(_) | std::path::Component::CurDir => {}
+            _ => return Some("it is not a plain relative path"),
+        }
+    }
+    if p.components().all(|c| c == std::path::Component::CurDir) {
+        return Some("it names the dataset root itself");
+    }
+    None
+}
+
+/// The size limit [`read_limited`] applies to JSON documents unless
+/// `PSG4D_MAX_JSON_BYTES` sets another: 1 GiB, far above any scene graph or
+/// annotation file we know of (PSG4D's largest is tens of MB).
+pub const MAX_JSON_BYTES: u64 = 1 << 30;
+
+/// The JSON size limit in force (`PSG4D_MAX_JSON_BYTES` or [`MAX_JSON_BYTES`]).
+pub fn max_json_bytes() -> u64 {
+    std::env::var("PSG4D_MAX_JSON_BYTES")
+        .ok()
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(MAX_JSON_BYTES)
+}
+
+/// Reads a whole file of at most `limit` bytes; a larger one (or one that
+/// grows past the limit while it is read) is refused before its contents
+/// are held, with an error of kind `InvalidData` that gives both sizes.
+pub fn read_limited(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let f = File::open(path)?;
+    let len = f.metadata()?.len();
+    let too_big = |n: u64| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("the file is {n} bytes, over the {limit}-byte limit for this kind of file (PSG4D_MAX_JSON_BYTES raises it for JSON)"),
+        )
+    };
+    if len > limit {
+        return Err(too_big(len));
+    }
+    let mut bytes = Vec::with_capacity(len as usize);
+    f.take(limit + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(too_big(bytes.len() as u64));
+    }
+    Ok(bytes)
+}
+
 /// Why an output folder cannot be written.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
@@ -202,6 +266,39 @@ mod tests {
         ] {
             assert!(!is_temp_name(not), "{not}");
         }
+    }
+
+    #[test]
+    fn relative_paths_from_datasets() {
+        for ok in ["gta_train_0000", "ZY2021/H1/C1", "./a", "a/./b"] {
+            assert_eq!(unsafe_relative(ok), None, "{ok}");
+        }
+        assert_eq!(unsafe_relative(""), Some("it is empty"));
+        assert_eq!(
+            unsafe_relative("."),
+            Some("it names the dataset root itself")
+        );
+        assert_eq!(unsafe_relative(".."), Some("it has a '..' component"));
+        assert_eq!(
+            unsafe_relative("a/../../etc"),
+            Some("it has a '..' component")
+        );
+        assert_eq!(
+            unsafe_relative("/etc/passwd"),
+            Some("it is an absolute path")
+        );
+        assert_eq!(unsafe_relative("a\0b"), Some("it holds a NUL character"));
+    }
+
+    #[test]
+    fn read_limited_refuses_before_reading() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("big.json");
+        std::fs::write(&p, b"[1, 2, 3]").unwrap();
+        assert_eq!(read_limited(&p, 9).unwrap(), b"[1, 2, 3]");
+        let e = read_limited(&p, 8).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::InvalidData);
+        assert_eq!(e.to_string(), "the file is 9 bytes, over the 8-byte limit for this kind of file (PSG4D_MAX_JSON_BYTES raises it for JSON)");
     }
 
     #[test]

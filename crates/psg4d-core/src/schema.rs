@@ -43,9 +43,11 @@ pub fn parse_scene_graph(bytes: &[u8], path: &Path) -> Result<SceneGraph4D, Sche
 
 /// Reads and validates a scene-graph file; every problem is listed in the error.
 pub fn read_scene_graph(path: &Path) -> Result<SceneGraph4D, SchemaError> {
-    let bytes = std::fs::read(path).map_err(|source| SchemaError::Io {
-        path: path.to_path_buf(),
-        source,
+    let bytes = crate::io::read_limited(path, crate::io::max_json_bytes()).map_err(|source| {
+        SchemaError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
     })?;
     let graph = parse_scene_graph(&bytes, path)?;
     let problems = validate(&graph);

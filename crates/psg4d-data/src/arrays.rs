@@ -52,9 +52,30 @@ fn to_c_order<T: Copy>(shape: &[u64], order: Order, data: Vec<T>) -> Vec<T> {
     out
 }
 
+/// Parses an NPY header and checks that the data it declares fits in the
+/// bytes that follow it, so a header claiming a huge shape over a tiny file
+/// is refused before anything is allocated for it.
 fn parse_header<'a>(bytes: &'a [u8], path: &Path) -> Result<NpyFile<Cursor<&'a [u8]>>> {
-    NpyFile::new(Cursor::new(bytes))
-        .map_err(|e| DataError::invalid(path, format!("not a valid NPY file ({e})")))
+    let npy = NpyFile::new(Cursor::new(bytes))
+        .map_err(|e| DataError::invalid(path, format!("not a valid NPY file ({e})")))?;
+    if let npyz::DType::Plain(t) = npy.dtype() {
+        let shape = npy.shape().to_vec();
+        let need = shape
+            .iter()
+            .try_fold(t.size_field(), |n, &d| n.checked_mul(d));
+        let have = bytes.len() as u64;
+        if need.is_none_or(|n| n > have) {
+            return Err(DataError::invalid(
+                path,
+                format!(
+                    "the NPY header declares shape {shape:?} of {}-byte values ({} bytes of data), but the file holds {have} bytes in all",
+                    t.size_field(),
+                    need.map_or("more than 2^64".to_string(), |n| n.to_string())
+                ),
+            ));
+        }
+    }
+    Ok(npy)
 }
 
 macro_rules! read_as {
@@ -154,8 +175,9 @@ pub fn expect_shape<T>(a: &Array<T>, expected: &[u64], path: &Path, what: &str) 
 }
 
 /// The raw bytes of member `<name>.npy` of an NPZ archive, or `None` when
-/// the archive has no such member.
-pub fn npz_member(path: &Path, name: &str) -> Result<Option<Vec<u8>>> {
+/// the archive has no such member. A member that unpacks to more than
+/// `limit` bytes is refused (see [`npy_limit`]).
+pub fn npz_member(path: &Path, name: &str, limit: u64) -> Result<Option<Vec<u8>>> {
     let file = std::fs::File::open(path).map_err(|e| DataError::io(path, e))?;
     let mut zip = zip::ZipArchive::new(file)
         .map_err(|e| DataError::invalid(path, format!("not a valid NPZ (zip) archive ({e})")))?;
@@ -170,11 +192,34 @@ pub fn npz_member(path: &Path, name: &str) -> Result<Option<Vec<u8>>> {
             ))
         }
     };
+    // A member may unpack to no more than `limit` bytes, whatever its
+    // header says: the bound on a zip bomb.
+    let too_big = |n: String| {
+        DataError::invalid(
+            path,
+            format!(
+                "member {member} unpacks to {n} bytes, over the {limit} bytes this array may take"
+            ),
+        )
+    };
+    if entry.size() > limit {
+        return Err(too_big(entry.size().to_string()));
+    }
     let mut bytes = Vec::with_capacity(entry.size() as usize);
-    entry
+    (&mut entry)
+        .take(limit + 1)
         .read_to_end(&mut bytes)
         .map_err(|e| DataError::invalid(path, format!("cannot read member {member} ({e})")))?;
+    if bytes.len() as u64 > limit {
+        return Err(too_big(format!("more than {limit}")));
+    }
     Ok(Some(bytes))
+}
+
+/// The most bytes an NPY array of `values` elements of at most 8 bytes
+/// each may take, with room for its header: the bound for NPZ members.
+pub fn npy_limit(values: u64) -> u64 {
+    values.saturating_mul(8).saturating_add(1 << 16)
 }
 
 /// Names of the arrays in an NPZ archive.

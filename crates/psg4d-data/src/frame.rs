@@ -47,9 +47,38 @@ fn open_image(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::
         .map_err(|e| DataError::io(path, e))
 }
 
-/// Opens and decodes an image file, whatever its format.
-fn decode(path: &Path, what: &str) -> Result<image::DynamicImage> {
-    open_image(path)?
+/// Opens and decodes an image file of the video's size, whatever its
+/// format. The size is read from the header first, so a header declaring a
+/// huge image is refused before any pixel memory is taken, and the decoder
+/// runs under limits derived from that size.
+fn decode(path: &Path, what: &str, width: u32, height: u32) -> Result<image::DynamicImage> {
+    let (w, h) = image_size(path)?;
+    if (w, h) != (width, height) {
+        return Err(DataError::invalid(
+            path,
+            format!("{what} is {w}x{h}, expected {width}x{height} (the video's size)"),
+        ));
+    }
+    // No image format we read packs more than about 1 000 pixels into a
+    // byte (deflate's limit is 1 032:1 on bytes); a header claiming more is
+    // not an honest file.
+    let len = std::fs::metadata(path)
+        .map_err(|e| DataError::io(path, e))?
+        .len();
+    if w as u64 * h as u64 > len.saturating_mul(2048) + (1 << 20) {
+        return Err(DataError::invalid(
+            path,
+            format!("{what} declares {w}x{h} pixels, more than its {len} bytes can hold"),
+        ));
+    }
+    let mut reader = open_image(path)?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(width);
+    limits.max_image_height = Some(height);
+    // Up to 4 channels of 16 bits, twice (decoder and output), plus slack.
+    limits.max_alloc = Some(width as u64 * height as u64 * 16 + (1 << 20));
+    reader.limits(limits);
+    reader
         .decode()
         .map_err(|e| DataError::invalid(path, format!("cannot decode {what} ({e})")))
 }
@@ -63,23 +92,12 @@ pub fn image_size(path: &Path) -> Result<(u32, u32)> {
 
 /// Reads an 8-bit RGB image (PNG, BMP or JPEG) and checks its size.
 pub fn read_rgb(path: &Path, width: u32, height: u32) -> Result<RgbImage> {
-    let img = decode(path, "image")?;
-    if (img.width(), img.height()) != (width, height) {
-        return Err(DataError::invalid(
-            path,
-            format!(
-                "image is {}x{}, expected {width}x{height} (the video's size)",
-                img.width(),
-                img.height()
-            ),
-        ));
-    }
-    Ok(img.to_rgb8())
+    Ok(decode(path, "image", width, height)?.to_rgb8())
 }
 
 /// Reads a 16-bit single-channel PNG and checks its size.
 pub fn read_png16(path: &Path, width: u32, height: u32, what: &str) -> Result<Vec<u16>> {
-    let img = decode(path, &format!("{what} image"))?;
+    let img = decode(path, &format!("{what} image"), width, height)?;
     let image::DynamicImage::ImageLuma16(buf) = img else {
         return Err(DataError::invalid(
             path,

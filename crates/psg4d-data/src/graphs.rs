@@ -19,7 +19,8 @@ pub enum GraphSource {
 }
 
 fn parse_file(path: &Path) -> Result<SceneGraph4D> {
-    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    let bytes = psg4d_core::io::read_limited(path, psg4d_core::io::max_json_bytes())
+        .map_err(|e| DataError::io(path, e))?;
     parse_scene_graph(&bytes, path).map_err(|e| {
         let text = String::from_utf8_lossy(&bytes);
         if text.contains("NaN") || text.contains("Infinity") {
@@ -83,7 +84,17 @@ impl GraphSource {
         }
         let mut graphs = BTreeMap::new();
         if path.extension().is_some_and(|e| e == "jsonl") {
-            let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+            let bytes = psg4d_core::io::read_limited(path, psg4d_core::io::max_json_bytes())
+                .map_err(|e| DataError::io(path, e))?;
+            let text = String::from_utf8(bytes).map_err(|e| {
+                DataError::invalid(
+                    path,
+                    format!(
+                        "not UTF-8 text (invalid byte at offset {})",
+                        e.utf8_error().valid_up_to()
+                    ),
+                )
+            })?;
             for (n, line) in text
                 .lines()
                 .enumerate()

@@ -1,7 +1,7 @@
 //! The PSG4D-GTA layout (SAIL-VOS 3D frames + `sailvos3d.json`), read as published.
 
 use crate::arrays::{
-    expect_shape, floats_from_npy, npz_member, npz_names, read_npy_floats, read_npy_ids,
+    expect_shape, floats_from_npy, npy_limit, npz_member, npz_names, read_npy_floats, read_npy_ids,
 };
 use crate::error::{DataError, Result};
 use crate::frame::{read_rgb, Camera, DepthMap, PanopticMap, RgbImage};
@@ -148,6 +148,15 @@ impl GtaDataset {
                 return Err(DataError::invalid(
                     &path,
                     format!("data[{i}].video_id: duplicate video id {:?}", v.video_id),
+                ));
+            }
+            if let Some(why) = psg4d_core::io::unsafe_relative(&v.video_id) {
+                return Err(DataError::invalid(
+                    &path,
+                    format!(
+                        "data[{i}].video_id: {:?} cannot name a folder inside the dataset ({why})",
+                        v.video_id
+                    ),
                 ));
             }
             if v.meta.width < 2 || v.meta.height < 2 {
@@ -555,7 +564,7 @@ impl GtaVideo {
     pub fn matrices(&self, t: u32) -> Result<(Mat4, Mat4)> {
         let path = self.path("rage_matrices", t, "npz")?;
         let get = |name: &str| -> Result<Mat4> {
-            let bytes = npz_member(&path, name)?.ok_or_else(|| {
+            let bytes = npz_member(&path, name, npy_limit(16))?.ok_or_else(|| {
                 let found = npz_names(&path).map(|n| n.join(", ")).unwrap_or_default();
                 DataError::invalid(
                     &path,

@@ -10,7 +10,9 @@
 //! `category`, a `meta` block. Both are read; [`Dataset::notes`] says which
 //! was found, and every other detail the reader had to decide.
 
-use crate::arrays::{expect_shape, ids_from_npy, npz_member, npz_names, read_npy_floats};
+use crate::arrays::{
+    expect_shape, ids_from_npy, npy_limit, npz_member, npz_names, read_npy_floats,
+};
 use crate::error::{DataError, Result};
 use crate::frame::{image_size, read_png16, read_rgb, Camera, DepthMap, PanopticMap, RgbImage};
 use crate::gta::{as_id, check_graph, vocabulary, Objects};
@@ -196,6 +198,31 @@ impl HoiDataset {
                     &path,
                     format!("data[{i}].video_id: duplicate video id {:?}", v.video_id),
                 ));
+            }
+            // Every name that becomes a path must stay inside the root.
+            let named = [
+                (&path, format!("data[{i}].video_id"), Some(&v.video_id)),
+                (
+                    &id_path,
+                    format!("{:?}", v.video_id),
+                    paths.get(&v.video_id),
+                ),
+                (
+                    &path,
+                    format!("data[{i}].meta.camera"),
+                    v.meta.as_ref().and_then(|m| m.camera.as_ref()),
+                ),
+            ];
+            for (file, field, name) in named {
+                if let Some(why) = name.and_then(|n| psg4d_core::io::unsafe_relative(n)) {
+                    return Err(DataError::invalid(
+                        file,
+                        format!(
+                            "{field}: {:?} cannot name a folder inside the dataset ({why})",
+                            name.expect("checked")
+                        ),
+                    ));
+                }
             }
         }
         Ok(Self {
@@ -775,12 +802,12 @@ impl Video for HoiVideo {
     }
     fn panoptic(&self, t: u32) -> Result<PanopticMap> {
         let p = self.file(&self.masks, t, "mask")?;
-        let bytes = npz_member(p, "array")?.ok_or_else(|| {
+        let (h, w) = self.size();
+        let bytes = npz_member(p, "array", npy_limit(h as u64 * w as u64))?.ok_or_else(|| {
             let found = npz_names(p).map(|n| n.join(", ")).unwrap_or_default();
             DataError::invalid(p, format!("missing array \"array\" (found: {found})"))
         })?;
         let a = ids_from_npy(&bytes, &p.join("array.npy"))?;
-        let (h, w) = self.size();
         let (hu, wu) = (h as usize, w as usize);
         let ids = if self.transposed {
             expect_shape(

@@ -81,7 +81,8 @@ pub fn frame_name(t: u32, ext: &str) -> String {
 }
 
 pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    let bytes = psg4d_core::io::read_limited(path, psg4d_core::io::max_json_bytes())
+        .map_err(|e| DataError::io(path, e))?;
     let mut de = serde_json::Deserializer::from_slice(&bytes);
     serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let field = e.path().to_string();
@@ -127,6 +128,12 @@ impl NativeDataset {
                 return Err(DataError::invalid(
                     &path,
                     format!("videos[{i}]: duplicate video id {v:?}"),
+                ));
+            }
+            if let Some(why) = psg4d_core::io::unsafe_relative(&video_dir_name(v)) {
+                return Err(DataError::invalid(
+                    &path,
+                    format!("videos[{i}]: {v:?} cannot name a folder inside the dataset ({why})"),
                 ));
             }
         }

@@ -149,6 +149,7 @@ impl Stage1 {
 
 /// Reads feature tubes written by [`save_features`] for the entities of `graph`.
 pub fn load_features(path: &Path, graph: &SceneGraph4D) -> Res<Vec<TrackOut>> {
+    crate::train::check_safetensors(path)?;
     let map = candle_core::safetensors::load(path, &Device::Cpu)
         .map_err(ctx(&path.display().to_string()))?;
     let mut out = Vec::new();
@@ -302,6 +303,46 @@ impl Pipeline {
         .map_err(ctx("relation model"))?;
         Ok(with_relations(graph, rels))
     }
+}
+
+/// Writes an untrained (seeded) model folder that [`Pipeline::load`]
+/// reads like a trained one: `config.json` and `model.safetensors` of the
+/// relation model, and `seg/` with the stage-1 model and its
+/// post-processing and tracker settings. For tests and benchmarks of
+/// memory and speed, where the weights do not matter.
+pub fn write_untrained(
+    dir: &Path,
+    seg: &crate::config::SegConfig,
+    settings: &TrainConfig,
+    rel_cfg: &RelConfig,
+    infer: &RelInferConfig,
+    vocab: &Vocabulary,
+    seed: u64,
+) -> Res<()> {
+    use candle_nn::{VarBuilder, VarMap};
+    let write = |path: &Path, v: &Value| {
+        std::fs::write(path, serde_json::to_string_pretty(v).expect("json"))
+            .map_err(ctx(&path.display().to_string()))
+    };
+    let sd = dir.join("seg");
+    std::fs::create_dir_all(&sd).map_err(ctx(&sd.display().to_string()))?;
+    let vm = VarMap::new();
+    SegModel::new(seg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))
+        .map_err(ctx("building the stage-1 model"))?;
+    crate::init::seeded_init(&vm, seed).map_err(ctx("initialising"))?;
+    let wp = sd.join("model.safetensors");
+    vm.save(&wp).map_err(ctx(&wp.display().to_string()))?;
+    write(
+        &sd.join("config.json"),
+        &serde_json::json!({"format": "psg4d-seg-run", "version": 1, "model": seg, "train": settings}),
+    )?;
+    let (_, vm) = crate::relation::train::build(rel_cfg, seed)?;
+    let wp = dir.join("model.safetensors");
+    vm.save(&wp).map_err(ctx(&wp.display().to_string()))?;
+    write(
+        &dir.join("config.json"),
+        &serde_json::json!({"format": "psg4d-rel-run", "version": 1, "model": rel_cfg, "train": {"infer": infer}, "vocabulary": vocab}),
+    )
 }
 
 /// The pipeline on a stream: stage 1 and the tracker frame by frame, the

@@ -86,6 +86,86 @@ fn save_tensors(path: &Path, map: &std::collections::HashMap<String, Tensor>) ->
     psg4d_core::io::commit(&tmp, path).map_err(ctx(&path.display().to_string()))
 }
 
+/// Checks a safetensors file's header against the file before any tensor
+/// is read: the header length fits in the file, the header is JSON, every
+/// tensor's dtype is known and its shape matches its byte range, and the
+/// ranges follow one another from 0 without gap or overlap up to the end of
+/// the file. Only the header is read (at most 100 MB, as the format allows).
+pub fn check_safetensors(path: &Path) -> Res<()> {
+    use std::io::Read;
+    let err = |m: String| format!("{}: {m}", path.display());
+    let mut f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+    let len = f.metadata().map_err(|e| err(e.to_string()))?.len();
+    let mut n8 = [0u8; 8];
+    f.read_exact(&mut n8)
+        .map_err(|_| err(format!("{len} bytes, too short for a safetensors header")))?;
+    let n = u64::from_le_bytes(n8);
+    if n > len - 8 || n > 100_000_000 {
+        return Err(err(format!(
+            "a header of {n} bytes does not fit in the {len}-byte file"
+        )));
+    }
+    let mut header = vec![0u8; n as usize];
+    f.read_exact(&mut header).map_err(|e| err(e.to_string()))?;
+    let map: serde_json::Map<String, Value> = serde_json::from_slice(&header)
+        .map_err(|e| err(format!("the header is not a JSON object ({e})")))?;
+    let mut ranges = Vec::new();
+    for (name, t) in &map {
+        if name == "__metadata__" {
+            continue;
+        }
+        let size = match t["dtype"].as_str() {
+            Some("BOOL" | "U8" | "I8" | "F8_E4M3" | "F8_E5M2") => 1,
+            Some("U16" | "I16" | "F16" | "BF16") => 2,
+            Some("U32" | "I32" | "F32") => 4,
+            Some("U64" | "I64" | "F64") => 8,
+            other => return Err(err(format!("tensor {name}: unknown dtype {other:?}"))),
+        };
+        let shape: Option<Vec<u64>> = t["shape"]
+            .as_array()
+            .and_then(|a| a.iter().map(Value::as_u64).collect());
+        let off: Option<Vec<u64>> = t["data_offsets"]
+            .as_array()
+            .and_then(|a| a.iter().map(Value::as_u64).collect());
+        let (Some(shape), Some([a, b])) = (
+            shape,
+            off.as_deref()
+                .map(|o| o.to_vec())
+                .and_then(|o| <[u64; 2]>::try_from(o).ok()),
+        ) else {
+            return Err(err(format!(
+                "tensor {name}: expected a \"shape\" of sizes and two \"data_offsets\""
+            )));
+        };
+        let need = shape.iter().try_fold(size, |x: u64, &d| x.checked_mul(d));
+        if b < a || need != Some(b - a) {
+            return Err(err(format!(
+                "tensor {name}: shape {shape:?} needs {} bytes but data_offsets [{a}, {b}] span {}",
+                need.map_or("more than 2^64".into(), |x| x.to_string()),
+                b as i128 - a as i128
+            )));
+        }
+        ranges.push((a, b, name.as_str()));
+    }
+    ranges.sort();
+    let mut at = 0;
+    for (a, b, name) in &ranges {
+        if *a != at {
+            return Err(err(format!(
+                "tensor {name} starts at byte {a} of the data, expected {at} (tensors follow one another without gap or overlap)"
+            )));
+        }
+        at = *b;
+    }
+    let data = len - 8 - n;
+    if at != data {
+        return Err(err(format!(
+            "header describes {at} bytes of tensor data, but the file holds {data}"
+        )));
+    }
+    Ok(())
+}
+
 /// The files a checkpoint replaces together: each epoch writes them under
 /// a pending name first (see [`Checkpoint::save`]).
 const CHECKPOINT_FILES: [&str; 3] = ["model.safetensors", "optim.safetensors", "metrics.jsonl"];
@@ -209,6 +289,8 @@ impl Checkpoint {
                 &std::fs::read_to_string(&state_path).map_err(ctx("state.json"))?,
             )
             .map_err(ctx("state.json"))?;
+            check_safetensors(&out.join("model.safetensors"))?;
+            check_safetensors(&out.join("optim.safetensors"))?;
             vm.load(out.join("model.safetensors"))
                 .map_err(ctx("model.safetensors"))?;
             let moments =
@@ -278,6 +360,7 @@ pub fn load_model(dir: &Path) -> Res<(SegModel, SegConfig)> {
     let cfg: SegConfig = serde_json::from_value(v.get("model").cloned().unwrap_or(Value::Null))
         .map_err(ctx(&format!("{}: model", cp.display())))?;
     let wp = dir.join("model.safetensors");
+    check_safetensors(&wp)?;
     let bytes = std::fs::read(&wp).map_err(ctx(&wp.display().to_string()))?;
     let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, dev)
         .map_err(|e| format!("{}: {e}", wp.display()))?;

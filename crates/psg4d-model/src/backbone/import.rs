@@ -23,6 +23,7 @@ fn read(path: &Path) -> Result<BTreeMap<String, Tensor>, String> {
     let what = path.display().to_string();
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
     if ext == "safetensors" {
+        crate::train::check_safetensors(path)?;
         Ok(candle_core::safetensors::load(path, &Device::Cpu)
             .map_err(|e| format!("{what}: {e}"))?
             .into_iter()

@@ -275,6 +275,7 @@ pub fn load_rel(dir: &Path) -> Res<(RelNet, RelConfig, Value)> {
         .map_err(ctx(&format!("{}: model", cp.display())))?;
     let (net, mut vm) = build(&cfg, 0)?;
     let wp = dir.join("model.safetensors");
+    crate::train::check_safetensors(&wp)?;
     vm.load(&wp)
         .map_err(|e| format!("{}: weights do not match config.json ({e})", wp.display()))?;
     Ok((net, cfg, v))
