@@ -708,6 +708,9 @@ fn info(path: &Path) -> Result<ExitCode> {
         print!("{}", stats.report(&g.vocabulary));
         return Ok(ExitCode::SUCCESS);
     }
+    if path.join("config.json").is_file() && path.join("model.safetensors").is_file() {
+        return model_info(path);
+    }
     let ds = open_dataset(path, None)?;
     let stats = dataset_stats(ds.as_ref())?;
     println!("dataset {} ({} layout)", path.display(), ds.layout());
@@ -728,6 +731,55 @@ fn info(path: &Path) -> Result<ExitCode> {
     );
     print!("{}", stats.report(v));
     print_notes(&ds.notes());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `psg4d info MODEL_DIR`: what the folder holds, then its model card.
+fn model_info(dir: &Path) -> Result<ExitCode> {
+    let cp = dir.join("config.json");
+    let cfg: serde_json::Value = serde_json::from_slice(
+        &psg4d_core::io::read_limited(&cp, psg4d_core::io::max_json_bytes())
+            .with_context(|| format!("{}", cp.display()))?,
+    )
+    .with_context(|| format!("{}", cp.display()))?;
+    let weights = |d: &Path| {
+        psg4d_model::train::check_safetensors(&d.join("model.safetensors"))
+            .map_err(anyhow::Error::msg)
+    };
+    let epochs = |d: &Path| {
+        std::fs::read_to_string(d.join("metrics.jsonl"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0)
+    };
+    let describe = |d: &Path, what: &str| -> Result<()> {
+        let w = weights(d)?;
+        println!(
+            "{what} {}: {} tensors, {} parameters, {} epochs in metrics.jsonl",
+            d.display(),
+            w.tensors,
+            w.values,
+            epochs(d)
+        );
+        Ok(())
+    };
+    match cfg["format"].as_str() {
+        Some("psg4d-rel-run") => {
+            describe(dir, "relation model")?;
+            if dir.join("seg/config.json").is_file() {
+                describe(&dir.join("seg"), "stage-1 model")?;
+            }
+        }
+        Some("psg4d-seg-run") => describe(dir, "stage-1 model")?,
+        other => bail!(
+            "{}: format: expected \"psg4d-seg-run\" or \"psg4d-rel-run\", found {other:?}",
+            cp.display()
+        ),
+    }
+    let card = dir.join("README.md");
+    match std::fs::read_to_string(&card) {
+        Ok(text) => print!("\n{text}"),
+        Err(_) => println!("no model card ({} is missing)", card.display()),
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -314,3 +314,55 @@ fn doctor_names_what_is_missing_and_prepare_decodes_it() {
     let (code, out, _) = psg4d_env(&["prepare", "hoi", s(&src)], &[("PATH", s(&bin))]);
     assert_eq!((code, out.as_str()), (0, "nothing to decode: every annotated video has its frames or nothing to decode them from\n"));
 }
+
+/// Every shipped model folder (one with `config.json`) has a model card
+/// with the sections users look for, and `psg4d info` prints it.
+#[test]
+fn every_model_folder_has_a_card_that_info_prints() {
+    let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
+    let mut dirs = vec![models.clone()];
+    let mut found = Vec::new();
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                if p.join("config.json").is_file() {
+                    found.push(p.clone());
+                }
+                dirs.push(p);
+            }
+        }
+    }
+    found.sort();
+    assert_eq!(found.len(), 4, "{found:?}");
+    for dir in &found {
+        let card = std::fs::read_to_string(dir.join("README.md"))
+            .unwrap_or_else(|_| panic!("{}: no README.md", dir.display()));
+        assert!(
+            card.starts_with("---\nlicense: mit OR apache-2.0\n"),
+            "{}",
+            dir.display()
+        );
+        for section in [
+            "## What it is",
+            "## Training data",
+            "## Metrics",
+            "## Intended use and limits",
+            "## Licence",
+        ] {
+            assert!(card.contains(section), "{}: {section}", dir.display());
+        }
+    }
+    let demo = models.join("demo");
+    let (code, out, err) = psg4d(&["info", s(&demo)]);
+    assert_eq!(code, 0, "{err}");
+    let card = std::fs::read_to_string(demo.join("README.md")).unwrap();
+    assert_eq!(
+        out,
+        format!(
+            "relation model {}: 80 tensors, 171995 parameters, 30 epochs in metrics.jsonl\nstage-1 model {}: 349 tensors, 1778576 parameters, 8 epochs in metrics.jsonl\n\n{card}",
+            demo.display(),
+            demo.join("seg").display()
+        )
+    );
+}

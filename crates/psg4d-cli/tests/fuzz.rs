@@ -345,13 +345,17 @@ fn fuzz(cases_per_target: usize, seed: u64) -> (Vec<(&'static str, Tally)>, Dura
             let start = Instant::now();
             let r = catch_unwind(AssertUnwindSafe(|| (t.read)(&bytes)));
             let took = start.elapsed();
-            tally.max_heap = tally.max_heap.max(PEAK.load(Relaxed).saturating_sub(base));
+            let heap = PEAK.load(Relaxed).saturating_sub(base);
+            tally.max_heap = tally.max_heap.max(heap);
             tally.max_time = tally.max_time.max(took);
             tally.cases += 1;
-            if r.is_err() {
-                let p = d.path().join(format!("panic-{k}-{case}.bin"));
+            if r.is_err() || heap > HEAP_CEILING || took > TIME_CEILING {
+                let kind = if r.is_err() { "panic" } else { "over" };
+                let p = d.path().join(format!("{kind}-{k}-{case}.bin"));
                 std::fs::write(&p, &bytes).unwrap();
-                tally.panics.push(format!("case {case}: {}", p.display()));
+                if r.is_err() {
+                    tally.panics.push(format!("case {case}: {}", p.display()));
+                }
             }
         }
         out.push((t.name, tally));

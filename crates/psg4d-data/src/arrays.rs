@@ -56,6 +56,27 @@ fn to_c_order<T: Copy>(shape: &[u64], order: Order, data: Vec<T>) -> Vec<T> {
 /// bytes that follow it, so a header claiming a huge shape over a tiny file
 /// is refused before anything is allocated for it.
 fn parse_header<'a>(bytes: &'a [u8], path: &Path) -> Result<NpyFile<Cursor<&'a [u8]>>> {
+    // The preamble first: a header length past the end of the file would
+    // otherwise be allocated before it is read.
+    if bytes.len() >= 10 && bytes.starts_with(b"\x93NUMPY") {
+        let (len, start) = match bytes[6] {
+            1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+            _ if bytes.len() >= 12 => (
+                u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+                12,
+            ),
+            _ => (usize::MAX, 12),
+        };
+        if len > bytes.len().saturating_sub(start) {
+            return Err(DataError::invalid(
+                path,
+                format!(
+                    "the NPY header claims {len} bytes, but the file holds {} bytes in all",
+                    bytes.len()
+                ),
+            ));
+        }
+    }
     let npy = NpyFile::new(Cursor::new(bytes))
         .map_err(|e| DataError::invalid(path, format!("not a valid NPY file ({e})")))?;
     if let npyz::DType::Plain(t) = npy.dtype() {
@@ -310,6 +331,17 @@ mod tests {
         assert_eq!(
             ids_from_npy(&neg, p).unwrap_err().to_string(),
             "x.npy: label -3 outside 0..=4294967295"
+        );
+        // A header length past the end of the file is refused before it is read.
+        let mut long = bytes.clone();
+        long[6] = 2;
+        long[8..12].copy_from_slice(&0x7fff_ffffu32.to_le_bytes());
+        assert_eq!(
+            ids_from_npy(&long, p).unwrap_err().to_string(),
+            format!(
+                "x.npy: the NPY header claims 2147483647 bytes, but the file holds {} bytes in all",
+                long.len()
+            )
         );
         assert!(ids_from_npy(b"garbage", p)
             .unwrap_err()

@@ -91,7 +91,8 @@ fn save_tensors(path: &Path, map: &std::collections::HashMap<String, Tensor>) ->
 /// tensor's dtype is known and its shape matches its byte range, and the
 /// ranges follow one another from 0 without gap or overlap up to the end of
 /// the file. Only the header is read (at most 100 MB, as the format allows).
-pub fn check_safetensors(path: &Path) -> Res<()> {
+/// Returns how many tensors and values the file holds.
+pub fn check_safetensors(path: &Path) -> Res<TensorsInfo> {
     use std::io::Read;
     let err = |m: String| format!("{}: {m}", path.display());
     let mut f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
@@ -110,6 +111,7 @@ pub fn check_safetensors(path: &Path) -> Res<()> {
     let map: serde_json::Map<String, Value> = serde_json::from_slice(&header)
         .map_err(|e| err(format!("the header is not a JSON object ({e})")))?;
     let mut ranges = Vec::new();
+    let mut values = 0u64;
     for (name, t) in &map {
         if name == "__metadata__" {
             continue;
@@ -146,6 +148,7 @@ pub fn check_safetensors(path: &Path) -> Res<()> {
             )));
         }
         ranges.push((a, b, name.as_str()));
+        values += (b - a) / size;
     }
     ranges.sort();
     let mut at = 0;
@@ -163,7 +166,17 @@ pub fn check_safetensors(path: &Path) -> Res<()> {
             "header describes {at} bytes of tensor data, but the file holds {data}"
         )));
     }
-    Ok(())
+    Ok(TensorsInfo {
+        tensors: ranges.len(),
+        values,
+    })
+}
+
+/// What a checked safetensors file holds (see [`check_safetensors`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TensorsInfo {
+    pub tensors: usize,
+    pub values: u64,
 }
 
 /// The files a checkpoint replaces together: each epoch writes them under
