@@ -645,6 +645,7 @@ fn main() -> ExitCode {
                     variant,
                     tubes: rel::TubesArg::Predicted,
                     cache: None,
+                    association: None,
                     epochs: None,
                     resume,
                     stop_after: None,
@@ -1017,11 +1018,10 @@ fn agent(a: AgentArgs) -> Result<ExitCode> {
     };
     let mut bridge = psg4d_agent::Bridge::new(&a.opts.bridge(&a.model, window))?;
     let mut session = psg4d_agent::Session::new();
-    let mut outs = Vec::new();
     for w in psg4d_agent::windows(g.num_frames, fps, window) {
-        outs.push(bridge.window(&mut session, &g, fps, &w, &mut |t| eprintln!("{t}"))?);
+        bridge.window(&mut session, &g, fps, &w, &mut |t| eprintln!("{t}"))?;
     }
-    eprintln!("{}", bridge.finish(&outs)?);
+    eprintln!("{}", bridge.finish()?);
     Ok(ExitCode::SUCCESS)
 }
 

@@ -38,6 +38,11 @@ pub struct RelArgs {
     /// with --tubes both, the folder holding predicted/ and ground-truth/).
     #[arg(long)]
     pub cache: Option<PathBuf>,
+    /// How predicted tubes inherit ground-truth relations: video (volume
+    /// IoU ≥ 0.5 over the whole video, the paper's rule) or span (IoU ≥ 0.5
+    /// over each relation's span). Overrides the config.
+    #[arg(long, value_enum)]
+    pub association: Option<AssociationArg>,
     /// Epochs (overrides the config).
     #[arg(long)]
     pub epochs: Option<usize>,
@@ -49,6 +54,12 @@ pub struct RelArgs {
     pub stop_after: Option<usize>,
     #[command(flatten)]
     pub data_opts: crate::datasets::DataOpts,
+}
+
+#[derive(Clone, Copy, PartialEq, clap::ValueEnum)]
+pub enum AssociationArg {
+    Video,
+    Span,
 }
 
 #[derive(Clone, Copy, PartialEq, clap::ValueEnum)]
@@ -222,13 +233,19 @@ pub fn train_rel(a: &RelArgs) -> Result<ExitCode> {
             ds.vocabulary().num_categories()
         );
     }
-    let (cfg, tcfg) = rel_configs(
+    let (cfg, mut tcfg) = rel_configs(
         &stage1,
         ds.as_ref(),
         a.config.as_deref(),
         a.variant.into(),
         a.epochs,
     )?;
+    if let Some(assoc) = a.association {
+        tcfg.association = match assoc {
+            AssociationArg::Video => psg4d_model::relation::train::Association::Video,
+            AssociationArg::Span => psg4d_model::relation::train::Association::Span,
+        };
+    }
     let source: TubeSource = a.tubes.into();
     let leaf = |s: TubeSource| match s {
         TubeSource::Predicted => "predicted",

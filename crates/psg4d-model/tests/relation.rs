@@ -9,8 +9,8 @@ use candle_nn::{VarBuilder, VarMap};
 use psg4d_core::SceneGraph4D;
 use psg4d_data::sim::math::Rng;
 use psg4d_data::sim::{run_video, Preset, SimConfig};
-use psg4d_model::relation::data::{targets, tubes};
-use psg4d_model::relation::train::{load_rel, train_rel, RelSample, RelTrainConfig};
+use psg4d_model::relation::data::{span_iou, targets, tubes};
+use psg4d_model::relation::train::{load_rel, train_rel, Association, RelSample, RelTrainConfig};
 use psg4d_model::relation::{RelConfig, RelNet, RelVariant};
 use psg4d_model::train::Event;
 use psg4d_model::TrackOut;
@@ -195,7 +195,15 @@ fn targets_follow_ground_truth_spans_of_associated_pairs() {
     let s = sample(gt, &cfg, &mut rng);
     let k_n = cfg.num_predicates;
     let t_n = gt.num_frames as usize;
-    let tg = targets(&s.tubes, &s.graph, gt, k_n, 0, &mut |_| 0);
+    let tg = targets(
+        &s.tubes,
+        &s.graph,
+        gt,
+        k_n,
+        0,
+        Association::Video,
+        &mut |_| 0,
+    );
     // With no negatives asked for, exactly the pairs with a relation remain.
     let mut want: Vec<(u32, u32)> = gt.relations.iter().map(|r| (r.subject, r.object)).collect();
     want.sort();
@@ -225,9 +233,102 @@ fn targets_follow_ground_truth_spans_of_associated_pairs() {
         }
     }
     // Negatives are drawn on request, labelled 0 everywhere.
-    let tg2 = targets(&s.tubes, &s.graph, gt, k_n, 5, &mut |n| n - 1);
+    let tg2 = targets(
+        &s.tubes,
+        &s.graph,
+        gt,
+        k_n,
+        5,
+        Association::Video,
+        &mut |n| n - 1,
+    );
     assert_eq!(tg2.pairs.len(), tg.pairs.len() + 5);
     assert!(tg2.pair_labels[tg.pairs.len()..].iter().all(|&l| l == 0.0));
+}
+
+/// A subject tube found only during one relation's span: the whole-video
+/// rule loses the relation (volume IoU < 0.5), the per-span rule keeps
+/// exactly the spans the tube covers.
+#[test]
+fn span_association_keeps_relations_of_a_tube_found_in_part_of_the_video() {
+    let gts = videos(1);
+    let gt = &gts[0];
+    let cfg = config(RelVariant::Full, gt);
+    let mut rng = Rng::new(1);
+    let mut s = sample(gt, &cfg, &mut rng);
+    let k_n = cfg.num_predicates;
+    let t_n = gt.num_frames as usize;
+    // The relation with the shortest first span, and its subject.
+    let r = gt
+        .relations
+        .iter()
+        .min_by_key(|r| r.spans[0].end - r.spans[0].start)
+        .unwrap()
+        .clone();
+    let (a, b) = (r.spans[0].start, r.spans[0].end);
+    let e = s
+        .graph
+        .entities
+        .iter_mut()
+        .find(|e| e.id == r.subject)
+        .unwrap();
+    let whole = e.tube.clone();
+    let mut part = psg4d_core::MaskTube::new();
+    for (t, m) in whole.iter().filter(|(t, _)| (a..=b).contains(t)) {
+        part.push(t, m.clone()).unwrap();
+    }
+    e.tube = part.clone();
+    assert!(part.volume_iou(&whole).unwrap() < 0.5);
+    let k = gt.vocabulary.predicate_index(&r.predicate).unwrap();
+    let labels = |assoc| {
+        let tg = targets(&s.tubes, &s.graph, gt, k_n, 0, assoc, &mut |_| 0);
+        let p = tg.pairs.iter().position(|&(i, j)| {
+            (s.tubes.objects[i].id, s.tubes.objects[j].id) == (r.subject, r.object)
+        });
+        p.map(|p| {
+            (0..t_n)
+                .map(|t| tg.frame_labels[(p * t_n + t) * k_n + k])
+                .collect::<Vec<f32>>()
+        })
+    };
+    // The whole-video rule: the subject matches nothing, the pair is no positive.
+    assert_eq!(labels(Association::Video), None);
+    // The per-span rule: exactly the frames of the spans of (subject,
+    // predicate, object) where the cropped tube's span IoU is ≥ 0.5.
+    let got = labels(Association::Span).expect("a positive pair");
+    let want: Vec<f32> = (0..t_n as u32)
+        .map(|t| {
+            let on = r
+                .spans
+                .iter()
+                .any(|sp| sp.contains(t) && span_iou(&part, &whole, sp.start, sp.end) >= 0.5);
+            on as u8 as f32
+        })
+        .collect();
+    assert_eq!(got, want);
+    // The span the tube covers is among them.
+    assert!((a..=b).all(|t| got[t as usize] == 1.0));
+}
+
+#[test]
+fn span_iou_sums_over_the_span() {
+    use psg4d_core::{Mask, MaskTube, Rle};
+    let m = |ones: &[(u64, u64)]| Mask::Pixels(Rle::from_intervals(2, 2, ones));
+    let a = MaskTube::from_parts(
+        vec![0, 1, 2],
+        vec![m(&[(0, 2)]), m(&[(0, 4)]), m(&[(0, 1)])],
+    )
+    .unwrap();
+    let b = MaskTube::from_parts(
+        vec![1, 2, 3],
+        vec![m(&[(0, 2)]), m(&[(0, 1)]), m(&[(0, 4)])],
+    )
+    .unwrap();
+    // Frames 1..=2: intersections 2 + 1, unions 4 + 1.
+    assert_eq!(span_iou(&a, &b, 1, 2), 3.0 / 5.0);
+    // Frames 0..=3: unions add a's 2 at frame 0 and b's 4 at frame 3.
+    assert_eq!(span_iou(&a, &b, 0, 3), 3.0 / 11.0);
+    assert_eq!(span_iou(&a, &b, 5, 9), 0.0);
 }
 
 #[test]

@@ -239,51 +239,118 @@ pub struct Targets {
     pub frame_labels: Vec<f32>,
 }
 
+/// IoU of two tubes summed over frames `start..=end`: Σ|a∩b| / Σ|a∪b|
+/// (0 when neither is present there).
+pub fn span_iou(a: &psg4d_core::MaskTube, b: &psg4d_core::MaskTube, start: u32, end: u32) -> f64 {
+    let (mut inter, mut union) = (0u64, 0u64);
+    let frames = |t: &psg4d_core::MaskTube| {
+        t.frames()
+            .iter()
+            .copied()
+            .filter(|&f| f >= start && f <= end)
+            .collect::<std::collections::BTreeSet<u32>>()
+    };
+    for f in frames(a).union(&frames(b)) {
+        let (ma, mb) = (a.get(*f), b.get(*f));
+        let (aa, ab) = (ma.map_or(0, |m| m.area()), mb.map_or(0, |m| m.area()));
+        let i = match (ma, mb) {
+            (Some(x), Some(y)) => x.intersection_area(y).unwrap_or(0),
+            _ => 0,
+        };
+        inter += i;
+        union += aa + ab - i;
+    }
+    if union == 0 {
+        0.0
+    } else {
+        inter as f64 / union as f64
+    }
+}
+
 /// Targets for `tubes` (built from `pred`): every positive pair, and up to
 /// `negatives` other co-occurring pairs drawn with `pick(n)` (an index in
-/// `0..n`).
+/// `0..n`). Positives come from the ground truth by `assoc`.
+#[allow(clippy::too_many_arguments)]
 pub fn targets(
     tubes: &Tubes,
     pred: &SceneGraph4D,
     gt: &SceneGraph4D,
     num_predicates: usize,
     negatives: usize,
+    assoc: super::train::Association,
     pick: &mut dyn FnMut(usize) -> usize,
 ) -> Targets {
-    let assoc = associate(pred, gt, 0.5);
-    // Ground-truth entity id of each tube object.
-    let gt_of: Vec<Option<u32>> = tubes
+    use super::train::Association;
+    let t_n = tubes.num_frames;
+    // The predicted entity of each tube object.
+    let entity: Vec<Option<usize>> = tubes
         .objects
         .iter()
-        .map(|o| {
-            let k = pred.entities.iter().position(|e| e.id == o.id)?;
-            assoc[k].map(|j| gt.entities[j].id)
-        })
+        .map(|o| pred.entities.iter().position(|e| e.id == o.id))
         .collect();
-    let t_n = tubes.num_frames;
+    // Ground-truth relation spans, with their predicate index.
+    let mut spans: Vec<(u32, u32, usize, u32, u32)> = Vec::new();
+    for r in &gt.relations {
+        let Some(k) = gt.vocabulary.predicate_index(&r.predicate) else {
+            continue;
+        };
+        if k >= num_predicates {
+            continue;
+        }
+        for sp in &r.spans {
+            spans.push((r.subject, r.object, k, sp.start, sp.end));
+        }
+    }
+    // For each tube object, the spans (index into `spans`) it may stand
+    // in as subject and as object.
+    let (mut as_subject, mut as_object) = (
+        vec![Vec::new(); tubes.objects.len()],
+        vec![Vec::new(); tubes.objects.len()],
+    );
+    match assoc {
+        Association::Video => {
+            let matched = associate(pred, gt, 0.5);
+            for (i, e) in entity.iter().enumerate() {
+                let Some(g) = e.and_then(|k| matched[k]).map(|j| gt.entities[j].id) else {
+                    continue;
+                };
+                for (q, sp) in spans.iter().enumerate() {
+                    if sp.0 == g {
+                        as_subject[i].push(q);
+                    }
+                    if sp.1 == g {
+                        as_object[i].push(q);
+                    }
+                }
+            }
+        }
+        Association::Span => {
+            let tube_of = |id: u32| gt.entities.iter().find(|e| e.id == id).map(|e| &e.tube);
+            for (i, e) in entity.iter().enumerate() {
+                let Some(k) = *e else { continue };
+                let mine = &pred.entities[k].tube;
+                for (q, &(s, o, _, a, b)) in spans.iter().enumerate() {
+                    let hit = |id: u32| tube_of(id).is_some_and(|t| span_iou(mine, t, a, b) >= 0.5);
+                    if hit(s) {
+                        as_subject[i].push(q);
+                    }
+                    if hit(o) {
+                        as_object[i].push(q);
+                    }
+                }
+            }
+        }
+    }
     let mut pos: Vec<((usize, usize), Vec<f32>)> = Vec::new();
     let mut neg = Vec::new();
     for (i, j) in co_occurring(tubes) {
         let mut lab = vec![0f32; t_n * num_predicates];
         let mut any = false;
-        if let (Some(s), Some(o)) = (gt_of[i], gt_of[j]) {
-            for r in gt
-                .relations
-                .iter()
-                .filter(|r| r.subject == s && r.object == o)
-            {
-                let Some(k) = gt.vocabulary.predicate_index(&r.predicate) else {
-                    continue;
-                };
-                if k >= num_predicates {
-                    continue;
-                }
-                for sp in &r.spans {
-                    for t in sp.start..=sp.end.min(t_n.saturating_sub(1) as u32) {
-                        lab[t as usize * num_predicates + k] = 1.0;
-                        any = true;
-                    }
-                }
+        for q in as_subject[i].iter().filter(|q| as_object[j].contains(q)) {
+            let (_, _, k, a, b) = spans[*q];
+            for t in a..=b.min(t_n.saturating_sub(1) as u32) {
+                lab[t as usize * num_predicates + k] = 1.0;
+                any = true;
             }
         }
         if any {

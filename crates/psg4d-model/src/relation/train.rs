@@ -33,7 +33,33 @@ pub struct RelTrainConfig {
     pub focal_gamma: f64,
     /// Weight of the pair-score loss.
     pub pair_weight: f64,
+    /// How predicted tubes inherit ground-truth relations (see
+    /// [`Association`]); the whole video unless set.
+    #[serde(default, skip_serializing_if = "Association::is_video")]
+    pub association: Association,
     pub infer: RelInferConfig,
+}
+
+/// How a predicted tube pair is given a ground-truth relation for training.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Association {
+    /// One-to-one with ground-truth entities by volume IoU ≥ 0.5 over the
+    /// whole video (the paper's matching rule), then every relation of the
+    /// matched pair.
+    #[default]
+    Video,
+    /// Per relation span: a pair inherits a relation over a span when each
+    /// tube's IoU with its ground-truth entity, summed over that span's
+    /// frames, is ≥ 0.5 (as PSG4D's `metric.py` scores). A tube found only
+    /// in part of the video still learns the relations of that part.
+    Span,
+}
+
+impl Association {
+    pub fn is_video(&self) -> bool {
+        *self == Association::Video
+    }
 }
 
 impl Default for RelTrainConfig {
@@ -48,6 +74,7 @@ impl Default for RelTrainConfig {
             negatives: 48,
             focal_gamma: 2.0,
             pair_weight: 1.0,
+            association: Association::Video,
             infer: RelInferConfig::default(),
         }
     }
@@ -83,6 +110,7 @@ pub fn sample_loss(
         &s.gt,
         cfg.num_predicates,
         negatives,
+        tcfg.association,
         pick,
     );
     if tg.pairs.is_empty() {
