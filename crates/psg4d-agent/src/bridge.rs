@@ -118,6 +118,10 @@ pub struct Bridge {
     transcript: Option<std::fs::File>,
     cfg: AgentConfig,
     log_err: Option<std::io::Error>,
+    /// Windows sent, and how many of their actions the model chose: all
+    /// the closing line needs, so a live run keeps no list of its actions.
+    windows: usize,
+    by_llm: usize,
 }
 
 impl Bridge {
@@ -199,6 +203,8 @@ impl Bridge {
             transcript,
             cfg,
             log_err: None,
+            windows: 0,
+            by_llm: 0,
         })
     }
 
@@ -239,21 +245,22 @@ impl Bridge {
         self.sink
             .send(&out)
             .map_err(|e| BridgeError(format!("--emit: writing an action: {e}")))?;
+        self.windows += 1;
+        self.by_llm += (out.source == "llm") as usize;
         Ok(out)
     }
 
     /// Ends the run: an error if the transcript could not be written, else
-    /// a one-line summary of who chose the actions.
-    pub fn finish(self, outs: &[ActionOut]) -> Result<String, BridgeError> {
+    /// a one-line summary of who chose the actions sent.
+    pub fn finish(self) -> Result<String, BridgeError> {
         if let Some(e) = self.log_err {
             return Err(BridgeError(format!("--transcript: {e}")));
         }
-        let by_llm = outs.iter().filter(|o| o.source == "llm").count();
         Ok(format!(
             "{} windows, {} actions chosen by the model, {} by the offline planner",
-            outs.len(),
-            by_llm,
-            outs.len() - by_llm
+            self.windows,
+            self.by_llm,
+            self.windows - self.by_llm
         ))
     }
 }
@@ -327,7 +334,7 @@ mod tests {
         assert_eq!(texts.len(), 2);
         assert!(outs.iter().all(|o| o.source == "planner"));
         assert_eq!(
-            b.finish(&outs).unwrap(),
+            b.finish().unwrap(),
             "2 windows, 0 actions chosen by the model, 2 by the offline planner"
         );
     }

@@ -4,13 +4,13 @@
 //! each window's graph into an update, advice and one validated action.
 
 use crate::{parse_seconds, AgentOpts};
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use psg4d_agent::Bridge;
 use psg4d_data::stream::{StreamEnd, StreamVideo};
 use psg4d_data::Video;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 #[derive(clap::Args)]
 pub struct RunArgs {
@@ -53,63 +53,31 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         ),
     };
     let window_frames = ((window_s * fps).round() as u32).max(1);
-    let mut bridge = Bridge::new(&a.opts.bridge(&a.llm_model, window_s))?;
-    if let Some(d) = &a.graphs {
-        std::fs::create_dir_all(d).with_context(|| format!("{}", d.display()))?;
-    }
-    let mut online = psg4d_model::pipeline::Online::new(&p, window_frames, video.id());
-    let mut session = psg4d_agent::Session::new();
-    let mut outs = Vec::new();
-    let (mut t, mut lat_sum, mut lat_max) = (0u32, 0f64, 0f64);
-    let end = loop {
-        if let Some(why) = video.wait(t, idle, Duration::from_millis(10)) {
-            break why;
-        }
-        let t0 = Instant::now();
-        let closed = online.frame(&video, t).map_err(anyhow::Error::msg)?;
-        let ms = t0.elapsed().as_secs_f64() * 1e3;
-        lat_sum += ms;
-        lat_max = lat_max.max(ms);
-        eprintln!(
-            "frame {t}: {ms:.1} ms, {} tube frames held",
-            online.held_frames()
-        );
-        if let Some(wg) = closed {
-            outs.push(window(&mut bridge, &mut session, &wg, fps, outs.len(), &a)?);
-        }
-        t += 1;
+    let bridge = Bridge::new(&a.opts.bridge(&a.llm_model, window_s))?;
+    let settings = crate::drive::Settings {
+        fps,
+        window_frames,
+        graphs: a.graphs.as_deref(),
     };
-    if let Some(wg) = online.finish(&video, t).map_err(anyhow::Error::msg)? {
-        outs.push(window(&mut bridge, &mut session, &wg, fps, outs.len(), &a)?);
-    }
+    let sum = crate::drive::drive(
+        &p,
+        &video,
+        &mut |t| video.wait(t, idle, Duration::from_millis(10)),
+        &settings,
+        bridge,
+        &mut |f| eprintln!("frame {}: {:.1} ms, {} tube frames held", f.t, f.ms, f.held),
+        &mut |t| eprintln!("{t}"),
+    )?;
     eprintln!(
-        "stream ended ({}) after {t} frames; per-frame latency mean {:.1} ms, max {:.1} ms",
-        match end {
+        "stream ended ({}) after {} frames; per-frame latency mean {:.1} ms, max {:.1} ms",
+        match sum.end {
             StreamEnd::Marker => "END marker",
             StreamEnd::Timeout => "no frame within --idle",
         },
-        lat_sum / t.max(1) as f64,
-        lat_max
+        sum.frames,
+        sum.mean_ms,
+        sum.max_ms
     );
-    eprintln!("{}", bridge.finish(&outs)?);
+    eprintln!("{}", sum.bridge);
     Ok(ExitCode::SUCCESS)
-}
-
-fn window(
-    bridge: &mut Bridge,
-    session: &mut psg4d_agent::Session,
-    wg: &psg4d_model::pipeline::WindowGraph,
-    fps: f64,
-    index: usize,
-    a: &RunArgs,
-) -> Result<psg4d_agent::ActionOut> {
-    if let Some(d) = &a.graphs {
-        psg4d_core::write_scene_graph(&d.join(format!("window_{index}.json")), &wg.graph)?;
-    }
-    let w = psg4d_agent::Window {
-        index,
-        start: wg.start as f64 / fps,
-        end: wg.end as f64 / fps,
-    };
-    Ok(bridge.window(session, &wg.graph, fps, &w, &mut |t| eprintln!("{t}"))?)
 }

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 mod datasets;
+mod drive;
 mod live;
 mod rel;
 

@@ -58,7 +58,11 @@ struct Track {
     last_frame: u32,
     embedding: Vec<f32>,
     votes: BTreeMap<String, f32>,
-    scores: Vec<f32>,
+    /// Sum and count of the segment scores over the track's whole life (a
+    /// running mean: a list of every frame's score would grow for as long
+    /// as a track lives, which on a stream is unbounded for the floor).
+    score_sum: f32,
+    score_n: u32,
     tube: MaskTube,
     centroids: Vec<Option<[f64; 3]>>,
     features: Vec<(u32, Vec<f32>)>,
@@ -180,7 +184,8 @@ impl Tracker {
                         last_frame: t,
                         embedding: normalize(&s.embedding),
                         votes: BTreeMap::new(),
-                        scores: Vec::new(),
+                        score_sum: 0.0,
+                        score_n: 0,
                         tube: MaskTube::new(),
                         centroids: Vec::new(),
                         features: Vec::new(),
@@ -196,7 +201,8 @@ impl Tracker {
 
     fn add(tr: &mut Track, t: u32, s: Segment) {
         *tr.votes.entry(s.category.clone()).or_default() += s.score;
-        tr.scores.push(s.score);
+        tr.score_sum += s.score;
+        tr.score_n += 1;
         tr.last_frame = t;
         tr.tube
             .push(t, Mask::Pixels(s.mask.clone()))
@@ -248,8 +254,11 @@ impl Tracker {
 
     /// Forgets everything before frame `before`: ended tracks last seen
     /// earlier are dropped, live tracks keep only later tube frames (their
-    /// running embedding, last mask and votes stay), so memory stays bounded
-    /// however long a stream runs.
+    /// running embedding, last mask, votes and running mean score stay), so
+    /// memory stays bounded however long a stream runs: after `prune(end)`
+    /// at a window's end nothing per frame is held, and the per-track state
+    /// left (a live track's embedding, last mask, at most one vote per
+    /// category) does not depend on how long the track has lived.
     pub fn prune(&mut self, before: u32) {
         self.ended.retain(|t| t.last_frame >= before);
         for tr in self.ended.iter_mut().chain(self.live.iter_mut()) {
@@ -294,8 +303,7 @@ impl Tracker {
                 if tr.centroids.iter().any(|c| c.is_some()) {
                     e.centroids = Some(tr.centroids);
                 }
-                e.score =
-                    Some((tr.scores.iter().sum::<f32>() / tr.scores.len().max(1) as f32) as f64);
+                e.score = Some((tr.score_sum / tr.score_n.max(1) as f32) as f64);
                 let dim = tr.features.first().map_or(0, |f| f.1.len());
                 let mut features = vec![0f32; num_frames as usize * dim];
                 let mut present = vec![false; num_frames as usize];
@@ -457,6 +465,50 @@ mod tests {
         let out = tr.finish(11);
         assert_eq!(out.len(), 1);
         assert_eq!(out[0].entity.tube.frames(), &[6, 7, 8, 9, 10]);
+    }
+
+    /// Every per-frame entry the tracker holds: tube frames, centroids,
+    /// feature rows, and tracks.
+    fn held(tr: &Tracker) -> (usize, usize) {
+        let all = || tr.ended.iter().chain(&tr.live);
+        let entries = all()
+            .map(|t| t.tube.len() + t.centroids.len() + t.features.len())
+            .sum();
+        (entries, all().count())
+    }
+
+    #[test]
+    fn a_long_stream_pruned_at_each_window_holds_exactly_one_window() {
+        // A track that lives through 10 000 frames (the floor), and one that
+        // comes back for 10 frames every 50 (a new track each time), with a
+        // 100-frame window closed and pruned as the online pipeline does.
+        let mut tr = Tracker::new(TrackerConfig::default());
+        let (window, n) = (100u32, 10_000u32);
+        for t in 0..n {
+            let mut segs = vec![seg(5, "floor", 0.75, [1.0, 0.0])];
+            if t % 50 < 10 {
+                segs.push(seg(25, "cup", 0.9, [0.0, 1.0]));
+            }
+            tr.step(t, segs);
+            if (t + 1) % window == 0 {
+                // Just before the close: this window's frames and no more,
+                // whatever came before (100 floor + 2 × 10 cup frames, each
+                // with its centroid and feature row).
+                assert_eq!(tr.held_frames(), 120, "frame {t}");
+                assert_eq!(held(&tr).0, 3 * 120, "frame {t}");
+                let snap = tr.snapshot(t + 1 - window, t + 1);
+                assert_eq!(snap.len(), 3);
+                // The floor's score is still the mean over its whole life.
+                assert_eq!(snap[0].entity.score, Some(0.75));
+                tr.prune(t + 1);
+                // After it: nothing per frame, only the floor's live track.
+                assert_eq!(held(&tr), (0, 1), "frame {t}");
+            }
+        }
+        assert_eq!(tr.live[0].score_n, n);
+        let out = tr.finish(n);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].entity.id, 1, "the floor kept its id all along");
     }
 
     #[test]
