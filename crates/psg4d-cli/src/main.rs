@@ -842,14 +842,7 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         OutLayoutArg::Gta => OutLayout::Gta,
         OutLayoutArg::Hoi => OutLayout::Hoi,
     };
-    let splits = match a.split {
-        Some(name) => vec![(name, 1.0)],
-        None => vec![
-            ("train".into(), 0.7),
-            ("val".into(), 0.15),
-            ("test".into(), 0.15),
-        ],
-    };
+    let splits = sim::split_fractions(a.split);
     let cfg = SimConfig {
         preset,
         videos: a.videos,

@@ -10,42 +10,12 @@
 
 use psg4d_core::{parse_scene_graph, validate, SceneGraph4D};
 use psg4d_data::arrays::{ids_from_npy, npy_bytes, npy_limit, npz_member};
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 
-struct Counting;
-static NOW: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc(l) };
-        if !p.is_null() {
-            let n = NOW.fetch_add(l.size(), Relaxed) + l.size();
-            PEAK.fetch_max(n, Relaxed);
-        }
-        p
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) };
-        NOW.fetch_sub(l.size(), Relaxed);
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, size: usize) -> *mut u8 {
-        let q = unsafe { System.realloc(p, l, size) };
-        if !q.is_null() {
-            if size > l.size() {
-                let n = NOW.fetch_add(size - l.size(), Relaxed) + size - l.size();
-                PEAK.fetch_max(n, Relaxed);
-            } else {
-                NOW.fetch_sub(l.size() - size, Relaxed);
-            }
-        }
-        q
-    }
-}
+mod common;
+use common::{peak, Counting, Rng};
 
 #[global_allocator]
 static ALLOC: Counting = Counting;
@@ -54,21 +24,6 @@ static ALLOC: Counting = Counting;
 const HEAP_CEILING: usize = 64 << 20;
 /// Nor take longer than this for one case.
 const TIME_CEILING: Duration = Duration::from_secs(10);
-
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
 
 /// One to four seeded mutations of `seed`.
 fn mutate(seed: &[u8], rng: &mut Rng) -> Vec<u8> {
@@ -340,12 +295,9 @@ fn fuzz(cases_per_target: usize, seed: u64) -> (Vec<(&'static str, Tally)>, Dura
         };
         for case in 0..cases_per_target {
             let bytes = mutate(&t.seed, &mut rng);
-            let base = NOW.load(Relaxed);
-            PEAK.store(base, Relaxed);
             let start = Instant::now();
-            let r = catch_unwind(AssertUnwindSafe(|| (t.read)(&bytes)));
+            let (r, heap) = peak(|| catch_unwind(AssertUnwindSafe(|| (t.read)(&bytes))));
             let took = start.elapsed();
-            let heap = PEAK.load(Relaxed).saturating_sub(base);
             tally.max_heap = tally.max_heap.max(heap);
             tally.max_time = tally.max_time.max(took);
             tally.cases += 1;

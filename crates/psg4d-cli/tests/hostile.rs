@@ -5,54 +5,15 @@
 
 use psg4d_core::io::MAX_JSON_BYTES;
 use psg4d_core::{parse_scene_graph, read_scene_graph, Rle};
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 
-struct Counting;
-static NOW: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc(l) };
-        if !p.is_null() {
-            let n = NOW.fetch_add(l.size(), Relaxed) + l.size();
-            PEAK.fetch_max(n, Relaxed);
-        }
-        p
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) };
-        NOW.fetch_sub(l.size(), Relaxed);
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, size: usize) -> *mut u8 {
-        let q = unsafe { System.realloc(p, l, size) };
-        if !q.is_null() {
-            if size > l.size() {
-                let n = NOW.fetch_add(size - l.size(), Relaxed) + size - l.size();
-                PEAK.fetch_max(n, Relaxed);
-            } else {
-                NOW.fetch_sub(l.size() - size, Relaxed);
-            }
-        }
-        q
-    }
-}
+mod common;
+use common::{peak, Counting};
 
 #[global_allocator]
 static ALLOC: Counting = Counting;
 
 const MIB: usize = 1 << 20;
-
-/// Runs `f`, returning its result and the heap it took above what was in
-/// use when it started.
-fn peak<T>(f: impl FnOnce() -> T) -> (T, usize) {
-    let base = NOW.load(Relaxed);
-    PEAK.store(base, Relaxed);
-    let out = f();
-    (out, PEAK.load(Relaxed).saturating_sub(base))
-}
 
 /// One case's outcome, for the summary.
 struct Seen {

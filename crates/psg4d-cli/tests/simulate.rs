@@ -2,27 +2,9 @@
 //! outputs the readers accept, resuming, the robot-demo scene, bad options.
 
 mod common;
-use common::{psg4d, s};
+use common::{psg4d, s, tree};
 use std::collections::BTreeMap;
 use std::path::Path;
-
-/// Every file under `root` (relative path → bytes).
-fn tree(root: &Path) -> BTreeMap<String, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                let rel = p.strip_prefix(root).unwrap().to_string_lossy().into_owned();
-                out.insert(rel, std::fs::read(&p).unwrap());
-            }
-        }
-    }
-    out
-}
 
 fn simulate(args: &[&str], out: &Path) -> (i32, String, String) {
     let mut a = vec!["simulate"];

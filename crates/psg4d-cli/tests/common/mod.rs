@@ -1,9 +1,13 @@
 //! Helpers shared by the binary's tests.
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 
 /// Runs `psg4d` with `args`: (exit code, stdout, stderr).
+#[allow(dead_code)]
 pub fn psg4d(args: &[&str]) -> (i32, String, String) {
     psg4d_env(args, &[])
 }
@@ -24,6 +28,98 @@ pub fn psg4d_env(args: &[&str], env: &[(&str, &str)]) -> (i32, String, String) {
 }
 
 /// A path as `&str`.
+#[allow(dead_code)]
 pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
+}
+
+/// Every file under `root` (relative path → bytes); empty when `root`
+/// does not exist.
+#[allow(dead_code)]
+pub fn tree(root: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    if !root.exists() {
+        return out;
+    }
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(root).unwrap().to_string_lossy().into_owned();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+/// splitmix64, for seeded test inputs.
+#[allow(dead_code)]
+pub struct Rng(pub u64);
+
+#[allow(dead_code)]
+impl Rng {
+    pub fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in `[0, 1)`.
+    pub fn unit(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    /// Uniform in `0..n` (0 when `n` is 0).
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+/// A global allocator that counts the heap in use and its peak; a test
+/// binary installs it with `#[global_allocator]`.
+#[allow(dead_code)]
+pub struct Counting;
+
+static NOW: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc(l) };
+        if !p.is_null() {
+            let n = NOW.fetch_add(l.size(), Relaxed) + l.size();
+            PEAK.fetch_max(n, Relaxed);
+        }
+        p
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) };
+        NOW.fetch_sub(l.size(), Relaxed);
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, size: usize) -> *mut u8 {
+        let q = unsafe { System.realloc(p, l, size) };
+        if !q.is_null() {
+            if size > l.size() {
+                let n = NOW.fetch_add(size - l.size(), Relaxed) + size - l.size();
+                PEAK.fetch_max(n, Relaxed);
+            } else {
+                NOW.fetch_sub(l.size() - size, Relaxed);
+            }
+        }
+        q
+    }
+}
+
+/// Runs `f`, returning its result and the heap it took above what was in
+/// use when it started (with [`Counting`] installed).
+#[allow(dead_code)]
+pub fn peak<T>(f: impl FnOnce() -> T) -> (T, usize) {
+    let base = NOW.load(Relaxed);
+    PEAK.store(base, Relaxed);
+    let out = f();
+    (out, PEAK.load(Relaxed).saturating_sub(base))
 }

@@ -89,6 +89,19 @@ pub struct SensorModel {
     pub disparity_step: f64,
 }
 
+/// The split fractions of `psg4d simulate`: every video in `split` when
+/// one is named, else train / val / test at 70 / 15 / 15 %.
+pub fn split_fractions(split: Option<String>) -> Vec<(String, f64)> {
+    match split {
+        Some(name) => vec![(name, 1.0)],
+        None => vec![
+            ("train".into(), 0.7),
+            ("val".into(), 0.15),
+            ("test".into(), 0.15),
+        ],
+    }
+}
+
 /// Options of one `psg4d simulate` run.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SimConfig {
