@@ -15,6 +15,7 @@ mod datasets;
 mod drive;
 mod live;
 mod rel;
+mod rrd;
 
 #[derive(Parser)]
 #[command(name = "psg4d", version, about = "4D Panoptic Scene Graph generation: datasets, models, evaluation", long_about = None)]
@@ -121,8 +122,13 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         every: u32,
         /// Destination folder (created): frames/*.png and preview.gif.
-        #[arg(long)]
-        out: PathBuf,
+        #[arg(long, required_unless_present = "rerun")]
+        out: Option<PathBuf>,
+        /// Also (or only) write a Rerun recording (`rerun out.rrd` opens it):
+        /// images, panoptic ids, depth, the world point cloud, camera,
+        /// centroid tracks and relations. Needs a build with `--features rerun`.
+        #[arg(long, value_name = "OUT.rrd")]
+        rerun: Option<PathBuf>,
     },
     /// The main job: simulate the paper's robot-demo scene, show its 4D
     /// scene graph as text and pictures, and let the robot choose an action.
@@ -149,6 +155,10 @@ enum Command {
         /// The scene-graph file to write.
         #[arg(long)]
         out: PathBuf,
+        /// Also write a Rerun recording of the video and the inferred graph.
+        /// Needs a build with `--features rerun`.
+        #[arg(long, value_name = "OUT.rrd")]
+        rerun: Option<PathBuf>,
     },
     /// The service robot live: reads frames as a camera writes them into a
     /// folder, runs the whole pipeline frame by frame and the relation model
@@ -549,8 +559,16 @@ fn main() -> ExitCode {
             rows,
             every,
             out,
-        } => viz(&video, id.as_deref(), graph.as_deref(), rows, every, &out)
-            .map(|_| ExitCode::SUCCESS),
+            rerun,
+        } => viz_cmd(
+            &video,
+            id.as_deref(),
+            graph.as_deref(),
+            rows,
+            every,
+            out.as_deref(),
+            rerun.as_deref(),
+        ),
         Command::Demo { out, model } => demo(&out, model.as_deref()),
         Command::Train {
             what:
@@ -587,7 +605,8 @@ fn main() -> ExitCode {
             video,
             id,
             out,
-        } => rel::infer(&model, &video, id.as_deref(), &out),
+            rerun,
+        } => rel::infer(&model, &video, id.as_deref(), &out, rerun.as_deref()),
         Command::Train {
             what: TrainCommand::Rel(a),
         } => rel::train_rel(&a),
@@ -1051,6 +1070,34 @@ fn open_video(video: &Path, id: Option<&str>) -> Result<(Box<dyn psg4d_data::Vid
             ))
         }
     }
+}
+
+/// `psg4d viz`: PNG frames and a GIF into `out`, and/or a Rerun recording.
+fn viz_cmd(
+    video: &Path,
+    id: Option<&str>,
+    graph: Option<&Path>,
+    rows: usize,
+    every: u32,
+    out: Option<&Path>,
+    rerun: Option<&Path>,
+) -> Result<ExitCode> {
+    rrd::check(rerun)?;
+    if every == 0 {
+        bail!("--every: expected at least 1");
+    }
+    if let Some(out) = out {
+        viz(video, id, graph, rows, every, out)?;
+    }
+    if let Some(path) = rerun {
+        let (vid, ground_truth) = open_video(video, id)?;
+        let g = match graph {
+            Some(p) => psg4d_core::read_scene_graph(p)?,
+            None => ground_truth(true)?,
+        };
+        rrd::write(path, vid.as_ref(), &g, every)?;
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Draws a video and its graph into `out`; returns the GIF's path.

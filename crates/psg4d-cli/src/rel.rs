@@ -344,7 +344,14 @@ pub fn train_rel(a: &RelArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-pub fn infer(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
+pub fn infer(
+    model: &Path,
+    video: &Path,
+    id: Option<&str>,
+    out: &Path,
+    rerun: Option<&Path>,
+) -> Result<ExitCode> {
+    crate::rrd::check(rerun)?;
     let p = psg4d_model::pipeline::Pipeline::load(model).map_err(anyhow::Error::msg)?;
     let (vid, _gt) = open_video(video, id)?;
     let (h, w) = vid.size();
@@ -375,6 +382,9 @@ pub fn infer(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result
     );
     if g.entities.is_empty() {
         println!("no entity was detected: the graph is empty");
+    }
+    if let Some(path) = rerun {
+        crate::rrd::write(path, vid.as_ref(), &g, 1)?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -366,3 +366,59 @@ fn every_model_folder_has_a_card_that_info_prints() {
         )
     );
 }
+
+/// `--rerun` without the `rerun` feature: refused up front, saying how to
+/// get a binary that has it.
+#[cfg(not(feature = "rerun"))]
+#[test]
+fn rerun_flag_without_the_feature_says_how_to_build_it() {
+    let d = tempfile::tempdir().unwrap();
+    let rrd = d.path().join("out.rrd");
+    for cmd in [
+        vec!["viz", "--video", "nowhere", "--rerun", s(&rrd)],
+        vec![
+            "infer",
+            "--model",
+            "nowhere",
+            "--video",
+            "nowhere",
+            "--out",
+            "g.json",
+            "--rerun",
+            s(&rrd),
+        ],
+    ] {
+        let (code, _, err) = psg4d(&cmd);
+        assert_eq!(code, 2, "{cmd:?}");
+        assert!(
+            err.contains("built without Rerun support") && err.contains("--features rerun"),
+            "{cmd:?}: {err}"
+        );
+        assert!(!rrd.exists());
+    }
+}
+
+/// `psg4d viz --rerun` (feature `rerun`): a recording beside (or instead
+/// of) the PNG frames.
+#[cfg(feature = "rerun")]
+#[test]
+fn viz_writes_a_rerun_recording() {
+    let d = tempfile::tempdir().unwrap();
+    let src = d.path().join("hoi");
+    assert_eq!(
+        psg4d(&["example-data", "--layout", "hoi", "--out", s(&src)]).0,
+        0
+    );
+    let rrd = d.path().join("rec/out.rrd");
+    let id = fixtures::HOI_VIDEOS[0];
+    let (code, out, err) = psg4d(&["viz", "--video", s(&src), "--id", id, "--rerun", s(&rrd)]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.starts_with("wrote a Rerun recording of 5 frames"),
+        "{out}"
+    );
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 0);
+    let (code, _, err) = psg4d(&["viz", "--video", s(&src), "--id", id, "--rerun", "x.png"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("expected a file name ending in .rrd"), "{err}");
+}

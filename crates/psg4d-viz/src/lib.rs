@@ -10,6 +10,9 @@ use image::{Rgb, RgbImage, Rgba, RgbaImage};
 use psg4d_core::{Mask, SceneGraph4D};
 use std::path::Path;
 
+#[cfg(feature = "rerun")]
+pub mod rrd;
+
 /// Errors of writing visual output.
 #[derive(Debug, thiserror::Error)]
 pub enum VizError {

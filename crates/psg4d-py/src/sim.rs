@@ -1,0 +1,130 @@
+//! `psg4d.simulate`: the `SimConfig` that `psg4d simulate` builds from its
+//! options, run by the same `psg4d_data::sim::simulate`, so the same
+//! arguments give the same bytes as the CLI.
+
+use crate::{data_error, value_error};
+use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyString};
+use std::path::PathBuf;
+
+/// `WIDTHxHEIGHT`, with the CLI's message.
+fn parse_size(s: &str) -> PyResult<(u32, u32)> {
+    let bad = || {
+        value_error(format!(
+            "--size: expected WIDTHxHEIGHT such as 320x240, got {s:?}"
+        ))
+    };
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    Ok((
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    ))
+}
+
+fn size_arg(size: &Bound<'_, PyAny>) -> PyResult<(u32, u32)> {
+    if let Ok(s) = size.cast::<PyString>() {
+        return parse_size(&s.to_cow()?);
+    }
+    size.extract::<(u32, u32)>().map_err(|_| {
+        value_error(
+            "size: expected \"WIDTHxHEIGHT\" such as \"320x240\" or a (width, height) tuple",
+        )
+    })
+}
+
+/// `simulate(preset, videos=8, frames=96, size="320x240", seed=0, out=None,
+/// layout="native", *, fps=15.0, split=None, scene=None, scene_every=None,
+/// sensor_noise=False)`: writes a synthetic RGB-D dataset into `out`
+/// exactly as `psg4d simulate` with the same options (resumable; the same
+/// options give byte-identical files). `preset`: "hoi" or "gta"; `layout`:
+/// "native", "gta" or "hoi"; `size`: "WxH" or (w, h); `split`: put every
+/// video in this split instead of 70/15/15 train/val/test; `scene`:
+/// "drink-drop". Returns `{"generated", "skipped", "out", "run_file"}`.
+#[pyfunction]
+#[pyo3(signature = (
+    preset, videos = 8, frames = 96, size = None, seed = 0, out = None, layout = "native",
+    *, fps = 15.0, split = None, scene = None, scene_every = None, sensor_noise = false
+))]
+#[allow(clippy::too_many_arguments)]
+fn simulate<'py>(
+    py: Python<'py>,
+    preset: &str,
+    videos: usize,
+    frames: u32,
+    size: Option<&Bound<'py, PyAny>>,
+    seed: u64,
+    out: Option<PathBuf>,
+    layout: &str,
+    fps: f64,
+    split: Option<String>,
+    scene: Option<&str>,
+    scene_every: Option<usize>,
+    sensor_noise: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let out = out.ok_or_else(|| value_error("out: the destination folder is required"))?;
+    let preset = match preset {
+        "hoi" => Preset::Hoi,
+        "gta" => Preset::Gta,
+        _ => {
+            return Err(value_error(format!(
+                "preset: expected \"hoi\" or \"gta\", got {preset:?}"
+            )))
+        }
+    };
+    let layout = match layout {
+        "native" => OutLayout::Native,
+        "gta" => OutLayout::Gta,
+        "hoi" => OutLayout::Hoi,
+        _ => {
+            return Err(value_error(format!(
+                "layout: expected \"native\", \"gta\" or \"hoi\", got {layout:?}"
+            )))
+        }
+    };
+    let scene = match scene {
+        None => None,
+        Some("drink-drop") => Some(Scene::DrinkDrop),
+        Some(s) => {
+            return Err(value_error(format!(
+                "scene: expected \"drink-drop\", got {s:?}"
+            )))
+        }
+    };
+    let (width, height) = match size {
+        Some(s) => size_arg(s)?,
+        None => parse_size("320x240")?,
+    };
+    let splits = psg4d_data::sim::split_fractions(split);
+    let cfg = SimConfig {
+        preset,
+        videos,
+        frames,
+        width,
+        height,
+        fps,
+        seed,
+        splits,
+        scene,
+        scene_every,
+        sensor: sensor_noise.then(|| sim::sensor::default_model(preset)),
+    };
+    cfg.check().map_err(value_error)?;
+    let report = py
+        .detach(|| sim::simulate(&cfg, layout, &out, &psg4d_data::Silent))
+        .map_err(data_error)?;
+    let d = PyDict::new(py);
+    d.set_item("generated", report.generated)?;
+    d.set_item("skipped", report.skipped)?;
+    d.set_item("out", out.display().to_string())?;
+    d.set_item(
+        "run_file",
+        out.join(sim::write::RUN_FILE).display().to_string(),
+    )?;
+    Ok(d)
+}
+
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    Ok(())
+}

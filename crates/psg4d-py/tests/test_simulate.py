@@ -1,0 +1,60 @@
+"""psg4d.simulate against `psg4d simulate`: the same options give the
+same bytes; options are checked with the CLI's messages."""
+
+import json
+
+import pytest
+
+import psg4d
+
+
+def tree(root):
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("preset,layout", [("hoi", "native"), ("gta", "gta"), ("hoi", "hoi")])
+def test_byte_identical_to_the_cli(cli, tmp_path, preset, layout):
+    ours, theirs = tmp_path / "py", tmp_path / "cli"
+    rep = psg4d.simulate(preset, 2, 6, "64x48", 5, str(ours), layout=layout)
+    assert rep["generated"] == 2 and rep["skipped"] == 0 and rep["out"] == str(ours)
+    cli("simulate", "--preset", preset, "--videos", 2, "--frames", 6, "--size", "64x48",
+        "--seed", 5, "--layout", layout, "--out", theirs)
+    a, b = tree(ours), tree(theirs)
+    assert a.keys() == b.keys() and len(a) > 10
+    assert [k for k in a if a[k] != b[k]] == []
+
+
+def test_options_and_resume(tmp_path):
+    out = tmp_path / "sim"
+    rep = psg4d.simulate("gta", videos=1, frames=4, size=(48, 32), seed=1, out=out,
+                         split="test", scene="drink-drop", sensor_noise=True)
+    assert rep["generated"] == 1
+    cfg = json.loads((out / "simulate.json").read_text())["config"]
+    assert (cfg["width"], cfg["height"], cfg["splits"]) == (48, 32, [["test", 1.0]])
+    assert cfg["scene"] == "drink-drop" and "sensor" in cfg
+    again = psg4d.simulate("gta", videos=1, frames=4, size="48x32", seed=1, out=out,
+                           split="test", scene="drink-drop", sensor_noise=True)
+    assert (again["generated"], again["skipped"]) == (0, 1)
+    with pytest.raises(psg4d.Psg4dValueError, match="different options"):
+        psg4d.simulate("gta", videos=1, frames=5, size="48x32", seed=1, out=out, split="test")
+
+
+def test_bad_options_carry_the_cli_messages(cli, tmp_path):
+    for kwargs, args in [
+        (dict(size="big"), ["--size", "big"]),
+        (dict(frames=1), ["--frames", 1]),
+        (dict(videos=0), ["--videos", 0]),
+        (dict(size="8x8"), ["--size", "8x8"]),
+        (dict(scene="drink-drop"), ["--scene", "drink-drop"]),
+    ]:
+        r = cli("simulate", "--preset", "hoi", *args, "--out", tmp_path / "x", check=False)
+        assert r.returncode != 0
+        with pytest.raises(psg4d.Psg4dValueError) as e:
+            psg4d.simulate("hoi", out=str(tmp_path / "x"), **kwargs)
+        assert f"error: {e.value}" in r.stderr, (kwargs, r.stderr)
+    with pytest.raises(ValueError, match="preset"):
+        psg4d.simulate("city", out=str(tmp_path / "y"))
+    with pytest.raises(ValueError, match="layout"):
+        psg4d.simulate("hoi", out=str(tmp_path / "y"), layout="coco")
+    with pytest.raises(ValueError, match="out"):
+        psg4d.simulate("hoi")
