@@ -50,6 +50,31 @@ pub struct BridgeOptions {
     pub window: f64,
 }
 
+impl BridgeOptions {
+    /// The offline rule planner with the CLI's default client settings,
+    /// emitting actions to `emit` (a path, or `-` for standard output) in
+    /// windows of `window` seconds.
+    pub fn offline(emit: &str, window: f64) -> Self {
+        BridgeOptions {
+            planner: PlannerKind::Rules,
+            llm_url: None,
+            llm_model: "default".into(),
+            api_key_env: "PSG4D_LLM_KEY".into(),
+            timeout: 30.0,
+            retries: 2,
+            temperature: 0.2,
+            max_tokens: 256,
+            memory: 6,
+            opening: None,
+            actions: None,
+            rules: None,
+            emit: emit.into(),
+            transcript: None,
+            window,
+        }
+    }
+}
+
 /// Where chosen actions go, one at a time.
 pub trait Sink {
     fn send(&mut self, action: &ActionOut) -> std::io::Result<()>;
@@ -270,23 +295,7 @@ mod tests {
     use super::*;
 
     fn opts() -> BridgeOptions {
-        BridgeOptions {
-            planner: PlannerKind::Rules,
-            llm_url: None,
-            llm_model: "default".into(),
-            api_key_env: "PSG4D_LLM_KEY".into(),
-            timeout: 30.0,
-            retries: 2,
-            temperature: 0.2,
-            max_tokens: 256,
-            memory: 6,
-            opening: None,
-            actions: None,
-            rules: None,
-            emit: "-".into(),
-            transcript: None,
-            window: 5.0,
-        }
+        BridgeOptions::offline("-", 5.0)
     }
 
     #[test]

@@ -36,7 +36,7 @@ mod common;
 #[path = "../src/drive.rs"]
 mod drive;
 
-use psg4d_agent::{Bridge, BridgeOptions, PlannerKind};
+use psg4d_agent::{Bridge, BridgeOptions};
 use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
 use psg4d_data::stream::{StreamEnd, StreamVideo};
 use psg4d_data::Video;
@@ -187,24 +187,13 @@ fn stream(p: &Pipeline, src: &StreamVideo, frames: u32, o: &Opts, out: &Path) ->
         ready: AtomicU32::new(0),
     };
     let opts = BridgeOptions {
-        planner: PlannerKind::Rules,
-        llm_url: None,
-        llm_model: "default".into(),
-        api_key_env: "PSG4D_LLM_KEY".into(),
-        timeout: 30.0,
-        retries: 2,
-        temperature: 0.2,
-        max_tokens: 256,
-        memory: 6,
-        opening: None,
-        actions: None,
-        rules: None,
-        emit: out
-            .join(format!("actions_{frames}.jsonl"))
-            .display()
-            .to_string(),
         transcript: Some(out.join(format!("transcript_{frames}.jsonl"))),
-        window: o.window_s,
+        ..BridgeOptions::offline(
+            &out.join(format!("actions_{frames}.jsonl"))
+                .display()
+                .to_string(),
+            o.window_s,
+        )
     };
     let window_frames = ((o.window_s * FPS).round() as u32).max(1);
     // Bounded records: the first and the last EDGE latencies.

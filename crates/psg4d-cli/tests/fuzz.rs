@@ -15,7 +15,8 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{peak, Counting, Rng};
+use common::{peak, Counting};
+use psg4d_data::sim::math::Rng;
 
 #[global_allocator]
 static ALLOC: Counting = Counting;
@@ -286,7 +287,7 @@ fn fuzz(cases_per_target: usize, seed: u64) -> (Vec<(&'static str, Tally)>, Dura
     let t0 = Instant::now();
     let mut out = Vec::new();
     for (k, t) in ts.iter().enumerate() {
-        let mut rng = Rng(seed ^ ((k as u64 + 1) << 40));
+        let mut rng = Rng::new(seed ^ ((k as u64 + 1) << 40));
         let mut tally = Tally {
             cases: 0,
             panics: Vec::new(),

@@ -10,7 +10,8 @@
 //! `PSG4D_KILLS` sets the kills per command (default 50).
 
 mod common;
-use common::{psg4d, s, tree, Rng};
+use common::{psg4d, s, tree};
+use psg4d_data::sim::math::Rng;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -115,7 +116,7 @@ fn run_case(case: &Case, work: &Path, kills_wanted: usize, seed: u64) -> Outcome
     assert_eq!(code, 0, "{}: {err}", case.name);
     let straight_s = t0.elapsed().as_secs_f64();
     let want = tree(&straight);
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
     let (mut kills, mut trials) = (0, 0);
     while kills < kills_wanted {
         trials += 1;
@@ -131,7 +132,7 @@ fn run_case(case: &Case, work: &Path, kills_wanted: usize, seed: u64) -> Outcome
             resume = true;
             // A moment in the straight run's duration; the last go of a trial runs to the end.
             let finish = kills >= kills_wanted;
-            let at = Duration::from_secs_f64(rng.unit() * straight_s);
+            let at = Duration::from_secs_f64(rng.f() * straight_s);
             let start = Instant::now();
             let status = loop {
                 if let Some(st) = child.try_wait().unwrap() {
@@ -337,36 +338,7 @@ fn a_second_writer_into_the_same_folder_is_refused() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("sim");
     let bin = env!("CARGO_BIN_EXE_psg4d");
-    let mut first = Command::new(bin)
-        .args([
-            "simulate",
-            "--preset",
-            "gta",
-            "--videos",
-            "6",
-            "--frames",
-            "200",
-            "--size",
-            "96x72",
-            "--seed",
-            "8",
-            "--out",
-            s(&out),
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    // Wait until the first has claimed the folder (its run file exists).
-    let t0 = Instant::now();
-    while !out.join("simulate.json").is_file() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "simulate never started"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let (code, _, err) = psg4d(&[
+    let args = [
         "simulate",
         "--preset",
         "gta",
@@ -380,7 +352,23 @@ fn a_second_writer_into_the_same_folder_is_refused() {
         "8",
         "--out",
         s(&out),
-    ]);
+    ];
+    let mut first = Command::new(bin)
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until the first has claimed the folder (its run file exists).
+    let t0 = Instant::now();
+    while !out.join("simulate.json").is_file() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "simulate never started"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let (code, _, err) = psg4d(&args);
     first.kill().unwrap();
     first.wait().unwrap();
     assert_eq!(code, 2);
