@@ -34,8 +34,8 @@ pub struct ActionList {
     pub actions: Vec<Action>,
 }
 
-/// The list shipped with psg4d (`config/actions.json`).
-pub const DEFAULT_ACTIONS: &str = include_str!("../../../config/actions.json");
+/// The list shipped with psg4d (`crates/psg4d-agent/config/actions.json`).
+pub const DEFAULT_ACTIONS: &str = include_str!("../config/actions.json");
 
 impl ActionList {
     /// Parses and checks an action list (`what` names the source in errors).

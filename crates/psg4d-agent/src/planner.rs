@@ -46,8 +46,8 @@ pub struct Planner {
     pub otherwise: String,
 }
 
-/// The rules shipped with psg4d (`config/planner.json`).
-pub const DEFAULT_RULES: &str = include_str!("../../../config/planner.json");
+/// The rules shipped with psg4d (`crates/psg4d-agent/config/planner.json`).
+pub const DEFAULT_RULES: &str = include_str!("../config/planner.json");
 
 /// What the planner decided and why.
 #[derive(Debug, Clone, PartialEq)]

@@ -106,8 +106,8 @@ impl Video for Looping<'_> {
 }
 
 fn untrained_model(dir: &Path, vocab: &psg4d_core::Vocabulary, o: &Opts) {
-    use psg4d_model::config::{PixelDecoderKind, ResNetDepth, SegConfig};
     use psg4d_model::relation::{infer::RelInferConfig, RelConfig, RelVariant};
+    use psg4d_model::stage1::config::{PixelDecoderKind, ResNetDepth, SegConfig};
     let classes = vocab.num_categories();
     let seg = SegConfig {
         name: "tiny".into(),
@@ -125,7 +125,7 @@ fn untrained_model(dir: &Path, vocab: &psg4d_core::Vocabulary, o: &Opts) {
         input_size: [o.height as usize, o.width as usize],
         max_depth: 4.0,
     };
-    let mut settings = psg4d_model::train::TrainConfig::default();
+    let mut settings = psg4d_model::stage1::TrainConfig::default();
     settings.panoptic.score = 0.0;
     settings.panoptic.overlap = 0.0;
     settings.tracker.start_score = 0.0;

@@ -68,7 +68,7 @@ pub fn drive(
             break why;
         }
         let t0 = Instant::now();
-        let closed = online.frame(video, t).map_err(anyhow::Error::msg)?;
+        let closed = online.frame(video, t)?;
         let ms = t0.elapsed().as_secs_f64() * 1e3;
         lat_sum += ms;
         lat_max = lat_max.max(ms);
@@ -83,7 +83,7 @@ pub fn drive(
         }
         t += 1;
     };
-    if let Some(wg) = online.finish(video, t).map_err(anyhow::Error::msg)? {
+    if let Some(wg) = online.finish(video, t)? {
         window(&mut bridge, &mut session, &wg, s, windows, say)?;
     }
     Ok(Summary {

@@ -203,6 +203,26 @@ impl Dataset for WithSplits {
     }
 }
 
+/// The ids training reads from a dataset at `path`: its `train` split
+/// (required, non-empty) and its `val` split (`test` when there is no
+/// `val`; empty when neither exists).
+pub fn train_and_val(ds: &dyn Dataset, path: &Path) -> Result<(Vec<String>, Vec<String>)> {
+    let splits = ds.splits();
+    let train = splits.get("train").cloned().unwrap_or_default();
+    let val = splits
+        .get("val")
+        .or_else(|| splits.get("test"))
+        .cloned()
+        .unwrap_or_default();
+    if train.is_empty() {
+        return Err(DataError::invalid(
+            path,
+            "splits: expected a non-empty \"train\" split",
+        ));
+    }
+    Ok((train, val))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

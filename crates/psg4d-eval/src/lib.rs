@@ -9,11 +9,11 @@
 //! into exactly the numbers of a single run. Reading datasets is the
 //! caller's job (`psg4d-data`), never this crate's.
 
+pub mod error;
 pub mod recall;
 pub mod run;
 pub mod stage1;
 
-pub use psg4d_core::assign::hungarian;
 pub use recall::{
     evaluate_video, prediction_matches, rank_relations, reachable_relations, EvalError, GtRecord,
     Partial, Protocol, Report,

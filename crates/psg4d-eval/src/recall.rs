@@ -41,14 +41,7 @@ impl std::fmt::Display for Protocol {
     }
 }
 
-/// A structural problem that stops an evaluation.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum EvalError {
-    #[error("video {video}: {message}")]
-    Video { video: String, message: String },
-    #[error("{0}")]
-    Merge(String),
-}
+pub use crate::error::EvalError;
 
 /// What one ground-truth relation scored at each K (aligned with `Partial::k`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -38,7 +38,7 @@
 //!   ground truth, a missed ground truth in its own, an unmatched prediction
 //!   in the bucket of its own area (COCO's area ranges do the same).
 
-use crate::recall::EvalError;
+use crate::error::EvalError;
 use psg4d_core::assign::hungarian;
 use psg4d_core::{Mask, SceneGraph4D};
 use serde::{Deserialize, Serialize};

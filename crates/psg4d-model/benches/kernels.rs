@@ -18,11 +18,11 @@
 
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
-use psg4d_model::config::SegConfig;
+use psg4d_model::engine::optim::AdamW;
 use psg4d_model::kernels::conv::{conv2d, use_candle_convolution, ConvParams};
 use psg4d_model::mask2former::criterion::{batch_loss, LossWeights, Target};
-use psg4d_model::optim::AdamW;
-use psg4d_model::seg::SegModel;
+use psg4d_model::stage1::config::SegConfig;
+use psg4d_model::stage1::model::SegModel;
 use std::time::Instant;
 
 fn reps() -> usize {

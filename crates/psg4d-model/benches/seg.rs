@@ -11,10 +11,10 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use psg4d_model::config::{PixelDecoderKind, SegConfig};
-use psg4d_model::data::inputs;
-use psg4d_model::infer::{panoptic, PanopticConfig};
-use psg4d_model::seg::SegModel;
+use psg4d_model::stage1::config::{PixelDecoderKind, SegConfig};
+use psg4d_model::stage1::data::inputs;
+use psg4d_model::stage1::model::SegModel;
+use psg4d_model::stage1::panoptic::{panoptic, PanopticConfig};
 use psg4d_model::tracker::{Segment, Tracker, TrackerConfig};
 use std::time::{Duration, Instant};
 

@@ -215,8 +215,8 @@ pub fn seeded_init(vm: &candle_nn::VarMap, seed: u64) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{PixelDecoderKind, SegConfig};
-    use crate::seg::SegModel;
+    use crate::stage1::config::{PixelDecoderKind, SegConfig};
+    use crate::stage1::model::SegModel;
     use candle_core::{DType, Device};
     use candle_nn::{VarBuilder, VarMap};
 

@@ -1,30 +1,32 @@
-//! PSG4DFormer: backbones, SA-Gate, Mask2Former, point-cloud segmenter,
-//! tracker, relation model, baselines, losses, training loops, checkpoints.
+//! PSG4DFormer on candle: stage 1 for RGB-D (dual ResNet, SA-Gate,
+//! Mask2Former; `stage1`), the query-embedding tracker (`tracker`), stage 2
+//! (the spatial-temporal relation model, its heads and the 3DSGG baseline;
+//! `relation`), the training engine both stages share (`engine`), the
+//! whole pipeline at inference, offline and online (`pipeline`), and the
+//! paper's Table 2 (`bench`). The point-cloud front end (DKNet) is not
+//! built yet. The only crate that depends on the tensor library
+//! (`candle`).
 //!
-//! Built so far, for RGB-D: stage 1 — dual ResNet, SA-Gate, FPN and
-//! multi-scale deformable-attention pixel decoders, the Mask2Former
-//! transformer decoder, matcher and criterion, panoptic inference,
-//! torchvision weight import, training with exact resume — the
-//! query-embedding tracker; stage 2 — the spatial-temporal relation model,
-//! its heads and the 3DSGG baseline, with training; and the whole pipeline
-//! offline and online (`pipeline`). Still to come: the point-cloud
-//! segmenter. The only crate that depends on the tensor library (`candle`).
+//! Building blocks: `backbone` (ResNet and torchvision import), `sa_gate`,
+//! `mask2former` (pixel decoders, transformer decoder, matcher,
+//! criterion), `nn` (attention, layer norm, MLP), `init` (seeded reference
+//! initialisation) and `kernels` (our CPU convolution, batch norm and max
+//! pool with backward).
 
 pub mod backbone;
-pub mod baselines;
-pub mod config;
-pub mod data;
-pub mod infer;
+pub mod bench;
+pub mod config_file;
+pub mod engine;
+pub mod error;
 pub mod init;
 pub mod kernels;
 pub mod mask2former;
 pub mod nn;
-pub mod optim;
 pub mod pipeline;
 pub mod relation;
 pub mod sa_gate;
-pub mod seg;
+pub mod stage1;
 pub mod tracker;
-pub mod train;
 
+pub use error::{ModelError, Result};
 pub use tracker::{tracks_graph, Segment, TrackOut, Tracker, TrackerConfig};

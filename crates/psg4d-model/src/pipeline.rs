@@ -1,234 +1,19 @@
-//! The whole PSG4DFormer pipeline: stage 1 (panoptic segmentation and
-//! tracking into tubes with feature tubes, 3D centroids from depth), then
-//! the relation model. Also the relation model's inputs for training:
-//! predicted tubes, or ground-truth tubes with the features of the
-//! queries that best cover them (to isolate the relation model), cached
-//! per video.
+//! The whole PSG4DFormer pipeline at inference: stage 1 (panoptic
+//! segmentation and tracking into tubes with feature tubes, 3D centroids
+//! from depth), then the relation model — over a whole video, or online
+//! window by window.
 
-use crate::data::resize_nearest;
+use crate::error::{ModelError, Result};
 use crate::relation::data::tubes;
 use crate::relation::infer::{relations, with_relations, RelInferConfig};
-use crate::relation::train::{load_rel, RelSample};
+use crate::relation::train::load_rel;
 use crate::relation::{RelConfig, RelNet};
-use crate::seg::SegModel;
-use crate::tracker::TrackOut;
-use crate::train::{ctx, load_model, save_features, segment_video, Res, TrainConfig};
-use candle_core::{DType, Device, IndexOp};
-use psg4d_core::{Mask, SceneGraph4D, Vocabulary};
+use crate::stage1::segment::{frame_segments, Stage1};
+use crate::stage1::{SegConfig, SegModel, TrainConfig};
+use candle_core::{DType, Device};
+use psg4d_core::{SceneGraph4D, Vocabulary};
 use serde_json::Value;
 use std::path::Path;
-
-/// Which tubes the relation model reads.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum TubeSource {
-    /// Stage 1's tracked tubes (end to end).
-    Predicted,
-    /// Ground-truth tubes and categories (isolates the relation model).
-    GroundTruth,
-}
-
-/// A stage-1 model with its post-processing and tracker settings.
-pub struct Stage1 {
-    pub model: SegModel,
-    pub settings: TrainConfig,
-}
-
-impl Stage1 {
-    /// From a stage-1 run or model folder.
-    pub fn load(dir: &Path) -> Res<Self> {
-        let (model, _cfg) = load_model(dir)?;
-        let cp = dir.join("config.json");
-        let v: Value = serde_json::from_str(
-            &std::fs::read_to_string(&cp).map_err(ctx(&cp.display().to_string()))?,
-        )
-        .map_err(ctx(&cp.display().to_string()))?;
-        let settings = match v.get("train") {
-            Some(t) => serde_json::from_value(t.clone())
-                .map_err(ctx(&format!("{}: train", cp.display())))?,
-            None => TrainConfig::default(),
-        };
-        Ok(Stage1 { model, settings })
-    }
-
-    /// Tracked tubes (entities with centroids) and feature tubes.
-    pub fn track(
-        &self,
-        video: &dyn psg4d_data::Video,
-        vocab: &Vocabulary,
-        each: &mut dyn FnMut(u32),
-    ) -> Res<(SceneGraph4D, Vec<TrackOut>)> {
-        if vocab.num_categories() != self.model.cfg.num_classes {
-            return Err(format!(
-                "the stage-1 model predicts {} categories but the vocabulary has {}",
-                self.model.cfg.num_classes,
-                vocab.num_categories()
-            ));
-        }
-        segment_video(
-            &self.model,
-            video,
-            vocab,
-            &self.settings.panoptic,
-            &self.settings.tracker,
-            each,
-        )
-    }
-
-    /// Feature tubes for the ground-truth tubes of `gt`: at each frame each
-    /// entity takes the embedding of the query whose mask has the highest
-    /// soft IoU with the entity's mask.
-    pub fn gt_tracks(
-        &self,
-        video: &dyn psg4d_data::Video,
-        gt: &SceneGraph4D,
-    ) -> Res<Vec<TrackOut>> {
-        let cfg = &self.model.cfg;
-        let [mh, mw] = cfg.mask_size();
-        let (h, w) = (gt.height as usize, gt.width as usize);
-        let t_n = gt.num_frames as usize;
-        let d = cfg.hidden_dim;
-        let mut out: Vec<TrackOut> = gt
-            .entities
-            .iter()
-            .map(|e| TrackOut {
-                entity: e.clone(),
-                features: vec![0f32; t_n * d],
-                present: vec![false; t_n],
-                dim: d,
-            })
-            .collect();
-        for t in 0..gt.num_frames {
-            let here: Vec<(usize, &psg4d_core::Rle)> = gt
-                .entities
-                .iter()
-                .enumerate()
-                .filter_map(|(k, e)| match e.tube.get(t) {
-                    Some(Mask::Pixels(r)) if !r.is_empty() => Some((k, r)),
-                    _ => None,
-                })
-                .collect();
-            if here.is_empty() {
-                continue;
-            }
-            let o = crate::train::forward_frame(&self.model, video, t)?;
-            let masks = &o.predictions.last().expect("a prediction").1;
-            let q = masks.dim(1).map_err(ctx("masks"))?;
-            let probs: Vec<Vec<f32>> = candle_nn::ops::sigmoid(&masks.i(0).map_err(ctx("masks"))?)
-                .and_then(|m| m.reshape((q, mh * mw)))
-                .and_then(|m| m.to_vec2())
-                .map_err(ctx("masks"))?;
-            let emb: Vec<Vec<f32>> = o
-                .queries
-                .i(0)
-                .and_then(|e| e.to_dtype(DType::F32))
-                .and_then(|e| e.to_vec2())
-                .map_err(ctx("queries"))?;
-            for (k, rle) in here {
-                let bits = rle.decode_row_major();
-                let g = resize_nearest(&bits, w, h, mw, mh);
-                let gs: f32 = g.iter().map(|&b| b as f32).sum();
-                let best = probs
-                    .iter()
-                    .map(|p| {
-                        let inter: f32 = p.iter().zip(&g).map(|(a, &b)| a * b as f32).sum();
-                        let sum: f32 = p.iter().sum();
-                        inter / (sum + gs - inter).max(1e-6)
-                    })
-                    .enumerate()
-                    .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
-                    .map_or(0, |b| b.0);
-                let tu = t as usize;
-                out[k].present[tu] = true;
-                out[k].features[tu * d..(tu + 1) * d].copy_from_slice(&emb[best]);
-            }
-        }
-        Ok(out)
-    }
-}
-
-/// Reads feature tubes written by [`save_features`] for the entities of `graph`.
-pub fn load_features(path: &Path, graph: &SceneGraph4D) -> Res<Vec<TrackOut>> {
-    crate::train::check_safetensors(path)?;
-    let map = candle_core::safetensors::load(path, &Device::Cpu)
-        .map_err(ctx(&path.display().to_string()))?;
-    let mut out = Vec::new();
-    for e in &graph.entities {
-        let at = |name: String| {
-            map.get(&name)
-                .cloned()
-                .ok_or_else(|| format!("{}: missing tensor {name}", path.display()))
-        };
-        let f = at(format!("track_{}.features", e.id))?;
-        let p = at(format!("track_{}.present", e.id))?;
-        let (n, dim) = f
-            .dims2()
-            .map_err(|_| format!("{}: track_{}.features: expected T×d", path.display(), e.id))?;
-        if n != graph.num_frames as usize {
-            return Err(format!(
-                "{}: track_{}.features has {n} frames, the graph {}",
-                path.display(),
-                e.id,
-                graph.num_frames
-            ));
-        }
-        let features: Vec<f32> = f
-            .flatten_all()
-            .and_then(|f| f.to_vec1())
-            .map_err(ctx("features"))?;
-        let present: Vec<u8> = p.to_vec1().map_err(ctx("present"))?;
-        out.push(TrackOut {
-            entity: e.clone(),
-            features,
-            present: present.iter().map(|&b| b != 0).collect(),
-            dim,
-        });
-    }
-    Ok(out)
-}
-
-/// The relation model's sample of one dataset video, cached under `cache`
-/// (`<id>.json` graph and `<id>.safetensors` feature tubes) so a second run
-/// reads instead of recomputing.
-pub fn sample(
-    stage1: &Stage1,
-    ds: &dyn psg4d_data::Dataset,
-    id: &str,
-    source: TubeSource,
-    rel_cfg: &RelConfig,
-    cache: &Path,
-) -> Res<RelSample> {
-    let gt = ds.scene_graph(id, true).map_err(|e| e.to_string())?;
-    let (gp, fp) = (
-        cache.join(format!("{id}.json")),
-        cache.join(format!("{id}.safetensors")),
-    );
-    let (graph, tracks) = if gp.is_file() && fp.is_file() {
-        let g = psg4d_core::read_scene_graph(&gp).map_err(|e| e.to_string())?;
-        let t = load_features(&fp, &g)?;
-        (g, t)
-    } else {
-        let video = ds.video(id).map_err(|e| e.to_string())?;
-        let (g, t) = match source {
-            TubeSource::Predicted => stage1.track(video.as_ref(), ds.vocabulary(), &mut |_| {})?,
-            TubeSource::GroundTruth => {
-                let mut g = gt.clone();
-                g.relations.clear();
-                let t = stage1.gt_tracks(video.as_ref(), &g)?;
-                (g, t)
-            }
-        };
-        std::fs::create_dir_all(cache).map_err(ctx(&cache.display().to_string()))?;
-        save_features(&fp, &t)?;
-        psg4d_core::write_scene_graph(&gp, &g).map_err(|e| e.to_string())?;
-        (g, t)
-    };
-    Ok(RelSample {
-        tubes: tubes(&graph, &tracks, rel_cfg),
-        graph,
-        gt,
-    })
-}
 
 /// Stage 1 and the relation model, loaded from one model folder: the
 /// relation run's `config.json` (with "vocabulary") and
@@ -242,20 +27,17 @@ pub struct Pipeline {
 }
 
 impl Pipeline {
-    pub fn load(dir: &Path) -> Res<Self> {
+    pub fn load(dir: &Path) -> Result<Self> {
         let (rel, rel_cfg, v) = load_rel(dir)?;
         let cp = dir.join("config.json");
         let vocab: Vocabulary =
             serde_json::from_value(v.get("vocabulary").cloned().ok_or_else(|| {
-                format!(
-                    "{}: no \"vocabulary\" (not a relation run folder?)",
-                    cp.display()
-                )
+                ModelError::invalid(&cp, "no \"vocabulary\" (not a relation run folder?)")
             })?)
-            .map_err(ctx(&format!("{}: vocabulary", cp.display())))?;
+            .map_err(ModelError::json(&cp, Some("vocabulary")))?;
         let infer = match v.get("train").and_then(|t| t.get("infer")) {
             Some(i) => serde_json::from_value(i.clone())
-                .map_err(ctx(&format!("{}: train.infer", cp.display())))?,
+                .map_err(ModelError::json(&cp, Some("train.infer")))?,
             None => RelInferConfig::default(),
         };
         let stage1 = Stage1::load(&dir.join("seg"))?;
@@ -264,9 +46,8 @@ impl Pipeline {
             || vocab.num_categories() != rel_cfg.num_classes
             || vocab.predicates().len() != rel_cfg.num_predicates
         {
-            return Err(format!(
-                "{}: the stage-1 model ({} categories, {}-d queries), the relation model ({} categories, {}-d, {} predicates) and the vocabulary ({} categories, {} predicates) do not fit together",
-                dir.display(),
+            return Err(ModelError::invalid(dir, format!(
+                "the stage-1 model ({} categories, {}-d queries), the relation model ({} categories, {}-d, {} predicates) and the vocabulary ({} categories, {} predicates) do not fit together",
                 stage1.model.cfg.num_classes,
                 stage1.model.cfg.hidden_dim,
                 rel_cfg.num_classes,
@@ -274,7 +55,7 @@ impl Pipeline {
                 rel_cfg.num_predicates,
                 vocab.num_categories(),
                 vocab.predicates().len()
-            ));
+            )));
         }
         Ok(Pipeline {
             stage1,
@@ -290,7 +71,7 @@ impl Pipeline {
         &self,
         video: &dyn psg4d_data::Video,
         each: &mut dyn FnMut(u32),
-    ) -> Res<SceneGraph4D> {
+    ) -> Result<SceneGraph4D> {
         let (graph, tracks) = self.stage1.track(video, &self.vocab, each)?;
         let tb = tubes(&graph, &tracks, &self.rel_cfg);
         let rels = relations(
@@ -300,7 +81,7 @@ impl Pipeline {
             &tb,
             self.vocab.predicates(),
         )
-        .map_err(ctx("relation model"))?;
+        .map_err(ModelError::tensor("relation model"))?;
         Ok(with_relations(graph, rels))
     }
 }
@@ -312,33 +93,35 @@ impl Pipeline {
 /// memory and speed, where the weights do not matter.
 pub fn write_untrained(
     dir: &Path,
-    seg: &crate::config::SegConfig,
+    seg: &SegConfig,
     settings: &TrainConfig,
     rel_cfg: &RelConfig,
     infer: &RelInferConfig,
     vocab: &Vocabulary,
     seed: u64,
-) -> Res<()> {
+) -> Result<()> {
     use candle_nn::{VarBuilder, VarMap};
     let write = |path: &Path, v: &Value| {
         std::fs::write(path, serde_json::to_string_pretty(v).expect("json"))
-            .map_err(ctx(&path.display().to_string()))
+            .map_err(ModelError::io(path))
     };
     let sd = dir.join("seg");
-    std::fs::create_dir_all(&sd).map_err(ctx(&sd.display().to_string()))?;
+    std::fs::create_dir_all(&sd).map_err(ModelError::io(&sd))?;
     let vm = VarMap::new();
     SegModel::new(seg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))
-        .map_err(ctx("building the stage-1 model"))?;
-    crate::init::seeded_init(&vm, seed).map_err(ctx("initialising"))?;
+        .map_err(ModelError::tensor("building the stage-1 model"))?;
+    crate::init::seeded_init(&vm, seed).map_err(ModelError::tensor("initialising"))?;
     let wp = sd.join("model.safetensors");
-    vm.save(&wp).map_err(ctx(&wp.display().to_string()))?;
+    vm.save(&wp)
+        .map_err(ModelError::tensor(wp.display().to_string()))?;
     write(
         &sd.join("config.json"),
         &serde_json::json!({"format": "psg4d-seg-run", "version": 1, "model": seg, "train": settings}),
     )?;
     let (_, vm) = crate::relation::train::build(rel_cfg, seed)?;
     let wp = dir.join("model.safetensors");
-    vm.save(&wp).map_err(ctx(&wp.display().to_string()))?;
+    vm.save(&wp)
+        .map_err(ModelError::tensor(wp.display().to_string()))?;
     write(
         &dir.join("config.json"),
         &serde_json::json!({"format": "psg4d-rel-run", "version": 1, "model": rel_cfg, "train": {"infer": infer}, "vocabulary": vocab}),
@@ -376,8 +159,8 @@ impl<'a> Online<'a> {
     }
 
     /// Adds frame `t` (frames in order from 0); returns the window it closes.
-    pub fn frame(&mut self, video: &dyn psg4d_data::Video, t: u32) -> Res<Option<WindowGraph>> {
-        let segs = crate::train::frame_segments(
+    pub fn frame(&mut self, video: &dyn psg4d_data::Video, t: u32) -> Result<Option<WindowGraph>> {
+        let segs = frame_segments(
             &self.p.stage1.model,
             video,
             t,
@@ -392,7 +175,11 @@ impl<'a> Online<'a> {
     }
 
     /// Closes the last, partial window at `end` (the number of frames seen).
-    pub fn finish(&mut self, video: &dyn psg4d_data::Video, end: u32) -> Res<Option<WindowGraph>> {
+    pub fn finish(
+        &mut self,
+        video: &dyn psg4d_data::Video,
+        end: u32,
+    ) -> Result<Option<WindowGraph>> {
         if end > self.start {
             return self.close(video, end).map(Some);
         }
@@ -404,7 +191,7 @@ impl<'a> Online<'a> {
         self.tracker.held_frames()
     }
 
-    fn close(&mut self, video: &dyn psg4d_data::Video, end: u32) -> Res<WindowGraph> {
+    fn close(&mut self, video: &dyn psg4d_data::Video, end: u32) -> Result<WindowGraph> {
         let (start, n) = (self.start, end - self.start);
         let (h, w) = video.size();
         let tracks = self.tracker.snapshot(start, end);
@@ -417,7 +204,7 @@ impl<'a> Online<'a> {
             &tb,
             self.p.vocab.predicates(),
         )
-        .map_err(ctx("relation model"))?;
+        .map_err(ModelError::tensor("relation model"))?;
         // Back to stream frame numbers.
         let mut g = with_relations(local, rels);
         g.num_frames = end;
@@ -439,4 +226,20 @@ impl<'a> Online<'a> {
             graph: g,
         })
     }
+}
+
+/// Copies a stage-1 model's `config.json` and weights into `dst` (a
+/// relation run's `seg/`), unless `dst` is `src`.
+pub fn copy_stage1(src: &Path, dst: &Path) -> Result<()> {
+    if src.canonicalize().ok() == dst.canonicalize().ok() {
+        return Ok(());
+    }
+    std::fs::create_dir_all(dst).map_err(ModelError::io(dst))?;
+    for f in ["config.json", "model.safetensors"] {
+        let from = src.join(f);
+        let bytes = std::fs::read(&from).map_err(ModelError::io(&from))?;
+        let to = dst.join(f);
+        psg4d_core::io::write_atomic(&to, &bytes).map_err(ModelError::io(&to))?;
+    }
+    Ok(())
 }

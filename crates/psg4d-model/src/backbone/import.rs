@@ -5,6 +5,7 @@
 //! for the depth channel and zeros for the validity channel. The
 //! classifier (`fc.*`) and `num_batches_tracked` are skipped.
 
+use crate::error::{ModelError, Result};
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
 use std::collections::BTreeMap;
@@ -19,25 +20,25 @@ pub struct ImportReport {
     pub skipped: Vec<String>,
 }
 
-fn read(path: &Path) -> Result<BTreeMap<String, Tensor>, String> {
+fn read(path: &Path) -> Result<BTreeMap<String, Tensor>> {
     let what = path.display().to_string();
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
     if ext == "safetensors" {
-        crate::train::check_safetensors(path)?;
+        crate::engine::check_safetensors(path)?;
         Ok(candle_core::safetensors::load(path, &Device::Cpu)
-            .map_err(|e| format!("{what}: {e}"))?
+            .map_err(ModelError::tensor(what))?
             .into_iter()
             .collect())
     } else {
         Ok(candle_core::pickle::read_all(path)
-            .map_err(|e| format!("{what}: not a PyTorch state dict ({e})"))?
+            .map_err(|e| ModelError::invalid(path, format!("not a PyTorch state dict ({e})")))?
             .into_iter()
             .collect())
     }
 }
 
 /// Loads `path` into the model's variables in `vm`.
-pub fn load_torchvision(vm: &VarMap, path: &Path) -> Result<ImportReport, String> {
+pub fn load_torchvision(vm: &VarMap, path: &Path) -> Result<ImportReport> {
     let file = read(path)?;
     let what = path.display().to_string();
     let vars = vm.data().lock().expect("var map lock");
@@ -52,7 +53,7 @@ pub fn load_torchvision(vm: &VarMap, path: &Path) -> Result<ImportReport, String
         }
         let t = t
             .to_dtype(candle_core::DType::F32)
-            .map_err(|e| format!("{what}: {key}: {e}"))?;
+            .map_err(ModelError::tensor(format!("{what}: {key}")))?;
         for branch in ["backbone_rgb", "backbone_depth"] {
             let name = format!("{branch}.{key}");
             let Some(var) = vars.get(&name) else {
@@ -61,27 +62,33 @@ pub fn load_torchvision(vm: &VarMap, path: &Path) -> Result<ImportReport, String
                 {
                     continue; // the RGB-only variant
                 }
-                return Err(format!(
-                    "{what}: {key}: no such variable in the model ({name})"
+                return Err(ModelError::invalid(
+                    path,
+                    format!("{key}: no such variable in the model ({name})"),
                 ));
             };
             let value = if branch == "backbone_depth" && key == "conv1.weight" {
-                let (o, _, kh, kw) = t.dims4().map_err(|e| format!("{what}: {key}: {e}"))?;
-                let mean = t.mean_keepdim(1).map_err(|e| e.to_string())?;
-                let zeros = Tensor::zeros((o, 1, kh, kw), candle_core::DType::F32, &Device::Cpu)
-                    .map_err(|e| e.to_string())?;
-                Tensor::cat(&[mean, zeros], 1).map_err(|e| e.to_string())?
+                let at = format!("{what}: {key}");
+                let (o, _, kh, kw) = t.dims4().map_err(ModelError::tensor(at.clone()))?;
+                let zeros = Tensor::zeros((o, 1, kh, kw), candle_core::DType::F32, &Device::Cpu);
+                t.mean_keepdim(1)
+                    .and_then(|mean| Tensor::cat(&[mean, zeros?], 1))
+                    .map_err(ModelError::tensor(at))?
             } else {
                 t.clone()
             };
             if value.dims() != var.as_tensor().dims() {
-                return Err(format!(
-                    "{what}: {key}: shape {:?} does not fit {name} {:?} (torchvision weights need \"width\": 1.0 and the same depth)",
-                    value.dims(),
-                    var.as_tensor().dims()
+                return Err(ModelError::invalid(
+                    path,
+                    format!(
+                        "{key}: shape {:?} does not fit {name} {:?} (torchvision weights need \"width\": 1.0 and the same depth)",
+                        value.dims(),
+                        var.as_tensor().dims()
+                    ),
                 ));
             }
-            var.set(&value).map_err(|e| format!("{what}: {key}: {e}"))?;
+            var.set(&value)
+                .map_err(ModelError::tensor(format!("{what}: {key}")))?;
             report.loaded += 1;
         }
     }
@@ -91,8 +98,8 @@ pub fn load_torchvision(vm: &VarMap, path: &Path) -> Result<ImportReport, String
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::SegConfig;
-    use crate::seg::SegModel;
+    use crate::stage1::config::SegConfig;
+    use crate::stage1::model::SegModel;
     use candle_core::DType;
     use candle_nn::VarBuilder;
     use std::collections::HashMap;
@@ -181,7 +188,7 @@ mod tests {
             VarBuilder::from_varmap(&small, DType::F32, &dev),
         )
         .unwrap();
-        let err = load_torchvision(&small, &p).unwrap_err();
+        let err = load_torchvision(&small, &p).unwrap_err().to_string();
         assert!(
             err.contains("does not fit") && err.contains("\"width\": 1.0"),
             "{err}"

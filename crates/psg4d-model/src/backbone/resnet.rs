@@ -3,8 +3,8 @@
 //! `bn1`, `layer1.0.conv1`, `layer1.0.downsample.0`, …) so published
 //! weights map by name.
 
-use crate::config::{ResNetDepth, SegConfig};
 use crate::nn::ConvBn;
+use crate::stage1::config::{ResNetDepth, SegConfig};
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 

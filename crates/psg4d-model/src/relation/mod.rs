@@ -8,12 +8,14 @@
 //! per-frame predicate logits (`heads`). Training pairs come from volume-IoU
 //! association of predicted and ground-truth tubes (`data`); inference turns
 //! per-frame probabilities into spans and ranked triplets (`infer`).
-//! `/t` drops the temporal encoder; the 3DSGG baseline lives in
-//! `crate::baselines::sgg3d`.
+//! `/t` drops the temporal encoder; the 3DSGG baseline is `sgg3d`.
+//! Training samples are built and cached by `samples`.
 
 pub mod data;
 pub mod heads;
 pub mod infer;
+pub mod samples;
+pub mod sgg3d;
 pub mod spatial_temporal;
 pub mod train;
 
@@ -85,7 +87,7 @@ impl RelConfig {
 /// Either relation model behind one interface.
 pub enum RelNet {
     Former(spatial_temporal::Psg4dFormerRel),
-    Sgg3d(crate::baselines::sgg3d::Sgg3d),
+    Sgg3d(sgg3d::Sgg3d),
 }
 
 /// What a relation model gives for a set of pairs.
@@ -99,7 +101,7 @@ pub struct RelOutput {
 impl RelNet {
     pub fn new(cfg: &RelConfig, vb: candle_nn::VarBuilder) -> candle_core::Result<Self> {
         Ok(match cfg.variant {
-            RelVariant::Sgg3d => RelNet::Sgg3d(crate::baselines::sgg3d::Sgg3d::new(cfg, vb)?),
+            RelVariant::Sgg3d => RelNet::Sgg3d(sgg3d::Sgg3d::new(cfg, vb)?),
             _ => RelNet::Former(spatial_temporal::Psg4dFormerRel::new(cfg, vb)?),
         })
     }

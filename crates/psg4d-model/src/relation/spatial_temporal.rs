@@ -142,11 +142,6 @@ impl Psg4dFormerRel {
             frame_logits: self.predicate.forward(&f)?,
         })
     }
-
-    /// Whether the temporal encoder exists (false for `/t`).
-    pub fn has_temporal(&self) -> bool {
-        !self.temporal.is_empty()
-    }
 }
 
 /// `[h_subject, h_object, embedded pair geometry]` per pair and frame: `P×T×3d`.

@@ -6,11 +6,12 @@
 //! resume, validation R@K (paper protocol) each epoch, and the resolved
 //! config and metrics in the run folder.
 
-use super::data::{object_tensors, pair_tensors, targets, Tubes};
+use super::data::{object_tensors, pair_tensors, targets};
 use super::infer::{relations, with_relations, RelInferConfig};
+use super::samples::RelSample;
 use super::{RelConfig, RelNet};
-use crate::optim::{learning_rate, AdamW};
-use crate::train::{ctx, Checkpoint, Event, Res};
+use crate::engine::{self, EpochMetrics, Event, Rng};
+use crate::error::{ModelError, Result};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use psg4d_core::SceneGraph4D;
@@ -78,15 +79,6 @@ impl Default for RelTrainConfig {
             infer: RelInferConfig::default(),
         }
     }
-}
-
-/// One video for the relation model.
-#[derive(Debug, Clone)]
-pub struct RelSample {
-    pub tubes: Tubes,
-    /// The graph the tubes came from (entities only).
-    pub graph: SceneGraph4D,
-    pub gt: SceneGraph4D,
 }
 
 /// The loss of one video (`None` when it has no pair to learn from).
@@ -159,9 +151,9 @@ pub fn predict(
     cfg: &RelConfig,
     icfg: &RelInferConfig,
     s: &RelSample,
-) -> Res<SceneGraph4D> {
+) -> Result<SceneGraph4D> {
     let rels = relations(net, cfg, icfg, &s.tubes, s.graph.vocabulary.predicates())
-        .map_err(ctx("relation inference"))?;
+        .map_err(ModelError::tensor("relation inference"))?;
     Ok(with_relations(s.graph.clone(), rels))
 }
 
@@ -171,14 +163,13 @@ pub fn evaluate_rel(
     cfg: &RelConfig,
     icfg: &RelInferConfig,
     samples: &[RelSample],
-) -> Res<psg4d_eval::Report> {
+) -> Result<psg4d_eval::Report> {
     let ks = vec![20, 50, 100];
     let mut partial = psg4d_eval::Partial::new(psg4d_eval::Protocol::Psg4d, ks.clone());
     for s in samples {
         let pred = predict(net, cfg, icfg, s)?;
         let (records, _) =
-            psg4d_eval::evaluate_video(psg4d_eval::Protocol::Psg4d, &ks, &s.gt, Some(&pred))
-                .map_err(|e| e.to_string())?;
+            psg4d_eval::evaluate_video(psg4d_eval::Protocol::Psg4d, &ks, &s.gt, Some(&pred))?;
         partial.videos.push(s.gt.video_id.clone());
         partial.records.extend(records);
         if partial.predicate_groups.is_empty() {
@@ -198,17 +189,81 @@ pub fn mean_recall(report: &psg4d_eval::Report, k: usize) -> f64 {
     report.recall_at(k, "").map_or(0.0, |r| r.1)
 }
 
+/// The relation model's validation numbers in each line of `metrics.jsonl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RelVal {
+    #[serde(rename = "val_R@20")]
+    pub r20: f64,
+    #[serde(rename = "val_R@50")]
+    pub r50: f64,
+    #[serde(rename = "val_R@100")]
+    pub r100: f64,
+    #[serde(rename = "val_mR@20")]
+    pub mr20: f64,
+}
+
+/// A metrics line of a relation run.
+pub type RelMetrics = EpochMetrics<RelVal>;
+
 /// Builds a relation model and its variables (seeded).
-pub fn build(cfg: &RelConfig, seed: u64) -> Res<(RelNet, VarMap)> {
+pub fn build(cfg: &RelConfig, seed: u64) -> Result<(RelNet, VarMap)> {
     let vm = VarMap::new();
     let net = RelNet::new(cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))
-        .map_err(ctx("building the relation model"))?;
-    crate::init::seeded_init(&vm, seed).map_err(ctx("initialising"))?;
+        .map_err(ModelError::tensor("building the relation model"))?;
+    crate::init::seeded_init(&vm, seed).map_err(ModelError::tensor("initialising"))?;
     Ok((net, vm))
 }
 
+/// One optimisation step of the relation model: one video.
+struct RelStep<'a> {
+    net: RelNet,
+    cfg: &'a RelConfig,
+    tcfg: &'a RelTrainConfig,
+    train: &'a [RelSample],
+    val: &'a [RelSample],
+}
+
+impl engine::Step for RelStep<'_> {
+    type Val = RelVal;
+
+    fn samples(&self) -> usize {
+        self.train.len()
+    }
+
+    fn val_items(&self) -> usize {
+        self.val.len()
+    }
+
+    fn loss(&mut self, batch: &[usize], rng: &mut Rng, _step: u64) -> Result<Option<Tensor>> {
+        let mut pick = |n: usize| rng.below(n);
+        sample_loss(
+            &self.net,
+            self.cfg,
+            self.tcfg,
+            &self.train[batch[0]],
+            &mut pick,
+        )
+        .map_err(ModelError::tensor("forward"))
+    }
+
+    fn describe(&self, _index: usize, batch: &[usize]) -> String {
+        format!("video {}", self.train[batch[0]].gt.video_id)
+    }
+
+    fn validate(&mut self) -> Result<RelVal> {
+        let r = evaluate_rel(&self.net, self.cfg, &self.tcfg.infer, self.val)?;
+        Ok(RelVal {
+            r20: recall(&r, 20),
+            r50: recall(&r, 50),
+            r100: recall(&r, 100),
+            mr20: mean_recall(&r, 20),
+        })
+    }
+}
+
 /// Trains into `out`. `extra` is merged into the run's `config.json`
-/// (e.g. the stage-1 model and the vocabulary). Returns the last epoch's metrics.
+/// (e.g. the stage-1 model and the vocabulary). Returns the last epoch's
+/// metrics (`None` when no epoch was left to run).
 #[allow(clippy::too_many_arguments)]
 pub fn train_rel(
     train: &[RelSample],
@@ -219,92 +274,95 @@ pub fn train_rel(
     out: &Path,
     resume: bool,
     stop_after: Option<usize>,
-    report: &mut dyn FnMut(Event),
-) -> Res<Value> {
+    report: &mut dyn FnMut(Event<RelVal>),
+) -> Result<Option<RelMetrics>> {
     let mut config = json!({"format": "psg4d-rel-run", "version": 1, "model": cfg, "train": tcfg});
     if let (Some(c), Value::Object(e)) = (config.as_object_mut(), extra) {
         c.extend(e);
     }
     let (net, mut vm) = build(cfg, tcfg.seed)?;
-    let mut opt = AdamW::new(
-        vm.data()
-            .lock()
-            .expect("lock")
-            .iter()
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect(),
-        tcfg.weight_decay,
-    );
-    let ck = Checkpoint::open(out)?;
-    let first_epoch = ck.start(&config, resume, &mut vm, &mut opt)?;
-    let per_epoch = train.len() as u64;
-    let total = per_epoch * tcfg.epochs as u64;
-    report(Event::Loaded {
-        train: train.len(),
-        val: val.len(),
-        steps: total,
-    });
-    let mut last = Value::Null;
-    let last_epoch = stop_after.map_or(tcfg.epochs, |n| (first_epoch + n).min(tcfg.epochs));
-    for epoch in first_epoch..last_epoch {
-        let t0 = std::time::Instant::now();
-        let mut rng = psg4d_data::sim::math::Rng::derive(tcfg.seed ^ 0x5e1, epoch as u64);
-        let mut order: Vec<usize> = (0..train.len()).collect();
-        for i in (1..order.len()).rev() {
-            order.swap(i, rng.below(i + 1));
-        }
-        let (mut sum, mut steps) = (0f64, 0u64);
-        for &i in &order {
-            let mut pick = |n: usize| rng.below(n);
-            let Some(loss) =
-                sample_loss(&net, cfg, tcfg, &train[i], &mut pick).map_err(ctx("forward"))?
-            else {
-                continue;
-            };
-            let lv = loss.to_scalar::<f32>().map_err(ctx("loss"))?;
-            if !lv.is_finite() {
-                return Err(format!(
-                    "epoch {epoch}, video {}: the loss is {lv}; lower the learning rate",
-                    train[i].gt.video_id
-                ));
-            }
-            let grads = loss.backward().map_err(ctx("backward"))?;
-            let lr = learning_rate(tcfg.lr, opt.step, tcfg.warmup_steps, total);
-            opt.step(&grads, lr, tcfg.clip).map_err(ctx("optimiser"))?;
-            sum += lv as f64;
-            steps += 1;
-            report(Event::Step {
-                step: opt.step,
-                loss: lv,
-            });
-        }
-        let train_s = t0.elapsed().as_secs_f64();
-        let r = evaluate_rel(&net, cfg, &tcfg.infer, val)?;
-        let m = json!({
-            "epoch": epoch, "step": opt.step, "loss": sum / steps.max(1) as f64,
-            "val_R@20": recall(&r, 20), "val_R@50": recall(&r, 50), "val_R@100": recall(&r, 100),
-            "val_mR@20": mean_recall(&r, 20),
-            "train_seconds": train_s, "seconds": t0.elapsed().as_secs_f64(),
-        });
-        ck.save(epoch, &vm, &opt, &m)?;
-        report(Event::Epoch(&m));
-        last = m;
-    }
-    Ok(last)
+    let schedule = engine::Schedule {
+        epochs: tcfg.epochs,
+        batch_size: 1,
+        lr: tcfg.lr,
+        weight_decay: tcfg.weight_decay,
+        warmup_steps: tcfg.warmup_steps,
+        clip: tcfg.clip,
+        shuffle_seed: tcfg.seed ^ 0x5e1,
+    };
+    let run = engine::Run {
+        out,
+        config: &config,
+        resume,
+        stop_after,
+    };
+    let step = || {
+        Ok(RelStep {
+            net,
+            cfg,
+            tcfg,
+            train,
+            val,
+        })
+    };
+    engine::fit(&mut vm, &schedule, &run, step, report)
 }
 
 /// A relation model from a run or model folder (`config.json` with
 /// "model", `model.safetensors`).
-pub fn load_rel(dir: &Path) -> Res<(RelNet, RelConfig, Value)> {
-    let cp = dir.join("config.json");
-    let text = std::fs::read_to_string(&cp).map_err(ctx(&cp.display().to_string()))?;
-    let v: Value = serde_json::from_str(&text).map_err(ctx(&cp.display().to_string()))?;
-    let cfg: RelConfig = serde_json::from_value(v.get("model").cloned().unwrap_or(Value::Null))
-        .map_err(ctx(&format!("{}: model", cp.display())))?;
+pub fn load_rel(dir: &Path) -> Result<(RelNet, RelConfig, Value)> {
+    let run = engine::RunFolder::expect(dir, engine::RunKind::Rel)?;
+    let cfg: RelConfig = run.section("model")?;
     let (net, mut vm) = build(&cfg, 0)?;
-    let wp = dir.join("model.safetensors");
-    crate::train::check_safetensors(&wp)?;
+    let wp = run.weights();
+    engine::check_safetensors(&wp)?;
     vm.load(&wp)
-        .map_err(|e| format!("{}: weights do not match config.json ({e})", wp.display()))?;
-    Ok((net, cfg, v))
+        .map_err(|e| ModelError::invalid(&wp, format!("weights do not match config.json ({e})")))?;
+    Ok((net, cfg, run.config))
+}
+
+/// The relation model's shape and training settings for a stage-1 model
+/// (`seg`) and a vocabulary: the defaults, then the config file's "model"
+/// and "train" sections over them (see [`crate::config_file`]), then
+/// `variant` and `epochs`. The model's sizes must fit the data and stage 1.
+pub fn resolve_configs(
+    seg: &crate::stage1::SegConfig,
+    vocab: &psg4d_core::Vocabulary,
+    config: Option<&Path>,
+    variant: super::RelVariant,
+    epochs: Option<usize>,
+) -> Result<(RelConfig, RelTrainConfig)> {
+    let mut cfg = RelConfig::new(
+        variant,
+        seg.hidden_dim,
+        vocab.num_categories(),
+        vocab.predicates().len(),
+    );
+    cfg.depth_scale = seg.max_depth;
+    let mut tcfg = RelTrainConfig::default();
+    if let Some(p) = config {
+        let file = crate::config_file::read(p)?;
+        cfg = crate::config_file::section(p, &file, "model", &cfg)?;
+        cfg.variant = variant;
+        tcfg = crate::config_file::section(p, &file, "train", &tcfg)?;
+    }
+    for (what, have, want) in [
+        ("num_classes", cfg.num_classes, vocab.num_categories()),
+        (
+            "num_predicates",
+            cfg.num_predicates,
+            vocab.predicates().len(),
+        ),
+        ("embed_dim", cfg.embed_dim, seg.hidden_dim),
+    ] {
+        if have != want {
+            return Err(ModelError::Mismatch(format!(
+                "model.{what} is {have} but the data and stage-1 model need {want}"
+            )));
+        }
+    }
+    if let Some(e) = epochs {
+        tcfg.epochs = e;
+    }
+    Ok((cfg, tcfg))
 }

@@ -1,0 +1,202 @@
+//! `psg4d demo`: the main job, from simulated pixels to a robot action.
+
+use crate::args::DemoArgs;
+use crate::progress::Bar;
+use anyhow::Result;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+pub fn run(a: DemoArgs) -> Result<ExitCode> {
+    demo(&a.out, a.model.as_deref())
+}
+
+/// The shipped demo model: `models/demo` under the working directory, else
+/// the one in the source tree this binary was built from.
+fn default_demo_model() -> PathBuf {
+    let here = PathBuf::from("models/demo");
+    if here.join("config.json").is_file() {
+        return here;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/demo")
+}
+
+fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
+    use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
+    use psg4d_data::Video;
+    let t0 = std::time::Instant::now();
+    let data = out.join("data");
+    let cfg = SimConfig {
+        preset: Preset::Gta,
+        videos: 1,
+        frames: 150,
+        width: 320,
+        height: 240,
+        fps: 15.0,
+        seed: 0,
+        splits: vec![("demo".into(), 1.0)],
+        scene: Some(Scene::DrinkDrop),
+        scene_every: None,
+        sensor: None,
+    };
+    println!("1. simulating the robot-demo scene (a person drinks from a bottle, drops it, walks away): 150 frames of 320x240 RGB-D");
+    sim::simulate(&cfg, OutLayout::Native, &data, &psg4d_data::Silent)?;
+    let video = data.join("gta_demo_0000");
+    let gt = psg4d_core::read_scene_graph(&video.join("scene_graph.json"))?;
+    let model_dir = model
+        .map(Path::to_path_buf)
+        .unwrap_or_else(default_demo_model);
+    println!(
+        "2. running the shipped PSG4DFormer ({}) on the RGB-D frames: stage 1 (dual ResNet + SA-Gate + Mask2Former), tracking, relation model",
+        model_dir.display()
+    );
+    let p = psg4d_model::pipeline::Pipeline::load(&model_dir)?;
+    let vid = psg4d_data::native::NativeVideo::open(&video, "gta_demo_0000")?;
+    let bar = Bar::new(vid.num_frames() as u64, "infer");
+    let t1 = std::time::Instant::now();
+    let pred = p.infer(&vid, &mut |_| bar.0.inc(1))?;
+    bar.0.finish_and_clear();
+    let secs = t1.elapsed().as_secs_f64();
+    let pred_path = out.join("scene_graph.pred.json");
+    psg4d_core::write_scene_graph(&pred_path, &pred)?;
+    let matches = psg4d_eval::prediction_matches(&gt, &pred);
+    println!(
+        "   {} entities and {} ranked relations in {secs:.1} s ({:.1} frames/s), written to {}",
+        pred.entities.len(),
+        pred.relations.len(),
+        vid.num_frames() as f64 / secs,
+        pred_path.display()
+    );
+    let name = |id: u32| {
+        pred.entity(id)
+            .map(|e| format!("{}-{}", e.category, e.id))
+            .unwrap_or_else(|| format!("?-{id}"))
+    };
+    let mut top: Vec<usize> = (0..pred.relations.len().min(12)).collect();
+    top.sort_by_key(|&i| pred.relations[i].spans.first().map_or(0, |s| s.start));
+    println!("   its top relations (✓: matches the simulator's ground truth by the paper's rule):");
+    for i in top {
+        let r = &pred.relations[i];
+        let spans: Vec<String> = r
+            .spans
+            .iter()
+            .map(|s| format!("{}–{}", s.start, s.end))
+            .collect();
+        println!(
+            "   {} frames {}: {} {} {}  (score {:.2}){}",
+            if matches[i].is_some() { "✓" } else { " " },
+            spans.join(", "),
+            name(r.subject),
+            r.predicate,
+            name(r.object),
+            r.score.unwrap_or(0.0),
+            matches[i]
+                .map(|t| format!(", temporal IoU {t:.2}"))
+                .unwrap_or_default()
+        );
+    }
+    let right = matches.iter().take(20).filter(|m| m.is_some()).count();
+    println!(
+        "   {right} of the top {} relations match one of the {} ground-truth relations",
+        pred.relations.len().min(20),
+        gt.relations.len()
+    );
+    println!(
+        "3. the service robot, one update per 5 s window, offline planner{}:",
+        if std::env::var("PSG4D_LLM_URL").is_ok() {
+            " and the LLM at $PSG4D_LLM_URL"
+        } else {
+            ""
+        }
+    );
+    let actions = psg4d_agent::ActionList::default_list();
+    let planner = psg4d_agent::Planner::default_rules(&actions).map_err(anyhow::Error::msg)?;
+    let client = std::env::var("PSG4D_LLM_URL").ok().map(|u| {
+        psg4d_agent::LlmClient::new(psg4d_agent::LlmConfig::new(
+            &u,
+            &std::env::var("PSG4D_LLM_MODEL").unwrap_or_else(|_| "default".into()),
+        ))
+    });
+    let acfg = psg4d_agent::AgentConfig {
+        window: 5.0,
+        ..Default::default()
+    };
+    let mut said = Vec::new();
+    let outs = psg4d_agent::run(
+        &pred,
+        cfg.fps,
+        &acfg,
+        &actions,
+        &planner,
+        client.as_ref(),
+        &mut |_| Ok(()),
+        &mut |_| {},
+        &mut |t| said.push(t.to_string()),
+    )?;
+    for (o, text) in outs.iter().zip(&said) {
+        let short: String = text.chars().take(160).collect();
+        println!(
+            "   [{:.0}-{:.0} s] {}{}",
+            o.start_s,
+            o.end_s,
+            short,
+            if text.chars().count() > 160 {
+                "…"
+            } else {
+                ""
+            }
+        );
+        println!(
+            "   -> action: {}{} ({}{})",
+            o.action,
+            o.target
+                .as_ref()
+                .map(|t| format!(" {t}"))
+                .unwrap_or_default(),
+            o.source,
+            o.note
+                .as_ref()
+                .map(|n| format!(", {n}"))
+                .unwrap_or_default()
+        );
+    }
+    // The same robot on the simulator's ground truth: what a perfect stage 1 would give it.
+    let perfect = psg4d_agent::run(
+        &gt,
+        cfg.fps,
+        &acfg,
+        &actions,
+        &planner,
+        None,
+        &mut |_| Ok(()),
+        &mut |_| {},
+        &mut |_| {},
+    )?;
+    let choices: Vec<String> = perfect
+        .iter()
+        .map(|o| {
+            format!(
+                "[{:.0}-{:.0} s] {}{}",
+                o.start_s,
+                o.end_s,
+                o.action,
+                o.target
+                    .as_ref()
+                    .map(|t| format!(" {t}"))
+                    .unwrap_or_default()
+            )
+        })
+        .collect();
+    println!(
+        "   on the simulator's ground-truth graph instead (a perfect stage 1) the offline planner chooses: {}",
+        choices.join(", ")
+    );
+    println!("4. drawing the predicted masks, labels and relation timeline:");
+    let gif = super::viz::viz(&video, None, Some(&pred_path), 8, 2, &out.join("viz"))?;
+    println!(
+        "done in {:.1} s: open {} (frames in {})",
+        t0.elapsed().as_secs_f64(),
+        gif.display(),
+        out.join("viz/frames").display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,61 @@
+//! `psg4d infer`: the whole pipeline on a video.
+
+use super::open_video;
+use crate::args::InferArgs;
+use crate::progress::Bar;
+use anyhow::{bail, Result};
+use std::path::Path;
+use std::process::ExitCode;
+
+pub fn run(a: InferArgs) -> Result<ExitCode> {
+    infer(
+        &a.model,
+        &a.video,
+        a.id.as_deref(),
+        &a.out,
+        a.rerun.as_deref(),
+    )
+}
+
+fn infer(
+    model: &Path,
+    video: &Path,
+    id: Option<&str>,
+    out: &Path,
+    rerun: Option<&Path>,
+) -> Result<ExitCode> {
+    crate::rrd::check(rerun)?;
+    let p = psg4d_model::pipeline::Pipeline::load(model)?;
+    let (vid, _gt) = open_video(video, id)?;
+    let (h, w) = vid.size();
+    if vid.num_frames() == 0 {
+        bail!("{}: the video has no frames", video.display());
+    }
+    let [ih, iw] = p.stage1.model.cfg.input_size;
+    if (h as usize, w as usize) != (ih, iw) {
+        eprintln!(
+            "note: the video is {w}x{h}; frames are resized to the model's {iw}x{ih} input and masks come back at {w}x{h}"
+        );
+    }
+    let bar = Bar::new(vid.num_frames() as u64, "infer");
+    let t0 = std::time::Instant::now();
+    let g = p.infer(vid.as_ref(), &mut |_| bar.0.inc(1))?;
+    bar.0.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    psg4d_core::write_scene_graph(out, &g)?;
+    println!(
+        "{} frames in {secs:.1} s ({:.1} frames/s): {} entities, {} relations; written to {}",
+        vid.num_frames(),
+        vid.num_frames() as f64 / secs,
+        g.entities.len(),
+        g.relations.len(),
+        out.display()
+    );
+    if g.entities.is_empty() {
+        println!("no entity was detected: the graph is empty");
+    }
+    if let Some(path) = rerun {
+        crate::rrd::write(path, vid.as_ref(), &g, 1)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,97 @@
+//! `psg4d info`: a dataset, a scene-graph file or a model folder in brief.
+
+use crate::args::InfoArgs;
+use anyhow::{Context, Result};
+use psg4d_core::schema::parse_scene_graph;
+use psg4d_data::open_dataset;
+use psg4d_data::stats::{dataset_stats, Stats};
+use std::path::Path;
+use std::process::ExitCode;
+
+pub fn run(a: InfoArgs) -> Result<ExitCode> {
+    info(&a.path)
+}
+
+fn info(path: &Path) -> Result<ExitCode> {
+    if super::is_graph_file(path) {
+        let bytes = psg4d_core::io::read_limited(path, psg4d_core::io::max_json_bytes())
+            .with_context(|| format!("{}", path.display()))?;
+        let g = parse_scene_graph(&bytes, path)?;
+        let mut stats = Stats::default();
+        stats.add(&g);
+        println!(
+            "scene graph {} (video {}, {}, {} fps)",
+            path.display(),
+            g.video_id,
+            match g.modality {
+                psg4d_core::Modality::Rgbd => "rgbd",
+                psg4d_core::Modality::Points => "points",
+            },
+            g.fps.map_or("?".to_string(), |f| f.to_string())
+        );
+        print!("{}", stats.report(&g.vocabulary));
+        return Ok(ExitCode::SUCCESS);
+    }
+    if path.join("config.json").is_file() && path.join("model.safetensors").is_file() {
+        return model_info(path);
+    }
+    let ds = open_dataset(path, None)?;
+    let stats = dataset_stats(ds.as_ref())?;
+    println!("dataset {} ({} layout)", path.display(), ds.layout());
+    let splits: Vec<String> = ds
+        .splits()
+        .iter()
+        .map(|(k, v)| format!("{k} {}", v.len()))
+        .collect();
+    if !splits.is_empty() {
+        println!("splits: {}", splits.join(", "));
+    }
+    let v = ds.vocabulary();
+    println!(
+        "vocabulary: {} thing, {} stuff, {} predicates",
+        v.thing().len(),
+        v.stuff().len(),
+        v.predicates().len()
+    );
+    print!("{}", stats.report(v));
+    super::print_notes(&ds.notes());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `psg4d info MODEL_DIR`: what the folder holds, then its model card.
+fn model_info(dir: &Path) -> Result<ExitCode> {
+    use psg4d_model::engine::{RunFolder, RunKind};
+    let run = RunFolder::open(dir)?;
+    let weights = |d: &Path| psg4d_model::engine::check_safetensors(&d.join("model.safetensors"));
+    let epochs = |d: &Path| {
+        std::fs::read_to_string(d.join("metrics.jsonl"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0)
+    };
+    let describe = |d: &Path, what: &str| -> Result<()> {
+        let w = weights(d)?;
+        println!(
+            "{what} {}: {} tensors, {} parameters, {} epochs in metrics.jsonl",
+            d.display(),
+            w.tensors,
+            w.values,
+            epochs(d)
+        );
+        Ok(())
+    };
+    match run.kind {
+        RunKind::Rel => {
+            describe(dir, "relation model")?;
+            if dir.join("seg/config.json").is_file() {
+                describe(&dir.join("seg"), "stage-1 model")?;
+            }
+        }
+        RunKind::Seg => describe(dir, "stage-1 model")?,
+    }
+    let card = dir.join("README.md");
+    match std::fs::read_to_string(&card) {
+        Ok(text) => print!("\n{text}"),
+        Err(_) => println!("no model card ({} is missing)", card.display()),
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,69 @@
+//! One module per subcommand; each has `run(args)`. Helpers more than one
+//! command needs are here.
+
+pub mod agent;
+pub mod bench;
+pub mod convert;
+pub mod demo;
+pub mod doctor;
+pub mod eval;
+pub mod infer;
+pub mod info;
+pub mod points;
+pub mod run;
+pub mod segment;
+pub mod simulate;
+pub mod train;
+pub mod validate;
+pub mod viz;
+
+use anyhow::{bail, Result};
+use psg4d_data::open_dataset;
+use std::path::Path;
+
+pub fn is_graph_file(path: &Path) -> bool {
+    path.is_file() && path.extension().is_some_and(|e| e == "json")
+}
+
+pub fn print_notes(notes: &[String]) {
+    for n in notes {
+        println!("note: {n}");
+    }
+}
+
+/// Reads a video's ground-truth scene graph (with or without tubes).
+pub type GroundTruth = Box<dyn Fn(bool) -> Result<psg4d_core::SceneGraph4D>>;
+
+/// A video given as a native video folder, or as a dataset folder and
+/// `--id`, with a reader for its ground truth.
+pub fn open_video(
+    video: &Path,
+    id: Option<&str>,
+) -> Result<(Box<dyn psg4d_data::Video>, GroundTruth)> {
+    match id {
+        Some(id) => {
+            let ds = open_dataset(video, None)?;
+            let vid = ds.video(id)?;
+            let id = id.to_string();
+            Ok((vid, Box::new(move |tubes| Ok(ds.scene_graph(&id, tubes)?))))
+        }
+        None => {
+            if !video.join("camera.json").is_file() {
+                bail!(
+                    "{}: not a native video folder (no camera.json); give a dataset with --id ID",
+                    video.display()
+                );
+            }
+            let name = video
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let vid = psg4d_data::native::NativeVideo::open(video, &name)?;
+            let path = video.join("scene_graph.json");
+            Ok((
+                Box::new(vid),
+                Box::new(move |_| Ok(psg4d_core::read_scene_graph(&path)?)),
+            ))
+        }
+    }
+}

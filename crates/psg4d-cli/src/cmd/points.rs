@@ -1,0 +1,100 @@
+//! `psg4d points`: RGB-D frames as coloured point clouds.
+
+use crate::args::PointsArgs;
+use crate::progress::Bar;
+use anyhow::{bail, Result};
+use psg4d_data::{open_dataset, Progress};
+use std::path::Path;
+use std::process::ExitCode;
+
+pub fn run(a: PointsArgs) -> Result<ExitCode> {
+    points(
+        &a.dataset,
+        &a.video,
+        a.frames.as_deref(),
+        a.max_depth,
+        a.voxel,
+        a.world,
+        &a.out,
+    )
+}
+
+fn parse_frames(s: &str, n: u32) -> Result<std::ops::Range<u32>> {
+    let bad = || anyhow::anyhow!("--frames: expected a..b, a..=b or a frame index, got {s:?}");
+    let num = |x: &str| x.trim().parse::<u32>().map_err(|_| bad());
+    let r = if let Some((a, b)) = s.split_once("..=") {
+        num(a)?..num(b)?.checked_add(1).ok_or_else(bad)?
+    } else if let Some((a, b)) = s.split_once("..") {
+        num(a)?..num(b)?
+    } else {
+        let a = num(s)?;
+        a..a + 1
+    };
+    if r.start >= r.end || r.end > n {
+        bail!("--frames: {s} is not a non-empty range within the video's {n} frames (0..{n})");
+    }
+    Ok(r)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn points(
+    dataset: &Path,
+    video: &str,
+    frames: Option<&str>,
+    max_depth: f64,
+    voxel: Option<f64>,
+    world: bool,
+    out: &Path,
+) -> Result<ExitCode> {
+    if !(max_depth.is_finite() && max_depth > 0.0) {
+        bail!("--max-depth: expected a positive depth in metres, got {max_depth}");
+    }
+    if let Some(v) = voxel {
+        if !(v.is_finite() && v > 0.0) {
+            bail!("--voxel: expected a positive voxel size in metres, got {v}");
+        }
+    }
+    let ds = open_dataset(dataset, None)?;
+    if !ds.video_ids().iter().any(|v| v == video) {
+        bail!(
+            "{}: no video {video:?} (has {} videos, e.g. {:?})",
+            dataset.display(),
+            ds.video_ids().len(),
+            ds.video_ids().first()
+        );
+    }
+    let n = ds.video(video)?.num_frames();
+    let range = match frames {
+        Some(f) => parse_frames(f, n)?,
+        None => 0..n,
+    };
+    let opts = psg4d_data::points::PointsOptions {
+        frames: range.clone(),
+        max_depth,
+        voxel,
+        world,
+    };
+    let _claim = psg4d_core::io::claim_output(out)?;
+    let bar = Bar::new(range.len() as u64, "points");
+    let mut total = 0usize;
+    let graph = psg4d_data::points::point_video(ds.as_ref(), video, &opts, &mut |t, cloud| {
+        let path = out.join(format!("{t:06}.ply"));
+        psg4d_core::io::write_atomic(&path, &psg4d_geometry::ply_bytes(cloud))
+            .map_err(|e| psg4d_data::DataError::io(&path, e))?;
+        total += cloud.len();
+        bar.frame();
+        Ok(())
+    })?;
+    bar.0.finish_and_clear();
+    psg4d_core::write_scene_graph(&out.join("scene_graph.json"), &graph)?;
+    println!(
+        "wrote {} point clouds ({} points, {:.0} per frame) and a points-modality scene graph ({} entities, {} relations) to {}",
+        range.len(),
+        total,
+        total as f64 / range.len() as f64,
+        graph.entities.len(),
+        graph.relations.len(),
+        out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

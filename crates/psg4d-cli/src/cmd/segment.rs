@@ -1,0 +1,56 @@
+//! `psg4d segment`: stage 1 and tracking on a video.
+
+use super::open_video;
+use crate::args::SegmentArgs;
+use crate::progress::Bar;
+use anyhow::{bail, Context, Result};
+use psg4d_data::Progress;
+use std::path::Path;
+use std::process::ExitCode;
+
+pub fn run(a: SegmentArgs) -> Result<ExitCode> {
+    segment(&a.model, &a.video, a.id.as_deref(), &a.out)
+}
+
+fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
+    let stage1 = psg4d_model::stage1::Stage1::load(model)?;
+    let m = &stage1.model;
+    let (vid, ground_truth) = open_video(video, id)?;
+    let vocab = ground_truth(false)
+        .with_context(|| {
+            format!(
+                "{}: no ground truth to take the vocabulary from",
+                video.display()
+            )
+        })?
+        .vocabulary;
+    if vocab.num_categories() != m.cfg.num_classes {
+        bail!(
+            "the model predicts {} categories but the video's vocabulary has {}",
+            m.cfg.num_classes,
+            vocab.num_categories()
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("{}", out.display()))?;
+    let bar = Bar::new(vid.num_frames() as u64, "segment");
+    let t0 = std::time::Instant::now();
+    let (g, tracks) = psg4d_model::stage1::segment::segment_video(
+        m,
+        vid.as_ref(),
+        &vocab,
+        &stage1.settings.panoptic,
+        &stage1.settings.tracker,
+        &mut |_| bar.frame(),
+    )?;
+    bar.0.finish_and_clear();
+    psg4d_core::write_scene_graph(&out.join("scene_graph.json"), &g)?;
+    psg4d_model::stage1::segment::save_features(&out.join("features.safetensors"), &tracks)?;
+    println!(
+        "{} frames in {:.1} s: {} tracks; scene graph and feature tubes in {}",
+        vid.num_frames(),
+        t0.elapsed().as_secs_f64(),
+        tracks.len(),
+        out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

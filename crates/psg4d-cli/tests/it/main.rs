@@ -1,0 +1,15 @@
+//! The command-line tests, one binary: each module drives the `psg4d`
+//! binary (and some library calls) on real files.
+
+#[path = "../common/mod.rs"]
+mod common;
+
+mod agent;
+mod cli;
+mod coverage;
+mod eval;
+mod kill;
+mod pipeline;
+mod points;
+mod simulate;
+mod train;

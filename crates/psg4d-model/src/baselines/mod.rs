@@ -1,3 +1,0 @@
-//! Baselines the paper compares against.
-
-pub mod sgg3d;

@@ -1,0 +1,181 @@
+//! The one training loop of the crate: per epoch a seeded shuffle, one
+//! optimiser step per batch (AdamW, warm-up and cosine decay, gradient
+//! clipping), a non-finite loss as an error, validation, and a checkpoint
+//! committed atomically — so a killed run resumes exactly. Each stage
+//! supplies its batches, loss and validation through [`Step`].
+
+use super::checkpoint::Checkpoint;
+use super::optim::{learning_rate, AdamW};
+use super::Rng;
+use crate::error::{ModelError, Result};
+use candle_core::Tensor;
+use candle_nn::VarMap;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::path::Path;
+
+/// What one stage trains: its samples, the loss of a batch and its
+/// validation.
+pub trait Step {
+    /// Validation numbers written in each epoch's metrics line.
+    type Val: Serialize;
+
+    /// Training samples per epoch.
+    fn samples(&self) -> usize;
+
+    /// Validation items (videos), for the progress report.
+    fn val_items(&self) -> usize;
+
+    /// The loss of the batch of samples `batch` (indices in
+    /// `0..samples()`), or `None` when the batch offers nothing to learn
+    /// (no step is taken). `rng` is the epoch's stream after the shuffle;
+    /// `step` the optimiser's step count before this batch.
+    fn loss(&mut self, batch: &[usize], rng: &mut Rng, step: u64) -> Result<Option<Tensor>>;
+
+    /// Names batch number `index` (samples `batch`) in an error message.
+    fn describe(&self, index: usize, batch: &[usize]) -> String;
+
+    /// Scores the model on the validation items.
+    fn validate(&mut self) -> Result<Self::Val>;
+}
+
+/// The optimisation settings [`fit`] reads.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Schedule {
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub warmup_steps: u64,
+    pub clip: f64,
+    /// Seed of the per-epoch shuffle streams.
+    pub shuffle_seed: u64,
+}
+
+/// One line of a run's `metrics.jsonl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochMetrics<V> {
+    pub epoch: usize,
+    /// Optimiser steps taken so far.
+    pub step: u64,
+    /// Mean training loss over the epoch's steps.
+    pub loss: f64,
+    #[serde(flatten)]
+    pub val: V,
+    pub train_seconds: f64,
+    /// Training and validation.
+    pub seconds: f64,
+}
+
+/// What the loop reports to its caller (for progress bars).
+pub enum Event<'a, V> {
+    Loaded {
+        train: usize,
+        val: usize,
+        steps: u64,
+    },
+    Step {
+        step: u64,
+        loss: f32,
+    },
+    Epoch(&'a EpochMetrics<V>),
+}
+
+/// Where and how long to train.
+pub struct Run<'a> {
+    /// The run folder (claimed for as long as training lasts).
+    pub out: &'a Path,
+    /// The resolved config written as `config.json`.
+    pub config: &'a Value,
+    /// Continue after the last finished epoch.
+    pub resume: bool,
+    /// End this invocation after that many epochs (the schedule still spans
+    /// all of them).
+    pub stop_after: Option<usize>,
+}
+
+/// Trains the variables of `vm` into `run.out`. `prepare` builds the step
+/// (loads samples) once the run folder is claimed and the weights of a
+/// resumed run are loaded. Returns the last epoch's metrics (`None` when
+/// no epoch was left to run).
+pub fn fit<S: Step>(
+    vm: &mut VarMap,
+    schedule: &Schedule,
+    run: &Run,
+    prepare: impl FnOnce() -> Result<S>,
+    report: &mut dyn FnMut(Event<S::Val>),
+) -> Result<Option<EpochMetrics<S::Val>>> {
+    let vars: Vec<(String, candle_core::Var)> = vm
+        .data()
+        .lock()
+        .expect("lock")
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    let mut opt = AdamW::new(vars, schedule.weight_decay);
+    let ck = Checkpoint::open(run.out)?;
+    let first_epoch = ck.start(run.config, run.resume, vm, &mut opt)?;
+    let mut step = prepare()?;
+    let n = step.samples();
+    let per_epoch = n.div_ceil(schedule.batch_size) as u64;
+    let total = per_epoch * schedule.epochs as u64;
+    report(Event::Loaded {
+        train: n,
+        val: step.val_items(),
+        steps: total,
+    });
+    let mut last = None;
+    let last_epoch = run
+        .stop_after
+        .map_or(schedule.epochs, |k| (first_epoch + k).min(schedule.epochs));
+    for epoch in first_epoch..last_epoch {
+        let t0 = std::time::Instant::now();
+        // A shuffle (and whatever the step draws) per epoch: a resumed run
+        // replays it exactly.
+        let mut rng = Rng::derive(schedule.shuffle_seed, epoch as u64);
+        let mut order: Vec<usize> = (0..n).collect();
+        for i in (1..order.len()).rev() {
+            order.swap(i, rng.below(i + 1));
+        }
+        let (mut sum, mut steps) = (0f64, 0u64);
+        for (bi, batch) in order.chunks(schedule.batch_size).enumerate() {
+            let Some(loss) = step.loss(batch, &mut rng, opt.step)? else {
+                continue;
+            };
+            let lv = loss
+                .to_scalar::<f32>()
+                .map_err(ModelError::tensor("loss"))?;
+            if !lv.is_finite() {
+                return Err(ModelError::Diverged {
+                    epoch,
+                    at: step.describe(bi, batch),
+                    loss: lv,
+                });
+            }
+            let grads = loss.backward().map_err(ModelError::tensor("backward"))?;
+            let lr = learning_rate(schedule.lr, opt.step, schedule.warmup_steps, total);
+            opt.step(&grads, lr, schedule.clip)
+                .map_err(ModelError::tensor("optimiser"))?;
+            sum += lv as f64;
+            steps += 1;
+            report(Event::Step {
+                step: opt.step,
+                loss: lv,
+            });
+        }
+        let train_seconds = t0.elapsed().as_secs_f64();
+        let val = step.validate()?;
+        let m = EpochMetrics {
+            epoch,
+            step: opt.step,
+            loss: sum / steps.max(1) as f64,
+            val,
+            train_seconds,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        ck.save(epoch, vm, &opt, &m)?;
+        report(Event::Epoch(&m));
+        last = Some(m);
+    }
+    Ok(last)
+}

@@ -1,0 +1,17 @@
+//! What both stages train with: the optimiser and schedule (`optim`), run
+//! folders with atomic checkpoints and exact resume (`checkpoint`), their
+//! checked `config.json` (`run_folder`), and the one training loop over a
+//! [`Step`] (`fit`).
+
+pub mod checkpoint;
+pub mod fit;
+pub mod optim;
+pub mod run_folder;
+
+pub use checkpoint::{check_safetensors, Checkpoint, TensorsInfo};
+pub use fit::{fit, EpochMetrics, Event, Run, Schedule, Step};
+pub use optim::{learning_rate, AdamW};
+pub use run_folder::{RunFolder, RunKind};
+
+/// The seeded random stream of shuffles and augmentation draws.
+pub use psg4d_data::sim::math::Rng;

@@ -1,0 +1,267 @@
+//! Stage 1 at inference: a trained model from its folder, the network on a
+//! frame, panoptic segments with 3D centroids, tracking into tubes, and
+//! feature tubes on disk.
+
+use super::config::SegConfig;
+use super::data::{inputs, resize_nearest};
+use super::model::{SegModel, SegOutput};
+use super::panoptic::{panoptic, PanopticConfig, PanopticSegment};
+use super::train::TrainConfig;
+use crate::engine::checkpoint::{check_safetensors, save_tensors};
+use crate::engine::{RunFolder, RunKind};
+use crate::error::{ModelError, Result};
+use crate::tracker::{tracks_graph, Segment, TrackOut, Tracker, TrackerConfig};
+use candle_core::{DType, Device, IndexOp, Tensor};
+use candle_nn::VarBuilder;
+use psg4d_core::{Mask, Rle, SceneGraph4D, Vocabulary};
+use std::path::Path;
+
+/// A model and its weights in a run or model folder (`config.json`,
+/// `model.safetensors`), for inference: the weights are plain tensors, so
+/// no autograd graph is built as frames run through it.
+pub fn load_model(dir: &Path) -> Result<(SegModel, SegConfig)> {
+    load_run(&RunFolder::expect(dir, RunKind::Seg)?)
+}
+
+/// The model of a checked stage-1 run folder.
+fn load_run(run: &RunFolder) -> Result<(SegModel, SegConfig)> {
+    let dev = &Device::Cpu;
+    let cfg: SegConfig = run.section("model")?;
+    let wp = run.weights();
+    check_safetensors(&wp)?;
+    let bytes = std::fs::read(&wp).map_err(ModelError::io(&wp))?;
+    let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, dev)
+        .map_err(ModelError::tensor(wp.display().to_string()))?;
+    let model = SegModel::new(&cfg, vb)
+        .map_err(|e| ModelError::invalid(&wp, format!("weights do not match config.json ({e})")))?;
+    Ok((model, cfg))
+}
+
+/// The network on frame `t` of a video (resized to the model's input).
+pub fn forward_frame(model: &SegModel, video: &dyn psg4d_data::Video, t: u32) -> Result<SegOutput> {
+    let dev = &Device::Cpu;
+    let (rgb, depth) = inputs(video, t, &model.cfg)?;
+    let [ih, iw] = model.cfg.input_size;
+    let r = Tensor::from_vec(rgb, (1, 3, ih, iw), dev).map_err(ModelError::tensor("input"))?;
+    let d = Tensor::from_vec(depth, (1, 2, ih, iw), dev).map_err(ModelError::tensor("input"))?;
+    model
+        .forward_t(&r, &d, false)
+        .map_err(ModelError::tensor("forward"))
+}
+
+/// Stage 1 on frame `t` of a video: panoptic segments at the video's
+/// size with categories, scores, query embeddings and 3D centroids.
+pub fn frame_segments(
+    model: &SegModel,
+    video: &dyn psg4d_data::Video,
+    t: u32,
+    vocab: &psg4d_core::Vocabulary,
+    pcfg: &PanopticConfig,
+) -> Result<Vec<Segment>> {
+    let (h, w) = video.size();
+    let is_stuff = |c: usize| vocab.category_name(c).is_some_and(|n| vocab.is_stuff(n));
+    let out = forward_frame(model, video, t)?;
+    let segs = panoptic(&out, 0, h as usize, w as usize, pcfg, &is_stuff)
+        .map_err(ModelError::tensor("post-processing"))?;
+    let centroids = segment_centroids(video, t, &segs)?;
+    Ok(segs
+        .into_iter()
+        .zip(centroids)
+        .map(|(s, centroid)| {
+            let bits: Vec<u8> = s.mask.iter().map(|&b| b as u8).collect();
+            Segment {
+                mask: Rle::encode_row_major(h, w, &bits).expect("size matches"),
+                category: vocab.category_name(s.class).unwrap_or("?").to_string(),
+                score: s.score,
+                embedding: s.embedding,
+                centroid,
+            }
+        })
+        .collect())
+}
+
+/// Panoptic segments of every frame of a video, tracked into a scene
+/// graph (entities only), with feature tubes.
+pub fn segment_video(
+    model: &SegModel,
+    video: &dyn psg4d_data::Video,
+    vocab: &psg4d_core::Vocabulary,
+    pcfg: &PanopticConfig,
+    tcfg: &TrackerConfig,
+    each: &mut dyn FnMut(u32),
+) -> Result<(psg4d_core::SceneGraph4D, Vec<TrackOut>)> {
+    let (h, w) = video.size();
+    let mut tracker = Tracker::new(tcfg.clone());
+    for t in 0..video.num_frames() {
+        tracker.step(t, frame_segments(model, video, t, vocab, pcfg)?);
+        each(t);
+    }
+    let tracks = tracker.finish(video.num_frames());
+    Ok((
+        tracks_graph(video.id(), video.num_frames(), h, w, vocab.clone(), &tracks),
+        tracks,
+    ))
+}
+
+/// Camera-frame 3D centroid of each segment of frame `t` from the video's
+/// depth (`None` where the segment has no valid depth).
+pub fn segment_centroids(
+    video: &dyn psg4d_data::Video,
+    t: u32,
+    segs: &[PanopticSegment],
+) -> Result<Vec<Option<[f64; 3]>>> {
+    let depth = video.depth(t)?;
+    let proj = video.projection(t)?;
+    let mut labels = vec![0u32; depth.metres.len()];
+    for (k, s) in segs.iter().enumerate() {
+        for (l, &on) in labels.iter_mut().zip(&s.mask) {
+            if on {
+                *l = k as u32 + 1;
+            }
+        }
+    }
+    psg4d_geometry::label_centroids(&proj, &depth.metres, &labels, segs.len(), f64::INFINITY)
+        .map_err(|source| ModelError::Geometry {
+            at: format!("{}: frame {t}", video.id()),
+            source,
+        })
+}
+
+/// Writes feature tubes as safetensors: `track_<id>.features` (`T×d`) and
+/// `track_<id>.present` (`T`, 0/1).
+pub fn save_features(path: &Path, tracks: &[TrackOut]) -> Result<()> {
+    let dev = Device::Cpu;
+    let mut feats = std::collections::HashMap::new();
+    for t in tracks {
+        let n = t.present.len();
+        feats.insert(
+            format!("track_{}.features", t.entity.id),
+            Tensor::from_vec(t.features.clone(), (n, t.dim), &dev)
+                .map_err(ModelError::tensor("features"))?,
+        );
+        feats.insert(
+            format!("track_{}.present", t.entity.id),
+            Tensor::from_vec(
+                t.present.iter().map(|&p| p as u8).collect::<Vec<_>>(),
+                n,
+                &dev,
+            )
+            .map_err(ModelError::tensor("features"))?,
+        );
+    }
+    save_tensors(path, &feats)
+}
+
+/// A stage-1 model with its post-processing and tracker settings.
+pub struct Stage1 {
+    pub model: SegModel,
+    pub settings: TrainConfig,
+}
+
+impl Stage1 {
+    /// From a stage-1 run or model folder.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let run = RunFolder::expect(dir, RunKind::Seg)?;
+        let (model, _cfg) = load_run(&run)?;
+        let settings = run.section_or_default("train")?;
+        Ok(Stage1 { model, settings })
+    }
+
+    /// Tracked tubes (entities with centroids) and feature tubes.
+    pub fn track(
+        &self,
+        video: &dyn psg4d_data::Video,
+        vocab: &Vocabulary,
+        each: &mut dyn FnMut(u32),
+    ) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
+        if vocab.num_categories() != self.model.cfg.num_classes {
+            return Err(ModelError::Mismatch(format!(
+                "the stage-1 model predicts {} categories but the vocabulary has {}",
+                self.model.cfg.num_classes,
+                vocab.num_categories()
+            )));
+        }
+        segment_video(
+            &self.model,
+            video,
+            vocab,
+            &self.settings.panoptic,
+            &self.settings.tracker,
+            each,
+        )
+    }
+
+    /// Feature tubes for the ground-truth tubes of `gt`: at each frame each
+    /// entity takes the embedding of the query whose mask has the highest
+    /// soft IoU with the entity's mask.
+    pub fn gt_tracks(
+        &self,
+        video: &dyn psg4d_data::Video,
+        gt: &SceneGraph4D,
+    ) -> Result<Vec<TrackOut>> {
+        let cfg = &self.model.cfg;
+        let [mh, mw] = cfg.mask_size();
+        let (h, w) = (gt.height as usize, gt.width as usize);
+        let t_n = gt.num_frames as usize;
+        let d = cfg.hidden_dim;
+        let mut out: Vec<TrackOut> = gt
+            .entities
+            .iter()
+            .map(|e| TrackOut {
+                entity: e.clone(),
+                features: vec![0f32; t_n * d],
+                present: vec![false; t_n],
+                dim: d,
+            })
+            .collect();
+        for t in 0..gt.num_frames {
+            let here: Vec<(usize, &psg4d_core::Rle)> = gt
+                .entities
+                .iter()
+                .enumerate()
+                .filter_map(|(k, e)| match e.tube.get(t) {
+                    Some(Mask::Pixels(r)) if !r.is_empty() => Some((k, r)),
+                    _ => None,
+                })
+                .collect();
+            if here.is_empty() {
+                continue;
+            }
+            let o = forward_frame(&self.model, video, t)?;
+            let masks = &o.predictions.last().expect("a prediction").1;
+            let probs: Vec<Vec<f32>> = masks
+                .dim(1)
+                .and_then(|q| {
+                    candle_nn::ops::sigmoid(&masks.i(0)?)?
+                        .reshape((q, mh * mw))?
+                        .to_vec2()
+                })
+                .map_err(ModelError::tensor("masks"))?;
+            let emb: Vec<Vec<f32>> = o
+                .queries
+                .i(0)
+                .and_then(|e| e.to_dtype(DType::F32))
+                .and_then(|e| e.to_vec2())
+                .map_err(ModelError::tensor("queries"))?;
+            for (k, rle) in here {
+                let bits = rle.decode_row_major();
+                let g = resize_nearest(&bits, (h, w), (mh, mw));
+                let gs: f32 = g.iter().map(|&b| b as f32).sum();
+                let best = probs
+                    .iter()
+                    .map(|p| {
+                        let inter: f32 = p.iter().zip(&g).map(|(a, &b)| a * b as f32).sum();
+                        let sum: f32 = p.iter().sum();
+                        inter / (sum + gs - inter).max(1e-6)
+                    })
+                    .enumerate()
+                    .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
+                    .map_or(0, |b| b.0);
+                let tu = t as usize;
+                out[k].present[tu] = true;
+                out[k].features[tu * d..(tu + 1) * d].copy_from_slice(&emb[best]);
+            }
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,249 @@
+//! Training of stage 1 on the [`crate::engine`] loop: augmentation,
+//! Hungarian-matched Mask2Former losses, validation PQ / VPQ / IDF1
+//! (psg4d-eval) after each epoch, and the resolved config and metrics
+//! (JSONL) in the run folder.
+
+use super::config::SegConfig;
+use super::data::{augment, batch, load, Sample};
+use super::model::SegModel;
+use super::panoptic::PanopticConfig;
+use super::segment::segment_video;
+use crate::engine::{self, EpochMetrics, Event, Rng};
+use crate::error::{ModelError, Result};
+use crate::mask2former::criterion::{batch_loss, LossWeights, Target};
+use crate::tracker::TrackerConfig;
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use psg4d_data::Dataset;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::path::Path;
+
+/// Optimisation settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub warmup_steps: u64,
+    pub clip: f64,
+    pub seed: u64,
+    /// Train on every k-th frame of each training video.
+    pub frame_stride: u32,
+    /// Validation videos evaluated each epoch (all frames).
+    pub val_videos: usize,
+    pub panoptic: PanopticConfig,
+    pub tracker: TrackerConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            epochs: 8,
+            batch_size: 4,
+            lr: 1e-3,
+            weight_decay: 0.05,
+            warmup_steps: 50,
+            clip: 1.0,
+            seed: 0,
+            frame_stride: 4,
+            val_videos: 3,
+            panoptic: PanopticConfig::default(),
+            tracker: TrackerConfig::default(),
+        }
+    }
+}
+
+/// Stage 1's validation numbers in each line of `metrics.jsonl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SegVal {
+    pub val_pq: f64,
+    pub val_pq_things: f64,
+    pub val_pq_stuff: f64,
+    pub val_vpq: f64,
+    pub val_idf1: f64,
+}
+
+/// A metrics line of a stage-1 run.
+pub type SegMetrics = EpochMetrics<SegVal>;
+
+/// Stage-1 numbers of the model on `ids`: PQ, VPQ and tracking.
+pub fn evaluate(
+    model: &SegModel,
+    ds: &dyn Dataset,
+    ids: &[String],
+    pcfg: &PanopticConfig,
+    tcfg: &TrackerConfig,
+) -> Result<psg4d_eval::Stage1Summary> {
+    let mut per = Vec::new();
+    for id in ids {
+        let video = ds.video(id)?;
+        let gt = ds.scene_graph(id, true)?;
+        let (pred, _) = segment_video(
+            model,
+            video.as_ref(),
+            ds.vocabulary(),
+            pcfg,
+            tcfg,
+            &mut |_| {},
+        )?;
+        per.push(psg4d_eval::stage1_video(&gt, Some(&pred))?);
+    }
+    Ok(psg4d_eval::Stage1Summary::from_videos(per.iter()))
+}
+
+/// The validation numbers of a summary, as written per epoch.
+pub fn seg_val(summary: &psg4d_eval::Stage1Summary) -> SegVal {
+    let j = summary.to_json();
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    SegVal {
+        val_pq: f(&j["pq"]["all"]["PQ"]),
+        val_pq_things: f(&j["pq"]["things"]["PQ"]),
+        val_pq_stuff: f(&j["pq"]["stuff"]["PQ"]),
+        val_vpq: f(&j["vpq"]["all"]["PQ"]),
+        val_idf1: f(&j["tracks"]["IDF1"]),
+    }
+}
+
+/// One optimisation step of stage 1 over augmented frames.
+struct SegStep<'a> {
+    model: SegModel,
+    cfg: &'a SegConfig,
+    tcfg: &'a TrainConfig,
+    ds: &'a dyn Dataset,
+    samples: Vec<Sample>,
+    val: Vec<String>,
+    weights: LossWeights,
+}
+
+impl engine::Step for SegStep<'_> {
+    type Val = SegVal;
+
+    fn samples(&self) -> usize {
+        self.samples.len()
+    }
+
+    fn val_items(&self) -> usize {
+        self.val.len()
+    }
+
+    fn loss(&mut self, chunk: &[usize], rng: &mut Rng, step: u64) -> Result<Option<Tensor>> {
+        let (dev, mcfg) = (&Device::Cpu, self.cfg);
+        let mut uni = || rng.f() as f32;
+        let aug: Vec<Sample> = chunk
+            .iter()
+            .map(|&i| augment(&self.samples[i], mcfg, &mut uni))
+            .collect();
+        let refs: Vec<&Sample> = aug.iter().collect();
+        let (r, d) = batch(&refs, mcfg, dev).map_err(ModelError::tensor("batch"))?;
+        let [mh, mw] = mcfg.mask_size();
+        let targets: Vec<Target> = aug
+            .iter()
+            .map(|s| {
+                Ok(Target {
+                    labels: s.labels.clone(),
+                    masks: Tensor::from_vec(s.masks.clone(), (s.labels.len(), mh, mw), dev)?,
+                })
+            })
+            .collect::<candle_core::Result<_>>()
+            .map_err(ModelError::tensor("targets"))?;
+        let outp = self
+            .model
+            .forward_t(&r, &d, true)
+            .map_err(ModelError::tensor("forward"))?;
+        let loss = batch_loss(
+            &outp.predictions,
+            &targets,
+            &self.weights,
+            self.tcfg.seed ^ step,
+        )
+        .map_err(ModelError::tensor("loss"))?;
+        Ok(Some(loss))
+    }
+
+    fn describe(&self, index: usize, _batch: &[usize]) -> String {
+        format!("batch {index}")
+    }
+
+    fn validate(&mut self) -> Result<SegVal> {
+        let s = evaluate(
+            &self.model,
+            self.ds,
+            &self.val,
+            &self.tcfg.panoptic,
+            &self.tcfg.tracker,
+        )?;
+        Ok(seg_val(&s))
+    }
+}
+
+/// Where `train_seg` trains and from what.
+pub struct SegRun<'a> {
+    pub train_ids: &'a [String],
+    pub val_ids: &'a [String],
+    /// The run folder.
+    pub out: &'a Path,
+    pub resume: bool,
+    pub stop_after: Option<usize>,
+    /// Torchvision ResNet weights for both branches.
+    pub pretrained: Option<&'a Path>,
+}
+
+/// What a stage-1 training invocation did.
+pub struct SegTrained {
+    /// The last epoch's metrics (`None` when no epoch was left to run).
+    pub last: Option<SegMetrics>,
+    /// What `--pretrained` loaded and skipped.
+    pub import: Option<crate::backbone::import::ImportReport>,
+}
+
+/// Trains stage 1 into `run.out` (a run folder); `resume` continues after
+/// the last finished epoch; `stop_after` ends this invocation after that
+/// many epochs (the schedule still spans all of them).
+pub fn train_seg(
+    ds: &dyn Dataset,
+    mcfg: &SegConfig,
+    tcfg: &TrainConfig,
+    run: &SegRun,
+    report: &mut dyn FnMut(Event<SegVal>),
+) -> Result<SegTrained> {
+    let dev = Device::Cpu;
+    let config = json!({"format": "psg4d-seg-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": run.train_ids, "val_videos": run.val_ids});
+    let mut vm = VarMap::new();
+    let model = SegModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))
+        .map_err(ModelError::tensor("building the model"))?;
+    crate::init::seeded_init(&vm, tcfg.seed).map_err(ModelError::tensor("initialising"))?;
+    let import = match run.pretrained {
+        Some(p) => Some(crate::backbone::import::load_torchvision(&vm, p)?),
+        None => None,
+    };
+    let schedule = engine::Schedule {
+        epochs: tcfg.epochs,
+        batch_size: tcfg.batch_size,
+        lr: tcfg.lr,
+        weight_decay: tcfg.weight_decay,
+        warmup_steps: tcfg.warmup_steps,
+        clip: tcfg.clip,
+        shuffle_seed: tcfg.seed,
+    };
+    let engine_run = engine::Run {
+        out: run.out,
+        config: &config,
+        resume: run.resume,
+        stop_after: run.stop_after,
+    };
+    let prepare = || {
+        Ok(SegStep {
+            model,
+            cfg: mcfg,
+            tcfg,
+            ds,
+            samples: load(ds, run.train_ids, tcfg.frame_stride, mcfg)?,
+            val: run.val_ids.iter().take(tcfg.val_videos).cloned().collect(),
+            weights: LossWeights::default(),
+        })
+    };
+    let last = engine::fit(&mut vm, &schedule, &engine_run, prepare, report)?;
+    Ok(SegTrained { last, import })
+}

@@ -1,0 +1,7 @@
+//! The model tests, one binary: parity with PyTorch fixtures, the relation
+//! model, the tracker on simulated scenes.
+
+mod configs;
+mod parity;
+mod relation;
+mod tracker_sim;
