@@ -108,30 +108,32 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
             ""
         }
     );
-    let actions = psg4d_agent::ActionList::default_list();
-    let planner = psg4d_agent::Planner::default_rules(&actions).map_err(anyhow::Error::msg)?;
-    let client = std::env::var("PSG4D_LLM_URL").ok().map(|u| {
-        psg4d_agent::LlmClient::new(psg4d_agent::LlmConfig::new(
-            &u,
-            &std::env::var("PSG4D_LLM_MODEL").unwrap_or_else(|_| "default".into()),
-        ))
-    });
-    let acfg = psg4d_agent::AgentConfig {
-        window: 5.0,
-        ..Default::default()
+    // The robot bridge of `psg4d agent` and `psg4d run`, with 5 s windows,
+    // its actions collected here rather than sent anywhere.
+    let llm_url = std::env::var("PSG4D_LLM_URL").ok();
+    let mut opts = psg4d_agent::BridgeOptions::offline("-", 5.0);
+    if llm_url.is_some() {
+        opts.planner = psg4d_agent::PlannerKind::Llm;
+        opts.llm_url = llm_url;
+        opts.llm_model = std::env::var("PSG4D_LLM_MODEL").unwrap_or_else(|_| "default".into());
+    }
+    let replay = |g: &psg4d_core::SceneGraph4D,
+                  opts: &psg4d_agent::BridgeOptions,
+                  said: &mut Vec<String>|
+     -> Result<Vec<psg4d_agent::ActionOut>> {
+        let mut bridge =
+            psg4d_agent::Bridge::with_sink(opts, Box::new(psg4d_agent::Collect::default()))?;
+        let mut session = psg4d_agent::Session::new();
+        let mut outs = Vec::new();
+        for w in psg4d_agent::windows(g.num_frames, cfg.fps, opts.window) {
+            outs.push(bridge.window(&mut session, g, cfg.fps, &w, &mut |t| {
+                said.push(t.to_string())
+            })?);
+        }
+        Ok(outs)
     };
     let mut said = Vec::new();
-    let outs = psg4d_agent::run(
-        &pred,
-        cfg.fps,
-        &acfg,
-        &actions,
-        &planner,
-        client.as_ref(),
-        &mut |_| Ok(()),
-        &mut |_| {},
-        &mut |t| said.push(t.to_string()),
-    )?;
+    let outs = replay(&pred, &opts, &mut said)?;
     for (o, text) in outs.iter().zip(&said) {
         let short: String = text.chars().take(160).collect();
         println!(
@@ -160,16 +162,10 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         );
     }
     // The same robot on the simulator's ground truth: what a perfect stage 1 would give it.
-    let perfect = psg4d_agent::run(
+    let perfect = replay(
         &gt,
-        cfg.fps,
-        &acfg,
-        &actions,
-        &planner,
-        None,
-        &mut |_| Ok(()),
-        &mut |_| {},
-        &mut |_| {},
+        &psg4d_agent::BridgeOptions::offline("-", 5.0),
+        &mut Vec::new(),
     )?;
     let choices: Vec<String> = perfect
         .iter()

@@ -352,6 +352,7 @@ fn report(out: &[(&str, Tally)], took: Duration) {
 
 #[test]
 fn mutated_files_never_panic() {
+    let _one_at_a_time = crate::serial();
     let n = std::env::var("PSG4D_FUZZ_CASES")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -363,6 +364,7 @@ fn mutated_files_never_panic() {
 #[test]
 #[ignore = "10^6 cases; run by hand (see the file's docs)"]
 fn fuzz_long() {
+    let _one_at_a_time = crate::serial();
     let targets = 11;
     let (out, took) = fuzz(1_000_000usize.div_ceil(targets), 0x10_0000);
     report(&out, took);

@@ -113,6 +113,7 @@ fn safetensors(header: &str, data: usize) -> Vec<u8> {
 
 #[test]
 fn hostile_files_get_exact_errors_within_bounded_memory() {
+    let _one_at_a_time = crate::serial();
     let d = tempfile::tempdir().unwrap();
     let dir = d.path();
     let mut seen = Vec::new();

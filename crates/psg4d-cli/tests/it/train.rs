@@ -184,3 +184,232 @@ fn train_resume_and_segment() {
     assert_eq!(code, 2);
     assert!(err.contains("weights do not match config.json"), "{err}");
 }
+
+/// A tiny stage-1 config (partial: the rest comes from the defaults).
+fn tiny_seg_config(epochs: usize) -> serde_json::Value {
+    serde_json::json!({
+        "model": {"name": "tiny", "width": 0.125, "hidden_dim": 32, "num_queries": 8, "decoder_layers": 2,
+                  "heads": 2, "ffn_dim": 32, "input_size": [64, 96]},
+        "train": {"epochs": epochs, "batch_size": 2, "warmup_steps": 2, "seed": 3, "frame_stride": 2, "val_videos": 1}
+    })
+}
+
+fn lines(path: &std::path::Path) -> usize {
+    std::fs::read_to_string(path).unwrap().lines().count()
+}
+
+#[test]
+fn train_pipeline_train_rel_and_bench_table() {
+    let d = tempfile::tempdir().unwrap();
+    let data = d.path().join("hoi");
+    let (code, _, err) = psg4d(&[
+        "simulate",
+        "--preset",
+        "hoi",
+        "--videos",
+        "7",
+        "--frames",
+        "8",
+        "--size",
+        "96x64",
+        "--seed",
+        "4",
+        "--out",
+        s(&data),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let seg_cfg = d.path().join("seg.json");
+    std::fs::write(&seg_cfg, tiny_seg_config(1).to_string()).unwrap();
+    // A relation config as a base and an override of it.
+    let rel_base = d.path().join("rel_base.json");
+    std::fs::write(
+        &rel_base,
+        r#"{"model": {"hidden": 16, "heads": 2, "ffn_dim": 32}, "train": {"epochs": 3, "warmup_steps": 1}}"#,
+    )
+    .unwrap();
+    let rel_cfg = d.path().join("rel.json");
+    std::fs::write(
+        &rel_cfg,
+        r#"{"base": "rel_base.json", "train": {"epochs": 2}}"#,
+    )
+    .unwrap();
+
+    // train pipeline: stage 1 into OUT/seg, then the relation model into OUT.
+    let p = d.path().join("pipeline");
+    let (code, out, err) = psg4d(&[
+        "train",
+        "pipeline",
+        "--data",
+        s(&data),
+        "--out",
+        s(&p),
+        "--seg-config",
+        s(&seg_cfg),
+        "--rel-config",
+        s(&rel_cfg),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains(&format!(
+            "trained into {}: {{\"epoch\":0,",
+            p.join("seg").display()
+        )),
+        "{out}"
+    );
+    assert!(
+        out.lines()
+            .last()
+            .unwrap()
+            .starts_with(&format!("trained into {} in ", p.display())),
+        "{out}"
+    );
+    assert_eq!(
+        (
+            lines(&p.join("seg/metrics.jsonl")),
+            lines(&p.join("metrics.jsonl"))
+        ),
+        (1, 2)
+    );
+    let rel: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p.join("config.json")).unwrap()).unwrap();
+    assert_eq!(rel["format"], "psg4d-rel-run");
+    assert_eq!(
+        (
+            rel["model"]["hidden"].as_u64(),
+            rel["model"]["heads"].as_u64()
+        ),
+        (Some(16), Some(2))
+    );
+    assert_eq!(
+        (
+            rel["train"]["epochs"].as_u64(),
+            rel["train"]["warmup_steps"].as_u64()
+        ),
+        (Some(2), Some(1))
+    );
+
+    // train rel on ground-truth tubes from that stage 1, into another folder.
+    let r = d.path().join("rel_gt");
+    let (code, out, err) = psg4d(&[
+        "train",
+        "rel",
+        "--seg",
+        s(&p.join("seg")),
+        "--data",
+        s(&data),
+        "--out",
+        s(&r),
+        "--config",
+        s(&rel_cfg),
+        "--tubes",
+        "ground-truth",
+        "--variant",
+        "no-temporal",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.starts_with("5 training videos, 1 validation videos, 10 steps"),
+        "{out}"
+    );
+    assert_eq!(
+        std::fs::read(r.join("seg/model.safetensors")).unwrap(),
+        std::fs::read(p.join("seg/model.safetensors")).unwrap()
+    );
+    let rc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(r.join("config.json")).unwrap()).unwrap();
+    assert_eq!(
+        (rc["model"]["variant"].as_str(), rc["tubes"].as_str()),
+        (Some("no-temporal"), Some("ground-truth"))
+    );
+    // A stage-1 folder where a relation model is needed is refused by name.
+    let (code, _, err) = psg4d(&[
+        "infer",
+        "--model",
+        s(&p.join("seg")),
+        "--video",
+        s(&data),
+        "--id",
+        "hoi_0000",
+        "--out",
+        s(&d.path().join("g.json")),
+    ]);
+    assert_eq!(code, 2);
+    assert_eq!(
+        err.trim(),
+        format!(
+            "error: {}: format: expected \"psg4d-rel-run\", found \"psg4d-seg-run\" (a stage-1 model where a relation model is needed)",
+            p.join("seg/config.json").display()
+        )
+    );
+
+    // bench table, rows 7 and 7*: trained, scored on the test split.
+    let b = d.path().join("table");
+    let bench = || {
+        psg4d(&[
+            "bench",
+            "table",
+            "--data",
+            s(&data),
+            "--seg",
+            s(&p.join("seg")),
+            "--config",
+            s(&rel_cfg),
+            "--rows",
+            "7,7*,6",
+            "--out",
+            s(&b),
+        ])
+    };
+    let (code, out, err) = bench();
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.starts_with("PSG4DFormer/d: no --seg-no-depth model given; row left out\n"),
+        "{out}"
+    );
+    let table = std::fs::read_to_string(b.join("table.md")).unwrap();
+    let rows: Vec<&str> = table.lines().collect();
+    assert_eq!(rows.len(), 4, "{table}");
+    assert_eq!(
+        rows[0],
+        "| # | method | R/mR@20 | R/mR@50 | R/mR@100 | R@20 static / temporal | stage-1 ceiling R | training |"
+    );
+    assert!(rows[2].starts_with("| 7 | PSG4DFormer | "), "{table}");
+    assert!(
+        rows[3].starts_with("| 7* | PSG4DFormer, ground-truth tubes | "),
+        "{table}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(b.join("table.json")).unwrap()).unwrap();
+    let row = |i: usize| &json["rows"][i];
+    assert_eq!(
+        (row(0)["row"].as_str(), row(1)["row"].as_str()),
+        (Some("7"), Some("7*"))
+    );
+    // Ground-truth tubes reach every ground-truth relation.
+    assert_eq!(row(1)["stage1_ceiling_R"].as_f64(), Some(100.0));
+    assert!(rows[3].contains(" | 100.00 | "), "{table}");
+    assert_eq!(
+        (
+            row(0)["epochs"].as_u64(),
+            lines(&b.join("row7/metrics.jsonl"))
+        ),
+        (Some(2), 2)
+    );
+    // The table's R@20 is the report's, rounded to two decimals.
+    let r20 = row(0)["report"]["recall"]["20"]["R"]
+        .as_f64()
+        .expect("R@20 in the report");
+    assert!(
+        rows[2].starts_with(&format!("| 7 | PSG4DFormer | {r20:.2} / ")),
+        "{table} {r20}"
+    );
+    // A second run only scores again: the same weights, the same table.
+    let weights = std::fs::read(b.join("row7/model.safetensors")).unwrap();
+    let (code, _, err) = bench();
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        std::fs::read(b.join("row7/model.safetensors")).unwrap(),
+        weights
+    );
+    assert_eq!(std::fs::read_to_string(b.join("table.md")).unwrap(), table);
+}

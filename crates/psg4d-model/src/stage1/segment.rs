@@ -87,11 +87,11 @@ pub fn segment_video(
     video: &dyn psg4d_data::Video,
     vocab: &psg4d_core::Vocabulary,
     pcfg: &PanopticConfig,
-    tcfg: &TrackerConfig,
+    tracker_cfg: &TrackerConfig,
     each: &mut dyn FnMut(u32),
 ) -> Result<(psg4d_core::SceneGraph4D, Vec<TrackOut>)> {
     let (h, w) = video.size();
-    let mut tracker = Tracker::new(tcfg.clone());
+    let mut tracker = Tracker::new(tracker_cfg.clone());
     for t in 0..video.num_frames() {
         tracker.step(t, frame_segments(model, video, t, vocab, pcfg)?);
         each(t);

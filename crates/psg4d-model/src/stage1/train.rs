@@ -74,7 +74,7 @@ pub fn evaluate(
     ds: &dyn Dataset,
     ids: &[String],
     pcfg: &PanopticConfig,
-    tcfg: &TrackerConfig,
+    tracker_cfg: &TrackerConfig,
 ) -> Result<psg4d_eval::Stage1Summary> {
     let mut per = Vec::new();
     for id in ids {
@@ -85,7 +85,7 @@ pub fn evaluate(
             video.as_ref(),
             ds.vocabulary(),
             pcfg,
-            tcfg,
+            tracker_cfg,
             &mut |_| {},
         )?;
         per.push(psg4d_eval::stage1_video(&gt, Some(&pred))?);
