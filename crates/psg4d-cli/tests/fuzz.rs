@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 mod common;
 use common::{peak, Counting};
-use psg4d_data::sim::math::Rng;
+use psg4d_core::Rng;
 
 #[global_allocator]
 static ALLOC: Counting = Counting;

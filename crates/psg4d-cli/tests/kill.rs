@@ -11,7 +11,7 @@
 
 mod common;
 use common::{psg4d, s, tree};
-use psg4d_data::sim::math::Rng;
+use psg4d_core::Rng;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

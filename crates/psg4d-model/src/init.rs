@@ -162,7 +162,7 @@ fn offset_grid(attn_rows: usize, rows: usize) -> Option<Rule> {
 }
 
 /// Values for `n` elements under `rule`.
-fn draw(rule: Rule, n: usize, rng: &mut psg4d_data::sim::math::Rng) -> Vec<f32> {
+fn draw(rule: Rule, n: usize, rng: &mut psg4d_core::Rng) -> Vec<f32> {
     match rule {
         Rule::Keep => unreachable!("kept variables are not drawn"),
         Rule::Zero => vec![0.0; n],
@@ -198,7 +198,7 @@ pub fn seeded_init(vm: &candle_nn::VarMap, seed: u64) -> Result<()> {
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
     let shape_of = |n: &str| data.get(n).map(|v| v.as_tensor().dims().to_vec());
-    let mut rng = psg4d_data::sim::math::Rng::new(seed);
+    let mut rng = psg4d_core::Rng::new(seed);
     for name in names {
         let var = &data[name];
         let t = var.as_tensor();
@@ -294,7 +294,7 @@ mod tests {
 
     #[test]
     fn offset_grid_is_deformable_detrs() {
-        let mut rng = psg4d_data::sim::math::Rng::new(0);
+        let mut rng = psg4d_core::Rng::new(0);
         let v = draw(
             Rule::OffsetGrid {
                 heads: 4,
@@ -328,7 +328,7 @@ mod tests {
         let vm = VarMap::new();
         let m = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
         seeded_init(&vm, 0).unwrap();
-        let mut rng = psg4d_data::sim::math::Rng::new(7);
+        let mut rng = psg4d_core::Rng::new(7);
         let rgb: Vec<f32> = (0..3 * h * w).map(|_| rng.normal() as f32).collect();
         let depth: Vec<f32> = (0..2 * h * w)
             .map(|i| if i < h * w { rng.f() as f32 } else { 1.0 })

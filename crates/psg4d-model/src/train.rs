@@ -571,7 +571,7 @@ pub fn train_seg(
     for epoch in first_epoch..last_epoch {
         let t0 = std::time::Instant::now();
         // A shuffle and augmentation stream per epoch: a resumed run replays it exactly.
-        let mut rng = psg4d_data::sim::math::Rng::derive(tcfg.seed, epoch as u64);
+        let mut rng = psg4d_core::Rng::derive(tcfg.seed, epoch as u64);
         let mut order: Vec<usize> = (0..samples.len()).collect();
         for i in (1..order.len()).rev() {
             order.swap(i, rng.below(i + 1));

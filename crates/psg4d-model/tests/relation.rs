@@ -7,7 +7,7 @@
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
 use psg4d_core::SceneGraph4D;
-use psg4d_data::sim::math::Rng;
+use psg4d_core::Rng;
 use psg4d_data::sim::{run_video, Preset, SimConfig};
 use psg4d_model::relation::data::{span_iou, targets, tubes};
 use psg4d_model::relation::train::{load_rel, train_rel, Association, RelSample, RelTrainConfig};

@@ -3,7 +3,7 @@
 //! the stage-1 identity metrics score them.
 
 use psg4d_core::{Mask, SceneGraph4D};
-use psg4d_data::sim::math::Rng;
+use psg4d_core::Rng;
 use psg4d_data::sim::{run_video, Preset, SimConfig};
 use psg4d_model::{tracks_graph, Segment, Tracker, TrackerConfig};
 

@@ -9,12 +9,13 @@
 
 use super::body::{self, PersonJoints, PersonPose};
 use super::math::{
-    add, atan2, cos, lerp, norm, normalize, scale, sin, smooth, sub, Rng, Transform, V3,
+    add, atan2, cos, lerp, norm, normalize, scale, sin, smooth, sub, Transform, V3,
 };
 use super::objects::{self, Spec};
 use super::raster::{Light, Material, Prim, Shape, Texture, View};
 use super::world::{self, EntState, Posture, Role, SimEntity, WorldFrame};
 use super::Scene;
+use psg4d_core::Rng;
 
 pub const THINGS: &[&str] = &[
     "person",

@@ -4,7 +4,8 @@
 //! doors, push and pull, and put things into containers.
 
 use super::body;
-use super::math::{add, lerp, normalize, smooth, sub, Rng, Transform, V3};
+use super::math::{add, lerp, normalize, smooth, sub, Transform, V3};
+use psg4d_core::Rng;
 use super::objects::{self, Hinge, Spec};
 use super::raster::{Material, Prim, Shape, View};
 use super::world::{self, EntState, Role, SimEntity, WorldFrame};

@@ -20,8 +20,7 @@ pub mod world;
 pub mod write;
 
 use crate::error::{DataError, Result};
-use math::Rng;
-use psg4d_core::{Entity, Mask, MaskTube, Modality, Rle, SceneGraph4D, Vocabulary};
+use psg4d_core::{Entity, Mask, MaskTube, Modality, Rle, Rng, SceneGraph4D, Vocabulary};
 use raster::Frame;
 use relations::{Rules, Seen};
 use std::path::Path;

@@ -178,7 +178,7 @@ pub const POOL: [[f32; 3]; 16] = [
 /// A random material for a category: a colour from the category's palette
 /// (six pool entries chosen by the name, overlapping other categories'),
 /// plain or with stripes, checkers or noise.
-pub fn material(category: &str, rng: &mut super::math::Rng) -> Material {
+pub fn material(category: &str, rng: &mut psg4d_core::Rng) -> Material {
     let h = category
         .bytes()
         .fold(7u64, |a, b| a.wrapping_mul(31).wrapping_add(b as u64));

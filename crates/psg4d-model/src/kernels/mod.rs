@@ -27,7 +27,7 @@ pub(crate) mod testing {
 
     /// Seeded uniform values in `[lo, hi)` as an f64 tensor.
     pub fn rand(dims: &[usize], seed: u64, lo: f64, hi: f64) -> Tensor {
-        let mut rng = psg4d_data::sim::math::Rng::new(seed);
+        let mut rng = psg4d_core::Rng::new(seed);
         let n: usize = dims.iter().product();
         let v: Vec<f64> = (0..n).map(|_| rng.range(lo, hi)).collect();
         Tensor::from_vec(v, dims, &Device::Cpu).unwrap()

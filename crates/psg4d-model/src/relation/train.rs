@@ -248,7 +248,7 @@ pub fn train_rel(
     let last_epoch = stop_after.map_or(tcfg.epochs, |n| (first_epoch + n).min(tcfg.epochs));
     for epoch in first_epoch..last_epoch {
         let t0 = std::time::Instant::now();
-        let mut rng = psg4d_data::sim::math::Rng::derive(tcfg.seed ^ 0x5e1, epoch as u64);
+        let mut rng = psg4d_core::Rng::derive(tcfg.seed ^ 0x5e1, epoch as u64);
         let mut order: Vec<usize> = (0..train.len()).collect();
         for i in (1..order.len()).rev() {
             order.swap(i, rng.below(i + 1));
