@@ -37,10 +37,10 @@ mod common;
 mod drive;
 
 use psg4d_agent::{Bridge, BridgeOptions};
-use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
 use psg4d_data::stream::{StreamEnd, StreamVideo};
 use psg4d_data::Video;
 use psg4d_model::pipeline::Pipeline;
+use psg4d_sim::{self as sim, write::OutLayout, Preset, Scene, SimConfig};
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};

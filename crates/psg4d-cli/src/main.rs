@@ -850,7 +850,7 @@ fn parse_size(s: &str) -> Result<(u32, u32)> {
 }
 
 fn simulate(a: SimArgs) -> Result<ExitCode> {
-    use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
+    use psg4d_sim::{self as sim, write::OutLayout, Preset, Scene, SimConfig};
     let (width, height) = parse_size(&a.size)?;
     let preset = match a.preset {
         PresetArg::Hoi => Preset::Hoi,
@@ -1157,8 +1157,8 @@ fn default_demo_model() -> PathBuf {
 }
 
 fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
-    use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
     use psg4d_data::Video;
+    use psg4d_sim::{self as sim, write::OutLayout, Preset, Scene, SimConfig};
     let t0 = std::time::Instant::now();
     let data = out.join("data");
     let cfg = SimConfig {

@@ -18,7 +18,6 @@ pub mod hoi;
 pub mod lenient;
 pub mod native;
 pub mod points;
-pub mod sim;
 pub mod splits;
 pub mod stats;
 pub mod stream;

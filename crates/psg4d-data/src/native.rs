@@ -80,7 +80,8 @@ pub fn frame_name(t: u32, ext: &str) -> String {
     format!("{t:06}.{ext}")
 }
 
-pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+/// Reads a JSON file (size-limited), naming the failing field on error.
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let bytes = psg4d_core::io::read_limited(path, psg4d_core::io::max_json_bytes())
         .map_err(|e| DataError::io(path, e))?;
     let mut de = serde_json::Deserializer::from_slice(&bytes);
@@ -90,7 +91,8 @@ pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T
     })
 }
 
-pub(crate) fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+/// Writes `value` as pretty JSON with a final newline, atomically.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     let mut bytes = serde_json::to_vec_pretty(value).expect("serialisable");
     bytes.push(b'\n');
     write_atomic(path, &bytes).map_err(|e| DataError::io(path, e))

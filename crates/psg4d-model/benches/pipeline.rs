@@ -8,9 +8,9 @@
 //! online mode (`psg4d run`) on a 3× longer stream, to show its memory
 //! does not grow with the stream's length.
 
-use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
 use psg4d_data::Video;
 use psg4d_model::pipeline::{Online, Pipeline};
+use psg4d_sim::{self as sim, write::OutLayout, Preset, Scene, SimConfig};
 use std::path::Path;
 use std::time::Instant;
 

@@ -26,8 +26,8 @@ static A: common::Counting = common::Counting;
 fn main() {
     let dev = Device::Cpu;
     let d = tempfile::tempdir().unwrap();
-    let sim = psg4d_data::sim::SimConfig {
-        preset: psg4d_data::sim::Preset::Hoi,
+    let sim = psg4d_sim::SimConfig {
+        preset: psg4d_sim::Preset::Hoi,
         videos: 1,
         frames: 60,
         width: 320,
@@ -39,9 +39,9 @@ fn main() {
         scene_every: None,
         sensor: None,
     };
-    psg4d_data::sim::simulate(
+    psg4d_sim::simulate(
         &sim,
-        psg4d_data::sim::write::OutLayout::Native,
+        psg4d_sim::write::OutLayout::Native,
         d.path(),
         &psg4d_data::Silent,
     )

@@ -6,14 +6,14 @@
 
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
-use psg4d_core::SceneGraph4D;
 use psg4d_core::Rng;
-use psg4d_data::sim::{run_video, Preset, SimConfig};
+use psg4d_core::SceneGraph4D;
 use psg4d_model::relation::data::{span_iou, targets, tubes};
 use psg4d_model::relation::train::{load_rel, train_rel, Association, RelSample, RelTrainConfig};
 use psg4d_model::relation::{RelConfig, RelNet, RelVariant};
 use psg4d_model::train::Event;
 use psg4d_model::TrackOut;
+use psg4d_sim::{run_video, Preset, SimConfig};
 
 const DIM: usize = 8;
 

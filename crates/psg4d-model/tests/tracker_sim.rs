@@ -2,10 +2,10 @@
 //! noisy embeddings and missed detections are linked back into tubes, and
 //! the stage-1 identity metrics score them.
 
-use psg4d_core::{Mask, SceneGraph4D};
 use psg4d_core::Rng;
-use psg4d_data::sim::{run_video, Preset, SimConfig};
+use psg4d_core::{Mask, SceneGraph4D};
 use psg4d_model::{tracks_graph, Segment, Tracker, TrackerConfig};
+use psg4d_sim::{run_video, Preset, SimConfig};
 
 fn video() -> SceneGraph4D {
     let cfg = SimConfig {

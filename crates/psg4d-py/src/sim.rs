@@ -1,9 +1,9 @@
 //! `psg4d.simulate`: the `SimConfig` that `psg4d simulate` builds from its
-//! options, run by the same `psg4d_data::sim::simulate`, so the same
+//! options, run by the same `psg4d_sim::simulate`, so the same
 //! arguments give the same bytes as the CLI.
 
 use crate::{data_error, value_error};
-use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
+use psg4d_sim::{self as sim, write::OutLayout, Preset, Scene, SimConfig};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 use std::path::PathBuf;
@@ -95,7 +95,7 @@ fn simulate<'py>(
         Some(s) => size_arg(s)?,
         None => parse_size("320x240")?,
     };
-    let splits = psg4d_data::sim::split_fractions(split);
+    let splits = sim::split_fractions(split);
     let cfg = SimConfig {
         preset,
         videos,

@@ -5,11 +5,11 @@
 
 use super::world::SimEntity;
 use super::{run_video, FrameOut, SimConfig, SimReport};
-use crate::arrays::{npy_bytes, write_npy, write_npz};
-use crate::error::{DataError, Result};
-use crate::frame::{write_png16, write_rgb, DepthMap, PanopticMap, RgbImage};
-use crate::native::{self, video_dir_name, CameraFile, DatasetFile, DATASET_FORMAT};
 use psg4d_core::{read_scene_graph, write_scene_graph, SceneGraph4D};
+use psg4d_data::arrays::{npy_bytes, write_npy, write_npz};
+use psg4d_data::frame::{write_png16, write_rgb, DepthMap, PanopticMap, RgbImage};
+use psg4d_data::native::{self, video_dir_name, CameraFile, DatasetFile, DATASET_FORMAT};
+use psg4d_data::{DataError, Result};
 use psg4d_geometry::{invert, mat_mul, sailvos, Mat4};
 use rayon::prelude::*;
 use serde_json::{json, Map, Value};
@@ -287,7 +287,7 @@ pub fn simulate(
     cfg: &SimConfig,
     layout: OutLayout,
     out: &Path,
-    progress: &dyn crate::Progress,
+    progress: &dyn psg4d_data::Progress,
 ) -> Result<SimReport> {
     let _claim = psg4d_core::io::claim_output(out)?;
     let run_path = out.join(RUN_FILE);
@@ -395,7 +395,7 @@ pub fn simulate(
                 })
                 .collect();
             native::write_json(
-                &out.join(crate::gta::ANNOTATION_FILE),
+                &out.join(psg4d_data::gta::ANNOTATION_FILE),
                 &json!({"objects": {"thing": vocab.thing(), "stuff": vocab.stuff()}, "relations": vocab.predicates(), "split": splits, "data": data}),
             )?;
         }
@@ -425,9 +425,12 @@ pub fn simulate(
                     )
                 })
                 .collect();
-            native::write_json(&out.join(crate::hoi::CATEGORIES_FILE), &Value::Object(cats))?;
             native::write_json(
-                &out.join(crate::hoi::ANNOTATION_FILE),
+                &out.join(psg4d_data::hoi::CATEGORIES_FILE),
+                &Value::Object(cats),
+            )?;
+            native::write_json(
+                &out.join(psg4d_data::hoi::ANNOTATION_FILE),
                 &json!({"objects": {"thing": vocab.thing(), "stuff": vocab.stuff()}, "relations": vocab.predicates(), "split": splits, "data": data}),
             )?;
         }

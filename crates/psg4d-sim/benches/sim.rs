@@ -1,5 +1,5 @@
 //! Simulator and point-cloud throughput, measured in one run:
-//! `cargo bench -p psg4d-data --bench sim`
+//! `cargo bench -p psg4d-sim --bench sim`
 //!
 //! - Rendering: frames per second of 320×240 scenes with the world update,
 //!   RGB, depth and panoptic masks (run-length encoded), parallel over videos
@@ -10,10 +10,10 @@
 //!   (19 bytes per point: xyz f32, rgb u8, label u32), single-threaded.
 
 use psg4d_core::Rle;
-use psg4d_data::sim::raster::{render, Frame};
-use psg4d_data::sim::write::OutLayout;
-use psg4d_data::sim::{Preset, Scenario, SimConfig};
 use psg4d_geometry::{back_project, Projection};
+use psg4d_sim::raster::{render, Frame};
+use psg4d_sim::write::OutLayout;
+use psg4d_sim::{Preset, Scenario, SimConfig};
 use rayon::prelude::*;
 use std::hint::black_box;
 use std::time::Instant;
@@ -71,7 +71,7 @@ fn main() {
     let dir = tempfile::tempdir().unwrap();
     let progress = psg4d_data::Silent;
     let t0 = Instant::now();
-    psg4d_data::sim::simulate(
+    psg4d_sim::simulate(
         &config(Preset::Hoi, videos, frames),
         OutLayout::Native,
         &dir.path().join("hoi"),

@@ -7,6 +7,11 @@
 //! options), all maths that could differ between platforms goes through
 //! `libm`, and videos are generated independently (in parallel), so the
 //! same command gives byte-identical trees anywhere.
+//!
+//! Generates data only: reading datasets and the layouts' file formats are
+//! `psg4d-data`'s (whose writers this crate uses), the seeded random
+//! generator is `psg4d-core`'s ([`psg4d_core::Rng`]), and nothing here
+//! knows about models (`psg4d-model`) or scoring (`psg4d-eval`).
 
 pub mod body;
 pub mod gta;
@@ -19,8 +24,8 @@ pub mod sensor;
 pub mod world;
 pub mod write;
 
-use crate::error::{DataError, Result};
 use psg4d_core::{Entity, Mask, MaskTube, Modality, Rle, Rng, SceneGraph4D, Vocabulary};
+use psg4d_data::{DataError, Result};
 use raster::Frame;
 use relations::{Rules, Seen};
 use std::path::Path;
@@ -420,7 +425,7 @@ pub fn simulate(
     cfg: &SimConfig,
     layout: write::OutLayout,
     out: &Path,
-    progress: &dyn crate::Progress,
+    progress: &dyn psg4d_data::Progress,
 ) -> Result<SimReport> {
     cfg.check().map_err(DataError::Sim)?;
     write::simulate(cfg, layout, out, progress)

@@ -76,7 +76,7 @@ mod tests {
 
     #[test]
     fn far_and_edge_pixels_go_missing_and_noise_grows_with_depth() {
-        let m = default_model(crate::sim::Preset::Hoi);
+        let m = default_model(crate::Preset::Hoi);
         // A 6×1 row: near plane, a jump, a far plane, beyond range.
         let depth = [1.0f32, 1.0, 1.0, 3.0, 3.0, 5.0];
         let out = apply(&m, &depth, 6, 1, 7, 0);

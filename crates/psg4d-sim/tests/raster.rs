@@ -1,9 +1,9 @@
 //! The rasteriser against analytic answers: which surface owns each pixel,
 //! and the depth along each pixel's ray.
 
-use psg4d_data::sim::math::Transform;
-use psg4d_data::sim::raster::{render, Frame, Light, Material, Prim, Shape, View};
 use psg4d_geometry::Intrinsics;
+use psg4d_sim::math::Transform;
+use psg4d_sim::raster::{render, Frame, Light, Material, Prim, Shape, View};
 
 const W: u32 = 64;
 const H: u32 = 48;
