@@ -22,6 +22,7 @@ mod toward;
 use super::body::{self, PersonJoints, PersonPose};
 use super::math::{add, atan2, cos, normalize, scale, sin, smooth, Transform, V3};
 use super::objects::{self, Spec};
+use super::predicates as pred;
 use super::raster::{Light, Material, Prim, Shape, Texture, View};
 use super::world::{self, EntState, Posture, Role, SimEntity, WorldFrame};
 use super::Scene;
@@ -65,41 +66,41 @@ pub const STUFF: &[&str] = &[
 ];
 /// The predicates only time tells apart (see `Preset::vocabulary`).
 pub const TEMPORAL: &[&str] = &[
-    "getting on",
-    "getting off",
-    "walking toward",
-    "walking away from",
-    "picking up",
-    "putting down",
-    "pushing",
+    pred::GETTING_ON,
+    pred::GETTING_OFF,
+    pred::WALKING_TOWARD,
+    pred::WALKING_AWAY_FROM,
+    pred::PICKING_UP,
+    pred::PUTTING_DOWN,
+    pred::PUSHING,
 ];
 pub const PREDICATES: &[&str] = &[
-    "walking on",
-    "standing on",
-    "sitting on",
-    "lying on",
-    "riding",
-    "getting on",
-    "getting off",
-    "falling off",
-    "talking to",
-    "looking at",
-    "walking toward",
-    "walking away from",
-    "following",
-    "holding",
-    "carrying",
-    "drinking from",
-    "dropping",
-    "throwing",
-    "picking up",
-    "putting down",
-    "pushing",
-    "driving",
-    "on",
-    "next to",
-    "in front of",
-    "behind",
+    pred::WALKING_ON,
+    pred::STANDING_ON,
+    pred::SITTING_ON,
+    pred::LYING_ON,
+    pred::RIDING,
+    pred::GETTING_ON,
+    pred::GETTING_OFF,
+    pred::FALLING_OFF,
+    pred::TALKING_TO,
+    pred::LOOKING_AT,
+    pred::WALKING_TOWARD,
+    pred::WALKING_AWAY_FROM,
+    pred::FOLLOWING,
+    pred::HOLDING,
+    pred::CARRYING,
+    pred::DRINKING_FROM,
+    pred::DROPPING,
+    pred::THROWING,
+    pred::PICKING_UP,
+    pred::PUTTING_DOWN,
+    pred::PUSHING,
+    pred::DRIVING,
+    pred::ON,
+    pred::NEXT_TO,
+    pred::IN_FRONT_OF,
+    pred::BEHIND,
 ];
 
 const G: f64 = 9.81;

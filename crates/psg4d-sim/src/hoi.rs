@@ -5,10 +5,11 @@
 
 use super::body;
 use super::math::{add, lerp, normalize, smooth, sub, Transform, V3};
-use psg4d_core::Rng;
 use super::objects::{self, Hinge, Spec};
+use super::predicates as pred;
 use super::raster::{Material, Prim, Shape, View};
 use super::world::{self, EntState, Role, SimEntity, WorldFrame};
+use psg4d_core::Rng;
 
 /// Categories of the `hoi` preset (things, then stuff).
 pub const THINGS: &[&str] = &[
@@ -33,29 +34,29 @@ pub const THINGS: &[&str] = &[
 pub const STUFF: &[&str] = &["floor", "wall", "table"];
 /// The predicates only time tells apart (see `Preset::vocabulary`).
 pub const TEMPORAL: &[&str] = &[
-    "picking up",
-    "putting down",
-    "opening",
-    "closing",
-    "pushing",
-    "pulling",
+    pred::PICKING_UP,
+    pred::PUTTING_DOWN,
+    pred::OPENING,
+    pred::CLOSING,
+    pred::PUSHING,
+    pred::PULLING,
 ];
 pub const PREDICATES: &[&str] = &[
-    "reaching for",
-    "picking up",
-    "putting down",
-    "holding",
-    "pouring into",
-    "opening",
-    "closing",
-    "pushing",
-    "pulling",
-    "touching",
-    "on",
-    "in",
-    "next to",
-    "in front of",
-    "behind",
+    pred::REACHING_FOR,
+    pred::PICKING_UP,
+    pred::PUTTING_DOWN,
+    pred::HOLDING,
+    pred::POURING_INTO,
+    pred::OPENING,
+    pred::CLOSING,
+    pred::PUSHING,
+    pred::PULLING,
+    pred::TOUCHING,
+    pred::ON,
+    pred::IN,
+    pred::NEXT_TO,
+    pred::IN_FRONT_OF,
+    pred::BEHIND,
 ];
 
 /// Table-top objects, in the order the per-video window walks them.

@@ -18,6 +18,7 @@ pub mod gta;
 pub mod hoi;
 pub mod math;
 pub mod objects;
+pub mod predicates;
 pub mod raster;
 pub mod relations;
 pub mod sensor;

@@ -6,6 +6,7 @@
 //! entities are visible in the rendered image.
 
 use super::math::{dot, norm, sub, V3};
+use super::predicates as pred;
 use super::world::{EntState, Posture, Role, SimEntity};
 use psg4d_core::{Relation, Span};
 use std::collections::BTreeMap;
@@ -160,47 +161,47 @@ pub fn extract(
                 let agent = matches!(ra, Role::Hand | Role::Person);
                 if agent && matches!(rb, Role::Object | Role::Vehicle) {
                     if holding {
-                        fire(a, b, "holding");
+                        fire(a, b, pred::HOLDING);
                         // Lifting off a rest, or lowering onto one, within a second.
                         let win = rules.fps as usize;
                         let rested =
                             |u: usize| states[u][b].held_by.is_none() && norm(vel[u][b]) < 0.05;
                         if vb[2] > 0.25 * rules.speed && (t.saturating_sub(win)..t).any(rested) {
-                            fire(a, b, "picking up");
+                            fire(a, b, pred::PICKING_UP);
                         } else if vb[2] < -0.25 * rules.speed
                             && (t + 1..(t + win).min(t_n)).any(rested)
                         {
-                            fire(a, b, "putting down");
+                            fire(a, b, pred::PUTTING_DOWN);
                         }
                         if ra == Role::Person && sa.posture == Posture::Walk {
-                            fire(a, b, "carrying");
+                            fire(a, b, pred::CARRYING);
                         }
                         if let Some(h) = sa.head {
                             if norm(sub([sb.pos[0], sb.pos[1], sb.hi[2]], h)) < 0.2 && sb.tilt > 0.6
                             {
-                                fire(a, b, "drinking from");
+                                fire(a, b, pred::DRINKING_FROM);
                             }
                         }
                     } else if contact {
                         let hv = hinge_v[t][b][0];
                         let hs = norm(horiz(vb));
                         if hv > 0.4 {
-                            fire(a, b, "opening");
+                            fire(a, b, pred::OPENING);
                         } else if hv < -0.4 {
-                            fire(a, b, "closing");
+                            fire(a, b, pred::CLOSING);
                         } else if hs > 0.12 * rules.speed && ra == Role::Hand {
                             if dot(horiz(vb), horiz(d)) > 0.0 {
-                                fire(a, b, "pushing");
+                                fire(a, b, pred::PUSHING);
                             } else {
-                                fire(a, b, "pulling");
+                                fire(a, b, pred::PULLING);
                             }
                         } else if hs > 0.3 * rules.speed
                             && ra == Role::Person
                             && dot(horiz(vb), horiz(d)) > 0.0
                         {
-                            fire(a, b, "pushing");
+                            fire(a, b, pred::PUSHING);
                         } else if ra == Role::Hand {
-                            fire(a, b, "touching");
+                            fire(a, b, pred::TOUCHING);
                         }
                     } else if ra == Role::Hand {
                         let d3 = norm(d);
@@ -209,7 +210,7 @@ pub fn extract(
                             && d3 < 0.45
                             && d3 > 0.04
                         {
-                            fire(a, b, "reaching for");
+                            fire(a, b, pred::REACHING_FOR);
                         }
                     }
                     // Released recently: dropped (falling) or thrown (flying fast).
@@ -222,9 +223,9 @@ pub fn extract(
                             && sb.held_by.is_none()
                         {
                             if norm(horiz(vb)) > 2.0 {
-                                fire(a, b, "throwing");
+                                fire(a, b, pred::THROWING);
                             } else if vb[2] < -0.4 {
-                                fire(a, b, "dropping");
+                                fire(a, b, pred::DROPPING);
                             }
                         }
                     }
@@ -241,9 +242,9 @@ pub fn extract(
                             && rb != Role::Vehicle);
                     if on_top {
                         if ra == Role::Animal && speed_a > 0.3 {
-                            fire(a, b, "walking on");
+                            fire(a, b, pred::WALKING_ON);
                         } else {
-                            fire(a, b, "on");
+                            fire(a, b, pred::ON);
                         }
                     }
                     if entities[b].container
@@ -253,7 +254,7 @@ pub fn extract(
                         && sa.pos[2] < sb.hi[2] + 0.02
                         && sa.support.is_none()
                     {
-                        fire(a, b, "in");
+                        fire(a, b, pred::IN);
                     }
                 }
                 // Pouring: tilted, held, just above and beside a container.
@@ -265,7 +266,7 @@ pub fn extract(
                     && sa.pos[2] > sb.hi[2]
                     && entities[b].container
                 {
-                    fire(a, b, "pouring into");
+                    fire(a, b, pred::POURING_INTO);
                 }
                 // Next to: two resting things close together on the same level.
                 let things = matches!(
@@ -283,7 +284,7 @@ pub fn extract(
                     && gap(sa, sb) < 0.1 * sc
                     && gap(sa, sb) > 0.0
                 {
-                    fire(a, b, "next to");
+                    fire(a, b, pred::NEXT_TO);
                 }
                 // Depth order as the camera sees it.
                 if things && entities[a].id < entities[b].id {
@@ -300,9 +301,9 @@ pub fn extract(
                             ((qa.bbox[2] - qa.bbox[0] + 1).min(qb.bbox[2] - qb.bbox[0] + 1)) as f64;
                         if ov >= 0.3 * wmin {
                             if qa.depth < qb.depth - 0.1 * sc {
-                                fire(a, b, "in front of");
+                                fire(a, b, pred::IN_FRONT_OF);
                             } else if qa.depth > qb.depth + 0.1 * sc {
-                                fire(a, b, "behind");
+                                fire(a, b, pred::BEHIND);
                             }
                         }
                     }
@@ -357,20 +358,20 @@ fn person_rules(
     let dist = norm(horiz(d));
     if sa.support == Some(b) {
         match (sa.posture, rb) {
-            (Posture::Walk, Role::Surface) => fire(a, b, "walking on"),
-            (Posture::Stand, Role::Surface) => fire(a, b, "standing on"),
-            (Posture::Lie, Role::Surface) => fire(a, b, "lying on"),
-            (Posture::Sit, Role::Object) => fire(a, b, "sitting on"),
+            (Posture::Walk, Role::Surface) => fire(a, b, pred::WALKING_ON),
+            (Posture::Stand, Role::Surface) => fire(a, b, pred::STANDING_ON),
+            (Posture::Lie, Role::Surface) => fire(a, b, pred::LYING_ON),
+            (Posture::Sit, Role::Object) => fire(a, b, pred::SITTING_ON),
             (_, Role::Vehicle) => {
                 let vb = norm(horiz(vel[t][b]));
                 if sa.inside == Some(b) {
                     if vb > 0.5 {
-                        fire(a, b, "driving");
+                        fire(a, b, pred::DRIVING);
                     }
                 } else if vb > 0.5 {
-                    fire(a, b, "riding");
+                    fire(a, b, pred::RIDING);
                 } else if sa.posture == Posture::Sit {
-                    fire(a, b, "sitting on");
+                    fire(a, b, pred::SITTING_ON);
                 }
             }
             _ => {}
@@ -381,9 +382,9 @@ fn person_rules(
         // Mounting or dismounting: the body moving onto or off the seat.
         let toward = dot(horiz(va), horiz(d));
         if speed > 0.1 && toward > 0.0 {
-            fire(a, b, "getting on");
+            fire(a, b, pred::GETTING_ON);
         } else if speed > 0.1 && toward < 0.0 {
-            fire(a, b, "getting off");
+            fire(a, b, pred::GETTING_OFF);
         }
     }
     // Falling off: just left a vehicle's seat and toppling.
@@ -391,7 +392,7 @@ fn person_rules(
         let recent = (t.saturating_sub((1.5 * rules.fps) as usize)..t)
             .any(|u| states[u][a].support == Some(b));
         if recent {
-            fire(a, b, "falling off");
+            fire(a, b, pred::FALLING_OFF);
         }
     }
     if matches!(
@@ -402,11 +403,11 @@ fn person_rules(
             // Look at the head of a person, the middle of anything else.
             let to = sub(sb.head.unwrap_or(sb.pos), h);
             if cosine(g, to) > 0.96 && norm(to) < 8.0 {
-                fire(a, b, "looking at");
+                fire(a, b, pred::LOOKING_AT);
                 if rb == Role::Person && sa.gesturing && dist < 2.5 && speed < 0.2 {
                     if let (Some(gb), Some(hb)) = (sb.gaze, sb.head) {
                         if cosine(gb, sub(h, hb)) > 0.9 {
-                            fire(a, b, "talking to");
+                            fire(a, b, pred::TALKING_TO);
                         }
                     }
                 }
@@ -421,11 +422,11 @@ fn person_rules(
                 && dist < 4.0
                 && c > 0.85;
             if following {
-                fire(a, b, "following");
+                fire(a, b, pred::FOLLOWING);
             } else if c > 0.85 {
-                fire(a, b, "walking toward");
+                fire(a, b, pred::WALKING_TOWARD);
             } else if c < -0.85 && dist < 8.0 {
-                fire(a, b, "walking away from");
+                fire(a, b, pred::WALKING_AWAY_FROM);
             }
         }
     }
