@@ -159,15 +159,6 @@ impl Transform {
         ]
     }
 
-    pub fn apply_dir(&self, p: V3) -> V3 {
-        let r = &self.r;
-        [
-            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2],
-            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2],
-            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2],
-        ]
-    }
-
     /// `self ∘ other`: apply `other` first.
     pub fn then(&self, other: &Transform) -> Transform {
         let mut r = [[0.0; 3]; 3];

@@ -237,11 +237,6 @@ fn mesh(prim: Prim) -> &'static Mesh {
     &m[prim as usize]
 }
 
-/// Triangles of one primitive (for tests and statistics).
-pub fn triangle_count(prim: Prim) -> usize {
-    mesh(prim).tris.len()
-}
-
 /// A camera: intrinsics and the world-to-camera transform (+X right, +Y
 /// down, +Z forward).
 #[derive(Debug, Clone, Copy, PartialEq)]
