@@ -21,8 +21,8 @@ fn default_demo_model() -> PathBuf {
 }
 
 fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
-    use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
     use psg4d_data::Video;
+    use psg4d_sim::{write::OutLayout, Preset, Scene, SimConfig};
     let t0 = std::time::Instant::now();
     let data = out.join("data");
     let cfg = SimConfig {
@@ -39,7 +39,7 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         sensor: None,
     };
     println!("1. simulating the robot-demo scene (a person drinks from a bottle, drops it, walks away): 150 frames of 320x240 RGB-D");
-    sim::simulate(&cfg, OutLayout::Native, &data, &psg4d_data::Silent)?;
+    psg4d_sim::simulate(&cfg, OutLayout::Native, &data, &psg4d_data::Silent)?;
     let video = data.join("gta_demo_0000");
     let gt = psg4d_core::read_scene_graph(&video.join("scene_graph.json"))?;
     let model_dir = model

@@ -19,7 +19,7 @@ fn parse_size(s: &str) -> Result<(u32, u32)> {
 }
 
 fn simulate(a: SimArgs) -> Result<ExitCode> {
-    use psg4d_data::sim::{self, write::OutLayout, Preset, Scene, SimConfig};
+    use psg4d_sim::{write::OutLayout, Preset, Scene, SimConfig};
     let (width, height) = parse_size(&a.size)?;
     let preset = match a.preset {
         PresetArg::Hoi => Preset::Hoi,
@@ -30,7 +30,7 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         OutLayoutArg::Gta => OutLayout::Gta,
         OutLayoutArg::Hoi => OutLayout::Hoi,
     };
-    let splits = sim::split_fractions(a.split);
+    let splits = psg4d_sim::split_fractions(a.split);
     let cfg = SimConfig {
         preset,
         videos: a.videos,
@@ -42,20 +42,22 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         splits,
         scene: a.scene.map(|SceneArg::DrinkDrop| Scene::DrinkDrop),
         scene_every: a.scene_every,
-        sensor: a.sensor_noise.then(|| sim::sensor::default_model(preset)),
+        sensor: a
+            .sensor_noise
+            .then(|| psg4d_sim::sensor::default_model(preset)),
     };
     if let Err(e) = cfg.check() {
         bail!("{e}");
     }
     let bar = Bar::new(a.videos as u64 * a.frames as u64, "simulate");
-    let report = sim::simulate(&cfg, layout, &a.out, &bar)?;
+    let report = psg4d_sim::simulate(&cfg, layout, &a.out, &bar)?;
     bar.0.finish_and_clear();
     println!(
         "simulated {} videos ({} already finished) into {}; options and counts in {}",
         report.generated,
         report.skipped,
         a.out.display(),
-        a.out.join(sim::write::RUN_FILE).display()
+        a.out.join(psg4d_sim::write::RUN_FILE).display()
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use crate::common::peak;
-use psg4d_data::sim::math::Rng;
+use psg4d_core::Rng;
 
 /// No mutated input of these few-kB files may make a reader take more.
 const HEAP_CEILING: usize = 64 << 20;

@@ -10,7 +10,7 @@
 //! `PSG4D_KILLS` sets the kills per command (default 50).
 
 use crate::common::{psg4d, s, tree};
-use psg4d_data::sim::math::Rng;
+use psg4d_core::Rng;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

@@ -14,4 +14,4 @@ pub use optim::{learning_rate, AdamW};
 pub use run_folder::{RunFolder, RunKind};
 
 /// The seeded random stream of shuffles and augmentation draws.
-pub use psg4d_data::sim::math::Rng;
+pub use psg4d_core::Rng;

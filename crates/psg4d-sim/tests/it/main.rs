@@ -1,0 +1,3 @@
+//! The simulator tests, one binary.
+
+mod raster;
