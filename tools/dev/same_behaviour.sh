@@ -15,7 +15,7 @@ same() { # same WHAT A B
   if diff -r "$2" "$3" >"$work/diff.txt" 2>&1; then echo "same: $1"; else echo "DIFFERENT: $1"; head -20 "$work/diff.txt"; fail=1; fi
 }
 mask() { # wall-clock numbers in printed lines and metrics
-  sed -E 's/[0-9]+\.[0-9]+ s\b/T s/g; s/\([0-9.]+ frames\/s\)/(F frames\/s)/g; s/in [0-9]+ s/in T s/g; s/\+[0-9]+ s/+T s/g; s/"(train_)?seconds":[0-9.e+-]+/"\1seconds":T/g; s/\| [0-9]+ s \|/| T s |/g' "$1"
+  sed -E 's/[0-9]+\.[0-9]+ s\b/T s/g; s/\([0-9.]+ frames\/s\)/(F frames\/s)/g; s/in [0-9]+ s/in T s/g; s/\+[0-9]+ s/+T s/g; s/"(train_)?seconds":[0-9.e+-]+/"\1seconds":T/g; s/\| [0-9]+ s \|/| T s |/g; s/, [0-9]+ s$/, T s/' "$1"
 }
 mask_tree() { # copy a tree with metrics.jsonl and table files masked
   rm -rf "$2"; cp -r "$1" "$2"
@@ -57,8 +57,8 @@ for bin in old new; do
   $b train rel --seg "$o/seg" --data "$data" --out "$o/rel" --epochs 2 >"$o/rel.log"
   $b train rel --seg "$o/seg" --data "$data" --out "$o/rel_gt" --epochs 2 --tubes ground-truth --variant sgg3d >"$o/rel_gt.log"
   $b bench table --data "$data" --seg "$o/seg" --epochs 2 --rows 4,5,7,7* --out "$o/table" >"$o/table.log"
-  $b segment --model "$o/seg" --video "$data" --id hoi_0000 --out "$o/segment" >"$o/segment.log"
-  $b infer --model "$o/rel" --video "$data" --id hoi_0000 --out "$o/infer.json" >"$o/infer.log"
+  $b segment --model "$o/seg" --video "$data" --id hoi_test_0000 --out "$o/segment" >"$o/segment.log"
+  $b infer --model "$o/rel" --video "$data" --id hoi_test_0000 --out "$o/infer.json" >"$o/infer.log"
   mask_tree "$o" "$work/masked_$bin"
 done
 # The logs name their own folder: compare with the folder name replaced.
