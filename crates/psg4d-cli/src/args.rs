@@ -78,6 +78,12 @@ pub enum Command {
     /// tracked into mask tubes (a native scene graph with entities only)
     /// and feature tubes (safetensors).
     Segment(SegmentArgs),
+    /// Choose stage 1's post-processing thresholds (class score, mask
+    /// overlap) on validation videos: the network runs once per frame, then
+    /// every pair of the grid is tracked and scored (PQ, VPQ, IDF1, thing
+    /// recall). Prints the table with the model's current pair and the best
+    /// by PQ marked; --write stores the best in the model folder.
+    Calibrate(CalibrateArgs),
     /// Write a tiny example dataset (2 videos × 5 frames of 12×8, known
     /// masks and relations) in a published layout, to try the commands on.
     ExampleData(ExampleDataArgs),
@@ -651,4 +657,34 @@ pub fn parse_seconds(s: &str, what: &str) -> anyhow::Result<f64> {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(v * mul),
         _ => anyhow::bail!("{what}: expected a positive duration such as 30s, got {s:?}"),
     }
+}
+
+#[derive(clap::Args)]
+pub struct CalibrateArgs {
+    /// A stage-1 run or model folder (for a relation model, its seg/).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Dataset (any layout) holding the videos to calibrate on.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The split to calibrate on (never the one you report).
+    #[arg(long, default_value = "val")]
+    pub split: String,
+    /// Only the first N videos of the split.
+    #[arg(long)]
+    pub videos: Option<usize>,
+    /// Class-score thresholds to try.
+    #[arg(long, value_delimiter = ',', default_value = "0.3,0.4,0.5,0.6,0.7")]
+    pub scores: Vec<f32>,
+    /// Mask-overlap thresholds to try.
+    #[arg(long, value_delimiter = ',', default_value = "0.6,0.7,0.8,0.9")]
+    pub overlaps: Vec<f32>,
+    /// Store the best pair in the model folder's config.json.
+    #[arg(long)]
+    pub write: bool,
+    /// Also write every trial as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    #[command(flatten)]
+    pub data_opts: DataOpts,
 }

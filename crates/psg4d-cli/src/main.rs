@@ -47,6 +47,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Segment(a) => cmd::segment::run(a),
         Command::Infer(a) => cmd::infer::run(a),
+        Command::Calibrate(a) => cmd::calibrate::run(a),
         Command::Run(a) => cmd::run::run(a),
         Command::Train { what } => match what {
             TrainCommand::Seg(a) => cmd::train::seg(a),

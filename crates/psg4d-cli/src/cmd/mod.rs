@@ -3,6 +3,7 @@
 
 pub mod agent;
 pub mod bench;
+pub mod calibrate;
 pub mod convert;
 pub mod demo;
 pub mod doctor;

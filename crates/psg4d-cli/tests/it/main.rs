@@ -5,6 +5,7 @@
 mod common;
 
 mod agent;
+mod calibrate;
 mod cli;
 mod coverage;
 mod eval;

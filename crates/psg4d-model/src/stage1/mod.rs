@@ -1,9 +1,11 @@
 //! Stage 1 of PSG4DFormer for RGB-D: the dual ResNet with SA-Gates, the
 //! pixel decoder and the Mask2Former transformer decoder (`model`), its
 //! shape (`config`), frames and targets (`data`), panoptic
-//! post-processing (`panoptic`), training (`train`) and inference with
-//! tracking into tubes (`segment`).
+//! post-processing (`panoptic`) and its thresholds chosen on validation
+//! videos (`calibrate`), training (`train`) and inference with tracking
+//! into tubes (`segment`).
 
+pub mod calibrate;
 pub mod config;
 pub mod data;
 pub mod model;

@@ -58,12 +58,50 @@ pub fn frame_segments(
     vocab: &psg4d_core::Vocabulary,
     pcfg: &PanopticConfig,
 ) -> Result<Vec<Segment>> {
-    let (h, w) = video.size();
-    let is_stuff = |c: usize| vocab.category_name(c).is_some_and(|n| vocab.is_stuff(n));
     let out = forward_frame(model, video, t)?;
-    let segs = panoptic(&out, 0, h as usize, w as usize, pcfg, &is_stuff)
+    segments_of(&out, &FrameGeometry::of(video, t)?, vocab, pcfg)
+}
+
+/// What post-processing needs of a frame besides the network's output:
+/// its size, metric depth and camera.
+pub struct FrameGeometry {
+    /// `video id: frame t`, for errors.
+    pub at: String,
+    pub height: u32,
+    pub width: u32,
+    pub depth: Vec<f32>,
+    pub projection: psg4d_geometry::Projection,
+}
+
+impl FrameGeometry {
+    /// Frame `t` of `video`.
+    pub fn of(video: &dyn psg4d_data::Video, t: u32) -> Result<Self> {
+        let (height, width) = video.size();
+        Ok(FrameGeometry {
+            at: format!("{}: frame {t}", video.id()),
+            height,
+            width,
+            depth: video.depth(t)?.metres,
+            projection: video.projection(t)?,
+        })
+    }
+}
+
+/// The panoptic segments of one network output (batch item 0) at the
+/// frame's size, with categories, scores, query embeddings and 3D
+/// centroids: post-processing alone, so other thresholds can be tried on
+/// the same output.
+pub fn segments_of(
+    out: &SegOutput,
+    geo: &FrameGeometry,
+    vocab: &psg4d_core::Vocabulary,
+    pcfg: &PanopticConfig,
+) -> Result<Vec<Segment>> {
+    let (h, w) = (geo.height, geo.width);
+    let is_stuff = |c: usize| vocab.category_name(c).is_some_and(|n| vocab.is_stuff(n));
+    let segs = panoptic(out, 0, h as usize, w as usize, pcfg, &is_stuff)
         .map_err(ModelError::tensor("post-processing"))?;
-    let centroids = segment_centroids(video, t, &segs)?;
+    let centroids = segment_centroids(geo, &segs)?;
     Ok(segs
         .into_iter()
         .zip(centroids)
@@ -103,16 +141,13 @@ pub fn segment_video(
     ))
 }
 
-/// Camera-frame 3D centroid of each segment of frame `t` from the video's
-/// depth (`None` where the segment has no valid depth).
+/// Camera-frame 3D centroid of each segment of a frame from its depth
+/// (`None` where the segment has no valid depth).
 pub fn segment_centroids(
-    video: &dyn psg4d_data::Video,
-    t: u32,
+    geo: &FrameGeometry,
     segs: &[PanopticSegment],
 ) -> Result<Vec<Option<[f64; 3]>>> {
-    let depth = video.depth(t)?;
-    let proj = video.projection(t)?;
-    let mut labels = vec![0u32; depth.metres.len()];
+    let mut labels = vec![0u32; geo.depth.len()];
     for (k, s) in segs.iter().enumerate() {
         for (l, &on) in labels.iter_mut().zip(&s.mask) {
             if on {
@@ -120,11 +155,17 @@ pub fn segment_centroids(
             }
         }
     }
-    psg4d_geometry::label_centroids(&proj, &depth.metres, &labels, segs.len(), f64::INFINITY)
-        .map_err(|source| ModelError::Geometry {
-            at: format!("{}: frame {t}", video.id()),
-            source,
-        })
+    psg4d_geometry::label_centroids(
+        &geo.projection,
+        &geo.depth,
+        &labels,
+        segs.len(),
+        f64::INFINITY,
+    )
+    .map_err(|source| ModelError::Geometry {
+        at: geo.at.clone(),
+        source,
+    })
 }
 
 /// Writes feature tubes as safetensors: `track_<id>.features` (`T×d`) and

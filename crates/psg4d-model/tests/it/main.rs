@@ -1,6 +1,7 @@
 //! The model tests, one binary: parity with PyTorch fixtures, the relation
 //! model, the tracker on simulated scenes.
 
+mod calibrate;
 mod configs;
 mod parity;
 mod relation;

@@ -1,0 +1,128 @@
+//! `psg4d calibrate`: stage 1's post-processing thresholds chosen on
+//! validation videos.
+
+use crate::args::CalibrateArgs;
+use crate::datasets;
+use anyhow::{bail, Context, Result};
+use psg4d_model::stage1::calibrate::{best, calibrate, Grid};
+use psg4d_model::stage1::Stage1;
+use std::process::ExitCode;
+
+pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
+    let grid = Grid {
+        scores: a.scores.clone(),
+        overlaps: a.overlaps.clone(),
+    };
+    grid.check()?;
+    let stage1 = Stage1::load(&a.model)?;
+    let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
+    if ds.vocabulary().num_categories() != stage1.model.cfg.num_classes {
+        bail!(
+            "{}: the model predicts {} categories but {} has {}",
+            a.model.display(),
+            stage1.model.cfg.num_classes,
+            a.data.display(),
+            ds.vocabulary().num_categories()
+        );
+    }
+    let Some(ids) = ds.splits().get(&a.split).cloned().filter(|v| !v.is_empty()) else {
+        bail!(
+            "{}: splits: no videos in split {:?} (has {:?})",
+            a.data.display(),
+            a.split,
+            ds.splits().keys().collect::<Vec<_>>()
+        );
+    };
+    let ids: Vec<String> = ids
+        .into_iter()
+        .take(a.videos.unwrap_or(usize::MAX))
+        .collect();
+    let bar = crate::progress::videos(ids.len() as u64, "calibrate");
+    let trials = calibrate(
+        &stage1.model,
+        ds.as_ref(),
+        &ids,
+        &stage1.settings.tracker,
+        &grid,
+        &mut |id| {
+            bar.set_message(id.to_string());
+            bar.inc(1);
+        },
+    )?;
+    bar.finish_and_clear();
+    let current = stage1.settings.panoptic;
+    let top = best(&trials).expect("a non-empty grid").clone();
+    println!(
+        "{} videos of split {:?} of {}:",
+        ids.len(),
+        a.split,
+        a.data.display()
+    );
+    println!(
+        "  {:>5} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>12}",
+        "score", "overlap", "PQ", "things", "stuff", "VPQ", "IDF1", "thing recall"
+    );
+    for t in &trials {
+        let mark = match (t.panoptic == top.panoptic, t.panoptic == current) {
+            (true, true) => "  best, current",
+            (true, false) => "  best",
+            (false, true) => "  current",
+            _ => "",
+        };
+        println!(
+            "  {:>5.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>11.1}%{mark}",
+            t.panoptic.score,
+            t.panoptic.overlap,
+            t.val.val_pq,
+            t.val.val_pq_things,
+            t.val.val_pq_stuff,
+            t.val.val_vpq,
+            t.val.val_idf1,
+            t.thing_recall
+        );
+    }
+    if let Some(path) = &a.json {
+        let rows: Vec<serde_json::Value> = trials
+            .iter()
+            .map(|t| {
+                serde_json::json!({
+                    "score": t.panoptic.score, "overlap": t.panoptic.overlap,
+                    "PQ": t.val.val_pq, "PQ_things": t.val.val_pq_things, "PQ_stuff": t.val.val_pq_stuff,
+                    "VPQ": t.val.val_vpq, "IDF1": t.val.val_idf1, "thing_recall": t.thing_recall,
+                })
+            })
+            .collect();
+        let text = serde_json::to_string_pretty(&serde_json::json!({
+            "model": a.model.display().to_string(), "data": a.data.display().to_string(),
+            "split": a.split, "videos": ids, "current": current, "best": top.panoptic, "trials": rows,
+        }))?;
+        psg4d_core::io::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("{}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    if a.write && top.panoptic != current {
+        let path = a.model.join("config.json");
+        let mut cfg: serde_json::Value = serde_json::from_slice(
+            &psg4d_core::io::read_limited(&path, psg4d_core::io::max_json_bytes())
+                .with_context(|| format!("{}", path.display()))?,
+        )
+        .with_context(|| format!("{}", path.display()))?;
+        cfg["train"]["panoptic"] = serde_json::to_value(top.panoptic)?;
+        psg4d_core::io::write_atomic(&path, serde_json::to_string_pretty(&cfg)?.as_bytes())
+            .with_context(|| format!("{}", path.display()))?;
+        println!(
+            "wrote score {} and overlap {} into {} (were {} and {})",
+            top.panoptic.score,
+            top.panoptic.overlap,
+            path.display(),
+            current.score,
+            current.overlap
+        );
+    } else if a.write {
+        println!(
+            "the current thresholds are the best; {} unchanged",
+            a.model.join("config.json").display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,180 @@
+//! Post-processing thresholds chosen on validation videos: the network runs
+//! once per frame, then every (class score, mask overlap) pair of a grid
+//! post-processes the same outputs, is tracked and scored (PQ, VPQ, IDF1),
+//! so a grid of any size costs one pass of the network.
+
+use super::model::{SegModel, SegOutput};
+use super::panoptic::PanopticConfig;
+use super::segment::{forward_frame, segments_of, FrameGeometry};
+use super::train::{seg_val, SegVal};
+use crate::error::{ModelError, Result};
+use crate::tracker::{tracks_graph, Tracker, TrackerConfig};
+use psg4d_data::Dataset;
+
+/// The thresholds to try: every score with every overlap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Grid {
+    pub scores: Vec<f32>,
+    pub overlaps: Vec<f32>,
+}
+
+impl Grid {
+    /// Checks that both lists are non-empty and within (0, 1].
+    pub fn check(&self) -> Result<()> {
+        for (what, list) in [("scores", &self.scores), ("overlaps", &self.overlaps)] {
+            if list.is_empty() {
+                return Err(ModelError::Mismatch(format!(
+                    "{what}: expected at least one threshold"
+                )));
+            }
+            if let Some(bad) = list.iter().find(|&&x| !(x > 0.0 && x <= 1.0)) {
+                return Err(ModelError::Mismatch(format!(
+                    "{what}: expected thresholds in (0, 1], found {bad}"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The pairs in order: scores outer, overlaps inner.
+    pub fn pairs(&self) -> Vec<PanopticConfig> {
+        self.scores
+            .iter()
+            .flat_map(|&score| {
+                self.overlaps
+                    .iter()
+                    .map(move |&overlap| PanopticConfig { score, overlap })
+            })
+            .collect()
+    }
+}
+
+/// One pair of thresholds and what it scored.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trial {
+    pub panoptic: PanopticConfig,
+    pub val: SegVal,
+    /// Thing-instance recall over all frames (percent).
+    pub thing_recall: f64,
+}
+
+/// Scores every pair of `grid` on videos `ids` of `ds` with the model and
+/// tracker settings given; `each` is called after each video's network
+/// pass with the video's id. Trials come in [`Grid::pairs`] order.
+pub fn calibrate(
+    model: &SegModel,
+    ds: &dyn Dataset,
+    ids: &[String],
+    tracker: &TrackerConfig,
+    grid: &Grid,
+    each: &mut dyn FnMut(&str),
+) -> Result<Vec<Trial>> {
+    grid.check()?;
+    let pairs = grid.pairs();
+    let mut per: Vec<Vec<psg4d_eval::VideoStage1>> = pairs.iter().map(|_| Vec::new()).collect();
+    for id in ids {
+        let video = ds.video(id)?;
+        let gt = ds.scene_graph(id, true)?;
+        let vocab = ds.vocabulary();
+        let frames: Vec<(SegOutput, FrameGeometry)> = (0..video.num_frames())
+            .map(|t| {
+                let mut out = forward_frame(model, video.as_ref(), t)?;
+                // Post-processing reads the last decoder layer only.
+                let last = out.predictions.len().saturating_sub(1);
+                out.predictions.drain(..last);
+                Ok((out, FrameGeometry::of(video.as_ref(), t)?))
+            })
+            .collect::<Result<_>>()?;
+        each(id);
+        let (h, w) = video.size();
+        for (k, pcfg) in pairs.iter().enumerate() {
+            let mut tr = Tracker::new(tracker.clone());
+            for (t, (out, geo)) in frames.iter().enumerate() {
+                tr.step(t as u32, segments_of(out, geo, vocab, pcfg)?);
+            }
+            let tracks = tr.finish(video.num_frames());
+            let pred = tracks_graph(id, video.num_frames(), h, w, vocab.clone(), &tracks);
+            per[k].push(psg4d_eval::stage1_video(&gt, Some(&pred))?);
+        }
+    }
+    Ok(pairs
+        .into_iter()
+        .zip(per)
+        .map(|(panoptic, videos)| {
+            let s = psg4d_eval::Stage1Summary::from_videos(videos.iter());
+            let (tp, all) = s
+                .categories
+                .values()
+                .filter(|c| c.thing)
+                .fold((0, 0), |(tp, all), c| {
+                    (tp + c.frame.tp, all + c.frame.tp + c.frame.fn_)
+                });
+            Trial {
+                panoptic,
+                val: seg_val(&s),
+                thing_recall: 100.0 * tp as f64 / all.max(1) as f64,
+            }
+        })
+        .collect())
+}
+
+/// The trial with the highest PQ (the first of equals).
+pub fn best(trials: &[Trial]) -> Option<&Trial> {
+    trials.iter().fold(None, |b: Option<&Trial>, t| match b {
+        Some(b) if b.val.val_pq >= t.val.val_pq => Some(b),
+        _ => Some(t),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_grid_is_checked_and_walked_scores_first() {
+        let g = Grid {
+            scores: vec![0.3, 0.5],
+            overlaps: vec![0.6, 0.8],
+        };
+        g.check().unwrap();
+        let p: Vec<(f32, f32)> = g.pairs().iter().map(|c| (c.score, c.overlap)).collect();
+        assert_eq!(p, vec![(0.3, 0.6), (0.3, 0.8), (0.5, 0.6), (0.5, 0.8)]);
+        let bad = Grid {
+            scores: vec![0.5, 1.5],
+            overlaps: vec![0.8],
+        };
+        assert_eq!(
+            bad.check().unwrap_err().to_string(),
+            "scores: expected thresholds in (0, 1], found 1.5"
+        );
+        let empty = Grid {
+            scores: vec![0.5],
+            overlaps: vec![],
+        };
+        assert_eq!(
+            empty.check().unwrap_err().to_string(),
+            "overlaps: expected at least one threshold"
+        );
+    }
+
+    #[test]
+    fn best_is_the_highest_pq_and_the_first_of_equals() {
+        let t = |score: f32, pq: f64| Trial {
+            panoptic: PanopticConfig {
+                score,
+                overlap: 0.8,
+            },
+            val: SegVal {
+                val_pq: pq,
+                val_pq_things: 0.0,
+                val_pq_stuff: 0.0,
+                val_vpq: 0.0,
+                val_idf1: 0.0,
+            },
+            thing_recall: 0.0,
+        };
+        let trials = [t(0.3, 10.0), t(0.4, 12.0), t(0.5, 12.0), t(0.6, 11.0)];
+        assert_eq!(best(&trials).unwrap().panoptic.score, 0.4);
+        assert!(best(&[]).is_none());
+    }
+}

@@ -1,0 +1,73 @@
+//! Calibration post-processes cached network outputs: for the model's own
+//! thresholds it must score exactly what the direct path (network and
+//! post-processing per frame, as validation and `psg4d segment` run it)
+//! scores, and other thresholds must change the numbers.
+
+use psg4d_model::stage1::calibrate::{calibrate, Grid};
+use psg4d_model::stage1::train::{evaluate, seg_val};
+use psg4d_model::stage1::{PanopticConfig, Stage1};
+use psg4d_sim::{write::OutLayout, Preset, SimConfig};
+use std::path::Path;
+
+#[test]
+fn calibration_matches_the_direct_path_at_the_current_thresholds() {
+    let model = Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../models/hoi_cpu_small"
+    ));
+    let stage1 = Stage1::load(model).unwrap();
+    let d = tempfile::tempdir().unwrap();
+    let cfg = SimConfig {
+        preset: Preset::Hoi,
+        videos: 2,
+        frames: 8,
+        width: 160,
+        height: 120,
+        fps: 15.0,
+        seed: 5,
+        splits: vec![("val".into(), 1.0)],
+        scene: None,
+        scene_every: None,
+        sensor: None,
+    };
+    psg4d_sim::simulate(&cfg, OutLayout::Native, d.path(), &psg4d_data::Silent).unwrap();
+    let ds = psg4d_data::open_dataset(d.path(), None).unwrap();
+    let ids = ds.splits()["val"].clone();
+    let current = stage1.settings.panoptic;
+    let grid = Grid {
+        scores: vec![current.score, 0.9],
+        overlaps: vec![current.overlap],
+    };
+    let mut seen = Vec::new();
+    let trials = calibrate(
+        &stage1.model,
+        ds.as_ref(),
+        &ids,
+        &stage1.settings.tracker,
+        &grid,
+        &mut |id| seen.push(id.to_string()),
+    )
+    .unwrap();
+    assert_eq!(seen, ids);
+    assert_eq!(trials.len(), 2);
+    assert_eq!(trials[0].panoptic, current);
+    let direct = evaluate(
+        &stage1.model,
+        ds.as_ref(),
+        &ids,
+        &current,
+        &stage1.settings.tracker,
+    )
+    .unwrap();
+    assert_eq!(trials[0].val, seg_val(&direct));
+    // A stricter class score keeps fewer segments: other numbers.
+    assert_eq!(
+        trials[1].panoptic,
+        PanopticConfig {
+            score: 0.9,
+            overlap: current.overlap
+        }
+    );
+    assert_ne!(trials[1].val, trials[0].val);
+    assert!(trials[1].thing_recall <= trials[0].thing_recall);
+}
