@@ -216,7 +216,7 @@ mod tests {
             );
         }
         // Cells no point touches get no gradient; some cells get some.
-        assert!(g.iter().any(|&x| x == 0.0) && g.iter().any(|&x| x != 0.0));
+        assert!(g.contains(&0.0) && g.iter().any(|&x| x != 0.0));
     }
 
     #[test]
