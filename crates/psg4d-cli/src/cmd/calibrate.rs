@@ -16,15 +16,7 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
     grid.check()?;
     let stage1 = Stage1::load(&a.model)?;
     let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
-    if ds.vocabulary().num_categories() != stage1.model.cfg.num_classes {
-        bail!(
-            "{}: the model predicts {} categories but {} has {}",
-            a.model.display(),
-            stage1.model.cfg.num_classes,
-            a.data.display(),
-            ds.vocabulary().num_categories()
-        );
-    }
+    super::check_categories(&stage1, &a.model, ds.as_ref(), &a.data)?;
     let Some(ids) = ds.splits().get(&a.split).cloned().filter(|v| !v.is_empty()) else {
         bail!(
             "{}: splits: no videos in split {:?} (has {:?})",

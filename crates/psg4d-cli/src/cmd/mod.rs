@@ -68,3 +68,23 @@ pub fn open_video(
         }
     }
 }
+
+/// Refuses a stage-1 model (from `model`) whose categories differ from the
+/// dataset's (at `data`).
+pub fn check_categories(
+    stage1: &psg4d_model::stage1::Stage1,
+    model: &Path,
+    ds: &dyn psg4d_data::Dataset,
+    data: &Path,
+) -> Result<()> {
+    if stage1.model.cfg.num_classes != ds.vocabulary().num_categories() {
+        bail!(
+            "{}: the stage-1 model predicts {} categories but {} has {}",
+            model.display(),
+            stage1.model.cfg.num_classes,
+            data.display(),
+            ds.vocabulary().num_categories()
+        );
+    }
+    Ok(())
+}

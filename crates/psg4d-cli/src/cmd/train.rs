@@ -187,15 +187,7 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
     let ds = crate::datasets::open_data(&a.data, None, &a.data_opts)?;
     let (train_ids, val_ids) = split_ids(ds.as_ref(), &a.data)?;
     let stage1 = Stage1::load(&a.seg)?;
-    if stage1.model.cfg.num_classes != ds.vocabulary().num_categories() {
-        bail!(
-            "{}: the stage-1 model predicts {} categories but {} has {}",
-            a.seg.display(),
-            stage1.model.cfg.num_classes,
-            a.data.display(),
-            ds.vocabulary().num_categories()
-        );
-    }
+    super::check_categories(&stage1, &a.seg, ds.as_ref(), &a.data)?;
     let (cfg, mut tcfg) = psg4d_model::relation::train::resolve_configs(
         &stage1.model.cfg,
         ds.vocabulary(),

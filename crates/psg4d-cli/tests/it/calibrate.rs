@@ -134,7 +134,7 @@ fn calibrate_refuses_bad_splits_thresholds_and_categories() {
     assert_eq!(
         run(&[], &gta),
         format!(
-            "error: {}: the model predicts 20 categories but {} has 31",
+            "error: {}: the stage-1 model predicts 20 categories but {} has 31",
             model().display(),
             gta.display()
         )
