@@ -413,3 +413,78 @@ fn train_pipeline_train_rel_and_bench_table() {
     );
     assert_eq!(std::fs::read_to_string(b.join("table.md")).unwrap(), table);
 }
+
+#[test]
+fn point_supervised_training_runs_and_resumes_exactly() {
+    let d = tempfile::tempdir().unwrap();
+    let data = d.path().join("hoi");
+    let (code, _, err) = psg4d(&[
+        "simulate",
+        "--preset",
+        "hoi",
+        "--videos",
+        "3",
+        "--frames",
+        "6",
+        "--size",
+        "96x64",
+        "--seed",
+        "2",
+        "--out",
+        s(&data),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let mut cfg = tiny_seg_config(2);
+    cfg["train"]["mask_targets"] = "points".into();
+    let cfg_path = d.path().join("points.json");
+    std::fs::write(&cfg_path, cfg.to_string()).unwrap();
+    let train = |out: &std::path::Path, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "seg",
+            "--data",
+            s(&data),
+            "--out",
+            s(out),
+            "--config",
+            s(&cfg_path),
+        ];
+        args.extend_from_slice(extra);
+        let (code, out, err) = psg4d(&args);
+        assert_eq!(code, 0, "{err}");
+        out
+    };
+    let full = d.path().join("full");
+    let out = train(&full, &[]);
+    assert!(out.contains("\nepoch 1: loss "), "{out}");
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(full.join("config.json")).unwrap()).unwrap();
+    assert_eq!(saved["train"]["mask_targets"], "points");
+    let losses: Vec<f64> = std::fs::read_to_string(full.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["loss"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    assert!(
+        losses.len() == 2 && losses.iter().all(|l| l.is_finite()),
+        "{losses:?}"
+    );
+    // Importance sampling draws from the seeded stream: a resumed run is exact.
+    let part = d.path().join("part");
+    train(&part, &["--stop-after", "1"]);
+    train(&part, &["--resume"]);
+    assert_eq!(
+        std::fs::read(part.join("model.safetensors")).unwrap(),
+        std::fs::read(full.join("model.safetensors")).unwrap()
+    );
+    // The default (cell targets) is not written into configs.
+    let cells = d.path().join("cells");
+    std::fs::write(&cfg_path, tiny_seg_config(1).to_string()).unwrap();
+    train(&cells, &[]);
+    let saved = std::fs::read_to_string(cells.join("config.json")).unwrap();
+    assert!(!saved.contains("mask_targets"), "{saved}");
+}

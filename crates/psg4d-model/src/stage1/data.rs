@@ -20,8 +20,11 @@ pub struct Sample {
     pub depth: Vec<f32>,
     /// Class index per target segment.
     pub labels: Vec<usize>,
-    /// `M×h×w` binary masks at 1/4 of the input ([`SegConfig::mask_size`]).
+    /// `M×h×w` binary masks at `mask_size`.
     pub masks: Vec<f32>,
+    /// `[h, w]` of `masks`: 1/4 of the input ([`SegConfig::mask_size`]),
+    /// or the input's own size for point supervision.
+    pub mask_size: [usize; 2],
     /// Entity id per target (for evaluation).
     pub ids: Vec<u32>,
 }
@@ -76,15 +79,23 @@ pub fn inputs(
     Ok((x, dx))
 }
 
-/// Frames `0, stride, 2·stride, …` of the given videos, with targets.
+/// Frames `0, stride, 2·stride, …` of the given videos, with targets: at
+/// mask resolution, each segment covering at least 2 cells; or, with
+/// `full`, at the input's resolution, every segment with a pixel.
 pub fn load(
     ds: &dyn Dataset,
     ids: &[String],
     stride: u32,
     cfg: &SegConfig,
+    full: bool,
 ) -> psg4d_data::Result<Vec<Sample>> {
     let vocab = ds.vocabulary().clone();
-    let [mh, mw] = cfg.mask_size();
+    let [mh, mw] = if full {
+        cfg.input_size
+    } else {
+        cfg.mask_size()
+    };
+    let min_cells = if full { 1 } else { 2 };
     let mut out = Vec::new();
     for id in ids {
         let video = ds.video(id)?;
@@ -112,7 +123,7 @@ pub fn load(
             let (mut labels, mut masks, mut eids) = (Vec::new(), Vec::new(), Vec::new());
             for (&eid, &n) in &counts {
                 let Some(&c) = class.get(&eid) else { continue };
-                if n < 2 {
+                if n < min_cells {
                     continue;
                 }
                 labels.push(c);
@@ -124,6 +135,7 @@ pub fn load(
                 depth,
                 labels,
                 masks,
+                mask_size: [mh, mw],
                 ids: eids,
             });
         }
@@ -148,7 +160,7 @@ pub fn augment(s: &Sample, cfg: &SegConfig, r: &mut dyn FnMut() -> f32) -> Sampl
     if r() < 0.5 {
         flip(&mut a.rgb, 3, h, w);
         flip(&mut a.depth, 2, h, w);
-        let [mh, mw] = cfg.mask_size();
+        let [mh, mw] = s.mask_size;
         flip(&mut a.masks, s.labels.len(), mh, mw);
     }
     let (gain, bias) = (0.8 + 0.4 * r(), 0.3 * (r() - 0.5));

@@ -17,4 +17,4 @@ pub use config::SegConfig;
 pub use model::{SegModel, SegOutput};
 pub use panoptic::{PanopticConfig, PanopticSegment};
 pub use segment::Stage1;
-pub use train::{train_seg, SegMetrics, SegRun, SegVal, TrainConfig};
+pub use train::{train_seg, MaskTargets, SegMetrics, SegRun, SegVal, TrainConfig};

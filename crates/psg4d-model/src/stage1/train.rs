@@ -35,6 +35,29 @@ pub struct TrainConfig {
     pub val_videos: usize,
     pub panoptic: PanopticConfig,
     pub tracker: TrackerConfig,
+    /// How masks are supervised (cells at 1/4 of the input unless set).
+    #[serde(default, skip_serializing_if = "MaskTargets::is_cells")]
+    pub mask_targets: MaskTargets,
+}
+
+/// How stage 1's masks are supervised.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MaskTargets {
+    /// Targets at 1/4 of the input (segments under 2 cells dropped), 256
+    /// sampled cells shared by the matcher and the losses.
+    #[default]
+    Cells,
+    /// Mask2Former's: targets at the input's resolution (every segment with
+    /// a pixel), uniform points for the matcher and importance-sampled ones
+    /// (oversample 3, importance 0.75) for the losses.
+    Points,
+}
+
+impl MaskTargets {
+    pub fn is_cells(&self) -> bool {
+        *self == MaskTargets::Cells
+    }
 }
 
 impl Default for TrainConfig {
@@ -51,6 +74,7 @@ impl Default for TrainConfig {
             val_videos: 3,
             panoptic: PanopticConfig::default(),
             tracker: TrackerConfig::default(),
+            mask_targets: MaskTargets::Cells,
         }
     }
 }
@@ -137,10 +161,10 @@ impl engine::Step for SegStep<'_> {
             .collect();
         let refs: Vec<&Sample> = aug.iter().collect();
         let (r, d) = batch(&refs, mcfg, dev).map_err(ModelError::tensor("batch"))?;
-        let [mh, mw] = mcfg.mask_size();
         let targets: Vec<Target> = aug
             .iter()
             .map(|s| {
+                let [mh, mw] = s.mask_size;
                 Ok(Target {
                     labels: s.labels.clone(),
                     masks: Tensor::from_vec(s.masks.clone(), (s.labels.len(), mh, mw), dev)?,
@@ -239,9 +263,18 @@ pub fn train_seg(
             cfg: mcfg,
             tcfg,
             ds,
-            samples: load(ds, run.train_ids, tcfg.frame_stride, mcfg)?,
+            samples: load(
+                ds,
+                run.train_ids,
+                tcfg.frame_stride,
+                mcfg,
+                tcfg.mask_targets == MaskTargets::Points,
+            )?,
             val: run.val_ids.iter().take(tcfg.val_videos).cloned().collect(),
-            weights: LossWeights::default(),
+            weights: LossWeights {
+                point_sampling: (tcfg.mask_targets == MaskTargets::Points).then_some((3.0, 0.75)),
+                ..LossWeights::default()
+            },
         })
     };
     let last = engine::fit(&mut vm, &schedule, &engine_run, prepare, report)?;
