@@ -108,6 +108,10 @@ pub fn image_loss_points(
     })
 }
 
+/// Gives the `n×P` (prediction, target) mask values of matched
+/// `(target, query)` pairs.
+type PairsAt<'a> = dyn FnMut(&[(usize, usize)]) -> Result<(Tensor, Tensor)> + 'a;
+
 /// The loss given predicted mask logits `pl` (`Q×P`) and target masks `tp`
 /// (`M×P`) at the matcher's points: Hungarian matching, cross-entropy over
 /// every query, and BCE + dice on the `n×P` (prediction, target) pairs
@@ -118,7 +122,7 @@ fn matched_loss(
     tp: Option<&Tensor>,
     target: &Target,
     w: &LossWeights,
-    pairs_at: &mut dyn FnMut(&[(usize, usize)]) -> Result<(Tensor, Tensor)>,
+    pairs_at: &mut PairsAt,
 ) -> Result<Tensor> {
     let (q, k1) = class.dims2()?;
     let no_obj = k1 - 1;
