@@ -63,5 +63,5 @@ fn every_config_file_resolves() {
         assert!(!m.name.is_empty());
         n += 1;
     }
-    assert_eq!(n, 5);
+    assert_eq!(n, 6);
 }
