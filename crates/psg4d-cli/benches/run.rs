@@ -25,7 +25,7 @@
 //! `models/demo` with its stage 1 run at the frame size (64×48 instead of
 //! 320×256: a fast model that still finds this scene's people, bottles and
 //! floor and tracks them), or `--model DIR`, or with `--untrained` a seeded
-//! untrained one with the tiny stage-1 shape of `tests/train.rs` (score
+//! untrained one with the tiny stage-1 shape of `tests/it/train.rs` (score
 //! thresholds at 0 so that it finds segments at all; it finds about one).
 //! A warm-up stream of one window and a frame runs first, so that one-time
 //! allocations (thread pools, per-thread matrix scratch) fall outside the
