@@ -556,6 +556,19 @@ impl Stage1Summary {
         sizes
     }
 
+    /// Recall of thing instances over all frames and thing categories
+    /// (percent; 0 without thing ground truth).
+    pub fn thing_recall(&self) -> f64 {
+        let (tp, all) = self
+            .categories
+            .values()
+            .filter(|c| c.thing)
+            .fold((0, 0), |(tp, all), c| {
+                (tp + c.frame.tp, all + c.frame.tp + c.frame.fn_)
+            });
+        pct(tp as f64 / all.max(1) as f64)
+    }
+
     /// `(IDF1, IDP, IDR, MOTA)` in percent.
     pub fn identity(&self) -> (f64, f64, f64, f64) {
         let t = &self.tracks;

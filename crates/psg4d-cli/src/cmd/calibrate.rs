@@ -93,12 +93,8 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
         println!("wrote {}", path.display());
     }
     if a.write && top.panoptic != current {
-        let path = a.model.join("config.json");
-        let mut cfg: serde_json::Value = serde_json::from_slice(
-            &psg4d_core::io::read_limited(&path, psg4d_core::io::max_json_bytes())
-                .with_context(|| format!("{}", path.display()))?,
-        )
-        .with_context(|| format!("{}", path.display()))?;
+        let run = psg4d_model::engine::RunFolder::open(&a.model)?;
+        let (path, mut cfg) = (run.config_path(), run.config);
         cfg["train"]["panoptic"] = serde_json::to_value(top.panoptic)?;
         psg4d_core::io::write_atomic(&path, serde_json::to_string_pretty(&cfg)?.as_bytes())
             .with_context(|| format!("{}", path.display()))?;

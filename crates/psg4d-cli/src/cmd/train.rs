@@ -74,7 +74,7 @@ fn train_seg(
     use psg4d_model::engine::Event;
     use psg4d_model::stage1::{SegConfig, SegRun, TrainConfig};
     let ds = datasets::open_data(data, None, data_opts)?;
-    let (train_ids, val_ids) = split_ids(ds.as_ref(), data)?;
+    let (train_ids, val_ids) = psg4d_data::splits::train_and_val(ds.as_ref(), data)?;
     let classes = ds.vocabulary().num_categories();
     let (mut mcfg, mut tcfg) = (SegConfig::cpu_small(classes), TrainConfig::default());
     if let Some(p) = config {
@@ -156,11 +156,6 @@ impl From<TubesArg> for TubeSource {
     }
 }
 
-/// `(train, val)` video ids of a dataset.
-fn split_ids(ds: &dyn Dataset, data: &Path) -> Result<(Vec<String>, Vec<String>)> {
-    Ok(psg4d_data::splits::train_and_val(ds, data)?)
-}
-
 /// Relation samples of `ids` with a progress bar.
 fn samples(
     stage1: &Stage1,
@@ -185,7 +180,7 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
     // Held through the tube cache and training (which claims it again).
     let _claim = psg4d_core::io::claim_output(&a.out)?;
     let ds = crate::datasets::open_data(&a.data, None, &a.data_opts)?;
-    let (train_ids, val_ids) = split_ids(ds.as_ref(), &a.data)?;
+    let (train_ids, val_ids) = psg4d_data::splits::train_and_val(ds.as_ref(), &a.data)?;
     let stage1 = Stage1::load(&a.seg)?;
     super::check_categories(&stage1, &a.seg, ds.as_ref(), &a.data)?;
     let (cfg, mut tcfg) = psg4d_model::relation::train::resolve_configs(

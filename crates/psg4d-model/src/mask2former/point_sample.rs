@@ -11,7 +11,7 @@
 //! respect to the map comes from candle's autograd (the points are
 //! constants).
 
-use candle_core::{DType, Device, Result, Tensor};
+use candle_core::{DType, Result, Tensor};
 use psg4d_core::Rng;
 
 /// A point `(x, y)` in `[0, 1]²`.
@@ -110,15 +110,10 @@ pub fn importance_points(
     Ok(out)
 }
 
-/// Points as a `P×2` tensor (for callers that batch them).
-pub fn points_tensor(points: &[Point], dev: &Device) -> Result<Tensor> {
-    let flat: Vec<f32> = points.iter().flat_map(|p| [p[0], p[1]]).collect();
-    Tensor::from_vec(flat, (points.len(), 2), dev)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use candle_core::Device;
 
     fn map(c: usize, h: usize, w: usize) -> Tensor {
         let v: Vec<f32> = (0..c * h * w)

@@ -102,17 +102,10 @@ pub fn calibrate(
         .zip(per)
         .map(|(panoptic, videos)| {
             let s = psg4d_eval::Stage1Summary::from_videos(videos.iter());
-            let (tp, all) = s
-                .categories
-                .values()
-                .filter(|c| c.thing)
-                .fold((0, 0), |(tp, all), c| {
-                    (tp + c.frame.tp, all + c.frame.tp + c.frame.fn_)
-                });
             Trial {
                 panoptic,
                 val: seg_val(&s),
-                thing_recall: 100.0 * tp as f64 / all.max(1) as f64,
+                thing_recall: s.thing_recall(),
             }
         })
         .collect())
