@@ -39,6 +39,10 @@ pub enum ModelError {
     /// together, e.g. different category counts.
     #[error("{0}")]
     Mismatch(String),
+    /// An argument cannot be used (an empty point cloud, a voxel size that
+    /// is not positive); the message says what was expected.
+    #[error("{0}")]
+    Input(String),
     /// Training produced a non-finite loss.
     #[error("epoch {epoch}, {at}: the loss is {loss}; lower the learning rate")]
     Diverged { epoch: usize, at: String, loss: f32 },

@@ -10,8 +10,9 @@
 //! Building blocks: `backbone` (ResNet and torchvision import), `sa_gate`,
 //! `mask2former` (pixel decoders, transformer decoder, matcher,
 //! criterion), `nn` (attention, layer norm, MLP), `init` (seeded reference
-//! initialisation) and `kernels` (our CPU convolution, batch norm and max
-//! pool with backward).
+//! initialisation), `kernels` (our CPU convolution, batch norm and max
+//! pool with backward) and `sparse` (sparse 3-D convolution on voxelised
+//! point clouds, for the point-cloud stage 1).
 
 pub mod backbone;
 pub mod bench;
@@ -25,6 +26,7 @@ pub mod nn;
 pub mod pipeline;
 pub mod relation;
 pub mod sa_gate;
+pub mod sparse;
 pub mod stage1;
 pub mod tracker;
 

@@ -207,14 +207,14 @@ fn col2im<T: Float>(col: &[T], g: &Geom, dx: &mut [T]) {
 
 /// A row-major or transposed view of a matrix for [`matmul`].
 #[derive(Clone, Copy)]
-struct Mat<T> {
+pub(crate) struct Mat<T> {
     ptr: *const T,
     rs: isize,
     cs: isize,
 }
 
 impl<T> Mat<T> {
-    fn rows(s: &[T], cols: usize) -> Self {
+    pub(crate) fn rows(s: &[T], cols: usize) -> Self {
         Mat {
             ptr: s.as_ptr(),
             rs: cols as isize,
@@ -222,7 +222,7 @@ impl<T> Mat<T> {
         }
     }
     /// The transpose of the row-major `s` with `cols` columns.
-    fn transposed(s: &[T], cols: usize) -> Self {
+    pub(crate) fn transposed(s: &[T], cols: usize) -> Self {
         Mat {
             ptr: s.as_ptr(),
             rs: 1,
@@ -232,7 +232,7 @@ impl<T> Mat<T> {
 }
 
 /// `dst (m×n, row-major) = [dst +] lhs (m×k) · rhs (k×n)`.
-fn matmul<T: Float>(
+pub(crate) fn matmul<T: Float>(
     dst: &mut [T],
     (m, n, k): (usize, usize, usize),
     lhs: Mat<T>,
@@ -273,7 +273,7 @@ fn matmul<T: Float>(
     }
 }
 
-fn threads() -> usize {
+pub(crate) fn threads() -> usize {
     rayon::current_num_threads().max(1)
 }
 
@@ -404,7 +404,7 @@ fn backward_kernel<T: Float>(x: &[T], dy: &[T], g: &Geom) -> Vec<T> {
 }
 
 /// Runs `f` on the two operands as f32 or f64 slices.
-fn dispatch(
+pub(crate) fn dispatch(
     name: &str,
     s1: &CpuStorage,
     l1: &Layout,

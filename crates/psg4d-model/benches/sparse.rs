@@ -1,0 +1,173 @@
+//! Sparse 3-D convolution on a 54 k-site scene, measured in one run:
+//! `cargo bench -p psg4d-model --bench sparse`
+//!
+//! The scene is a room corner voxelised at 2 cm: a 3 m × 3 m floor, two
+//! 2 m walls, a table top and two boxes, surfaces one voxel thick (what
+//! depth gives). For the layers of a sparse U-Net (sub-manifold 3³ at
+//! three widths, a strided 2³ down and an inverse 2³ up), single
+//! precision:
+//!
+//! - rule-book construction;
+//! - forward, and forward + backward (the input and weight gradients,
+//!   `sparse_conv_grads`, what autograd calls);
+//! - effective GFLOP/s, counting only the multiply-adds of active pairs
+//!   (`2 · pairs · cin · cout` forward, twice that backward), and its
+//!   fraction of this machine's GEMM throughput, measured first;
+//! - the dense lower bound for the same active sites: one im2col GEMM,
+//!   `n_out × (volume · cin)` by `(volume · cin) × cout`, timed here, which
+//!   is what a dense convolution would cost if it only visited the output
+//!   sites (and treated every inactive neighbour as a zero).
+//!
+//! `PSG4D_BENCH_REPS` sets the repetitions (default 5).
+
+#[path = "common/timing.rs"]
+mod timing;
+
+use candle_core::{Device, Tensor};
+use psg4d_model::sparse::{sparse_conv, sparse_conv_grads, Coord, Rulebook, Sites};
+use std::sync::Arc;
+use std::time::Instant;
+use timing::{gemm_ceiling, median, reps};
+
+fn room() -> Vec<Coord> {
+    let mut s = Vec::new();
+    let mut add = |x: i32, y: i32, z: i32| s.push([0, x, y, z]);
+    for x in 0..150 {
+        for y in 0..150 {
+            add(x, y, 0); // floor
+        }
+    }
+    for y in 0..150 {
+        for z in 1..100 {
+            add(0, y, z); // wall
+        }
+    }
+    for x in 1..150 {
+        for z in 1..100 {
+            add(x, 0, z); // wall
+        }
+    }
+    for x in 60..100 {
+        for y in 60..100 {
+            add(x, y, 38); // table top
+        }
+    }
+    // Two boxes, their five visible faces.
+    for (x0, y0, e) in [(20, 100, 20), (110, 20, 15)] {
+        for a in 0..e {
+            for b in 0..e {
+                add(x0 + a, y0 + b, e); // top
+                add(x0, y0 + a, 1 + b); // sides
+                add(x0 + e - 1, y0 + a, 1 + b);
+                add(x0 + a, y0, 1 + b);
+                add(x0 + a, y0 + e - 1, 1 + b);
+            }
+        }
+    }
+    s.sort_unstable();
+    s.dedup();
+    s
+}
+
+fn rand(dims: &[usize], seed: u64) -> Tensor {
+    let mut rng = psg4d_core::Rng::new(seed);
+    let n: usize = dims.iter().product();
+    let v: Vec<f32> = (0..n).map(|_| rng.range(-1.0, 1.0) as f32).collect();
+    Tensor::from_vec(v, dims, &Device::Cpu).unwrap()
+}
+
+/// Seconds of one im2col GEMM `m × k` by `k × n`, single precision.
+fn dense_gemm(m: usize, k: usize, n: usize) -> f64 {
+    let a = vec![0.5f32; m * k];
+    let b = vec![0.25f32; k * n];
+    let mut c = vec![0f32; m * n];
+    let threads = rayon::current_num_threads();
+    median(reps(), || unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            a.as_ptr(),
+            1,
+            k as isize,
+            b.as_ptr(),
+            1,
+            n as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::Rayon(threads),
+        )
+    })
+}
+
+fn layer(name: &str, rules: &Arc<Rulebook>, cin: usize, cout: usize, ceiling: f64) {
+    let v = rules.volume();
+    let x = rand(&[rules.n_in(), cin], 1);
+    let w = (rand(&[v, cin, cout], 2) * 0.1).unwrap();
+    let g = rand(&[rules.n_out(), cout], 3);
+    let fwd = median(reps(), || {
+        sparse_conv(&x, &w, rules).unwrap();
+    });
+    let bwd = median(reps(), || {
+        sparse_conv_grads(&x, &w, &g, rules).unwrap();
+    });
+    let both = fwd + bwd;
+    let flops = 2.0 * (rules.pair_count() * cin * cout) as f64;
+    let gf = |f: f64, s: f64| f / s / 1e9;
+    let dense = dense_gemm(rules.n_out(), v * cin, cout);
+    println!(
+        "| {name} | {} → {} | {cin} → {cout} | {:.1} % | {:.2} | {:.1} ({:.0} %) | {:.2} | {:.1} ({:.0} %) | {:.2} | {:.2} |",
+        rules.n_in(),
+        rules.n_out(),
+        100.0 * rules.pair_count() as f64 / (rules.n_out() * v) as f64,
+        fwd * 1e3,
+        gf(flops, fwd),
+        100.0 * gf(flops, fwd) / ceiling,
+        both * 1e3,
+        gf(3.0 * flops, both),
+        100.0 * gf(3.0 * flops, both) / ceiling,
+        dense * 1e3,
+        fwd / dense,
+    );
+}
+
+fn main() {
+    let ceiling = gemm_ceiling();
+    println!(
+        "GEMM ceiling (1024³, f32, {} threads): {ceiling:.1} GFLOP/s\n",
+        rayon::current_num_threads()
+    );
+    let coords = room();
+    let t0 = Instant::now();
+    let sites = Sites::new(coords).unwrap();
+    let sub = sites.submanifold(3, 1).unwrap().shared();
+    let build_sub = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let (coarse, down) = sites.downsample(2).unwrap();
+    let build_down = t1.elapsed().as_secs_f64();
+    let sub2 = coarse.submanifold(3, 1).unwrap().shared();
+    let up = down.transposed().shared();
+    let down = down.shared();
+    println!(
+        "scene: {} sites at full resolution, {} at 1/2; rule books: sub-manifold 3³ {:.1} ms ({} pairs), strided 2³ {:.1} ms\n",
+        sites.len(),
+        coarse.len(),
+        build_sub * 1e3,
+        sub.pair_count(),
+        build_down * 1e3
+    );
+    println!("| layer | sites in → out | channels | pairs / (out · volume) | forward ms | forward GFLOP/s (of ceiling) | fwd + bwd ms | fwd + bwd GFLOP/s (of ceiling) | dense im2col GEMM ms | forward / dense |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    layer("sub-manifold 3³", &sub, 16, 16, ceiling);
+    layer("sub-manifold 3³", &sub, 32, 32, ceiling);
+    layer("strided 2³ down", &down, 16, 32, ceiling);
+    layer("sub-manifold 3³ at 1/2", &sub2, 64, 64, ceiling);
+    layer("inverse 2³ up", &up, 32, 16, ceiling);
+}

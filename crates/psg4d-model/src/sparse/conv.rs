@@ -1,0 +1,281 @@
+//! Sparse 3-D convolution as our own op: for each block of output rows and
+//! each kernel offset, gather the input rows that feed it, one GEMM with
+//! that offset's `cin × cout` weight, and add the result into the block.
+//! Backward: the input gradient is the same gather → GEMM → add over the
+//! rule book's reverse table with the weights transposed; the weight
+//! gradient of offset `t` is `X[inputs of t]ᵀ · dY[outputs of t]`, one
+//! GEMM per offset. Blocks of output rows (forward, input gradient) and
+//! offsets (weight gradient) run in parallel; no two threads write the
+//! same row.
+//!
+//! The weight is `volume × cin × cout` (offset `t` of the rule book, x
+//! slowest). Submanifold, strided and inverse convolutions are the same op
+//! over different rule books ([`super::Sites::submanifold`],
+//! [`super::Sites::downsample`], [`super::Rulebook::transposed`]).
+
+use super::coords::{Rulebook, NONE};
+use crate::kernels::conv::{dispatch, matmul, Float, Mat};
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// Output rows per work item of the forward pass and the input gradient.
+const BLOCK: usize = 256;
+
+/// `out (rows × cout) = Σ_t gather(x, table[·, t]) · w_t`, where `x` has
+/// `cin` columns and `w_t` is `cin × cout` row-major; with `transpose`,
+/// `w_t` is stored `cout × cin` row-major and read as its transpose (the
+/// input gradient, where the roles of the channel counts swap).
+fn gather_gemm<T: Float>(
+    x: &[T],
+    cin: usize,
+    w: &[T],
+    cout: usize,
+    table: &[u32],
+    volume: usize,
+    transpose: bool,
+) -> Vec<T> {
+    let rows = table.len() / volume.max(1);
+    let mut out = vec![T::default(); rows * cout];
+    let wt = cin * cout;
+    out.par_chunks_mut(BLOCK * cout).enumerate().for_each_init(
+        || (Vec::new(), Vec::new(), Vec::new()),
+        |(sel, buf, tmp): &mut (Vec<usize>, Vec<T>, Vec<T>), (b, block)| {
+            let r0 = b * BLOCK;
+            let n = block.len() / cout;
+            for t in 0..volume {
+                sel.clear();
+                buf.clear();
+                for r in 0..n {
+                    let i = table[(r0 + r) * volume + t];
+                    if i != NONE {
+                        sel.push(r);
+                        let i = i as usize;
+                        buf.extend_from_slice(&x[i * cin..(i + 1) * cin]);
+                    }
+                }
+                let m = sel.len();
+                if m == 0 {
+                    continue;
+                }
+                let wk = &w[t * wt..(t + 1) * wt];
+                let rhs = if transpose {
+                    Mat::transposed(wk, cin)
+                } else {
+                    Mat::rows(wk, cout)
+                };
+                tmp.resize(m * cout, T::default());
+                matmul(tmp, (m, cout, cin), Mat::rows(buf, cin), rhs, false, 1);
+                for (j, &r) in sel.iter().enumerate() {
+                    for (d, &v) in block[r * cout..(r + 1) * cout]
+                        .iter_mut()
+                        .zip(&tmp[j * cout..(j + 1) * cout])
+                    {
+                        *d += v;
+                    }
+                }
+            }
+        },
+    );
+    out
+}
+
+/// `dW_t = X[inputs of t]ᵀ · dY[outputs of t]` for every offset.
+fn weight_grad<T: Float>(x: &[T], cin: usize, dy: &[T], cout: usize, rules: &Rulebook) -> Vec<T> {
+    let parts: Vec<Vec<T>> = (0..rules.volume())
+        .into_par_iter()
+        .map_init(
+            || (Vec::new(), Vec::new()),
+            |(a, g): &mut (Vec<T>, Vec<T>), t| {
+                let pairs = rules.pairs(t);
+                let mut dw = vec![T::default(); cin * cout];
+                // In chunks, so the gathered rows stay in cache.
+                for chunk in pairs.chunks(BLOCK) {
+                    a.clear();
+                    g.clear();
+                    for &(o, i) in chunk {
+                        let (o, i) = (o as usize, i as usize);
+                        a.extend_from_slice(&x[i * cin..(i + 1) * cin]);
+                        g.extend_from_slice(&dy[o * cout..(o + 1) * cout]);
+                    }
+                    matmul(
+                        &mut dw,
+                        (cin, cout, chunk.len()),
+                        Mat::transposed(a, cin),
+                        Mat::rows(g, cout),
+                        true,
+                        1,
+                    );
+                }
+                dw
+            },
+        )
+        .collect();
+    parts.concat()
+}
+
+fn check(rules: &Rulebook, x: &[usize], w: &[usize], rows: usize, what: &str) -> Result<()> {
+    let (&[n, cin], &[v, wcin, _]) = (x, w) else {
+        candle_core::bail!(
+            "{what}: expected an N×C feature matrix and a volume×Cin×Cout weight, got {x:?} and {w:?}"
+        );
+    };
+    if n != rows || v != rules.volume() || wcin != cin {
+        candle_core::bail!(
+            "{what}: features {x:?} and weight {w:?} do not fit the rule book ({rows} rows, {} offsets)",
+            rules.volume()
+        );
+    }
+    Ok(())
+}
+
+/// The forward op: `(features n_in × cin, weight volume × cin × cout) →
+/// n_out × cout`.
+struct SparseConvOp(Arc<Rulebook>);
+
+impl CustomOp2 for SparseConvOp {
+    fn name(&self) -> &'static str {
+        "psg4d-sparse-conv3d"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let r = &self.0;
+        check(r, l1.dims(), l2.dims(), r.n_in(), self.name())?;
+        let (cin, cout) = (l2.dims()[1], l2.dims()[2]);
+        let v = r.volume();
+        let out = dispatch(
+            self.name(),
+            s1,
+            l1,
+            s2,
+            l2,
+            |x, w| gather_gemm(x, cin, w, cout, r.out_nbr(), v, false),
+            |x, w| gather_gemm(x, cin, w, cout, r.out_nbr(), v, false),
+        )?;
+        Ok((out, Shape::from((r.n_out(), cout))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _res: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let (dx, dw) = sparse_conv_grads(x, w, dy, &self.0)?;
+        Ok((Some(dx), Some(dw)))
+    }
+}
+
+/// `(dY n_out × cout, weight) → dX n_in × cin`.
+struct InputGrad(Arc<Rulebook>);
+
+impl CustomOp2 for InputGrad {
+    fn name(&self) -> &'static str {
+        "psg4d-sparse-conv3d-input-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let r = &self.0;
+        let &[v, cin, cout] = l2.dims() else {
+            candle_core::bail!("{}: weight {:?}", self.name(), l2.dims());
+        };
+        if l1.dims() != [r.n_out(), cout] || v != r.volume() {
+            candle_core::bail!(
+                "{}: output gradient {:?}, expected [{}, {cout}]",
+                self.name(),
+                l1.dims(),
+                r.n_out()
+            );
+        }
+        // Here the "input" has cout channels and the "output" cin.
+        let out = dispatch(
+            self.name(),
+            s1,
+            l1,
+            s2,
+            l2,
+            |dy, w| gather_gemm(dy, cout, w, cin, r.in_nbr(), v, true),
+            |dy, w| gather_gemm(dy, cout, w, cin, r.in_nbr(), v, true),
+        )?;
+        Ok((out, Shape::from((r.n_in(), cin))))
+    }
+}
+
+/// `(features, dY) → dW`.
+struct WeightGrad(Arc<Rulebook>, Vec<usize>);
+
+impl CustomOp2 for WeightGrad {
+    fn name(&self) -> &'static str {
+        "psg4d-sparse-conv3d-weight-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let r = &self.0;
+        check(r, l1.dims(), &self.1, r.n_in(), self.name())?;
+        let (cin, cout) = (self.1[1], self.1[2]);
+        if l2.dims() != [r.n_out(), cout] {
+            candle_core::bail!(
+                "{}: output gradient {:?}, expected [{}, {cout}]",
+                self.name(),
+                l2.dims(),
+                r.n_out()
+            );
+        }
+        let out = dispatch(
+            self.name(),
+            s1,
+            l1,
+            s2,
+            l2,
+            |x, dy| weight_grad(x, cin, dy, cout, r),
+            |x, dy| weight_grad(x, cin, dy, cout, r),
+        )?;
+        Ok((out, Shape::from(self.1.clone())))
+    }
+}
+
+/// `features (n_in × cin)`, `weight (volume × cin × cout)` → `n_out ×
+/// cout` under `rules`, differentiable in both. CPU f32 or f64.
+pub fn sparse_conv(features: &Tensor, weight: &Tensor, rules: &Arc<Rulebook>) -> Result<Tensor> {
+    if !features.device().is_cpu() {
+        candle_core::bail!("sparse convolution runs on the CPU only");
+    }
+    features
+        .contiguous()?
+        .apply_op2(&weight.contiguous()?, SparseConvOp(rules.clone()))
+}
+
+/// The gradients `(d features, d weight)` of [`sparse_conv`] for the
+/// output gradient `dy` (`n_out × cout`): what its backward pass runs.
+pub fn sparse_conv_grads(
+    features: &Tensor,
+    weight: &Tensor,
+    dy: &Tensor,
+    rules: &Arc<Rulebook>,
+) -> Result<(Tensor, Tensor)> {
+    let dy = dy.contiguous()?;
+    let dx = dy.apply_op2_no_bwd(&weight.contiguous()?, &InputGrad(rules.clone()))?;
+    let dw = features
+        .contiguous()?
+        .apply_op2_no_bwd(&dy, &WeightGrad(rules.clone(), weight.dims().to_vec()))?;
+    Ok((dx, dw))
+}
