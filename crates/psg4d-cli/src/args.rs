@@ -174,6 +174,13 @@ pub enum VariantArg {
     NoDepth,
 }
 
+/// The input modality of stage 1.
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+pub enum ModalityArg {
+    Rgbd,
+    Points,
+}
+
 #[derive(clap::Args)]
 pub struct AgentArgs {
     /// A scene-graph .json file, or a native video folder holding scene_graph.json.
@@ -510,6 +517,11 @@ pub struct SegArgs {
     /// full (RGB-D) or no-depth (the /d variant).
     #[arg(long, value_enum, default_value = "full")]
     pub variant: VariantArg,
+    /// rgbd (dual ResNet + Mask2Former) or points (the DKNet-style sparse
+    /// U-Net on clouds back-projected from the dataset's RGB-D; its config
+    /// file's "model" is a PointSegConfig, "train" a PointTrainConfig).
+    #[arg(long, value_enum, default_value = "rgbd")]
+    pub modality: ModalityArg,
     /// Epochs (overrides the config).
     #[arg(long)]
     pub epochs: Option<usize>,

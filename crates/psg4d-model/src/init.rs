@@ -21,6 +21,7 @@
 //! | `sampling_offsets` | weight 0, bias: each head's direction, point `p` at distance `p + 1` | Deformable DETR |
 //! | `attention_weights` | 0 | Deformable DETR |
 //! | `value_proj`, `output_proj` of deformable attention | Xavier uniform, bias 0 | Deformable DETR |
+//! | sparse convolutions of the point model (`unet.*`, `volume × cin × cout`) | U(±1/√(volume·cin)) | PyTorch's default for a 3-D convolution |
 //!
 //! The ResNet convolutions take PyTorch's default too (the layer-by-layer
 //! reproduction in PyTorch that measured our learning curves used it; with
@@ -87,6 +88,12 @@ pub fn rule(name: &str, dims: &[usize], weight_dims: &dyn Fn(&str) -> Option<Vec
     };
     if wd.len() < 2 {
         return Rule::Keep;
+    }
+    // Sparse convolutions (the point model's U-Net) are `volume × cin ×
+    // cout`: PyTorch's default over `fan_in = volume · cin`.
+    if name.starts_with("unet.") && wd.len() == 3 {
+        let b = pytorch_default(wd[0] * wd[1]);
+        return b;
     }
     let (fan_in, fan_out) = fans(&wd);
     // The rule of a layer's weight, or of its bias.

@@ -24,6 +24,7 @@ pub mod kernels;
 pub mod mask2former;
 pub mod nn;
 pub mod pipeline;
+pub mod points;
 pub mod relation;
 pub mod sa_gate;
 pub mod sparse;

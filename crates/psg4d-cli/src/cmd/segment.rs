@@ -13,6 +13,10 @@ pub fn run(a: SegmentArgs) -> Result<ExitCode> {
 }
 
 fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
+    let kind = psg4d_model::engine::run_folder::RunFolder::open(model)?.kind;
+    if kind == psg4d_model::engine::run_folder::RunKind::Points {
+        return segment_points(model, video, id, out);
+    }
     let stage1 = psg4d_model::stage1::Stage1::load(model)?;
     let m = &stage1.model;
     let (vid, ground_truth) = open_video(video, id)?;
@@ -50,6 +54,51 @@ fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<E
         vid.num_frames(),
         t0.elapsed().as_secs_f64(),
         tracks.len(),
+        out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `psg4d segment` with a point-cloud model: a point-modality scene graph
+/// whose tubes index each frame's cloud (as `psg4d points --max-depth`
+/// with the model's depth limit makes it).
+fn segment_points(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
+    let (m, tcfg) = psg4d_model::points::load_point_model(model)?;
+    let (vid, ground_truth) = open_video(video, id)?;
+    let vocab = ground_truth(false)
+        .with_context(|| {
+            format!(
+                "{}: no ground truth to take the vocabulary from",
+                video.display()
+            )
+        })?
+        .vocabulary;
+    if vocab.num_categories() != m.cfg.num_classes {
+        bail!(
+            "the model predicts {} categories but the video's vocabulary has {}",
+            m.cfg.num_classes,
+            vocab.num_categories()
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("{}", out.display()))?;
+    let bar = Bar::new(vid.num_frames() as u64, "segment");
+    let t0 = std::time::Instant::now();
+    let (g, tracks) = psg4d_model::points::segment_points_video(
+        &m,
+        vid.as_ref(),
+        &vocab,
+        &tcfg.tracker,
+        &mut |_| bar.frame(),
+    )?;
+    bar.0.finish_and_clear();
+    psg4d_core::write_scene_graph(&out.join("scene_graph.json"), &g)?;
+    psg4d_model::stage1::segment::save_features(&out.join("features.safetensors"), &tracks)?;
+    println!(
+        "{} frames in {:.1} s: {} point tracks (max depth {} m); scene graph and feature tubes in {}",
+        vid.num_frames(),
+        t0.elapsed().as_secs_f64(),
+        tracks.len(),
+        m.cfg.max_depth,
         out.display()
     );
     Ok(ExitCode::SUCCESS)

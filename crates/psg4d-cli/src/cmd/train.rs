@@ -1,7 +1,8 @@
 //! `psg4d train seg`, `train rel` and `train pipeline`.
 
 use crate::args::{
-    AssociationArg, PipelineArgs, RelArgs, RelVariantArg, SegArgs, TubesArg, VariantArg,
+    AssociationArg, ModalityArg, PipelineArgs, RelArgs, RelVariantArg, SegArgs, TubesArg,
+    VariantArg,
 };
 use crate::datasets;
 use crate::progress::say;
@@ -15,6 +16,12 @@ use std::path::Path;
 use std::process::ExitCode;
 
 pub fn seg(a: SegArgs) -> Result<ExitCode> {
+    if a.modality == ModalityArg::Points {
+        if a.variant != VariantArg::Full || a.pretrained.is_some() {
+            bail!("--modality points: --variant and --pretrained are for the RGB-D model");
+        }
+        return train_points(&a);
+    }
     train_seg(
         &a.data,
         &a.out,
@@ -286,6 +293,72 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
         "trained into {} in {:.0} s (+{stage1_s:.0} s of stage 1): {}",
         a.out.display(),
         t1.elapsed().as_secs_f64(),
+        serde_json::to_string(&last)?
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `train seg --modality points`: the DKNet-style point model.
+fn train_points(a: &SegArgs) -> Result<ExitCode> {
+    use psg4d_model::config_file;
+    use psg4d_model::points::{PointSegConfig, PointTrainConfig};
+    let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
+    let (train_ids, val_ids) = psg4d_data::splits::train_and_val(ds.as_ref(), &a.data)?;
+    let vocab = ds.vocabulary();
+    let classes = vocab.num_categories();
+    let things: Vec<bool> = (0..classes)
+        .map(|c| vocab.is_thing(vocab.category_name(c).unwrap_or("")))
+        .collect();
+    let mut mcfg = PointSegConfig::cpu_small(classes, things);
+    let mut tcfg = PointTrainConfig::default();
+    if let Some(p) = &a.config {
+        let file = config_file::read(p)?;
+        mcfg = config_file::section(p, &file, "model", &mcfg)?;
+        tcfg = config_file::section(p, &file, "train", &tcfg)?;
+    }
+    if mcfg.num_classes != classes {
+        bail!(
+            "model.num_classes is {} but the dataset's vocabulary has {classes} categories",
+            mcfg.num_classes
+        );
+    }
+    if let Some(e) = a.epochs {
+        tcfg.epochs = e;
+    }
+    let bar = crate::progress::steps("train");
+    let last = psg4d_model::points::train_points(
+        ds.as_ref(),
+        &mcfg,
+        &tcfg,
+        &train_ids,
+        &val_ids,
+        &a.out,
+        a.resume,
+        a.stop_after,
+        &mut |ev| {
+            match ev {
+            Event::Loaded { train, val, steps } => {
+                bar.set_length(steps);
+                say(&bar, format!("{train} training frames (point clouds), {val} validation videos, {steps} steps"));
+            }
+            Event::Step { step, loss } => {
+                bar.set_position(step);
+                bar.set_message(format!("{loss:.3}"));
+            }
+            Event::Epoch(m) => say(
+                &bar,
+                format!(
+                    "epoch {}: loss {:.3}, val PQ {:.1} (things {:.1}, stuff {:.1}), IDF1 {:.1}, semantic mIoU {:.1}, {:.0} s",
+                    m.epoch, m.loss, m.val.val_pq, m.val.val_pq_things, m.val.val_pq_stuff, m.val.val_idf1, m.val.val_miou, m.seconds
+                ),
+            ),
+        }
+        },
+    )?;
+    bar.finish_and_clear();
+    println!(
+        "trained into {}: {}",
+        a.out.display(),
         serde_json::to_string(&last)?
     );
     Ok(ExitCode::SUCCESS)

@@ -13,6 +13,8 @@ pub enum RunKind {
     Seg,
     /// The relation model, with stage 1 in `seg/` (`"psg4d-rel-run"`).
     Rel,
+    /// The point-cloud stage 1 (`"psg4d-points-run"`).
+    Points,
 }
 
 impl RunKind {
@@ -21,6 +23,7 @@ impl RunKind {
         match self {
             RunKind::Seg => "psg4d-seg-run",
             RunKind::Rel => "psg4d-rel-run",
+            RunKind::Points => "psg4d-points-run",
         }
     }
 }
@@ -45,11 +48,12 @@ impl RunFolder {
         let kind = match config["format"].as_str() {
             Some("psg4d-seg-run") => RunKind::Seg,
             Some("psg4d-rel-run") => RunKind::Rel,
+            Some("psg4d-points-run") => RunKind::Points,
             _ => {
                 return Err(ModelError::invalid(
                     &path,
                     format!(
-                        "format: expected \"psg4d-seg-run\" or \"psg4d-rel-run\", found {}",
+                        "format: expected \"psg4d-seg-run\", \"psg4d-rel-run\" or \"psg4d-points-run\", found {}",
                         config["format"]
                     ),
                 ))
@@ -118,6 +122,7 @@ impl RunKind {
         match self {
             RunKind::Seg => "stage-1",
             RunKind::Rel => "relation",
+            RunKind::Points => "point-cloud stage-1",
         }
     }
 }
@@ -141,6 +146,11 @@ mod tests {
             RunFolder::expect(d.path(), RunKind::Rel).unwrap_err().to_string(),
             format!("{}: format: expected \"psg4d-rel-run\", found \"psg4d-seg-run\" (a stage-1 model where a relation model is needed)", p.display())
         );
+        let (d, p) = folder(r#"{"format": "psg4d-points-run", "version": 1}"#);
+        assert_eq!(
+            RunFolder::expect(d.path(), RunKind::Seg).unwrap_err().to_string(),
+            format!("{}: format: expected \"psg4d-seg-run\", found \"psg4d-points-run\" (a point-cloud stage-1 model where a stage-1 model is needed)", p.display())
+        );
         let (d, p) = folder(r#"{"format": "psg4d-rel-run", "version": 2}"#);
         assert_eq!(
             RunFolder::open(d.path()).unwrap_err().to_string(),
@@ -153,7 +163,7 @@ mod tests {
         assert_eq!(
             RunFolder::open(d.path()).unwrap_err().to_string(),
             format!(
-                "{}: format: expected \"psg4d-seg-run\" or \"psg4d-rel-run\", found null",
+                "{}: format: expected \"psg4d-seg-run\", \"psg4d-rel-run\" or \"psg4d-points-run\", found null",
                 p.display()
             )
         );

@@ -4,5 +4,6 @@
 mod calibrate;
 mod configs;
 mod parity;
+mod points;
 mod relation;
 mod tracker_sim;

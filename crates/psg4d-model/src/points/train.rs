@@ -1,0 +1,444 @@
+//! Training of the point-cloud stage 1 on the [`crate::engine`] loop,
+//! with DKNet's losses: semantic cross-entropy; on thing sites the L1 and
+//! direction (1 − cosine) losses of the centroid offsets; a focal
+//! loss of the centroid heat map against Gaussian targets; and, for every
+//! ground-truth instance, the mask of the candidate at its hottest site,
+//! by binary cross-entropy and dice.
+
+use super::config::PointSegConfig;
+use super::data::{load, PointSample};
+use super::infer::segment_points_video;
+use super::model::{Batch, PointOut, PointSegModel};
+use crate::engine::{self, EpochMetrics, Event, Rng};
+use crate::error::{ModelError, Result};
+use crate::sparse::NONE;
+use crate::tracker::TrackerConfig;
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use psg4d_data::Dataset;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::path::Path;
+
+/// Optimisation settings of the point model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PointTrainConfig {
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub lr: f64,
+    pub weight_decay: f64,
+    pub warmup_steps: u64,
+    pub clip: f64,
+    pub seed: u64,
+    /// Train on every k-th frame of each training video.
+    pub frame_stride: u32,
+    /// Validation videos evaluated each epoch (all frames).
+    pub val_videos: usize,
+    pub tracker: TrackerConfig,
+    /// Weights of the semantic, offset (L1 + direction), heat-map and mask
+    /// (BCE + dice) losses.
+    pub loss_weights: [f64; 4],
+}
+
+impl Default for PointTrainConfig {
+    fn default() -> Self {
+        PointTrainConfig {
+            epochs: 8,
+            batch_size: 2,
+            lr: 2e-3,
+            weight_decay: 1e-4,
+            warmup_steps: 50,
+            clip: 1.0,
+            seed: 0,
+            frame_stride: 3,
+            val_videos: 3,
+            tracker: TrackerConfig::default(),
+            loss_weights: [1.0, 1.0, 1.0, 1.0],
+        }
+    }
+}
+
+/// Validation numbers of a point run, per epoch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PointVal {
+    pub val_pq: f64,
+    pub val_pq_things: f64,
+    pub val_pq_stuff: f64,
+    pub val_idf1: f64,
+    /// Semantic mean IoU over the classes present, on points.
+    pub val_miou: f64,
+}
+
+/// `softplus(x) = log(1 + eˣ)`, stable for large `|x|`.
+fn softplus(x: &Tensor) -> candle_core::Result<Tensor> {
+    x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?
+}
+
+/// The four losses of a batch (`[semantic, offset, heat, mask]`).
+pub fn losses(
+    model: &PointSegModel,
+    batch: &Batch,
+    samples: &[&PointSample],
+    out: &PointOut,
+) -> candle_core::Result<[Tensor; 4]> {
+    let dev = out.sem.device();
+    // Semantic cross-entropy on labelled sites.
+    let (mut rows, mut cls) = (Vec::new(), Vec::new());
+    let (mut thing_rows, mut off_t, mut heat_t) = (Vec::new(), Vec::new(), Vec::new());
+    for (b, s) in samples.iter().enumerate() {
+        let start = batch.starts[b];
+        for i in 0..s.class.len() {
+            if s.class[i] != NONE {
+                rows.push((start + i) as u32);
+                cls.push(s.class[i]);
+            }
+            heat_t.push(s.heat_target(i));
+            if s.instance[i] != NONE {
+                thing_rows.push((start + i) as u32);
+                off_t.extend(s.offset_target(i));
+            }
+        }
+    }
+    let zero = Tensor::zeros((), DType::F32, dev)?;
+    let sem = if rows.is_empty() {
+        zero.clone()
+    } else {
+        let idx = Tensor::new(rows.as_slice(), dev)?;
+        candle_nn::loss::cross_entropy(
+            &out.sem.index_select(&idx, 0)?,
+            &Tensor::new(cls.as_slice(), dev)?,
+        )?
+    };
+    let m = thing_rows.len();
+    let offset = if m == 0 {
+        zero.clone()
+    } else {
+        let idx = Tensor::new(thing_rows.as_slice(), dev)?;
+        let p = out.offset.index_select(&idx, 0)?;
+        let t = Tensor::from_vec(off_t, (m, 3), dev)?;
+        let l1 = (&p - &t)?.abs()?.sum(1)?.mean_all()?;
+        let dot = (&p * &t)?.sum(1)?;
+        let norms = ((p.sqr()?.sum(1)?.sqrt()? * t.sqr()?.sum(1)?.sqrt()?)? + 1e-8)?;
+        let dir = (1.0 - (dot / norms)?.mean_all()?)?;
+        (l1 + dir)?
+    };
+    // Focal loss (γ = 2) of the heat map against soft targets, over all
+    // sites, normalised by the thing sites.
+    let h = Tensor::from_vec(heat_t, out.heat.dims(), dev)?;
+    let p = candle_nn::ops::sigmoid(&out.heat)?;
+    let log_p = softplus(&out.heat.neg()?)?.neg()?;
+    let log_1p = softplus(&out.heat)?.neg()?;
+    let pos = (&h * (1.0 - &p)?.sqr()? * log_p)?;
+    let neg = ((1.0 - &h)? * p.sqr()? * log_1p)?;
+    let heat = ((pos + neg)?.sum_all()?.neg()? / (m.max(1) as f64))?;
+    // Masks: one candidate per instance, at its hottest site.
+    let heat_v: Vec<f32> = out.heat.detach().to_vec1()?;
+    let mut mask_losses = Vec::new();
+    for (b, s) in samples.iter().enumerate() {
+        let start = batch.starts[b];
+        let n = s.class.len();
+        let insts: Vec<_> = s
+            .instances
+            .iter()
+            .filter(|i| i.sites.len() >= model.cfg.candidates.min_sites.max(1))
+            .collect();
+        if insts.is_empty() {
+            continue;
+        }
+        let cands: Vec<u32> = insts
+            .iter()
+            .map(|i| {
+                let best = i
+                    .sites
+                    .iter()
+                    .copied()
+                    .max_by(|&a, &c| {
+                        heat_v[start + a as usize].total_cmp(&heat_v[start + c as usize])
+                    })
+                    .expect("an instance has sites");
+                (start + best as usize) as u32
+            })
+            .collect();
+        let logits = model.masks(out, &batch.positions, &cands, start..start + n)?;
+        let mut target = vec![0f32; insts.len() * n];
+        for (j, i) in insts.iter().enumerate() {
+            for &site in &i.sites {
+                target[j * n + site as usize] = 1.0;
+            }
+        }
+        let t = Tensor::from_vec(target, (insts.len(), n), dev)?;
+        let bce = (softplus(&logits)? - (&logits * &t)?)?.mean_all()?;
+        let pm = candle_nn::ops::sigmoid(&logits)?;
+        let inter = (&pm * &t)?.sum(1)?;
+        let denom = ((pm.sum(1)? + t.sum(1)?)? + 1.0)?;
+        let dice = (1.0 - ((inter * 2.0)? + 1.0)?.div(&denom)?)?.mean_all()?;
+        mask_losses.push((bce + dice)?);
+    }
+    let mask = if mask_losses.is_empty() {
+        zero
+    } else {
+        (Tensor::stack(&mask_losses, 0)?.mean_all())?
+    };
+    Ok([sem, offset, heat, mask])
+}
+
+/// Scores the point model on `ids`: PQ and tracking on points, semantic
+/// mIoU on points.
+pub fn evaluate_points(
+    model: &PointSegModel,
+    ds: &dyn Dataset,
+    ids: &[String],
+    tracker: &TrackerConfig,
+) -> Result<(psg4d_eval::Stage1Summary, f64)> {
+    let mut per = Vec::new();
+    let (mut inter, mut union) = (
+        vec![0u64; model.cfg.num_classes],
+        vec![0u64; model.cfg.num_classes],
+    );
+    for id in ids {
+        let video = ds.video(id)?;
+        let opts = psg4d_data::points::PointsOptions {
+            frames: 0..video.num_frames(),
+            max_depth: model.cfg.max_depth,
+            voxel: None,
+            world: false,
+        };
+        let gt = psg4d_data::points::point_video(ds, id, &opts, &mut |_, _| Ok(()))?;
+        let (pred, _) =
+            segment_points_video(model, video.as_ref(), ds.vocabulary(), tracker, &mut |_| {})?;
+        per.push(psg4d_eval::stage1_video(&gt, Some(&pred))?);
+        semantic_counts(&gt, &pred, &mut inter, &mut union);
+    }
+    let present: Vec<f64> = inter
+        .iter()
+        .zip(&union)
+        .filter(|(_, &u)| u > 0)
+        .map(|(&i, &u)| i as f64 / u as f64)
+        .collect();
+    let miou = 100.0 * present.iter().sum::<f64>() / present.len().max(1) as f64;
+    Ok((psg4d_eval::Stage1Summary::from_videos(per.iter()), miou))
+}
+
+/// Adds the per-class intersections and unions of point labels (the
+/// category of the entity holding each point) of one video.
+fn semantic_counts(
+    gt: &psg4d_core::SceneGraph4D,
+    pred: &psg4d_core::SceneGraph4D,
+    inter: &mut [u64],
+    union: &mut [u64],
+) {
+    use std::collections::HashMap;
+    let labels = |g: &psg4d_core::SceneGraph4D| {
+        let mut per: HashMap<u32, HashMap<u32, usize>> = HashMap::new();
+        for e in &g.entities {
+            let Some(c) = gt.vocabulary.category_index(&e.category) else {
+                continue;
+            };
+            for (f, m) in e.tube.iter() {
+                if let psg4d_core::Mask::Points(p) = m {
+                    let frame = per.entry(f).or_default();
+                    for &i in p.indices() {
+                        frame.insert(i, c);
+                    }
+                }
+            }
+        }
+        per
+    };
+    let (g, p) = (labels(gt), labels(pred));
+    let frames: std::collections::BTreeSet<u32> = g.keys().chain(p.keys()).copied().collect();
+    let empty = HashMap::new();
+    for f in frames {
+        let (gf, pf) = (g.get(&f).unwrap_or(&empty), p.get(&f).unwrap_or(&empty));
+        for (&i, &c) in gf {
+            match pf.get(&i) {
+                Some(&d) if d == c => {
+                    inter[c] += 1;
+                    union[c] += 1;
+                }
+                Some(&d) => {
+                    union[c] += 1;
+                    union[d] += 1;
+                }
+                None => union[c] += 1,
+            }
+        }
+        for (&i, &d) in pf {
+            if !gf.contains_key(&i) {
+                union[d] += 1;
+            }
+        }
+    }
+}
+
+struct PointStep<'a> {
+    model: PointSegModel,
+    tcfg: &'a PointTrainConfig,
+    ds: &'a dyn Dataset,
+    samples: Vec<PointSample>,
+    val: Vec<String>,
+}
+
+/// A copy mirrored along x (camera right), sites and targets alike.
+fn flip(s: &PointSample) -> Result<PointSample> {
+    let mut a = s.clone();
+    let max_x = s
+        .voxels
+        .sites
+        .coords()
+        .iter()
+        .map(|c| c[1])
+        .max()
+        .unwrap_or(0);
+    let coords: Vec<_> = s
+        .voxels
+        .sites
+        .coords()
+        .iter()
+        .map(|c| [c[0], max_x - c[1], c[2], c[3]])
+        .collect();
+    let extent = (max_x + 1) as f32 * s.voxels.voxel_size as f32;
+    for row in a.voxels.features.chunks_exact_mut(6) {
+        row[3] = extent - row[3];
+    }
+    for i in a.instances.iter_mut() {
+        i.centroid[0] = extent - i.centroid[0];
+    }
+    a.voxels.sites = crate::sparse::Sites::new(coords)?;
+    Ok(a)
+}
+
+impl engine::Step for PointStep<'_> {
+    type Val = PointVal;
+
+    fn samples(&self) -> usize {
+        self.samples.len()
+    }
+
+    fn val_items(&self) -> usize {
+        self.val.len()
+    }
+
+    fn loss(&mut self, chunk: &[usize], rng: &mut Rng, _step: u64) -> Result<Option<Tensor>> {
+        let aug: Vec<PointSample> = chunk
+            .iter()
+            .map(|&i| {
+                if rng.f() < 0.5 {
+                    flip(&self.samples[i])
+                } else {
+                    Ok(self.samples[i].clone())
+                }
+            })
+            .collect::<Result<_>>()?;
+        let frames: Vec<_> = aug
+            .iter()
+            .map(|s| (s.voxels.sites.coords(), s.voxels.features.as_slice()))
+            .collect();
+        let batch = Batch::new(&frames, &Device::Cpu)?;
+        let out = self.model.forward_t(&batch, true)?;
+        let refs: Vec<&PointSample> = aug.iter().collect();
+        let l = losses(&self.model, &batch, &refs, &out).map_err(ModelError::tensor("loss"))?;
+        let w = self.tcfg.loss_weights;
+        let total = l
+            .iter()
+            .zip(w)
+            .try_fold(None::<Tensor>, |acc, (t, w)| {
+                let t = (t * w)?;
+                Ok::<_, candle_core::Error>(Some(match acc {
+                    Some(a) => (a + t)?,
+                    None => t,
+                }))
+            })
+            .map_err(ModelError::tensor("loss"))?;
+        Ok(total)
+    }
+
+    fn describe(&self, index: usize, _batch: &[usize]) -> String {
+        format!("batch {index}")
+    }
+
+    fn validate(&mut self) -> Result<PointVal> {
+        let (s, miou) = evaluate_points(&self.model, self.ds, &self.val, &self.tcfg.tracker)?;
+        let v = crate::stage1::train::seg_val(&s);
+        Ok(PointVal {
+            val_pq: v.val_pq,
+            val_pq_things: v.val_pq_things,
+            val_pq_stuff: v.val_pq_stuff,
+            val_idf1: v.val_idf1,
+            val_miou: miou,
+        })
+    }
+}
+
+/// A metrics line of a point run.
+pub type PointMetrics = EpochMetrics<PointVal>;
+
+/// Trains the point model into `out` (a run folder of format
+/// `psg4d-points-run`).
+#[allow(clippy::too_many_arguments)]
+pub fn train_points(
+    ds: &dyn Dataset,
+    mcfg: &PointSegConfig,
+    tcfg: &PointTrainConfig,
+    train_ids: &[String],
+    val_ids: &[String],
+    out: &Path,
+    resume: bool,
+    stop_after: Option<usize>,
+    report: &mut dyn FnMut(Event<PointVal>),
+) -> Result<Option<PointMetrics>> {
+    let dev = Device::Cpu;
+    mcfg.validate()
+        .map_err(|m| ModelError::Input(format!("point model config: {m}")))?;
+    let config = json!({"format": "psg4d-points-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": train_ids, "val_videos": val_ids});
+    let mut vm = VarMap::new();
+    let model = PointSegModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))
+        .map_err(ModelError::tensor("building the point model"))?;
+    crate::init::seeded_init(&vm, tcfg.seed).map_err(ModelError::tensor("initialising"))?;
+    let schedule = engine::Schedule {
+        epochs: tcfg.epochs,
+        batch_size: tcfg.batch_size,
+        lr: tcfg.lr,
+        weight_decay: tcfg.weight_decay,
+        warmup_steps: tcfg.warmup_steps,
+        clip: tcfg.clip,
+        shuffle_seed: tcfg.seed,
+    };
+    let run = engine::Run {
+        out,
+        config: &config,
+        resume,
+        stop_after,
+    };
+    let prepare = || {
+        Ok(PointStep {
+            model,
+            tcfg,
+            ds,
+            samples: load(ds, train_ids, tcfg.frame_stride, mcfg)?,
+            val: val_ids.iter().take(tcfg.val_videos).cloned().collect(),
+        })
+    };
+    engine::fit(&mut vm, &schedule, &run, prepare, report)
+}
+
+/// The point model of a run or model folder (`"format":
+/// "psg4d-points-run"`), with its training settings (the tracker's are
+/// used at inference).
+pub fn load_point_model(dir: &Path) -> Result<(PointSegModel, PointTrainConfig)> {
+    use crate::engine::run_folder::{RunFolder, RunKind};
+    let run = RunFolder::expect(dir, RunKind::Points)?;
+    let cfg: PointSegConfig = run.section("model")?;
+    cfg.validate()
+        .map_err(|m| ModelError::invalid(&run.config_path(), format!("model: {m}")))?;
+    let tcfg: PointTrainConfig = run.section_or_default("train")?;
+    let wp = run.weights();
+    crate::engine::checkpoint::check_safetensors(&wp)?;
+    let bytes = std::fs::read(&wp).map_err(ModelError::io(&wp))?;
+    let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, &Device::Cpu)
+        .map_err(ModelError::tensor(wp.display().to_string()))?;
+    let model = PointSegModel::new(&cfg, vb)
+        .map_err(|e| ModelError::invalid(&wp, format!("weights do not match config.json ({e})")))?;
+    Ok((model, tcfg))
+}
