@@ -375,9 +375,21 @@ pub struct PointsArgs {
     /// World coordinates instead of camera coordinates (+Z forward).
     #[arg(long)]
     pub world: bool,
+    /// none, or official: the PSG4D repository's GTA preprocessing (the
+    /// nearest 70 % of each frame's depths, frames wider than 10 m in the
+    /// world dropped, every 10th point), so inputs match the paper's.
+    #[arg(long, value_enum, default_value = "none")]
+    pub filter: FilterArg,
     /// Destination folder (created).
     #[arg(long)]
     pub out: PathBuf,
+}
+
+/// `psg4d points --filter`.
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+pub enum FilterArg {
+    None,
+    Official,
 }
 
 #[derive(clap::Args)]
@@ -484,9 +496,13 @@ pub struct TableArgs {
     /// Dataset with train, val and test splits.
     #[arg(long)]
     pub data: PathBuf,
-    /// Stage-1 model (RGB-D) for rows #4, #5, #7.
+    /// Stage-1 model: RGB-D for rows #4, #5, #7, or a point-cloud model
+    /// (`train seg --modality points`) for rows #1–#3.
     #[arg(long)]
     pub seg: PathBuf,
+    /// rgbd (rows #4–#7) or points (rows #1–#3); must match --seg.
+    #[arg(long, value_enum, default_value = "rgbd")]
+    pub modality: ModalityArg,
     /// Stage-1 model without depth (/d) for row #6 (without it, row #6 is left out).
     #[arg(long)]
     pub seg_no_depth: Option<PathBuf>,

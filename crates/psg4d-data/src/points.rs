@@ -19,6 +19,51 @@ pub struct PointsOptions {
     pub voxel: Option<f64>,
     /// World instead of camera coordinates.
     pub world: bool,
+    /// Extra selection after back-projection.
+    pub filter: PointFilter,
+}
+
+/// Extra selection of points after back-projection.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum PointFilter {
+    /// Every point with a depth in `(0, max_depth)`.
+    #[default]
+    None,
+    /// The PSG4D repository's preprocessing for PSG4D-GTA
+    /// (`3d_seg/dataset/sailvos3d/generate_3d_data.py`): keep the nearest
+    /// 70 % of the frame's depths; drop the frame (no points) when the kept
+    /// points' world coordinates span more than 10 m along an axis; keep
+    /// every 10th point in pixel order.
+    Official,
+}
+
+/// The points kept by [`PointFilter::Official`] of a cloud with camera
+/// depths `depth` and world positions `world` (both in point order), or
+/// `None` when the frame is dropped.
+pub fn official_selection(depth: &[f32], world: &[[f32; 3]]) -> Option<Vec<usize>> {
+    if depth.is_empty() {
+        return Some(Vec::new());
+    }
+    // The reference sorts reverse-z NDC depths ascending (far first) and
+    // keeps those at or above the value at 30 % of the count; in metres,
+    // those at or below the depth at that rank counted from the far end.
+    let mut sorted = depth.to_vec();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let n = sorted.len();
+    let thre = sorted[(n - 1) - (n * 3 / 10).min(n - 1)];
+    let near: Vec<usize> = (0..n).filter(|&i| depth[i] <= thre).collect();
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for &i in &near {
+        for a in 0..3 {
+            lo[a] = lo[a].min(world[i][a]);
+            hi[a] = hi[a].max(world[i][a]);
+        }
+    }
+    if (0..3).any(|a| hi[a] - lo[a] > 10.0) {
+        return None;
+    }
+    Some(near.into_iter().step_by(10).collect())
 }
 
 /// The cloud of frame `t`; errors name the video and frame.
@@ -42,6 +87,48 @@ pub fn frame_cloud(video: &dyn Video, t: u32, opts: &PointsOptions) -> Result<Po
         cam.as_ref(),
     )
     .map_err(err)?;
+    let cloud = match opts.filter {
+        PointFilter::None => cloud,
+        PointFilter::Official => {
+            // Camera depth and world position of every point, in order.
+            let cam_cloud = if opts.world {
+                back_project(
+                    &proj,
+                    &depth.metres,
+                    rgb.as_raw(),
+                    &pan.ids,
+                    opts.max_depth,
+                    None,
+                )
+                .map_err(err)?
+            } else {
+                cloud.clone()
+            };
+            let world_cloud = if opts.world {
+                cloud.clone()
+            } else {
+                let m = video.camera(t)?.camera_to_world;
+                back_project(
+                    &proj,
+                    &depth.metres,
+                    rgb.as_raw(),
+                    &pan.ids,
+                    opts.max_depth,
+                    Some(&m),
+                )
+                .map_err(err)?
+            };
+            let z: Vec<f32> = cam_cloud.xyz.iter().map(|p| p[2]).collect();
+            match official_selection(&z, &world_cloud.xyz) {
+                None => PointCloud::default(),
+                Some(keep) => PointCloud {
+                    xyz: keep.iter().map(|&i| cloud.xyz[i]).collect(),
+                    rgb: keep.iter().map(|&i| cloud.rgb[i]).collect(),
+                    label: keep.iter().map(|&i| cloud.label[i]).collect(),
+                },
+            }
+        }
+    };
     match opts.voxel {
         Some(s) => voxel_downsample(&cloud, s).map_err(err),
         None => Ok(cloud),
@@ -121,4 +208,36 @@ pub fn point_video(
         }
     }
     Ok(g)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::official_selection;
+
+    #[test]
+    fn official_filter_keeps_the_nearest_seventy_percent_then_every_tenth_point() {
+        // 100 points at depths 0.05, 0.10, …, 5 m in shuffled order; world
+        // coordinates equal camera ones.
+        let depth: Vec<f32> = (0..100)
+            .map(|i| ((i * 37) % 100 + 1) as f32 / 20.0)
+            .collect();
+        let world: Vec<[f32; 3]> = depth.iter().map(|&z| [0.0, 0.0, z]).collect();
+        // The depths span 0.05..5 m, within 10 m: the frame stays.
+        let keep = official_selection(&depth, &world).unwrap();
+        // The 70 nearest (depths ≤ 3.5 m), in point order, every 10th.
+        let near: Vec<usize> = (0..100).filter(|&i| depth[i] <= 3.5).collect();
+        assert_eq!(near.len(), 70);
+        assert_eq!(keep, near.iter().copied().step_by(10).collect::<Vec<_>>());
+        assert_eq!(keep.len(), 7);
+        // A frame whose kept points span 12 m in x is dropped.
+        let mut wide = world.clone();
+        wide[near[3]][0] = 12.0;
+        assert_eq!(official_selection(&depth, &wide), None);
+        // A far point outside the kept 70 % does not count.
+        let mut far = world;
+        let far_i = (0..100).find(|&i| depth[i] > 3.5).unwrap();
+        far[far_i][0] = 50.0;
+        assert!(official_selection(&depth, &far).is_some());
+        assert_eq!(official_selection(&[], &[]), Some(vec![]));
+    }
 }

@@ -1,18 +1,20 @@
-//! The paper's Table 2 for RGB-D: the relation rows #4 (3DSGG), #5
+//! The paper's Table 2: for RGB-D the relation rows #4 (3DSGG), #5
 //! (PSG4DFormer/t), #6 (/d: stage 1 without depth) and #7 (PSG4DFormer),
-//! then the same four on ground-truth tubes (#4*–#7*). Each row trains a
+//! then the same four on ground-truth tubes (#4*–#7*); for a point-cloud
+//! stage 1, rows #1 (3DSGG), #2 (PSG4DFormer/t) and #3 (PSG4DFormer), and
+//! #1*–#3*. Each row trains a
 //! relation model on the dataset's train split (validated on val) and is
 //! scored on its test split by the paper's protocol. A row whose run folder
 //! already holds a finished run is only scored again.
 
 use crate::engine::Event;
+use crate::engine::{RunFolder, RunKind};
 use crate::error::{ModelError, Result};
-use crate::relation::samples::{samples, stage1_ceiling, TubeSource};
+use crate::relation::samples::{load_stage1, samples, stage1_ceiling, TubeSource};
 use crate::relation::train::{
     evaluate_rel, load_rel, mean_recall, recall, resolve_configs, train_rel, RelVal,
 };
 use crate::relation::RelVariant;
-use crate::stage1::Stage1;
 use psg4d_data::Dataset;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -21,7 +23,7 @@ use std::path::{Path, PathBuf};
 pub struct TableOptions<'a> {
     /// The dataset's folder (named in the results).
     pub data: &'a Path,
-    /// Stage-1 model (RGB-D) for rows #4, #5, #7.
+    /// Stage-1 model for rows #4, #5, #7 (RGB-D) or #1–#3 (point clouds).
     pub seg: &'a Path,
     /// Stage-1 model without depth for row #6 (the row is left out without it).
     pub seg_no_depth: Option<&'a Path>,
@@ -85,6 +87,12 @@ pub fn table(
         )
         .into());
     }
+    let points = RunFolder::open(opts.seg)?.kind == RunKind::Points;
+    if points && opts.seg_no_depth.is_some() {
+        return Err(ModelError::Mismatch(
+            "a point-cloud stage 1 has no /d row: leave out the model without depth".into(),
+        ));
+    }
     let mut rows = Vec::new();
     for tubes in [TubeSource::Predicted, TubeSource::GroundTruth] {
         let gt = tubes == TubeSource::GroundTruth;
@@ -94,6 +102,9 @@ pub fn table(
             ("PSG4DFormer/d", opts.seg_no_depth, RelVariant::Full),
             ("PSG4DFormer", Some(opts.seg), RelVariant::Full),
         ] {
+            if points && name == "PSG4DFormer/d" {
+                continue;
+            }
             let Some(seg) = seg else {
                 report(TableEvent::Line(format!(
                     "{name}: no --seg-no-depth model given; row left out"
@@ -115,9 +126,9 @@ pub fn table(
     let mut results = Vec::new();
     let mut table = HEADER.to_string();
     for row in &rows {
-        let stage1 = Stage1::load(&row.seg)?;
+        let stage1 = load_stage1(&row.seg)?;
         let (cfg, mut tcfg) = resolve_configs(
-            &stage1.model.cfg,
+            stage1.as_ref(),
             ds.vocabulary(),
             opts.config,
             row.variant,
@@ -149,7 +160,7 @@ pub fn table(
             (RelVariant::NoTemporal, _) => 5,
             (RelVariant::Full, false) => 6,
             (RelVariant::Full, true) => 7,
-        };
+        } - if points { 3 } else { 0 };
         let num = format!("{base}{gt_tag}");
         if !opts.rows.is_empty() && !opts.rows.contains(&num) {
             continue;
@@ -168,9 +179,15 @@ pub fn table(
                 what,
                 total: ids.len(),
             });
-            let s = samples(&stage1, ds, ids, row.tubes, &cfg, &cache, &mut |id| {
-                report(TableEvent::Sample(id))
-            });
+            let s = samples(
+                stage1.as_ref(),
+                ds,
+                ids,
+                row.tubes,
+                &cfg,
+                &cache,
+                &mut |id| report(TableEvent::Sample(id)),
+            );
             report(TableEvent::SamplesDone);
             s
         };

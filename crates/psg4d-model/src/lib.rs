@@ -1,11 +1,11 @@
 //! PSG4DFormer on candle: stage 1 for RGB-D (dual ResNet, SA-Gate,
-//! Mask2Former; `stage1`), the query-embedding tracker (`tracker`), stage 2
+//! Mask2Former; `stage1`) and for point clouds (a DKNet-style sparse
+//! U-Net; `points`), the query-embedding tracker (`tracker`), stage 2
 //! (the spatial-temporal relation model, its heads and the 3DSGG baseline;
 //! `relation`), the training engine both stages share (`engine`), the
 //! whole pipeline at inference, offline and online (`pipeline`), and the
-//! paper's Table 2 (`bench`). The point-cloud front end (DKNet) is not
-//! built yet. The only crate that depends on the tensor library
-//! (`candle`).
+//! paper's Table 2 (`bench`). The only crate that depends on the tensor
+//! library (`candle`).
 //!
 //! Building blocks: `backbone` (ResNet and torchvision import), `sa_gate`,
 //! `mask2former` (pixel decoders, transformer decoder, matcher,

@@ -16,7 +16,12 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
     grid.check()?;
     let stage1 = Stage1::load(&a.model)?;
     let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
-    super::check_categories(&stage1, &a.model, ds.as_ref(), &a.data)?;
+    super::check_categories(
+        &stage1 as &dyn psg4d_model::relation::samples::TubeMaker,
+        &a.model,
+        ds.as_ref(),
+        &a.data,
+    )?;
     let Some(ids) = ds.splits().get(&a.split).cloned().filter(|v| !v.is_empty()) else {
         bail!(
             "{}: splits: no videos in split {:?} (has {:?})",

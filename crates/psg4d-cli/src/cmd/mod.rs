@@ -72,16 +72,16 @@ pub fn open_video(
 /// Refuses a stage-1 model (from `model`) whose categories differ from the
 /// dataset's (at `data`).
 pub fn check_categories(
-    stage1: &psg4d_model::stage1::Stage1,
+    stage1: &dyn psg4d_model::relation::samples::TubeMaker,
     model: &Path,
     ds: &dyn psg4d_data::Dataset,
     data: &Path,
 ) -> Result<()> {
-    if stage1.model.cfg.num_classes != ds.vocabulary().num_categories() {
+    if stage1.num_classes() != ds.vocabulary().num_categories() {
         bail!(
             "{}: the stage-1 model predicts {} categories but {} has {}",
             model.display(),
-            stage1.model.cfg.num_classes,
+            stage1.num_classes(),
             data.display(),
             ds.vocabulary().num_categories()
         );

@@ -15,6 +15,10 @@ pub fn run(a: PointsArgs) -> Result<ExitCode> {
         a.max_depth,
         a.voxel,
         a.world,
+        match a.filter {
+            crate::args::FilterArg::None => psg4d_data::points::PointFilter::None,
+            crate::args::FilterArg::Official => psg4d_data::points::PointFilter::Official,
+        },
         &a.out,
     )
 }
@@ -44,6 +48,7 @@ fn points(
     max_depth: f64,
     voxel: Option<f64>,
     world: bool,
+    filter: psg4d_data::points::PointFilter,
     out: &Path,
 ) -> Result<ExitCode> {
     if !(max_depth.is_finite() && max_depth > 0.0) {
@@ -73,15 +78,20 @@ fn points(
         max_depth,
         voxel,
         world,
+        filter,
     };
     let _claim = psg4d_core::io::claim_output(out)?;
     let bar = Bar::new(range.len() as u64, "points");
     let mut total = 0usize;
+    let mut dropped = Vec::new();
     let graph = psg4d_data::points::point_video(ds.as_ref(), video, &opts, &mut |t, cloud| {
         let path = out.join(format!("{t:06}.ply"));
         psg4d_core::io::write_atomic(&path, &psg4d_geometry::ply_bytes(cloud))
             .map_err(|e| psg4d_data::DataError::io(&path, e))?;
         total += cloud.len();
+        if cloud.is_empty() && filter == psg4d_data::points::PointFilter::Official {
+            dropped.push(t);
+        }
         bar.frame();
         Ok(())
     })?;
@@ -96,5 +106,12 @@ fn points(
         graph.relations.len(),
         out.display()
     );
+    if !dropped.is_empty() {
+        println!(
+            "--filter official dropped {} frames (world extent over 10 m; their clouds are empty): {:?}",
+            dropped.len(),
+            dropped
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

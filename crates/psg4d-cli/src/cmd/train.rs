@@ -9,9 +9,9 @@ use crate::progress::say;
 use anyhow::{bail, Result};
 use psg4d_data::Dataset;
 use psg4d_model::engine::Event;
+use psg4d_model::relation::samples::{load_stage1, TubeMaker};
 use psg4d_model::relation::samples::{RelSample, TubeSource};
 use psg4d_model::relation::{RelConfig, RelVariant};
-use psg4d_model::stage1::Stage1;
 use std::path::Path;
 use std::process::ExitCode;
 
@@ -165,7 +165,7 @@ impl From<TubesArg> for TubeSource {
 
 /// Relation samples of `ids` with a progress bar.
 fn samples(
-    stage1: &Stage1,
+    stage1: &dyn TubeMaker,
     ds: &dyn Dataset,
     ids: &[String],
     source: TubeSource,
@@ -188,10 +188,10 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
     let _claim = psg4d_core::io::claim_output(&a.out)?;
     let ds = crate::datasets::open_data(&a.data, None, &a.data_opts)?;
     let (train_ids, val_ids) = psg4d_data::splits::train_and_val(ds.as_ref(), &a.data)?;
-    let stage1 = Stage1::load(&a.seg)?;
-    super::check_categories(&stage1, &a.seg, ds.as_ref(), &a.data)?;
+    let stage1 = load_stage1(&a.seg)?;
+    super::check_categories(stage1.as_ref(), &a.seg, ds.as_ref(), &a.data)?;
     let (cfg, mut tcfg) = psg4d_model::relation::train::resolve_configs(
-        &stage1.model.cfg,
+        stage1.as_ref(),
         ds.vocabulary(),
         a.config.as_deref(),
         a.variant.into(),
@@ -216,7 +216,7 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
     let cache = cache_for(source);
     let t0 = std::time::Instant::now();
     let mut train = samples(
-        &stage1,
+        stage1.as_ref(),
         ds.as_ref(),
         &train_ids,
         source,
@@ -226,7 +226,7 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
     )?;
     if a.tubes == TubesArg::Both {
         train.extend(samples(
-            &stage1,
+            stage1.as_ref(),
             ds.as_ref(),
             &train_ids,
             TubeSource::GroundTruth,
@@ -236,7 +236,7 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
         )?);
     }
     let val = samples(
-        &stage1,
+        stage1.as_ref(),
         ds.as_ref(),
         &val_ids,
         source,

@@ -83,6 +83,7 @@ pub fn frame_points(
         max_depth: cfg.max_depth,
         voxel: None,
         world: false,
+        filter: psg4d_data::points::PointFilter::None,
     };
     Ok(frame_cloud(video, t, &opts)?)
 }

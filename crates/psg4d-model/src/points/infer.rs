@@ -34,6 +34,27 @@ fn values(t: &Tensor) -> Result<Vec<f32>> {
         .map_err(ModelError::tensor("point inference"))
 }
 
+/// The semantic head's class of every point of a cloud.
+pub fn point_classes(
+    model: &PointSegModel,
+    cloud: &psg4d_geometry::PointCloud,
+    at: &str,
+) -> Result<Vec<usize>> {
+    let vox = voxels_of(cloud, &model.cfg, at)?;
+    let batch = Batch::new(&[(vox.sites.coords(), &vox.features)], &Device::Cpu)?;
+    let out = model.forward_t(&batch, false)?;
+    let site: Vec<u32> = out
+        .sem
+        .argmax(1)
+        .and_then(|t| t.to_vec1())
+        .map_err(ModelError::tensor("semantic classes"))?;
+    Ok(vox
+        .point_site
+        .iter()
+        .map(|&s| site[s as usize] as usize)
+        .collect())
+}
+
 /// Segments of one cloud.
 pub fn cloud_segments(
     model: &PointSegModel,

@@ -183,19 +183,17 @@ pub fn losses(
     Ok([sem, offset, heat, mask])
 }
 
-/// Scores the point model on `ids`: PQ and tracking on points, semantic
-/// mIoU on points.
+/// Scores the point model on `ids`: PQ and tracking on points, and the
+/// semantic head's mean IoU over points (classes present in either).
 pub fn evaluate_points(
     model: &PointSegModel,
     ds: &dyn Dataset,
     ids: &[String],
     tracker: &TrackerConfig,
 ) -> Result<(psg4d_eval::Stage1Summary, f64)> {
+    let classes = model.cfg.num_classes;
     let mut per = Vec::new();
-    let (mut inter, mut union) = (
-        vec![0u64; model.cfg.num_classes],
-        vec![0u64; model.cfg.num_classes],
-    );
+    let (mut inter, mut union) = (vec![0u64; classes], vec![0u64; classes]);
     for id in ids {
         let video = ds.video(id)?;
         let opts = psg4d_data::points::PointsOptions {
@@ -203,12 +201,38 @@ pub fn evaluate_points(
             max_depth: model.cfg.max_depth,
             voxel: None,
             world: false,
+            filter: psg4d_data::points::PointFilter::None,
         };
         let gt = psg4d_data::points::point_video(ds, id, &opts, &mut |_, _| Ok(()))?;
         let (pred, _) =
             segment_points_video(model, video.as_ref(), ds.vocabulary(), tracker, &mut |_| {})?;
         per.push(psg4d_eval::stage1_video(&gt, Some(&pred))?);
-        semantic_counts(&gt, &pred, &mut inter, &mut union);
+        let class_of: std::collections::HashMap<u32, usize> = gt
+            .entities
+            .iter()
+            .filter_map(|e| {
+                ds.vocabulary()
+                    .category_index(&e.category)
+                    .map(|c| (e.id, c))
+            })
+            .collect();
+        for t in 0..video.num_frames() {
+            let cloud = super::data::frame_points(video.as_ref(), t, &model.cfg)?;
+            if cloud.is_empty() {
+                continue;
+            }
+            let at = format!("video {id}, frame {t}");
+            let pred = super::infer::point_classes(model, &cloud, &at)?;
+            for (l, &p) in cloud.label.iter().zip(&pred) {
+                let Some(&g) = class_of.get(l) else { continue };
+                union[g] += 1;
+                if g == p {
+                    inter[g] += 1;
+                } else {
+                    union[p] += 1;
+                }
+            }
+        }
     }
     let present: Vec<f64> = inter
         .iter()
@@ -218,58 +242,6 @@ pub fn evaluate_points(
         .collect();
     let miou = 100.0 * present.iter().sum::<f64>() / present.len().max(1) as f64;
     Ok((psg4d_eval::Stage1Summary::from_videos(per.iter()), miou))
-}
-
-/// Adds the per-class intersections and unions of point labels (the
-/// category of the entity holding each point) of one video.
-fn semantic_counts(
-    gt: &psg4d_core::SceneGraph4D,
-    pred: &psg4d_core::SceneGraph4D,
-    inter: &mut [u64],
-    union: &mut [u64],
-) {
-    use std::collections::HashMap;
-    let labels = |g: &psg4d_core::SceneGraph4D| {
-        let mut per: HashMap<u32, HashMap<u32, usize>> = HashMap::new();
-        for e in &g.entities {
-            let Some(c) = gt.vocabulary.category_index(&e.category) else {
-                continue;
-            };
-            for (f, m) in e.tube.iter() {
-                if let psg4d_core::Mask::Points(p) = m {
-                    let frame = per.entry(f).or_default();
-                    for &i in p.indices() {
-                        frame.insert(i, c);
-                    }
-                }
-            }
-        }
-        per
-    };
-    let (g, p) = (labels(gt), labels(pred));
-    let frames: std::collections::BTreeSet<u32> = g.keys().chain(p.keys()).copied().collect();
-    let empty = HashMap::new();
-    for f in frames {
-        let (gf, pf) = (g.get(&f).unwrap_or(&empty), p.get(&f).unwrap_or(&empty));
-        for (&i, &c) in gf {
-            match pf.get(&i) {
-                Some(&d) if d == c => {
-                    inter[c] += 1;
-                    union[c] += 1;
-                }
-                Some(&d) => {
-                    union[c] += 1;
-                    union[d] += 1;
-                }
-                None => union[c] += 1,
-            }
-        }
-        for (&i, &d) in pf {
-            if !gf.contains_key(&i) {
-                union[d] += 1;
-            }
-        }
-    }
 }
 
 struct PointStep<'a> {

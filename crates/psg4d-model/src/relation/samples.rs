@@ -6,12 +6,52 @@
 use super::data::{tubes, Tubes};
 use super::RelConfig;
 use crate::engine::check_safetensors;
+use crate::engine::{RunFolder, RunKind};
 use crate::error::{ModelError, Result};
 use crate::stage1::segment::{save_features, Stage1};
 use crate::tracker::TrackOut;
 use candle_core::Device;
-use psg4d_core::SceneGraph4D;
+use psg4d_core::{SceneGraph4D, Vocabulary};
 use std::path::Path;
+
+/// What the relation model needs of a stage 1, RGB-D ([`Stage1`]) or
+/// point clouds ([`crate::points::PointStage1`]): tracked tubes with
+/// feature tubes, feature tubes for ground-truth tubes, and the ground
+/// truth in its own modality (pixel or point masks).
+pub trait TubeMaker {
+    /// Categories it predicts.
+    fn num_classes(&self) -> usize;
+    /// Width of its feature tubes.
+    fn embed_dim(&self) -> usize;
+    /// Metres that scale its 3D centroids for the relation model.
+    fn depth_scale(&self) -> f64;
+    /// Tracked tubes (entities with centroids) and feature tubes.
+    fn track(
+        &self,
+        video: &dyn psg4d_data::Video,
+        vocab: &Vocabulary,
+        each: &mut dyn FnMut(u32),
+    ) -> Result<(SceneGraph4D, Vec<TrackOut>)>;
+    /// Feature tubes for the tubes of `gt` (which may gain centroids).
+    fn gt_tracks(
+        &self,
+        video: &dyn psg4d_data::Video,
+        gt: &mut SceneGraph4D,
+    ) -> Result<Vec<TrackOut>>;
+    /// The ground truth of video `id`, tubes included, with masks of this
+    /// stage's modality.
+    fn ground_truth(&self, ds: &dyn psg4d_data::Dataset, id: &str) -> Result<SceneGraph4D> {
+        Ok(ds.scene_graph(id, true)?)
+    }
+}
+
+/// The stage 1 of a run or model folder, RGB-D or point clouds.
+pub fn load_stage1(dir: &Path) -> Result<Box<dyn TubeMaker>> {
+    match RunFolder::open(dir)?.kind {
+        RunKind::Points => Ok(Box::new(crate::points::PointStage1::load(dir)?)),
+        _ => Ok(Box::new(Stage1::load(dir)?)),
+    }
+}
 
 /// One video for the relation model.
 #[derive(Debug, Clone)]
@@ -77,14 +117,14 @@ pub fn load_features(path: &Path, graph: &SceneGraph4D) -> Result<Vec<TrackOut>>
 /// (`<id>.json` graph and `<id>.safetensors` feature tubes) so a second run
 /// reads instead of recomputing.
 pub fn sample(
-    stage1: &Stage1,
+    stage1: &dyn TubeMaker,
     ds: &dyn psg4d_data::Dataset,
     id: &str,
     source: TubeSource,
     rel_cfg: &RelConfig,
     cache: &Path,
 ) -> Result<RelSample> {
-    let gt = ds.scene_graph(id, true)?;
+    let gt = stage1.ground_truth(ds, id)?;
     let (gp, fp) = (
         cache.join(format!("{id}.json")),
         cache.join(format!("{id}.safetensors")),
@@ -100,7 +140,7 @@ pub fn sample(
             TubeSource::GroundTruth => {
                 let mut g = gt.clone();
                 g.relations.clear();
-                let t = stage1.gt_tracks(video.as_ref(), &g)?;
+                let t = stage1.gt_tracks(video.as_ref(), &mut g)?;
                 (g, t)
             }
         };
@@ -119,7 +159,7 @@ pub fn sample(
 /// The samples of videos `ids` (see [`sample`]); `each` is called with each
 /// video's id once its sample is ready.
 pub fn samples(
-    stage1: &Stage1,
+    stage1: &dyn TubeMaker,
     ds: &dyn psg4d_data::Dataset,
     ids: &[String],
     source: TubeSource,

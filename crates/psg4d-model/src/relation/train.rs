@@ -326,7 +326,7 @@ pub fn load_rel(dir: &Path) -> Result<(RelNet, RelConfig, Value)> {
 /// and "train" sections over them (see [`crate::config_file`]), then
 /// `variant` and `epochs`. The model's sizes must fit the data and stage 1.
 pub fn resolve_configs(
-    seg: &crate::stage1::SegConfig,
+    seg: &dyn super::samples::TubeMaker,
     vocab: &psg4d_core::Vocabulary,
     config: Option<&Path>,
     variant: super::RelVariant,
@@ -334,11 +334,11 @@ pub fn resolve_configs(
 ) -> Result<(RelConfig, RelTrainConfig)> {
     let mut cfg = RelConfig::new(
         variant,
-        seg.hidden_dim,
+        seg.embed_dim(),
         vocab.num_categories(),
         vocab.predicates().len(),
     );
-    cfg.depth_scale = seg.max_depth;
+    cfg.depth_scale = seg.depth_scale();
     let mut tcfg = RelTrainConfig::default();
     if let Some(p) = config {
         let file = crate::config_file::read(p)?;
@@ -353,7 +353,7 @@ pub fn resolve_configs(
             cfg.num_predicates,
             vocab.predicates().len(),
         ),
-        ("embed_dim", cfg.embed_dim, seg.hidden_dim),
+        ("embed_dim", cfg.embed_dim, seg.embed_dim()),
     ] {
         if have != want {
             return Err(ModelError::Mismatch(format!(

@@ -306,3 +306,34 @@ impl Stage1 {
         Ok(out)
     }
 }
+
+impl crate::relation::samples::TubeMaker for Stage1 {
+    fn num_classes(&self) -> usize {
+        self.model.cfg.num_classes
+    }
+
+    fn embed_dim(&self) -> usize {
+        self.model.cfg.hidden_dim
+    }
+
+    fn depth_scale(&self) -> f64 {
+        self.model.cfg.max_depth
+    }
+
+    fn track(
+        &self,
+        video: &dyn psg4d_data::Video,
+        vocab: &Vocabulary,
+        each: &mut dyn FnMut(u32),
+    ) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
+        Stage1::track(self, video, vocab, each)
+    }
+
+    fn gt_tracks(
+        &self,
+        video: &dyn psg4d_data::Video,
+        gt: &mut SceneGraph4D,
+    ) -> Result<Vec<TrackOut>> {
+        Stage1::gt_tracks(self, video, gt)
+    }
+}

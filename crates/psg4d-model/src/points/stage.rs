@@ -1,0 +1,162 @@
+//! The point model as the relation model's stage 1: tracked point tubes
+//! with feature tubes (mean U-Net features over each segment's sites),
+//! feature tubes and 3D centroids for ground-truth point tubes, and the
+//! ground truth as point masks over each frame's cloud.
+
+use super::data::{frame_points, voxels_of};
+use super::infer::segment_points_video;
+use super::model::{Batch, PointSegModel};
+use super::train::{load_point_model, PointTrainConfig};
+use crate::relation::samples::TubeMaker;
+use crate::tracker::TrackOut;
+use crate::{ModelError, Result};
+use candle_core::Device;
+use psg4d_core::{Mask, SceneGraph4D, Vocabulary};
+use std::path::Path;
+
+/// A point-cloud stage 1 with its tracker settings.
+pub struct PointStage1 {
+    pub model: PointSegModel,
+    pub settings: PointTrainConfig,
+}
+
+impl PointStage1 {
+    /// From a point run or model folder.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let (model, settings) = load_point_model(dir)?;
+        Ok(PointStage1 { model, settings })
+    }
+
+    fn points_options(&self, frames: u32) -> psg4d_data::points::PointsOptions {
+        psg4d_data::points::PointsOptions {
+            frames: 0..frames,
+            max_depth: self.model.cfg.max_depth,
+            voxel: None,
+            world: false,
+            filter: psg4d_data::points::PointFilter::None,
+        }
+    }
+}
+
+impl TubeMaker for PointStage1 {
+    fn num_classes(&self) -> usize {
+        self.model.cfg.num_classes
+    }
+
+    fn embed_dim(&self) -> usize {
+        self.model.cfg.widths[0]
+    }
+
+    fn depth_scale(&self) -> f64 {
+        self.model.cfg.max_depth
+    }
+
+    fn track(
+        &self,
+        video: &dyn psg4d_data::Video,
+        vocab: &Vocabulary,
+        each: &mut dyn FnMut(u32),
+    ) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
+        if vocab.num_categories() != self.model.cfg.num_classes {
+            return Err(ModelError::Mismatch(format!(
+                "the point model predicts {} categories but the vocabulary has {}",
+                self.model.cfg.num_classes,
+                vocab.num_categories()
+            )));
+        }
+        segment_points_video(&self.model, video, vocab, &self.settings.tracker, each)
+    }
+
+    fn gt_tracks(
+        &self,
+        video: &dyn psg4d_data::Video,
+        gt: &mut SceneGraph4D,
+    ) -> Result<Vec<TrackOut>> {
+        let t_n = gt.num_frames as usize;
+        let d = self.embed_dim();
+        let mut out: Vec<TrackOut> = gt
+            .entities
+            .iter()
+            .map(|e| TrackOut {
+                entity: e.clone(),
+                features: vec![0f32; t_n * d],
+                present: vec![false; t_n],
+                dim: d,
+            })
+            .collect();
+        let mut centroids: Vec<Vec<Option<[f64; 3]>>> = gt
+            .entities
+            .iter()
+            .map(|e| vec![None; e.tube.len()])
+            .collect();
+        for t in 0..gt.num_frames {
+            let here: Vec<(usize, usize, &psg4d_core::PointMask)> = gt
+                .entities
+                .iter()
+                .enumerate()
+                .filter_map(|(k, e)| {
+                    let pos = e.tube.frames().iter().position(|&f| f == t)?;
+                    match &e.tube.masks()[pos] {
+                        Mask::Points(m) if m.area() > 0 => Some((k, pos, m)),
+                        _ => None,
+                    }
+                })
+                .collect();
+            if here.is_empty() {
+                continue;
+            }
+            let at = format!("video {}, frame {t}", video.id());
+            let cloud = frame_points(video, t, &self.model.cfg)?;
+            let vox = voxels_of(&cloud, &self.model.cfg, &at)?;
+            let batch = Batch::new(&[(vox.sites.coords(), &vox.features)], &Device::Cpu)?;
+            let o = self.model.forward_t(&batch, false)?;
+            let feats: Vec<f32> = o
+                .feats
+                .flatten_all()
+                .and_then(|f| f.to_vec1())
+                .map_err(ModelError::tensor("point features"))?;
+            for (k, pos, m) in here {
+                let idx = m.indices();
+                if idx.iter().any(|&i| i as usize >= cloud.len()) {
+                    return Err(ModelError::Mismatch(format!(
+                        "{at}: entity {} has point {} but the cloud has {} points (ground truth made with another depth limit?)",
+                        gt.entities[k].id,
+                        idx.iter().max().copied().unwrap_or(0),
+                        cloud.len()
+                    )));
+                }
+                let tu = t as usize;
+                let row = &mut out[k].features[tu * d..(tu + 1) * d];
+                let mut c = [0f64; 3];
+                for &i in idx {
+                    let s = vox.point_site[i as usize] as usize;
+                    for (a, v) in row.iter_mut().zip(&feats[s * d..(s + 1) * d]) {
+                        *a += v / idx.len() as f32;
+                    }
+                    for a in 0..3 {
+                        c[a] += cloud.xyz[i as usize][a] as f64 / idx.len() as f64;
+                    }
+                }
+                out[k].present[tu] = true;
+                centroids[k][pos] = Some(c);
+            }
+        }
+        for (e, c) in gt.entities.iter_mut().zip(centroids) {
+            e.centroids = Some(c);
+        }
+        for (o, e) in out.iter_mut().zip(&gt.entities) {
+            o.entity = e.clone();
+        }
+        Ok(out)
+    }
+
+    fn ground_truth(&self, ds: &dyn psg4d_data::Dataset, id: &str) -> Result<SceneGraph4D> {
+        let n = ds.video(id)?.num_frames();
+        Ok(psg4d_data::points::point_video(
+            ds,
+            id,
+            &self.points_options(n),
+            &mut |_, _| Ok(()),
+        )?)
+    }
+}
