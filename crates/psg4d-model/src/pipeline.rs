@@ -26,20 +26,43 @@ pub struct Pipeline {
     pub vocab: Vocabulary,
 }
 
+/// The relation run of a model folder: the network, its config, its
+/// inference settings and the vocabulary it was trained on.
+fn load_relation_parts(dir: &Path) -> Result<(RelNet, RelConfig, RelInferConfig, Vocabulary)> {
+    let (rel, rel_cfg, v) = load_rel(dir)?;
+    let cp = dir.join("config.json");
+    let vocab: Vocabulary =
+        serde_json::from_value(v.get("vocabulary").cloned().ok_or_else(|| {
+            ModelError::invalid(&cp, "no \"vocabulary\" (not a relation run folder?)")
+        })?)
+        .map_err(ModelError::json(&cp, Some("vocabulary")))?;
+    let infer = match v.get("train").and_then(|t| t.get("infer")) {
+        Some(i) => {
+            serde_json::from_value(i.clone()).map_err(ModelError::json(&cp, Some("train.infer")))?
+        }
+        None => RelInferConfig::default(),
+    };
+    Ok((rel, rel_cfg, infer, vocab))
+}
+
+/// Tubes to relations to the graph, for either stage 1.
+fn relate(
+    rel: &RelNet,
+    rel_cfg: &RelConfig,
+    infer: &RelInferConfig,
+    vocab: &Vocabulary,
+    graph: SceneGraph4D,
+    tracks: &[crate::tracker::TrackOut],
+) -> Result<SceneGraph4D> {
+    let tb = tubes(&graph, tracks, rel_cfg);
+    let rels = relations(rel, rel_cfg, infer, &tb, vocab.predicates())
+        .map_err(ModelError::tensor("relation model"))?;
+    Ok(with_relations(graph, rels))
+}
+
 impl Pipeline {
     pub fn load(dir: &Path) -> Result<Self> {
-        let (rel, rel_cfg, v) = load_rel(dir)?;
-        let cp = dir.join("config.json");
-        let vocab: Vocabulary =
-            serde_json::from_value(v.get("vocabulary").cloned().ok_or_else(|| {
-                ModelError::invalid(&cp, "no \"vocabulary\" (not a relation run folder?)")
-            })?)
-            .map_err(ModelError::json(&cp, Some("vocabulary")))?;
-        let infer = match v.get("train").and_then(|t| t.get("infer")) {
-            Some(i) => serde_json::from_value(i.clone())
-                .map_err(ModelError::json(&cp, Some("train.infer")))?,
-            None => RelInferConfig::default(),
-        };
+        let (rel, rel_cfg, infer, vocab) = load_relation_parts(dir)?;
         let stage1 = Stage1::load(&dir.join("seg"))?;
         if stage1.model.cfg.hidden_dim != rel_cfg.embed_dim
             || stage1.model.cfg.num_classes != rel_cfg.num_classes
@@ -73,16 +96,71 @@ impl Pipeline {
         each: &mut dyn FnMut(u32),
     ) -> Result<SceneGraph4D> {
         let (graph, tracks) = self.stage1.track(video, &self.vocab, each)?;
-        let tb = tubes(&graph, &tracks, &self.rel_cfg);
-        let rels = relations(
+        relate(
             &self.rel,
             &self.rel_cfg,
             &self.infer,
-            &tb,
-            self.vocab.predicates(),
+            &self.vocab,
+            graph,
+            &tracks,
         )
-        .map_err(ModelError::tensor("relation model"))?;
-        Ok(with_relations(graph, rels))
+    }
+}
+
+/// The point-cloud pipeline: the point model in `seg/` (a
+/// `psg4d-points-run`) and the relation model trained on its tubes; its
+/// graphs have point masks.
+pub struct PointPipeline {
+    pub stage1: crate::points::PointStage1,
+    pub rel: RelNet,
+    pub rel_cfg: RelConfig,
+    pub infer: RelInferConfig,
+    pub vocab: Vocabulary,
+}
+
+impl PointPipeline {
+    pub fn load(dir: &Path) -> Result<Self> {
+        use crate::relation::samples::TubeMaker;
+        let (rel, rel_cfg, infer, vocab) = load_relation_parts(dir)?;
+        let stage1 = crate::points::PointStage1::load(&dir.join("seg"))?;
+        if stage1.embed_dim() != rel_cfg.embed_dim
+            || stage1.num_classes() != rel_cfg.num_classes
+            || vocab.num_categories() != rel_cfg.num_classes
+        {
+            return Err(ModelError::invalid(dir, format!(
+                "the point model ({} categories, {}-d features), the relation model ({} categories, {}-d) and the vocabulary ({} categories) do not fit together",
+                stage1.num_classes(),
+                stage1.embed_dim(),
+                rel_cfg.num_classes,
+                rel_cfg.embed_dim,
+                vocab.num_categories()
+            )));
+        }
+        Ok(PointPipeline {
+            stage1,
+            rel,
+            rel_cfg,
+            infer,
+            vocab,
+        })
+    }
+
+    /// The point-modality 4D panoptic scene graph of a video.
+    pub fn infer(
+        &self,
+        video: &dyn psg4d_data::Video,
+        each: &mut dyn FnMut(u32),
+    ) -> Result<SceneGraph4D> {
+        use crate::relation::samples::TubeMaker;
+        let (graph, tracks) = self.stage1.track(video, &self.vocab, each)?;
+        relate(
+            &self.rel,
+            &self.rel_cfg,
+            &self.infer,
+            &self.vocab,
+            graph,
+            &tracks,
+        )
     }
 }
 

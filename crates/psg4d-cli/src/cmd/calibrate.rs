@@ -9,6 +9,10 @@ use psg4d_model::stage1::Stage1;
 use std::process::ExitCode;
 
 pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
+    use psg4d_model::engine::{RunFolder, RunKind};
+    if RunFolder::open(&a.model)?.kind == RunKind::Points {
+        return score_points(&a);
+    }
     let grid = Grid {
         scores: a.scores.clone(),
         overlaps: a.overlaps.clone(),
@@ -22,18 +26,7 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
         ds.as_ref(),
         &a.data,
     )?;
-    let Some(ids) = ds.splits().get(&a.split).cloned().filter(|v| !v.is_empty()) else {
-        bail!(
-            "{}: splits: no videos in split {:?} (has {:?})",
-            a.data.display(),
-            a.split,
-            ds.splits().keys().collect::<Vec<_>>()
-        );
-    };
-    let ids: Vec<String> = ids
-        .into_iter()
-        .take(a.videos.unwrap_or(usize::MAX))
-        .collect();
+    let ids = split_ids(&a, ds.as_ref())?;
     let bar = crate::progress::videos(ids.len() as u64, "calibrate");
     let trials = calibrate(
         &stage1.model,
@@ -116,6 +109,62 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
             "the current thresholds are the best; {} unchanged",
             a.model.join("config.json").display()
         );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The first `--videos` videos of `--split`.
+fn split_ids(a: &CalibrateArgs, ds: &dyn psg4d_data::Dataset) -> Result<Vec<String>> {
+    let Some(ids) = ds.splits().get(&a.split).cloned().filter(|v| !v.is_empty()) else {
+        bail!(
+            "{}: splits: no videos in split {:?} (has {:?})",
+            a.data.display(),
+            a.split,
+            ds.splits().keys().collect::<Vec<_>>()
+        );
+    };
+    Ok(ids
+        .into_iter()
+        .take(a.videos.unwrap_or(usize::MAX))
+        .collect())
+}
+
+/// A point-cloud model has no score/overlap grid: it is scored at its own
+/// settings, on points (PQ, VPQ, IDF1, and the semantic head's mIoU).
+fn score_points(a: &CalibrateArgs) -> Result<ExitCode> {
+    if a.write {
+        bail!("--write: a point-cloud model has no panoptic thresholds to store");
+    }
+    let stage1 = psg4d_model::points::PointStage1::load(&a.model)?;
+    let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
+    super::check_categories(&stage1, &a.model, ds.as_ref(), &a.data)?;
+    let ids = split_ids(a, ds.as_ref())?;
+    let (s, miou) = psg4d_model::points::evaluate_points(
+        &stage1.model,
+        ds.as_ref(),
+        &ids,
+        &stage1.settings.tracker,
+    )?;
+    let v = psg4d_model::stage1::train::seg_val(&s);
+    println!(
+        "{} videos of split {:?} of {} (a point-cloud model: scored at its settings, on points; --scores and --overlaps apply to RGB-D models):",
+        ids.len(),
+        a.split,
+        a.data.display()
+    );
+    println!(
+        "  PQ {:.2}  things {:.2}  stuff {:.2}  VPQ {:.2}  IDF1 {:.2}  semantic mIoU {miou:.2}  thing recall {:.1}%",
+        v.val_pq,
+        v.val_pq_things,
+        v.val_pq_stuff,
+        v.val_vpq,
+        v.val_idf1,
+        s.thing_recall()
+    );
+    if let Some(p) = &a.json {
+        let j = serde_json::json!({"summary": s.to_json(), "semantic_miou": miou});
+        psg4d_core::io::write_atomic(p, serde_json::to_string_pretty(&j)?.as_bytes())
+            .with_context(|| p.display().to_string())?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -25,6 +25,13 @@ fn infer(
     rerun: Option<&Path>,
 ) -> Result<ExitCode> {
     crate::rrd::check(rerun)?;
+    use psg4d_model::engine::{RunFolder, RunKind};
+    if RunFolder::open(&model.join("seg")).map(|r| r.kind).ok() == Some(RunKind::Points) {
+        if rerun.is_some() {
+            bail!("--rerun: recordings of point-modality graphs are not supported yet");
+        }
+        return infer_points(model, video, id, out);
+    }
     let p = psg4d_model::pipeline::Pipeline::load(model)?;
     let (vid, _gt) = open_video(video, id)?;
     let (h, w) = vid.size();
@@ -57,5 +64,30 @@ fn infer(
     if let Some(path) = rerun {
         crate::rrd::write(path, vid.as_ref(), &g, 1)?;
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `psg4d infer` on a model whose stage 1 is a point-cloud model: a
+/// point-modality graph.
+fn infer_points(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
+    let p = psg4d_model::pipeline::PointPipeline::load(model)?;
+    let (vid, _gt) = open_video(video, id)?;
+    if vid.num_frames() == 0 {
+        bail!("{}: the video has no frames", video.display());
+    }
+    let bar = Bar::new(vid.num_frames() as u64, "infer");
+    let t0 = std::time::Instant::now();
+    let g = p.infer(vid.as_ref(), &mut |_| bar.0.inc(1))?;
+    bar.0.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    psg4d_core::write_scene_graph(out, &g)?;
+    println!(
+        "{} frames in {secs:.1} s ({:.1} frames/s): {} point entities, {} relations; written to {}",
+        vid.num_frames(),
+        vid.num_frames() as f64 / secs,
+        g.entities.len(),
+        g.relations.len(),
+        out.display()
+    );
     Ok(ExitCode::SUCCESS)
 }
