@@ -100,6 +100,29 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         pred.relations.len().min(20),
         gt.relations.len()
     );
+    // How well stage 1 found each ground-truth thing: the volume IoU of the
+    // best predicted tube of its category.
+    let tubes: Vec<String> = gt
+        .entities
+        .iter()
+        .filter(|e| gt.vocabulary.is_thing(&e.category))
+        .map(|g| {
+            let best = pred
+                .entities
+                .iter()
+                .filter(|p| p.category == g.category)
+                .filter_map(|p| g.tube.volume_iou(&p.tube).ok().map(|v| (v, p.id)))
+                .max_by(|a, b| a.0.total_cmp(&b.0));
+            match best {
+                Some((v, id)) => format!("{}-{} {v:.2} ({}-{id})", g.category, g.id, g.category),
+                None => format!("{}-{} not found", g.category, g.id),
+            }
+        })
+        .collect();
+    println!(
+        "   ground-truth things and the volume IoU of their best predicted tube: {}",
+        tubes.join(", ")
+    );
     println!(
         "3. the service robot, one update per 5 s window, offline planner{}:",
         if std::env::var("PSG4D_LLM_URL").is_ok() {

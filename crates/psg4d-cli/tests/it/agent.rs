@@ -195,7 +195,7 @@ fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
     // demo marks that relation as matching the ground truth.
     assert!(
         text.lines().any(|l| l.trim_start().starts_with("✓ frames")
-            && l.contains(": person-5 standing on floor-3 ")),
+            && l.contains(": person-4 standing on floor-3 ")),
         "{text}"
     );
     // From the predicted graph alone, the robot sees the dropped bottle
@@ -206,16 +206,24 @@ fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
         "{text}"
     );
     assert!(
-        text.contains("-> action: pick_up_litter bottle-15 (planner, rule: litter on the floor)"),
+        text.contains("-> action: pick_up_litter bottle-11 (planner, rule: litter on the floor)"),
         "{text}"
     );
     assert!(
         text.contains("on the simulator's ground-truth graph instead (a perfect stage 1) the offline planner chooses: [0-5 s] do_nothing, [5-10 s] pick_up_litter bottle-7"),
         "{text}"
     );
+    // Stage 1 follows the bottle in the hand, and says how well.
+    assert!(
+        text.lines().any(|l| l
+            .trim_start()
+            .starts_with("✓ frames 0–117: person-4 holding bottle-2 ")),
+        "{text}"
+    );
+    assert!(text.contains("volume IoU of their best predicted tube: person-6 0.76 (person-4), bottle-7 0.56 (bottle-2),"), "{text}");
     let pred = psg4d_core::read_scene_graph(&out.join("scene_graph.pred.json")).unwrap();
     assert!(pred.entities.iter().any(|e| e.category == "person"));
-    // It finds the bottle on the floor after the drop (frames 126-149).
+    // It finds the bottle on the floor after the drop (frames 125-149).
     assert!(
         pred.entities
             .iter()

@@ -28,7 +28,7 @@ fn stage1_configs_reproduce_the_committed_models() {
             None,
         ),
         (
-            "configs/stage1/demo_320.json",
+            "configs/stage1/demo_points.json",
             "models/demo/seg",
             31,
             Some(8),
@@ -63,5 +63,5 @@ fn every_config_file_resolves() {
         assert!(!m.name.is_empty());
         n += 1;
     }
-    assert_eq!(n, 6);
+    assert_eq!(n, 7);
 }
