@@ -133,8 +133,8 @@ impl TubeMaker for PointStage1 {
                     for (a, v) in row.iter_mut().zip(&feats[s * d..(s + 1) * d]) {
                         *a += v / idx.len() as f32;
                     }
-                    for a in 0..3 {
-                        c[a] += cloud.xyz[i as usize][a] as f64 / idx.len() as f64;
+                    for (ca, &p) in c.iter_mut().zip(&cloud.xyz[i as usize]) {
+                        *ca += p as f64 / idx.len() as f64;
                     }
                 }
                 out[k].present[tu] = true;

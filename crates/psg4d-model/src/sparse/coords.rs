@@ -105,7 +105,7 @@ impl Sites {
     /// sites, and offsets run over a cube of odd edge `kernel` with
     /// `dilation`, x slowest and z fastest.
     pub fn submanifold(&self, kernel: usize, dilation: usize) -> Result<Rulebook> {
-        if kernel % 2 == 0 || dilation == 0 {
+        if kernel.is_multiple_of(2) || dilation == 0 {
             return Err(ModelError::Input(format!(
                 "submanifold convolution: expected an odd kernel and a positive dilation, got kernel {kernel}, dilation {dilation}"
             )));

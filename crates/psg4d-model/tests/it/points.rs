@@ -72,11 +72,8 @@ fn targets_point_every_thing_site_at_its_instance_centroid() {
             let h = s.heat_target(site as usize);
             assert!(h > 0.0 && h <= 1.0);
         }
-        for a in 0..3 {
-            assert!(
-                (c[a] - inst.centroid[a] as f64).abs() < 1e-5,
-                "the centroid is the mean"
-            );
+        for (ca, &ia) in c.iter().zip(&inst.centroid) {
+            assert!((ca - ia as f64).abs() < 1e-5, "the centroid is the mean");
         }
     }
     // Stuff and void sites have no instance, no offset and no heat.
