@@ -73,53 +73,35 @@ pub fn frame_cloud(video: &dyn Video, t: u32, opts: &PointsOptions) -> Result<Po
     let rgb = video.rgb(t)?;
     let pan = video.panoptic(t)?;
     let proj = video.projection(t)?;
-    let cam = if opts.world {
+    let project = |to_world: Option<&psg4d_geometry::Mat4>| {
+        back_project(
+            &proj,
+            &depth.metres,
+            rgb.as_raw(),
+            &pan.ids,
+            opts.max_depth,
+            to_world,
+        )
+        .map_err(err)
+    };
+    let world = if opts.world || opts.filter == PointFilter::Official {
         Some(video.camera(t)?.camera_to_world)
     } else {
         None
     };
-    let cloud = back_project(
-        &proj,
-        &depth.metres,
-        rgb.as_raw(),
-        &pan.ids,
-        opts.max_depth,
-        cam.as_ref(),
-    )
-    .map_err(err)?;
+    let cloud = project(world.as_ref().filter(|_| opts.world))?;
     let cloud = match opts.filter {
         PointFilter::None => cloud,
         PointFilter::Official => {
             // Camera depth and world position of every point, in order.
-            let cam_cloud = if opts.world {
-                back_project(
-                    &proj,
-                    &depth.metres,
-                    rgb.as_raw(),
-                    &pan.ids,
-                    opts.max_depth,
-                    None,
-                )
-                .map_err(err)?
+            let other = project(if opts.world { None } else { world.as_ref() })?;
+            let (cam, wld) = if opts.world {
+                (&other, &cloud)
             } else {
-                cloud.clone()
+                (&cloud, &other)
             };
-            let world_cloud = if opts.world {
-                cloud.clone()
-            } else {
-                let m = video.camera(t)?.camera_to_world;
-                back_project(
-                    &proj,
-                    &depth.metres,
-                    rgb.as_raw(),
-                    &pan.ids,
-                    opts.max_depth,
-                    Some(&m),
-                )
-                .map_err(err)?
-            };
-            let z: Vec<f32> = cam_cloud.xyz.iter().map(|p| p[2]).collect();
-            match official_selection(&z, &world_cloud.xyz) {
+            let z: Vec<f32> = cam.xyz.iter().map(|p| p[2]).collect();
+            match official_selection(&z, &wld.xyz) {
                 None => PointCloud::default(),
                 Some(keep) => PointCloud {
                     xyz: keep.iter().map(|&i| cloud.xyz[i]).collect(),

@@ -27,7 +27,7 @@ use candle_core::{Device, Tensor};
 use psg4d_model::sparse::{sparse_conv, sparse_conv_grads, Coord, Rulebook, Sites};
 use std::sync::Arc;
 use std::time::Instant;
-use timing::{gemm_ceiling, median, reps};
+use timing::{gemm_ceiling, gemm_seconds, median, reps};
 
 fn room() -> Vec<Coord> {
     let mut s = Vec::new();
@@ -76,37 +76,6 @@ fn rand(dims: &[usize], seed: u64) -> Tensor {
     Tensor::from_vec(v, dims, &Device::Cpu).unwrap()
 }
 
-/// Seconds of one im2col GEMM `m × k` by `k × n`, single precision.
-fn dense_gemm(m: usize, k: usize, n: usize) -> f64 {
-    let a = vec![0.5f32; m * k];
-    let b = vec![0.25f32; k * n];
-    let mut c = vec![0f32; m * n];
-    let threads = rayon::current_num_threads();
-    median(reps(), || unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            c.as_mut_ptr(),
-            1,
-            n as isize,
-            false,
-            a.as_ptr(),
-            1,
-            k as isize,
-            b.as_ptr(),
-            1,
-            n as isize,
-            0.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::Rayon(threads),
-        )
-    })
-}
-
 fn layer(name: &str, rules: &Arc<Rulebook>, cin: usize, cout: usize, ceiling: f64) {
     let v = rules.volume();
     let x = rand(&[rules.n_in(), cin], 1);
@@ -121,7 +90,7 @@ fn layer(name: &str, rules: &Arc<Rulebook>, cin: usize, cout: usize, ceiling: f6
     let both = fwd + bwd;
     let flops = 2.0 * (rules.pair_count() * cin * cout) as f64;
     let gf = |f: f64, s: f64| f / s / 1e9;
-    let dense = dense_gemm(rules.n_out(), v * cin, cout);
+    let dense = gemm_seconds(rules.n_out(), v * cin, cout);
     println!(
         "| {name} | {} → {} | {cin} → {cout} | {:.1} % | {:.2} | {:.1} ({:.0} %) | {:.2} | {:.1} ({:.0} %) | {:.2} | {:.2} |",
         rules.n_in(),

@@ -65,6 +65,23 @@ pub fn merge(base: &mut Value, over: Value) {
     }
 }
 
+/// The `"model"` and `"train"` sections of the config file at `path`
+/// over the given defaults; the defaults themselves without a file.
+pub fn model_and_train<M, T>(path: Option<&Path>, model: M, train: T) -> Result<(M, T)>
+where
+    M: Serialize + DeserializeOwned,
+    T: Serialize + DeserializeOwned,
+{
+    let Some(p) = path else {
+        return Ok((model, train));
+    };
+    let file = read(p)?;
+    Ok((
+        section(p, &file, "model", &model)?,
+        section(p, &file, "train", &train)?,
+    ))
+}
+
 /// Section `name` of a resolved file applied over `default`; `default`
 /// itself when the file has no such section. Errors name the file and the
 /// section.

@@ -64,22 +64,7 @@ impl Pipeline {
     pub fn load(dir: &Path) -> Result<Self> {
         let (rel, rel_cfg, infer, vocab) = load_relation_parts(dir)?;
         let stage1 = Stage1::load(&dir.join("seg"))?;
-        if stage1.model.cfg.hidden_dim != rel_cfg.embed_dim
-            || stage1.model.cfg.num_classes != rel_cfg.num_classes
-            || vocab.num_categories() != rel_cfg.num_classes
-            || vocab.predicates().len() != rel_cfg.num_predicates
-        {
-            return Err(ModelError::invalid(dir, format!(
-                "the stage-1 model ({} categories, {}-d queries), the relation model ({} categories, {}-d, {} predicates) and the vocabulary ({} categories, {} predicates) do not fit together",
-                stage1.model.cfg.num_classes,
-                stage1.model.cfg.hidden_dim,
-                rel_cfg.num_classes,
-                rel_cfg.embed_dim,
-                rel_cfg.num_predicates,
-                vocab.num_categories(),
-                vocab.predicates().len()
-            )));
-        }
+        crate::relation::samples::check_fit(dir, &stage1, &rel_cfg, &vocab)?;
         Ok(Pipeline {
             stage1,
             rel,
@@ -120,22 +105,9 @@ pub struct PointPipeline {
 
 impl PointPipeline {
     pub fn load(dir: &Path) -> Result<Self> {
-        use crate::relation::samples::TubeMaker;
         let (rel, rel_cfg, infer, vocab) = load_relation_parts(dir)?;
         let stage1 = crate::points::PointStage1::load(&dir.join("seg"))?;
-        if stage1.embed_dim() != rel_cfg.embed_dim
-            || stage1.num_classes() != rel_cfg.num_classes
-            || vocab.num_categories() != rel_cfg.num_classes
-        {
-            return Err(ModelError::invalid(dir, format!(
-                "the point model ({} categories, {}-d features), the relation model ({} categories, {}-d) and the vocabulary ({} categories) do not fit together",
-                stage1.num_classes(),
-                stage1.embed_dim(),
-                rel_cfg.num_classes,
-                rel_cfg.embed_dim,
-                vocab.num_categories()
-            )));
-        }
+        crate::relation::samples::check_fit(dir, &stage1, &rel_cfg, &vocab)?;
         Ok(PointPipeline {
             stage1,
             rel,

@@ -44,20 +44,9 @@ fn infer(
             "note: the video is {w}x{h}; frames are resized to the model's {iw}x{ih} input and masks come back at {w}x{h}"
         );
     }
-    let bar = Bar::new(vid.num_frames() as u64, "infer");
-    let t0 = std::time::Instant::now();
-    let g = p.infer(vid.as_ref(), &mut |_| bar.0.inc(1))?;
-    bar.0.finish_and_clear();
-    let secs = t0.elapsed().as_secs_f64();
-    psg4d_core::write_scene_graph(out, &g)?;
-    println!(
-        "{} frames in {secs:.1} s ({:.1} frames/s): {} entities, {} relations; written to {}",
-        vid.num_frames(),
-        vid.num_frames() as f64 / secs,
-        g.entities.len(),
-        g.relations.len(),
-        out.display()
-    );
+    let g = run_and_write(vid.as_ref(), out, "entities", &mut |v, each| {
+        p.infer(v, each)
+    })?;
     if g.entities.is_empty() {
         println!("no entity was detected: the graph is empty");
     }
@@ -75,19 +64,39 @@ fn infer_points(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Res
     if vid.num_frames() == 0 {
         bail!("{}: the video has no frames", video.display());
     }
+    run_and_write(vid.as_ref(), out, "point entities", &mut |v, each| {
+        p.infer(v, each)
+    })?;
+    Ok(ExitCode::SUCCESS)
+}
+
+type InferFn<'a> = dyn FnMut(
+        &dyn psg4d_data::Video,
+        &mut dyn FnMut(u32),
+    ) -> psg4d_model::Result<psg4d_core::SceneGraph4D>
+    + 'a;
+
+/// Runs `infer` with a progress bar, writes the graph to `out` and says
+/// how fast it went and what it found (`entities` names them).
+fn run_and_write(
+    vid: &dyn psg4d_data::Video,
+    out: &Path,
+    entities: &str,
+    infer: &mut InferFn,
+) -> Result<psg4d_core::SceneGraph4D> {
     let bar = Bar::new(vid.num_frames() as u64, "infer");
     let t0 = std::time::Instant::now();
-    let g = p.infer(vid.as_ref(), &mut |_| bar.0.inc(1))?;
+    let g = infer(vid, &mut |_| bar.0.inc(1))?;
     bar.0.finish_and_clear();
     let secs = t0.elapsed().as_secs_f64();
     psg4d_core::write_scene_graph(out, &g)?;
     println!(
-        "{} frames in {secs:.1} s ({:.1} frames/s): {} point entities, {} relations; written to {}",
+        "{} frames in {secs:.1} s ({:.1} frames/s): {} {entities}, {} relations; written to {}",
         vid.num_frames(),
         vid.num_frames() as f64 / secs,
         g.entities.len(),
         g.relations.len(),
         out.display()
     );
-    Ok(ExitCode::SUCCESS)
+    Ok(g)
 }

@@ -19,23 +19,7 @@ fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<E
     }
     let stage1 = psg4d_model::stage1::Stage1::load(model)?;
     let m = &stage1.model;
-    let (vid, ground_truth) = open_video(video, id)?;
-    let vocab = ground_truth(false)
-        .with_context(|| {
-            format!(
-                "{}: no ground truth to take the vocabulary from",
-                video.display()
-            )
-        })?
-        .vocabulary;
-    if vocab.num_categories() != m.cfg.num_classes {
-        bail!(
-            "the model predicts {} categories but the video's vocabulary has {}",
-            m.cfg.num_classes,
-            vocab.num_categories()
-        );
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("{}", out.display()))?;
+    let (vid, vocab) = video_and_vocabulary(video, id, m.cfg.num_classes, out)?;
     let bar = Bar::new(vid.num_frames() as u64, "segment");
     let t0 = std::time::Instant::now();
     let (g, tracks) = psg4d_model::stage1::segment::segment_video(
@@ -64,23 +48,7 @@ fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<E
 /// with the model's depth limit makes it).
 fn segment_points(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
     let (m, tcfg) = psg4d_model::points::load_point_model(model)?;
-    let (vid, ground_truth) = open_video(video, id)?;
-    let vocab = ground_truth(false)
-        .with_context(|| {
-            format!(
-                "{}: no ground truth to take the vocabulary from",
-                video.display()
-            )
-        })?
-        .vocabulary;
-    if vocab.num_categories() != m.cfg.num_classes {
-        bail!(
-            "the model predicts {} categories but the video's vocabulary has {}",
-            m.cfg.num_classes,
-            vocab.num_categories()
-        );
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("{}", out.display()))?;
+    let (vid, vocab) = video_and_vocabulary(video, id, m.cfg.num_classes, out)?;
     let bar = Bar::new(vid.num_frames() as u64, "segment");
     let t0 = std::time::Instant::now();
     let (g, tracks) = psg4d_model::points::segment_points_video(
@@ -102,4 +70,31 @@ fn segment_points(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> R
         out.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The video, and the vocabulary of its ground truth, which must have the
+/// model's `classes` categories; creates `out`.
+fn video_and_vocabulary(
+    video: &Path,
+    id: Option<&str>,
+    classes: usize,
+    out: &Path,
+) -> Result<(Box<dyn psg4d_data::Video>, psg4d_core::Vocabulary)> {
+    let (vid, ground_truth) = open_video(video, id)?;
+    let vocab = ground_truth(false)
+        .with_context(|| {
+            format!(
+                "{}: no ground truth to take the vocabulary from",
+                video.display()
+            )
+        })?
+        .vocabulary;
+    if vocab.num_categories() != classes {
+        bail!(
+            "the model predicts {classes} categories but the video's vocabulary has {}",
+            vocab.num_categories()
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("{}", out.display()))?;
+    Ok((vid, vocab))
 }

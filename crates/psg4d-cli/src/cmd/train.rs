@@ -77,24 +77,17 @@ fn train_seg(
     pretrained: Option<&Path>,
     data_opts: &datasets::DataOpts,
 ) -> Result<ExitCode> {
-    use psg4d_model::config_file;
     use psg4d_model::engine::Event;
     use psg4d_model::stage1::{SegConfig, SegRun, TrainConfig};
     let ds = datasets::open_data(data, None, data_opts)?;
     let (train_ids, val_ids) = psg4d_data::splits::train_and_val(ds.as_ref(), data)?;
     let classes = ds.vocabulary().num_categories();
-    let (mut mcfg, mut tcfg) = (SegConfig::cpu_small(classes), TrainConfig::default());
-    if let Some(p) = config {
-        let file = config_file::read(p)?;
-        mcfg = config_file::section(p, &file, "model", &mcfg)?;
-        tcfg = config_file::section(p, &file, "train", &tcfg)?;
-    }
-    if mcfg.num_classes != classes {
-        bail!(
-            "model.num_classes is {} but the dataset's vocabulary has {classes} categories",
-            mcfg.num_classes
-        );
-    }
+    let (mut mcfg, mut tcfg) = psg4d_model::config_file::model_and_train(
+        config,
+        SegConfig::cpu_small(classes),
+        TrainConfig::default(),
+    )?;
+    check_classes(mcfg.num_classes, classes)?;
     if variant == VariantArg::NoDepth {
         mcfg = mcfg.without_depth();
     }
@@ -298,9 +291,15 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+fn check_classes(model: usize, data: usize) -> Result<()> {
+    if model != data {
+        bail!("model.num_classes is {model} but the dataset's vocabulary has {data} categories");
+    }
+    Ok(())
+}
+
 /// `train seg --modality points`: the DKNet-style point model.
 fn train_points(a: &SegArgs) -> Result<ExitCode> {
-    use psg4d_model::config_file;
     use psg4d_model::points::{PointSegConfig, PointTrainConfig};
     let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
     let (train_ids, val_ids) = psg4d_data::splits::train_and_val(ds.as_ref(), &a.data)?;
@@ -309,19 +308,12 @@ fn train_points(a: &SegArgs) -> Result<ExitCode> {
     let things: Vec<bool> = (0..classes)
         .map(|c| vocab.is_thing(vocab.category_name(c).unwrap_or("")))
         .collect();
-    let mut mcfg = PointSegConfig::cpu_small(classes, things);
-    let mut tcfg = PointTrainConfig::default();
-    if let Some(p) = &a.config {
-        let file = config_file::read(p)?;
-        mcfg = config_file::section(p, &file, "model", &mcfg)?;
-        tcfg = config_file::section(p, &file, "train", &tcfg)?;
-    }
-    if mcfg.num_classes != classes {
-        bail!(
-            "model.num_classes is {} but the dataset's vocabulary has {classes} categories",
-            mcfg.num_classes
-        );
-    }
+    let (mcfg, mut tcfg) = psg4d_model::config_file::model_and_train(
+        a.config.as_deref(),
+        PointSegConfig::cpu_small(classes, things),
+        PointTrainConfig::default(),
+    )?;
+    check_classes(mcfg.num_classes, classes)?;
     if let Some(e) = a.epochs {
         tcfg.epochs = e;
     }

@@ -203,3 +203,57 @@ fn bad_options_and_bad_depth_files() {
         )
     );
 }
+
+#[test]
+fn official_filter_keeps_the_nearest_seventy_percent_and_every_tenth_point() {
+    let d = tempfile::tempdir().unwrap();
+    let gta = d.path().join("gta");
+    sim("gta", &gta);
+    let (all, off) = (d.path().join("all"), d.path().join("off"));
+    let run = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "points",
+            s(&gta),
+            "--video",
+            "hoi_train_0000",
+            "--frames",
+            "0",
+        ];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", s(out)]);
+        psg4d(&args)
+    };
+    assert_eq!(run(&all, &[]).0, 0);
+    let (code, out, err) = run(&off, &["--filter", "official"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(!out.contains("dropped"), "a table-top fits in 10 m: {out}");
+    let (n, full) = read_ply(&all.join("000000.ply"));
+    let (m, kept) = read_ply(&off.join("000000.ply"));
+    // The kept points: the nearest 70 % by depth (camera z), then every
+    // 10th in pixel order.
+    let mut z: Vec<f32> = full.iter().map(|p| p.0[2]).collect();
+    z.sort_by(|a, b| a.total_cmp(b));
+    let thre = z[(n - 1) - n * 3 / 10];
+    let want: Vec<&([f32; 3], i32)> = full.iter().filter(|p| p.0[2] <= thre).step_by(10).collect();
+    assert_eq!(m, want.len());
+    assert!(m > 0 && m < n / 10 + 1, "{m} of {n}");
+    for (a, b) in kept.iter().zip(want) {
+        assert_eq!(a, b);
+    }
+    let e = psg4d(&[
+        "points",
+        s(&gta),
+        "--video",
+        "hoi_train_0000",
+        "--filter",
+        "all",
+        "--out",
+        s(&off),
+    ]);
+    assert_ne!(e.0, 0);
+    assert!(
+        e.2.contains("invalid value 'all' for '--filter <FILTER>'"),
+        "{}",
+        e.2
+    );
+}

@@ -25,26 +25,25 @@ pub fn median(n: usize, mut f: impl FnMut()) -> f64 {
     t[n / 2]
 }
 
-/// This machine's single-precision GEMM throughput in GFLOP/s (1024³, all
-/// threads): the ceiling kernels are compared with.
-pub fn gemm_ceiling() -> f64 {
-    let n = 1024;
-    let a = vec![1.0f32; n * n];
-    let b = vec![0.5f32; n * n];
-    let mut c = vec![0f32; n * n];
+/// Median seconds of one single-precision GEMM `m × k` by `k × n` on
+/// all threads.
+pub fn gemm_seconds(m: usize, k: usize, n: usize) -> f64 {
+    let a = vec![1.0f32; m * k];
+    let b = vec![0.5f32; k * n];
+    let mut c = vec![0f32; m * n];
     let threads = rayon::current_num_threads();
-    let s = median(reps(), || unsafe {
+    median(reps(), || unsafe {
         gemm::gemm(
+            m,
             n,
-            n,
-            n,
+            k,
             c.as_mut_ptr(),
             1,
             n as isize,
             false,
             a.as_ptr(),
             1,
-            n as isize,
+            k as isize,
             b.as_ptr(),
             1,
             n as isize,
@@ -55,6 +54,12 @@ pub fn gemm_ceiling() -> f64 {
             false,
             gemm::Parallelism::Rayon(threads),
         )
-    });
-    2.0 * (n * n * n) as f64 / s / 1e9
+    })
+}
+
+/// This machine's single-precision GEMM throughput in GFLOP/s (1024³, all
+/// threads): the ceiling kernels are compared with.
+pub fn gemm_ceiling() -> f64 {
+    let n = 1024;
+    2.0 * (n * n * n) as f64 / gemm_seconds(n, n, n) / 1e9
 }

@@ -57,13 +57,7 @@ impl TubeMaker for PointStage1 {
         vocab: &Vocabulary,
         each: &mut dyn FnMut(u32),
     ) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
-        if vocab.num_categories() != self.model.cfg.num_classes {
-            return Err(ModelError::Mismatch(format!(
-                "the point model predicts {} categories but the vocabulary has {}",
-                self.model.cfg.num_classes,
-                vocab.num_categories()
-            )));
-        }
+        crate::relation::samples::check_vocabulary("point", self.model.cfg.num_classes, vocab)?;
         segment_points_video(&self.model, video, vocab, &self.settings.tracker, each)
     }
 

@@ -45,6 +45,44 @@ pub trait TubeMaker {
     }
 }
 
+/// That a stage 1 (`what`, "stage-1" or "point") predicting `classes`
+/// categories fits `vocab`.
+pub(crate) fn check_vocabulary(what: &str, classes: usize, vocab: &Vocabulary) -> Result<()> {
+    if vocab.num_categories() != classes {
+        return Err(ModelError::Mismatch(format!(
+            "the {what} model predicts {classes} categories but the vocabulary has {}",
+            vocab.num_categories()
+        )));
+    }
+    Ok(())
+}
+
+/// That a stage 1, a relation model and a vocabulary fit together.
+pub(crate) fn check_fit(
+    dir: &Path,
+    stage1: &dyn TubeMaker,
+    rel_cfg: &RelConfig,
+    vocab: &Vocabulary,
+) -> Result<()> {
+    if stage1.embed_dim() != rel_cfg.embed_dim
+        || stage1.num_classes() != rel_cfg.num_classes
+        || vocab.num_categories() != rel_cfg.num_classes
+        || vocab.predicates().len() != rel_cfg.num_predicates
+    {
+        return Err(ModelError::invalid(dir, format!(
+            "the stage-1 model ({} categories, {}-d features), the relation model ({} categories, {}-d, {} predicates) and the vocabulary ({} categories, {} predicates) do not fit together",
+            stage1.num_classes(),
+            stage1.embed_dim(),
+            rel_cfg.num_classes,
+            rel_cfg.embed_dim,
+            rel_cfg.num_predicates,
+            vocab.num_categories(),
+            vocab.predicates().len()
+        )));
+    }
+    Ok(())
+}
+
 /// The stage 1 of a run or model folder, RGB-D or point clouds.
 pub fn load_stage1(dir: &Path) -> Result<Box<dyn TubeMaker>> {
     match RunFolder::open(dir)?.kind {

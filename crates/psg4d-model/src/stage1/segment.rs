@@ -215,13 +215,7 @@ impl Stage1 {
         vocab: &Vocabulary,
         each: &mut dyn FnMut(u32),
     ) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
-        if vocab.num_categories() != self.model.cfg.num_classes {
-            return Err(ModelError::Mismatch(format!(
-                "the stage-1 model predicts {} categories but the vocabulary has {}",
-                self.model.cfg.num_classes,
-                vocab.num_categories()
-            )));
-        }
+        crate::relation::samples::check_vocabulary("stage-1", self.model.cfg.num_classes, vocab)?;
         segment_video(
             &self.model,
             video,
