@@ -15,4 +15,6 @@ pub use config::{CandidateConfig, PointSegConfig};
 pub use infer::{cloud_segments, segment_points_video, PointSegment};
 pub use model::{Batch, PointOut, PointSegModel};
 pub use stage::PointStage1;
-pub use train::{evaluate_points, load_point_model, train_points, PointTrainConfig, PointVal};
+pub use train::{
+    evaluate_points, load_point_model, train_points, ClassWeights, PointTrainConfig, PointVal,
+};

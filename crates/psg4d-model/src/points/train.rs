@@ -39,6 +39,57 @@ pub struct PointTrainConfig {
     /// Weights of the semantic, offset (L1 + direction), heat-map and mask
     /// (BCE + dice) losses.
     pub loss_weights: [f64; 4],
+    /// Per-class weights of the semantic cross-entropy.
+    #[serde(skip_serializing_if = "ClassWeights::is_none")]
+    pub class_weights: ClassWeights,
+}
+
+/// How the semantic loss weighs classes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClassWeights {
+    /// Every site counts the same.
+    #[default]
+    None,
+    /// `1/√(frequency)` of the class's sites in the training frames,
+    /// scaled to a mean of 1 over the classes present: rare classes
+    /// count more.
+    InverseSqrt,
+}
+
+impl ClassWeights {
+    pub fn is_none(&self) -> bool {
+        *self == ClassWeights::None
+    }
+
+    /// The weight of each of `classes` classes over `samples`.
+    pub fn weights(self, samples: &[PointSample], classes: usize) -> Vec<f32> {
+        if self == ClassWeights::None {
+            return vec![1.0; classes];
+        }
+        let mut count = vec![0u64; classes];
+        for s in samples {
+            for &c in &s.class {
+                if c != NONE {
+                    count[c as usize] += 1;
+                }
+            }
+        }
+        let total: u64 = count.iter().sum();
+        let raw: Vec<f64> = count
+            .iter()
+            .map(|&n| {
+                if n == 0 {
+                    0.0
+                } else {
+                    (total as f64 / n as f64).sqrt()
+                }
+            })
+            .collect();
+        let present = raw.iter().filter(|&&w| w > 0.0).count().max(1);
+        let mean = raw.iter().sum::<f64>() / present as f64;
+        raw.iter().map(|w| (w / mean.max(1e-12)) as f32).collect()
+    }
 }
 
 impl Default for PointTrainConfig {
@@ -55,6 +106,7 @@ impl Default for PointTrainConfig {
             val_videos: 3,
             tracker: TrackerConfig::default(),
             loss_weights: [1.0, 1.0, 1.0, 1.0],
+            class_weights: ClassWeights::None,
         }
     }
 }
@@ -81,6 +133,7 @@ pub fn losses(
     batch: &Batch,
     samples: &[&PointSample],
     out: &PointOut,
+    class_weights: &[f32],
 ) -> candle_core::Result<[Tensor; 4]> {
     let dev = out.sem.device();
     // Semantic cross-entropy on labelled sites.
@@ -105,10 +158,20 @@ pub fn losses(
         zero.clone()
     } else {
         let idx = Tensor::new(rows.as_slice(), dev)?;
-        candle_nn::loss::cross_entropy(
-            &out.sem.index_select(&idx, 0)?,
-            &Tensor::new(cls.as_slice(), dev)?,
-        )?
+        let logits = out.sem.index_select(&idx, 0)?;
+        let target = Tensor::new(cls.as_slice(), dev)?;
+        if class_weights.iter().all(|&w| w == 1.0) {
+            candle_nn::loss::cross_entropy(&logits, &target)?
+        } else {
+            // Σ w_y · (−log p_y) / Σ w_y.
+            let w: Vec<f32> = cls.iter().map(|&c| class_weights[c as usize]).collect();
+            let w = Tensor::new(w.as_slice(), dev)?;
+            let nll = candle_nn::ops::log_softmax(&logits, 1)?
+                .gather(&target.unsqueeze(1)?, 1)?
+                .squeeze(1)?
+                .neg()?;
+            ((nll * &w)?.sum_all()? / w.sum_all()?.to_scalar::<f32>()? as f64)?
+        }
     };
     let m = thing_rows.len();
     let offset = if m == 0 {
@@ -250,6 +313,7 @@ struct PointStep<'a> {
     ds: &'a dyn Dataset,
     samples: Vec<PointSample>,
     val: Vec<String>,
+    class_weights: Vec<f32>,
 }
 
 /// A copy mirrored along x (camera right), sites and targets alike.
@@ -310,7 +374,8 @@ impl engine::Step for PointStep<'_> {
         let batch = Batch::new(&frames, &Device::Cpu)?;
         let out = self.model.forward_t(&batch, true)?;
         let refs: Vec<&PointSample> = aug.iter().collect();
-        let l = losses(&self.model, &batch, &refs, &out).map_err(ModelError::tensor("loss"))?;
+        let l = losses(&self.model, &batch, &refs, &out, &self.class_weights)
+            .map_err(ModelError::tensor("loss"))?;
         let w = self.tcfg.loss_weights;
         let total = l
             .iter()
@@ -384,11 +449,13 @@ pub fn train_points(
         stop_after,
     };
     let prepare = || {
+        let samples = load(ds, train_ids, tcfg.frame_stride, mcfg)?;
         Ok(PointStep {
             model,
             tcfg,
             ds,
-            samples: load(ds, train_ids, tcfg.frame_stride, mcfg)?,
+            class_weights: tcfg.class_weights.weights(&samples, mcfg.num_classes),
+            samples,
             val: val_ids.iter().take(tcfg.val_videos).cloned().collect(),
         })
     };

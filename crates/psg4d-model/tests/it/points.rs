@@ -217,3 +217,29 @@ fn bad_input_is_an_error_that_names_the_problem() {
     let e = load_point_model(&out).err().unwrap().to_string();
     assert!(e.ends_with("format: expected \"psg4d-points-run\", found \"psg4d-seg-run\" (a stage-1 model where a point-cloud stage-1 model is needed)"), "{e}");
 }
+
+#[test]
+fn inverse_sqrt_class_weights_favour_rare_classes() {
+    use psg4d_model::points::ClassWeights;
+    use psg4d_model::sparse::{Sites, Voxels};
+    let s = psg4d_model::points::data::PointSample {
+        voxels: Voxels {
+            sites: Sites::new(vec![]).unwrap(),
+            features: vec![],
+            point_site: vec![],
+            origin: [0.0; 3],
+            voxel_size: 0.04,
+        },
+        // Four sites of class 0, one of class 1, one void, none of class 2.
+        class: vec![0, 0, 0, 0, 1, NONE],
+        instance: vec![NONE; 6],
+        instances: vec![],
+        point_entity: vec![],
+    };
+    let w = ClassWeights::InverseSqrt.weights(std::slice::from_ref(&s), 3);
+    // √(5/4) : √5 = 1 : 2, scaled to a mean of 1 over the two present.
+    for (a, b) in w.iter().zip([2.0 / 3.0, 4.0 / 3.0, 0.0]) {
+        assert!((a - b).abs() < 1e-6, "{w:?}");
+    }
+    assert_eq!(ClassWeights::None.weights(&[s], 3), vec![1.0; 3]);
+}
