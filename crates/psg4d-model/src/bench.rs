@@ -155,12 +155,7 @@ pub fn table(
         } else {
             "*"
         };
-        let base = match (row.variant, row.seg.as_path() == opts.seg) {
-            (RelVariant::Sgg3d, _) => 4,
-            (RelVariant::NoTemporal, _) => 5,
-            (RelVariant::Full, false) => 6,
-            (RelVariant::Full, true) => 7,
-        } - if points { 3 } else { 0 };
+        let base = row_number(row.variant, row.seg.as_path() == opts.seg, points);
         let num = format!("{base}{gt_tag}");
         if !opts.rows.is_empty() && !opts.rows.contains(&num) {
             continue;
@@ -264,6 +259,21 @@ pub fn table(
     })
 }
 
+/// The paper's row number of a relation variant: on point clouds #1
+/// (3DSGG), #2 (/t), #3 (full); on RGB-D #4, #5, then #6 for the full
+/// model on the stage 1 without depth and #7 on the main one.
+fn row_number(variant: RelVariant, main_stage1: bool, points: bool) -> u32 {
+    match (variant, main_stage1, points) {
+        (RelVariant::Sgg3d, _, true) => 1,
+        (RelVariant::NoTemporal, _, true) => 2,
+        (RelVariant::Full, _, true) => 3,
+        (RelVariant::Sgg3d, _, false) => 4,
+        (RelVariant::NoTemporal, _, false) => 5,
+        (RelVariant::Full, false, false) => 6,
+        (RelVariant::Full, true, false) => 7,
+    }
+}
+
 /// Training seconds of a run: the sum of its metrics lines' `seconds`.
 fn train_seconds(metrics: &Path) -> f64 {
     std::fs::read_to_string(metrics)
@@ -272,4 +282,32 @@ fn train_seconds(metrics: &Path) -> f64 {
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
         .filter_map(|m| m["seconds"].as_f64())
         .sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_are_numbered_as_in_the_paper() {
+        use RelVariant::*;
+        let n = |v, main, points| row_number(v, main, points);
+        assert_eq!(
+            [
+                n(Sgg3d, true, true),
+                n(NoTemporal, true, true),
+                n(Full, true, true)
+            ],
+            [1, 2, 3]
+        );
+        assert_eq!(
+            [
+                n(Sgg3d, true, false),
+                n(NoTemporal, true, false),
+                n(Full, false, false),
+                n(Full, true, false)
+            ],
+            [4, 5, 6, 7]
+        );
+    }
 }
