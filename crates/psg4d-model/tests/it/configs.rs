@@ -65,3 +65,20 @@ fn every_config_file_resolves() {
     }
     assert_eq!(n, 7);
 }
+
+#[test]
+fn the_point_config_reproduces_the_committed_point_model() {
+    use psg4d_model::points::{PointSegConfig, PointTrainConfig};
+    let path = root().join("configs/points/hoi.json");
+    // The hoi vocabulary: 17 thing classes, then 3 stuff classes.
+    let things = (0..20).map(|c| c < 17).collect();
+    let (m, t) = config_file::model_and_train(
+        Some(&path),
+        PointSegConfig::cpu_small(20, things),
+        PointTrainConfig::default(),
+    )
+    .unwrap();
+    let run = RunFolder::expect(&root().join("models/hoi_points_dknet"), RunKind::Points).unwrap();
+    assert_eq!(m, run.section::<PointSegConfig>("model").unwrap());
+    assert_eq!(t, run.section::<PointTrainConfig>("train").unwrap());
+}
