@@ -257,3 +257,69 @@ fn official_filter_keeps_the_nearest_seventy_percent_and_every_tenth_point() {
         e.2
     );
 }
+
+#[test]
+fn point_models_segment_and_bad_point_options_are_clear_errors() {
+    let d = tempfile::tempdir().unwrap();
+    let data = d.path().join("data");
+    sim("native", &data);
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
+    // The shipped point model segments a video into point tubes.
+    let out = d.path().join("seg");
+    let (code, text, err) = psg4d(&[
+        "segment",
+        "--model",
+        s(&models.join("hoi_points_dknet")),
+        "--video",
+        s(&data.join("hoi_train_0000")),
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(text.starts_with("4 frames in "), "{text}");
+    assert!(text.contains("point tracks (max depth 4 m)"), "{text}");
+    let g = psg4d_core::read_scene_graph(&out.join("scene_graph.json")).unwrap();
+    assert_eq!(g.modality, psg4d_core::Modality::Points);
+    // A voxel size of zero.
+    let cfg = d.path().join("bad.json");
+    std::fs::write(&cfg, r#"{"model": {"voxel_size": 0.0}}"#).unwrap();
+    let (code, _, err) = psg4d(&[
+        "train",
+        "seg",
+        "--modality",
+        "points",
+        "--data",
+        s(&data),
+        "--out",
+        s(&d.path().join("run")),
+        "--config",
+        s(&cfg),
+    ]);
+    assert_ne!(code, 0);
+    assert!(
+        err.contains("point model config: voxel_size: expected a positive number of metres, got 0"),
+        "{err}"
+    );
+    // A model of the wrong modality for the table.
+    let rgbd = models.join("hoi_cpu_small");
+    let (code, _, err) = psg4d(&[
+        "bench",
+        "table",
+        "--modality",
+        "points",
+        "--data",
+        s(&data),
+        "--seg",
+        s(&rgbd),
+        "--out",
+        s(&d.path().join("t")),
+    ]);
+    assert_ne!(code, 0);
+    assert!(
+        err.contains(&format!(
+            "--seg {}: a psg4d-seg-run model, but --modality points needs a psg4d-points-run model",
+            rgbd.display()
+        )),
+        "{err}"
+    );
+}
