@@ -22,6 +22,16 @@ use std::sync::Arc;
 /// Output rows per work item of the forward pass and the input gradient.
 const BLOCK: usize = 256;
 
+/// From this share of active (output, offset) entries in a block on, the
+/// forward pass builds the block's whole column matrix (zeros for the
+/// missing neighbours) and runs one GEMM with all offsets' weights,
+/// instead of one small GEMM per offset: more multiply-adds, fewer and
+/// larger GEMMs. Measured on `benches/sparse.rs`: the strided 2³ layer
+/// (half its entries active) ran 2.6× slower than a dense GEMM over the
+/// same sites per offset; sub-manifold layers (a third active) are faster
+/// per offset.
+const DENSE_BLOCK_SHARE: f64 = 0.45;
+
 /// `out (rows × cout) = Σ_t gather(x, table[·, t]) · w_t`, where `x` has
 /// `cin` columns and `w_t` is `cin × cout` row-major; with `transpose`,
 /// `w_t` is stored `cout × cin` row-major and read as its transpose (the
@@ -43,6 +53,33 @@ fn gather_gemm<T: Float>(
         |(sel, buf, tmp): &mut (Vec<usize>, Vec<T>, Vec<T>), (b, block)| {
             let r0 = b * BLOCK;
             let n = block.len() / cout;
+            let entries = &table[r0 * volume..(r0 + n) * volume];
+            let active = entries.iter().filter(|&&i| i != NONE).count();
+            if !transpose && active as f64 >= DENSE_BLOCK_SHARE * entries.len() as f64 {
+                // The block's column matrix, n × (volume · cin), times the
+                // weight read as (volume · cin) × cout.
+                let k = volume * cin;
+                buf.clear();
+                buf.resize(n * k, T::default());
+                for (r, row) in buf.chunks_exact_mut(k).enumerate() {
+                    for t in 0..volume {
+                        let i = entries[r * volume + t];
+                        if i != NONE {
+                            let i = i as usize;
+                            row[t * cin..(t + 1) * cin].copy_from_slice(&x[i * cin..(i + 1) * cin]);
+                        }
+                    }
+                }
+                matmul(
+                    block,
+                    (n, cout, k),
+                    Mat::rows(buf, k),
+                    Mat::rows(w, cout),
+                    false,
+                    1,
+                );
+                return;
+            }
             for t in 0..volume {
                 sel.clear();
                 buf.clear();
