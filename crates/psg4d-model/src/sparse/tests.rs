@@ -176,8 +176,16 @@ fn submanifold_convolution_equals_dense_convolution_on_active_sites() {
 
 #[test]
 fn strided_convolution_equals_dense_stride_two_convolution() {
+    // At 20 % occupancy blocks go offset by offset; at 70 % most blocks
+    // build their whole column matrix (DENSE_BLOCK_SHARE).
+    for p in [0.2, 0.7] {
+        strided_case(p);
+    }
+}
+
+fn strided_case(occupancy: f64) {
     let dims = [8, 6, 10];
-    let sites = random_sites(dims, 0.2, 21);
+    let sites = random_sites(dims, occupancy, 21);
     let s = Sites::new(sites.clone()).unwrap();
     let (coarse, rules) = s.downsample(2).unwrap();
     let rules = rules.shared();
