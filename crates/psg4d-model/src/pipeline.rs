@@ -15,16 +15,24 @@ use psg4d_core::{SceneGraph4D, Vocabulary};
 use serde_json::Value;
 use std::path::Path;
 
-/// Stage 1 and the relation model, loaded from one model folder: the
-/// relation run's `config.json` (with "vocabulary") and
+/// Stage 1 (`S`) and the relation model, loaded from one model folder:
+/// the relation run's `config.json` (with "vocabulary") and
 /// `model.safetensors`, and the stage-1 model in `seg/`.
-pub struct Pipeline {
-    pub stage1: Stage1,
+pub struct PipelineWith<S> {
+    pub stage1: S,
     pub rel: RelNet,
     pub rel_cfg: RelConfig,
     pub infer: RelInferConfig,
     pub vocab: Vocabulary,
 }
+
+/// The RGB-D pipeline.
+pub type Pipeline = PipelineWith<Stage1>;
+
+/// The point-cloud pipeline: the point model in `seg/` (a
+/// `psg4d-points-run`) and the relation model trained on its tubes; its
+/// graphs have point masks.
+pub type PointPipeline = PipelineWith<crate::points::PointStage1>;
 
 /// The relation run of a model folder: the network, its config, its
 /// inference settings and the vocabulary it was trained on.
@@ -60,12 +68,15 @@ fn relate(
     Ok(with_relations(graph, rels))
 }
 
-impl Pipeline {
-    pub fn load(dir: &Path) -> Result<Self> {
+impl<S: crate::relation::samples::TubeMaker> PipelineWith<S> {
+    /// The relation run in `dir`, then its stage 1 from `dir/seg` by
+    /// `load` (in that order, so a folder that is no relation run says so
+    /// first).
+    fn load_with(dir: &Path, load: impl FnOnce(&Path) -> Result<S>) -> Result<Self> {
         let (rel, rel_cfg, infer, vocab) = load_relation_parts(dir)?;
-        let stage1 = Stage1::load(&dir.join("seg"))?;
+        let stage1 = load(&dir.join("seg"))?;
         crate::relation::samples::check_fit(dir, &stage1, &rel_cfg, &vocab)?;
-        Ok(Pipeline {
+        Ok(PipelineWith {
             stage1,
             rel,
             rel_cfg,
@@ -74,7 +85,8 @@ impl Pipeline {
         })
     }
 
-    /// The 4D panoptic scene graph of a video.
+    /// The 4D panoptic scene graph of a video (point masks with a point
+    /// stage 1).
     pub fn infer(
         &self,
         video: &dyn psg4d_data::Video,
@@ -92,47 +104,15 @@ impl Pipeline {
     }
 }
 
-/// The point-cloud pipeline: the point model in `seg/` (a
-/// `psg4d-points-run`) and the relation model trained on its tubes; its
-/// graphs have point masks.
-pub struct PointPipeline {
-    pub stage1: crate::points::PointStage1,
-    pub rel: RelNet,
-    pub rel_cfg: RelConfig,
-    pub infer: RelInferConfig,
-    pub vocab: Vocabulary,
+impl Pipeline {
+    pub fn load(dir: &Path) -> Result<Self> {
+        Self::load_with(dir, Stage1::load)
+    }
 }
 
 impl PointPipeline {
     pub fn load(dir: &Path) -> Result<Self> {
-        let (rel, rel_cfg, infer, vocab) = load_relation_parts(dir)?;
-        let stage1 = crate::points::PointStage1::load(&dir.join("seg"))?;
-        crate::relation::samples::check_fit(dir, &stage1, &rel_cfg, &vocab)?;
-        Ok(PointPipeline {
-            stage1,
-            rel,
-            rel_cfg,
-            infer,
-            vocab,
-        })
-    }
-
-    /// The point-modality 4D panoptic scene graph of a video.
-    pub fn infer(
-        &self,
-        video: &dyn psg4d_data::Video,
-        each: &mut dyn FnMut(u32),
-    ) -> Result<SceneGraph4D> {
-        use crate::relation::samples::TubeMaker;
-        let (graph, tracks) = self.stage1.track(video, &self.vocab, each)?;
-        relate(
-            &self.rel,
-            &self.rel_cfg,
-            &self.infer,
-            &self.vocab,
-            graph,
-            &tracks,
-        )
+        Self::load_with(dir, crate::points::PointStage1::load)
     }
 }
 
