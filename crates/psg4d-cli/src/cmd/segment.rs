@@ -12,61 +12,28 @@ pub fn run(a: SegmentArgs) -> Result<ExitCode> {
     segment(&a.model, &a.video, a.id.as_deref(), &a.out)
 }
 
-fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
-    let kind = psg4d_model::engine::run_folder::RunFolder::open(model)?.kind;
-    if kind == psg4d_model::engine::run_folder::RunKind::Points {
-        return segment_points(model, video, id, out);
-    }
-    let stage1 = psg4d_model::stage1::Stage1::load(model)?;
-    let m = &stage1.model;
-    let (vid, vocab) = video_and_vocabulary(video, id, m.cfg.num_classes, out)?;
-    let bar = Bar::new(vid.num_frames() as u64, "segment");
-    let t0 = std::time::Instant::now();
-    let (g, tracks) = psg4d_model::stage1::segment::segment_video(
-        m,
-        vid.as_ref(),
-        &vocab,
-        &stage1.settings.panoptic,
-        &stage1.settings.tracker,
-        &mut |_| bar.frame(),
-    )?;
-    bar.0.finish_and_clear();
-    psg4d_core::write_scene_graph(&out.join("scene_graph.json"), &g)?;
-    psg4d_model::stage1::segment::save_features(&out.join("features.safetensors"), &tracks)?;
-    println!(
-        "{} frames in {:.1} s: {} tracks; scene graph and feature tubes in {}",
-        vid.num_frames(),
-        t0.elapsed().as_secs_f64(),
-        tracks.len(),
-        out.display()
-    );
-    Ok(ExitCode::SUCCESS)
-}
-
-/// `psg4d segment` with a point-cloud model: a point-modality scene graph
-/// whose tubes index each frame's cloud (as `psg4d points --max-depth`
+/// Stage 1 and tracking with an RGB-D or a point-cloud model; a point
+/// model's tubes index each frame's cloud (as `psg4d points --max-depth`
 /// with the model's depth limit makes it).
-fn segment_points(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
-    let (m, tcfg) = psg4d_model::points::load_point_model(model)?;
-    let (vid, vocab) = video_and_vocabulary(video, id, m.cfg.num_classes, out)?;
+fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
+    let stage1 = psg4d_model::relation::samples::load_stage1(model)?;
+    let (vid, vocab) = video_and_vocabulary(video, id, stage1.num_classes(), out)?;
     let bar = Bar::new(vid.num_frames() as u64, "segment");
     let t0 = std::time::Instant::now();
-    let (g, tracks) = psg4d_model::points::segment_points_video(
-        &m,
-        vid.as_ref(),
-        &vocab,
-        &tcfg.tracker,
-        &mut |_| bar.frame(),
-    )?;
+    let (g, tracks) = stage1.track(vid.as_ref(), &vocab, &mut |_| bar.frame())?;
     bar.0.finish_and_clear();
     psg4d_core::write_scene_graph(&out.join("scene_graph.json"), &g)?;
     psg4d_model::stage1::segment::save_features(&out.join("features.safetensors"), &tracks)?;
+    let what = if g.modality == psg4d_core::Modality::Points {
+        format!("point tracks (max depth {} m)", stage1.depth_scale())
+    } else {
+        "tracks".to_string()
+    };
     println!(
-        "{} frames in {:.1} s: {} point tracks (max depth {} m); scene graph and feature tubes in {}",
+        "{} frames in {:.1} s: {} {what}; scene graph and feature tubes in {}",
         vid.num_frames(),
         t0.elapsed().as_secs_f64(),
         tracks.len(),
-        m.cfg.max_depth,
         out.display()
     );
     Ok(ExitCode::SUCCESS)

@@ -4,29 +4,32 @@
 
 use crate::common::{psg4d, s};
 
+/// `videos` simulated `hoi` videos of `frames` frames at 96×64 into `out`.
+fn simulate_hoi(out: &std::path::Path, videos: u32, frames: u32, seed: u64) {
+    let (v, f, sd) = (videos.to_string(), frames.to_string(), seed.to_string());
+    let (code, _, err) = psg4d(&[
+        "simulate",
+        "--preset",
+        "hoi",
+        "--videos",
+        &v,
+        "--frames",
+        &f,
+        "--size",
+        "96x64",
+        "--seed",
+        &sd,
+        "--out",
+        s(out),
+    ]);
+    assert_eq!(code, 0, "{err}");
+}
+
 #[test]
 fn train_resume_and_segment() {
     let d = tempfile::tempdir().unwrap();
     let data = d.path().join("hoi");
-    assert_eq!(
-        psg4d(&[
-            "simulate",
-            "--preset",
-            "hoi",
-            "--videos",
-            "3",
-            "--frames",
-            "6",
-            "--size",
-            "96x64",
-            "--seed",
-            "2",
-            "--out",
-            s(&data)
-        ])
-        .0,
-        0
-    );
+    simulate_hoi(&data, 3, 6, 2);
     let vocab = 20; // hoi: 17 things + 3 stuff
     let cfg = serde_json::json!({
         "model": {"name": "tiny", "depth": "R18", "width": 0.125, "use_depth": true, "pixel_decoder": "fpn", "encoder_layers": 0,
@@ -202,22 +205,7 @@ fn lines(path: &std::path::Path) -> usize {
 fn train_pipeline_train_rel_and_bench_table() {
     let d = tempfile::tempdir().unwrap();
     let data = d.path().join("hoi");
-    let (code, _, err) = psg4d(&[
-        "simulate",
-        "--preset",
-        "hoi",
-        "--videos",
-        "7",
-        "--frames",
-        "8",
-        "--size",
-        "96x64",
-        "--seed",
-        "4",
-        "--out",
-        s(&data),
-    ]);
-    assert_eq!(code, 0, "{err}");
+    simulate_hoi(&data, 7, 8, 4);
     let seg_cfg = d.path().join("seg.json");
     std::fs::write(&seg_cfg, tiny_seg_config(1).to_string()).unwrap();
     // A relation config as a base and an override of it.
@@ -418,22 +406,7 @@ fn train_pipeline_train_rel_and_bench_table() {
 fn point_supervised_training_runs_and_resumes_exactly() {
     let d = tempfile::tempdir().unwrap();
     let data = d.path().join("hoi");
-    let (code, _, err) = psg4d(&[
-        "simulate",
-        "--preset",
-        "hoi",
-        "--videos",
-        "3",
-        "--frames",
-        "6",
-        "--size",
-        "96x64",
-        "--seed",
-        "2",
-        "--out",
-        s(&data),
-    ]);
-    assert_eq!(code, 0, "{err}");
+    simulate_hoi(&data, 3, 6, 2);
     let mut cfg = tiny_seg_config(2);
     cfg["train"]["mask_targets"] = "points".into();
     let cfg_path = d.path().join("points.json");

@@ -40,8 +40,7 @@ pub struct PointSample {
 impl PointSample {
     /// Mean position of site `i` (metres from the origin).
     pub fn position(&self, i: usize) -> [f32; 3] {
-        let f = &self.voxels.features[i * 6 + 3..i * 6 + 6];
-        [f[0], f[1], f[2]]
+        self.voxels.position(i)
     }
 
     /// The centroid-offset target of site `i` (zero off instances).
@@ -69,23 +68,42 @@ impl PointSample {
     }
 }
 
-/// The point cloud of frame `t` as the model sees it: back-projected in
-/// camera coordinates, depths in `(0, max_depth)`, no voxel filter (so
-/// point indices are those of `psg4d points --max-depth` without
-/// `--voxel`).
+/// How the model makes a frame's cloud: camera coordinates, depths in
+/// `(0, max_depth)`, no voxel filter (so point indices are those of
+/// `psg4d points --max-depth` without `--voxel`).
+pub fn points_options(cfg: &PointSegConfig, frames: std::ops::Range<u32>) -> PointsOptions {
+    PointsOptions {
+        frames,
+        max_depth: cfg.max_depth,
+        voxel: None,
+        world: false,
+        filter: psg4d_data::points::PointFilter::None,
+    }
+}
+
+/// The point cloud of frame `t` as the model sees it ([`points_options`]).
 pub fn frame_points(
     video: &dyn Video,
     t: u32,
     cfg: &PointSegConfig,
 ) -> Result<psg4d_geometry::PointCloud> {
-    let opts = PointsOptions {
-        frames: t..t + 1,
-        max_depth: cfg.max_depth,
-        voxel: None,
-        world: false,
-        filter: psg4d_data::points::PointFilter::None,
-    };
-    Ok(frame_cloud(video, t, &opts)?)
+    Ok(frame_cloud(video, t, &points_options(cfg, t..t + 1))?)
+}
+
+/// The ground truth of video `id` with point masks over the clouds the
+/// model sees.
+pub fn point_ground_truth(
+    ds: &dyn psg4d_data::Dataset,
+    id: &str,
+    cfg: &PointSegConfig,
+) -> Result<psg4d_core::SceneGraph4D> {
+    let n = ds.video(id)?.num_frames();
+    Ok(psg4d_data::points::point_video(
+        ds,
+        id,
+        &points_options(cfg, 0..n),
+        &mut |_, _| Ok(()),
+    )?)
 }
 
 /// Voxelises a cloud, with the config's budget.
@@ -123,23 +141,7 @@ pub fn sample(
     let at = format!("video {}, frame {t}", video.id());
     let voxels = voxels_of(&cloud, cfg, &at)?;
     let n = voxels.sites.len();
-    // Majority entity per site (ties to the smaller id).
-    let mut votes: Vec<BTreeMap<u32, u32>> = vec![BTreeMap::new(); n];
-    for (p, &s) in voxels.point_site.iter().enumerate() {
-        *votes[s as usize].entry(cloud.label[p]).or_default() += 1;
-    }
-    let entity: Vec<u32> = votes
-        .iter()
-        .map(|v| {
-            let mut best = (0u32, 0u32);
-            for (&e, &c) in v {
-                if c > best.1 {
-                    best = (e, c);
-                }
-            }
-            best.0
-        })
-        .collect();
+    let entity = &voxels.label;
     let class: Vec<u32> = entity
         .iter()
         .map(|e| class_of.get(e).map_or(NONE, |&c| c as u32))
@@ -152,10 +154,7 @@ pub fn sample(
     }
     let mut instance = vec![NONE; n];
     let mut instances = Vec::new();
-    let pos = |i: u32| {
-        let f = &voxels.features[i as usize * 6 + 3..i as usize * 6 + 6];
-        [f[0], f[1], f[2]]
-    };
+    let pos = |i: u32| voxels.position(i as usize);
     for (e, sites) in by_entity {
         let k = instances.len() as u32;
         let mut c = [0f64; 3];

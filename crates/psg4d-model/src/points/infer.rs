@@ -6,7 +6,8 @@
 //! embedding tracker over a video, and point-modality scene graphs.
 
 use super::data::{frame_points, voxels_of};
-use super::model::{Batch, PointSegModel};
+use super::model::{Batch, PointOut, PointSegModel};
+use crate::sparse::Voxels;
 use crate::sparse::NONE;
 use crate::tracker::{Segment, TrackOut, Tracker, TrackerConfig};
 use crate::{ModelError, Result};
@@ -34,39 +35,29 @@ fn values(t: &Tensor) -> Result<Vec<f32>> {
         .map_err(ModelError::tensor("point inference"))
 }
 
-/// The semantic head's class of every point of a cloud.
-pub fn point_classes(
+/// A cloud through the network (inference mode): its voxels, the batch
+/// and the outputs.
+pub(crate) fn run_cloud(
     model: &PointSegModel,
     cloud: &psg4d_geometry::PointCloud,
     at: &str,
-) -> Result<Vec<usize>> {
+) -> Result<(Voxels, Batch, PointOut)> {
     let vox = voxels_of(cloud, &model.cfg, at)?;
     let batch = Batch::new(&[(vox.sites.coords(), &vox.features)], &Device::Cpu)?;
     let out = model.forward_t(&batch, false)?;
-    let site: Vec<u32> = out
-        .sem
-        .argmax(1)
-        .and_then(|t| t.to_vec1())
-        .map_err(ModelError::tensor("semantic classes"))?;
-    Ok(vox
-        .point_site
-        .iter()
-        .map(|&s| site[s as usize] as usize)
-        .collect())
+    Ok((vox, batch, out))
 }
 
-/// Segments of one cloud.
+/// Segments of one cloud, and the semantic head's class of every point.
 pub fn cloud_segments(
     model: &PointSegModel,
     cloud: &psg4d_geometry::PointCloud,
     at: &str,
-) -> Result<Vec<PointSegment>> {
+) -> Result<(Vec<PointSegment>, Vec<usize>)> {
     let cfg = &model.cfg;
     let cc = &cfg.candidates;
     let e = ModelError::tensor;
-    let vox = voxels_of(cloud, cfg, at)?;
-    let batch = Batch::new(&[(vox.sites.coords(), &vox.features)], &Device::Cpu)?;
-    let out = model.forward_t(&batch, false)?;
+    let (vox, batch, out) = run_cloud(model, cloud, at)?;
     let n = vox.sites.len();
     let classes = cfg.num_classes;
     let probs = values(&candle_nn::ops::softmax_last_dim(&out.sem).map_err(e("softmax"))?)?;
@@ -80,10 +71,7 @@ pub fn cloud_segments(
         .collect();
     let heat = values(&candle_nn::ops::sigmoid(&out.heat).map_err(e("sigmoid"))?)?;
     let offset = values(&out.offset)?;
-    let pos = |i: usize| {
-        let f = &vox.features[i * 6 + 3..i * 6 + 6];
-        [f[0], f[1], f[2]]
-    };
+    let pos = |i: usize| vox.position(i);
     let thing = |i: usize| cfg.things[sem[i]];
     // Local maxima of the heat map within the radius, above the score.
     let r = (cc.radius / cfg.voxel_size).ceil().max(1.0) as i32;
@@ -238,7 +226,8 @@ pub fn cloud_segments(
             / sites.len() as f32;
         segments.push(make(&sites, class, score, false));
     }
-    Ok(segments)
+    let classes = vox.point_site.iter().map(|&s| sem[s as usize]).collect();
+    Ok((segments, classes))
 }
 
 /// The pixel (row-major) of every point of a cloud back-projected from
@@ -264,6 +253,18 @@ pub fn segment_points_video(
     tracker: &TrackerConfig,
     progress: &mut dyn FnMut(u32),
 ) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
+    segment_points_video_with(model, video, vocab, tracker, &mut |t, _, _| progress(t))
+}
+
+/// [`segment_points_video`], calling `each` once per frame with the
+/// frame's cloud and the semantic head's class of each of its points.
+pub fn segment_points_video_with(
+    model: &PointSegModel,
+    video: &dyn Video,
+    vocab: &Vocabulary,
+    tracker: &TrackerConfig,
+    each: &mut dyn FnMut(u32, &psg4d_geometry::PointCloud, &[usize]),
+) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
     let (h, w) = video.size();
     let n = video.num_frames();
     let mut tr = Tracker::new(tracker.clone());
@@ -284,8 +285,8 @@ pub fn segment_points_video(
         for (p, &px) in pix.iter().enumerate() {
             map[px as usize] = p as u32;
         }
-        let segs = if cloud.is_empty() {
-            Vec::new()
+        let (segs, classes) = if cloud.is_empty() {
+            (Vec::new(), Vec::new())
         } else {
             cloud_segments(model, &cloud, &at)?
         };
@@ -307,7 +308,7 @@ pub fn segment_points_video(
             .collect();
         tr.step(t, segments);
         pixel_point.push(map);
-        progress(t);
+        each(t, &cloud, &classes);
     }
     let tracks = tr.finish(n);
     let mut g = SceneGraph4D::new(video.id(), n, h, w, Modality::Points, vocab.clone());

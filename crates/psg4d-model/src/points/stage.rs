@@ -3,14 +3,13 @@
 //! feature tubes and 3D centroids for ground-truth point tubes, and the
 //! ground truth as point masks over each frame's cloud.
 
-use super::data::{frame_points, voxels_of};
+use super::data::frame_points;
 use super::infer::segment_points_video;
-use super::model::{Batch, PointSegModel};
+use super::model::PointSegModel;
 use super::train::{load_point_model, PointTrainConfig};
 use crate::relation::samples::TubeMaker;
 use crate::tracker::TrackOut;
 use crate::{ModelError, Result};
-use candle_core::Device;
 use psg4d_core::{Mask, SceneGraph4D, Vocabulary};
 use std::path::Path;
 
@@ -25,16 +24,6 @@ impl PointStage1 {
     pub fn load(dir: &Path) -> Result<Self> {
         let (model, settings) = load_point_model(dir)?;
         Ok(PointStage1 { model, settings })
-    }
-
-    fn points_options(&self, frames: u32) -> psg4d_data::points::PointsOptions {
-        psg4d_data::points::PointsOptions {
-            frames: 0..frames,
-            max_depth: self.model.cfg.max_depth,
-            voxel: None,
-            world: false,
-            filter: psg4d_data::points::PointFilter::None,
-        }
     }
 }
 
@@ -101,9 +90,7 @@ impl TubeMaker for PointStage1 {
             }
             let at = format!("video {}, frame {t}", video.id());
             let cloud = frame_points(video, t, &self.model.cfg)?;
-            let vox = voxels_of(&cloud, &self.model.cfg, &at)?;
-            let batch = Batch::new(&[(vox.sites.coords(), &vox.features)], &Device::Cpu)?;
-            let o = self.model.forward_t(&batch, false)?;
+            let (vox, _, o) = super::infer::run_cloud(&self.model, &cloud, &at)?;
             let feats: Vec<f32> = o
                 .feats
                 .flatten_all()
@@ -145,12 +132,6 @@ impl TubeMaker for PointStage1 {
     }
 
     fn ground_truth(&self, ds: &dyn psg4d_data::Dataset, id: &str) -> Result<SceneGraph4D> {
-        let n = ds.video(id)?.num_frames();
-        Ok(psg4d_data::points::point_video(
-            ds,
-            id,
-            &self.points_options(n),
-            &mut |_, _| Ok(()),
-        )?)
+        super::data::point_ground_truth(ds, id, &self.model.cfg)
     }
 }

@@ -7,7 +7,7 @@
 
 use super::config::PointSegConfig;
 use super::data::{load, PointSample};
-use super::infer::segment_points_video;
+use super::infer::segment_points_video_with;
 use super::model::{Batch, PointOut, PointSegModel};
 use crate::engine::{self, EpochMetrics, Event, Rng};
 use crate::error::{ModelError, Result};
@@ -259,17 +259,7 @@ pub fn evaluate_points(
     let (mut inter, mut union) = (vec![0u64; classes], vec![0u64; classes]);
     for id in ids {
         let video = ds.video(id)?;
-        let opts = psg4d_data::points::PointsOptions {
-            frames: 0..video.num_frames(),
-            max_depth: model.cfg.max_depth,
-            voxel: None,
-            world: false,
-            filter: psg4d_data::points::PointFilter::None,
-        };
-        let gt = psg4d_data::points::point_video(ds, id, &opts, &mut |_, _| Ok(()))?;
-        let (pred, _) =
-            segment_points_video(model, video.as_ref(), ds.vocabulary(), tracker, &mut |_| {})?;
-        per.push(psg4d_eval::stage1_video(&gt, Some(&pred))?);
+        let gt = super::data::point_ground_truth(ds, id, &model.cfg)?;
         let class_of: std::collections::HashMap<u32, usize> = gt
             .entities
             .iter()
@@ -279,23 +269,24 @@ pub fn evaluate_points(
                     .map(|c| (e.id, c))
             })
             .collect();
-        for t in 0..video.num_frames() {
-            let cloud = super::data::frame_points(video.as_ref(), t, &model.cfg)?;
-            if cloud.is_empty() {
-                continue;
-            }
-            let at = format!("video {id}, frame {t}");
-            let pred = super::infer::point_classes(model, &cloud, &at)?;
-            for (l, &p) in cloud.label.iter().zip(&pred) {
-                let Some(&g) = class_of.get(l) else { continue };
-                union[g] += 1;
-                if g == p {
-                    inter[g] += 1;
-                } else {
-                    union[p] += 1;
+        let (pred, _) = segment_points_video_with(
+            model,
+            video.as_ref(),
+            ds.vocabulary(),
+            tracker,
+            &mut |_, cloud, pred| {
+                for (l, &p) in cloud.label.iter().zip(pred) {
+                    let Some(&g) = class_of.get(l) else { continue };
+                    union[g] += 1;
+                    if g == p {
+                        inter[g] += 1;
+                    } else {
+                        union[p] += 1;
+                    }
                 }
-            }
-        }
+            },
+        )?;
+        per.push(psg4d_eval::stage1_video(&gt, Some(&pred))?);
     }
     let present: Vec<f64> = inter
         .iter()
@@ -377,18 +368,14 @@ impl engine::Step for PointStep<'_> {
         let l = losses(&self.model, &batch, &refs, &out, &self.class_weights)
             .map_err(ModelError::tensor("loss"))?;
         let w = self.tcfg.loss_weights;
-        let total = l
-            .iter()
-            .zip(w)
-            .try_fold(None::<Tensor>, |acc, (t, w)| {
-                let t = (t * w)?;
-                Ok::<_, candle_core::Error>(Some(match acc {
-                    Some(a) => (a + t)?,
-                    None => t,
-                }))
-            })
-            .map_err(ModelError::tensor("loss"))?;
-        Ok(total)
+        let weighted = || -> candle_core::Result<Tensor> {
+            let mut total = (&l[0] * w[0])?;
+            for k in 1..4 {
+                total = (total + (&l[k] * w[k])?)?;
+            }
+            Ok(total)
+        };
+        Ok(Some(weighted().map_err(ModelError::tensor("loss"))?))
     }
 
     fn describe(&self, index: usize, _batch: &[usize]) -> String {

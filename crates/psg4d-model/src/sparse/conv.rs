@@ -3,8 +3,9 @@
 //! that offset's `cin × cout` weight, and add the result into the block.
 //! Backward: the input gradient is the same gather → GEMM → add over the
 //! rule book's reverse table with the weights transposed; the weight
-//! gradient of offset `t` is `X[inputs of t]ᵀ · dY[outputs of t]`, one
-//! GEMM per offset. Blocks of output rows (forward, input gradient) and
+//! gradient of offset `t` is `X[inputs of t]ᵀ · dY[outputs of t]`,
+//! accumulated over chunks of its pairs. Blocks with many active entries
+//! run one GEMM over their whole column matrix instead. Blocks of output rows (forward, input gradient) and
 //! offsets (weight gradient) run in parallel; no two threads write the
 //! same row.
 //!
@@ -84,7 +85,7 @@ fn gather_gemm<T: Float>(
                 sel.clear();
                 buf.clear();
                 for r in 0..n {
-                    let i = table[(r0 + r) * volume + t];
+                    let i = entries[r * volume + t];
                     if i != NONE {
                         sel.push(r);
                         let i = i as usize;

@@ -17,6 +17,12 @@ pub const MAX_COORD: i32 = (1 << 15) - 1;
 /// The marker of "no site" in a rule book's tables.
 pub const NONE: u32 = u32::MAX;
 
+/// Whether `c` fits a key: batch in `0..=MAX_COORD`, x, y, z within
+/// `±MAX_COORD`.
+fn in_range(c: Coord) -> bool {
+    (0..=MAX_COORD).contains(&c[0]) && c[1..].iter().all(|v| v.abs() <= MAX_COORD)
+}
+
 fn key(c: Coord) -> u64 {
     let f = |v: i32| (v + (1 << 15)) as u64 & 0xffff;
     (f(c[0]) << 48) | (f(c[1]) << 32) | (f(c[2]) << 16) | f(c[3])
@@ -67,7 +73,7 @@ impl Sites {
         }
         let mut map = Map::with_capacity_and_hasher(coords.len(), Default::default());
         for (row, &c) in coords.iter().enumerate() {
-            if c[0] < 0 || c[0] > MAX_COORD || c[1..].iter().any(|v| v.abs() > MAX_COORD) {
+            if !in_range(c) {
                 return Err(ModelError::Input(format!(
                     "sparse sites: site {row} is {c:?}; expected a batch index in 0..={MAX_COORD} and x, y, z within ±{MAX_COORD} (use a larger voxel size)"
                 )));
@@ -95,7 +101,7 @@ impl Sites {
 
     /// The row of site `c`, if it is active.
     pub fn row(&self, c: Coord) -> Option<usize> {
-        if c[0] < 0 || c[0] > MAX_COORD || c[1..].iter().any(|v| v.abs() > MAX_COORD) {
+        if !in_range(c) {
             return None;
         }
         self.map.get(&key(c)).map(|&r| r as usize)

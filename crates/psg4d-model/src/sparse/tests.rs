@@ -425,6 +425,8 @@ fn voxelize_averages_points_and_keeps_each_points_voxel() {
         &[[0, 1, 0, 0], [0, 4, 0, 0], [0, 0, 0, 0]]
     );
     assert_eq!(v.point_site, vec![0, 0, 1, 2]);
+    assert_eq!(v.label, vec![1, 2, 3]);
+    assert_eq!(v.position(1), [0.41, 0.0, 0.0]);
     let f0 = &v.features[..6];
     let want = [0.5, 0.5, 0.0, 0.125, 0.04, 0.055];
     for (a, b) in f0.iter().zip(want) {

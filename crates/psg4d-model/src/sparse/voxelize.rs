@@ -1,13 +1,14 @@
 //! Points → active voxel sites: the input of the sparse U-Net. Each
 //! occupied voxel becomes one site whose features are the mean colour
 //! (0..1) and the mean position (metres, relative to the cloud's lower
-//! corner) of its points; every point keeps the index of its voxel, so
-//! per-voxel predictions map back to points exactly.
+//! corner) of its points, and its label is their majority label; every
+//! point keeps the index of its voxel, so per-voxel predictions map back
+//! to points exactly.
 
 use super::coords::{Coord, Sites, MAX_COORD};
 use crate::{ModelError, Result};
 use psg4d_geometry::PointCloud;
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 /// Features per site: r, g, b, x, y, z.
 pub const FEATURES: usize = 6;
@@ -20,6 +21,8 @@ pub struct Voxels {
     pub features: Vec<f32>,
     /// The site of every input point.
     pub point_site: Vec<u32>,
+    /// The majority label of each site's points (ties to the smaller).
+    pub label: Vec<u32>,
     /// The world position of voxel (0, 0, 0)'s lower corner.
     pub origin: [f64; 3],
     pub voxel_size: f64,
@@ -41,11 +44,12 @@ pub fn voxelize(cloud: &PointCloud, voxel_size: f64, batch: i32) -> Result<Voxel
                 .into(),
         ));
     }
-    if cloud.rgb.len() != cloud.len() {
+    if cloud.rgb.len() != cloud.len() || cloud.label.len() != cloud.len() {
         return Err(ModelError::Input(format!(
-            "voxelize: {} points but {} colours",
+            "voxelize: {} points but {} colours and {} labels",
             cloud.len(),
-            cloud.rgb.len()
+            cloud.rgb.len(),
+            cloud.label.len()
         )));
     }
     let mut lo = [f64::INFINITY; 3];
@@ -96,11 +100,36 @@ pub fn voxelize(cloud: &PointCloud, voxel_size: f64, batch: i32) -> Result<Voxel
         .iter()
         .flat_map(|a| (0..FEATURES).map(move |k| (a[k] / a[FEATURES]) as f32))
         .collect();
+    let mut votes: Vec<BTreeMap<u32, u32>> = vec![BTreeMap::new(); coords.len()];
+    for (&s, &l) in point_site.iter().zip(&cloud.label) {
+        *votes[s as usize].entry(l).or_default() += 1;
+    }
+    let label = votes
+        .iter()
+        .map(|v| {
+            let mut best = (0u32, 0u32);
+            for (&l, &c) in v {
+                if c > best.1 {
+                    best = (l, c);
+                }
+            }
+            best.0
+        })
+        .collect();
     Ok(Voxels {
         sites: Sites::new(coords)?,
         features,
         point_site,
+        label,
         origin,
         voxel_size,
     })
+}
+
+impl Voxels {
+    /// The mean position of site `i`'s points (metres from `origin`).
+    pub fn position(&self, i: usize) -> [f32; 3] {
+        let f = &self.features[i * FEATURES + 3..i * FEATURES + 6];
+        [f[0], f[1], f[2]]
+    }
 }

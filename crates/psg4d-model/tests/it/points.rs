@@ -227,6 +227,7 @@ fn inverse_sqrt_class_weights_favour_rare_classes() {
             sites: Sites::new(vec![]).unwrap(),
             features: vec![],
             point_site: vec![],
+            label: vec![],
             origin: [0.0; 3],
             voxel_size: 0.04,
         },
