@@ -1,4 +1,5 @@
-//! Tests that measure the heap a reader takes (hostile files, fuzzing).
+//! Tests that measure the heap a reader takes (hostile files, fuzzing,
+//! stage 1's streamed training frames).
 //! They install a counting global allocator and read process-wide peaks,
 //! so they live in their own binary, away from tests that would allocate
 //! at the same time, and each holds [`serial`] while it runs.
@@ -8,6 +9,7 @@ mod common;
 
 mod fuzz;
 mod hostile;
+mod loader;
 
 #[global_allocator]
 static ALLOC: common::Counting = common::Counting;

@@ -409,6 +409,9 @@ fn point_supervised_training_runs_and_resumes_exactly() {
     simulate_hoi(&data, 3, 6, 2);
     let mut cfg = tiny_seg_config(2);
     cfg["train"]["mask_targets"] = "points".into();
+    // Streamed frames with repeat-factor sampling and scale-jitter crops.
+    cfg["train"]["repeat_threshold"] = 0.5.into();
+    cfg["train"]["crop_scale"] = serde_json::json!([0.5, 2.0]);
     let cfg_path = d.path().join("points.json");
     std::fs::write(&cfg_path, cfg.to_string()).unwrap();
     let train = |out: &std::path::Path, extra: &[&str]| {
@@ -433,6 +436,17 @@ fn point_supervised_training_runs_and_resumes_exactly() {
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(full.join("config.json")).unwrap()).unwrap();
     assert_eq!(saved["train"]["mask_targets"], "points");
+    assert_eq!(saved["train"]["crop_scale"], serde_json::json!([0.5, 2.0]));
+    let sampling: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(full.join("sampling.json")).unwrap())
+            .unwrap();
+    // 2 training videos (one is validation), frames 0, 2 and 4 of each.
+    assert_eq!(sampling["frames"], 6);
+    assert_eq!(sampling["categories"][0]["category"], "hand");
+    assert!(
+        sampling["draws_per_epoch"].as_u64().unwrap() >= 6,
+        "{sampling}"
+    );
     let losses: Vec<f64> = std::fs::read_to_string(full.join("metrics.jsonl"))
         .unwrap()
         .lines()
@@ -446,7 +460,8 @@ fn point_supervised_training_runs_and_resumes_exactly() {
         losses.len() == 2 && losses.iter().all(|l| l.is_finite()),
         "{losses:?}"
     );
-    // Importance sampling draws from the seeded stream: a resumed run is exact.
+    // Importance sampling, the order and the crops draw from seeded
+    // streams: a resumed run is exact.
     let part = d.path().join("part");
     train(&part, &["--stop-after", "1"]);
     train(&part, &["--resume"]);

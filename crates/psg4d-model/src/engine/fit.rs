@@ -2,7 +2,10 @@
 //! optimiser step per batch (AdamW, warm-up and cosine decay, gradient
 //! clipping), a non-finite loss as an error, validation, and a checkpoint
 //! committed atomically — so a killed run resumes exactly. Each stage
-//! supplies its batches, loss and validation through [`Step`].
+//! supplies its batches, loss and validation through [`Step`]; what a
+//! batch reads from disk is read by a [`Load`] on a second thread, at most
+//! [`PREFETCH`] batches ahead, so memory stays bounded by a few batches
+//! whatever the dataset's size.
 
 use super::checkpoint::Checkpoint;
 use super::optim::{learning_rate, AdamW};
@@ -14,23 +17,107 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::path::Path;
 
+/// Batches read ahead of the optimiser by the loader thread.
+pub const PREFETCH: usize = 2;
+
+/// Reads what a batch needs (frames from disk, decoded) on the loader
+/// thread; the optimiser's thread gets it with [`Step::loss`].
+pub trait Load: Send {
+    /// One batch's data.
+    type Batch: Send;
+
+    /// The data of batch number `index` of `epoch` (samples `batch`). A
+    /// draw it makes must come from `(epoch, index)` alone, so a resumed
+    /// run reads the same.
+    fn load(&self, epoch: usize, index: usize, batch: &[usize]) -> Result<Self::Batch>;
+}
+
+/// The loader of a step whose samples are in memory: nothing to read.
+pub struct InMemory;
+
+impl Load for InMemory {
+    type Batch = ();
+
+    fn load(&self, _epoch: usize, _index: usize, _batch: &[usize]) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// Reads `batches` of `epoch` with `loader` on a second thread, at most
+/// [`PREFETCH`] ahead, and hands each to `consume` (with its number) in
+/// order on this thread. The first error, of either, ends the epoch.
+pub fn prefetch<L: Load>(
+    loader: L,
+    epoch: usize,
+    batches: &[&[usize]],
+    mut consume: impl FnMut(usize, L::Batch) -> Result<()>,
+) -> Result<()> {
+    std::thread::scope(|scope| {
+        let (tx, rx) = std::sync::mpsc::sync_channel(PREFETCH);
+        scope.spawn(move || {
+            for (bi, batch) in batches.iter().enumerate() {
+                // The receiver is gone once the epoch has stopped early.
+                if tx.send(loader.load(epoch, bi, batch)).is_err() {
+                    break;
+                }
+            }
+        });
+        for bi in 0..batches.len() {
+            let loaded = rx.recv().map_err(|_| {
+                ModelError::Input(format!(
+                    "epoch {epoch}: the loader thread stopped before batch {bi}"
+                ))
+            })??;
+            consume(bi, loaded)?;
+        }
+        Ok(())
+    })
+}
+
+/// A uniform shuffle of `0..n` (Fisher–Yates on `rng`).
+pub fn shuffled(n: usize, rng: &mut Rng) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..n).collect();
+    for i in (1..order.len()).rev() {
+        order.swap(i, rng.below(i + 1));
+    }
+    order
+}
+
 /// What one stage trains: its samples, the loss of a batch and its
 /// validation.
 pub trait Step {
     /// Validation numbers written in each epoch's metrics line.
     type Val: Serialize;
+    /// Reads batches on the loader thread.
+    type Loader: Load;
 
-    /// Training samples per epoch.
+    /// Training samples per epoch (the length of [`Step::order`]).
     fn samples(&self) -> usize;
+
+    /// The loader, moved to the loader thread for one epoch.
+    fn loader(&self) -> Self::Loader;
+
+    /// The epoch's samples in order, `samples()` of them, drawn from the
+    /// epoch's `rng`: a uniform shuffle unless the step samples otherwise.
+    fn order(&self, rng: &mut Rng) -> Vec<usize> {
+        shuffled(self.samples(), rng)
+    }
 
     /// Validation items (videos), for the progress report.
     fn val_items(&self) -> usize;
 
-    /// The loss of the batch of samples `batch` (indices in
-    /// `0..samples()`), or `None` when the batch offers nothing to learn
-    /// (no step is taken). `rng` is the epoch's stream after the shuffle;
-    /// `step` the optimiser's step count before this batch.
-    fn loss(&mut self, batch: &[usize], rng: &mut Rng, step: u64) -> Result<Option<Tensor>>;
+    /// The loss of the batch of samples `batch` (from [`Step::order`]),
+    /// whose data the loader read as `loaded`, or `None` when the batch
+    /// offers nothing to learn (no step is taken). `rng` is the epoch's
+    /// stream after the order; `step` the optimiser's step count before
+    /// this batch.
+    fn loss(
+        &mut self,
+        batch: &[usize],
+        loaded: <Self::Loader as Load>::Batch,
+        rng: &mut Rng,
+        step: u64,
+    ) -> Result<Option<Tensor>>;
 
     /// Names batch number `index` (samples `batch`) in an error message.
     fn describe(&self, index: usize, batch: &[usize]) -> String;
@@ -130,17 +217,16 @@ pub fn fit<S: Step>(
         .map_or(schedule.epochs, |k| (first_epoch + k).min(schedule.epochs));
     for epoch in first_epoch..last_epoch {
         let t0 = std::time::Instant::now();
-        // A shuffle (and whatever the step draws) per epoch: a resumed run
+        // An order (and whatever the step draws) per epoch: a resumed run
         // replays it exactly.
         let mut rng = Rng::derive(schedule.shuffle_seed, epoch as u64);
-        let mut order: Vec<usize> = (0..n).collect();
-        for i in (1..order.len()).rev() {
-            order.swap(i, rng.below(i + 1));
-        }
+        let order = step.order(&mut rng);
+        let batches: Vec<&[usize]> = order.chunks(schedule.batch_size).collect();
         let (mut sum, mut steps) = (0f64, 0u64);
-        for (bi, batch) in order.chunks(schedule.batch_size).enumerate() {
-            let Some(loss) = step.loss(batch, &mut rng, opt.step)? else {
-                continue;
+        prefetch(step.loader(), epoch, &batches, |bi, loaded| {
+            let batch = batches[bi];
+            let Some(loss) = step.loss(batch, loaded, &mut rng, opt.step)? else {
+                return Ok(());
             };
             let lv = loss
                 .to_scalar::<f32>()
@@ -162,7 +248,8 @@ pub fn fit<S: Step>(
                 step: opt.step,
                 loss: lv,
             });
-        }
+            Ok(())
+        })?;
         let train_seconds = t0.elapsed().as_secs_f64();
         let val = step.validate()?;
         let m = EpochMetrics {

@@ -9,7 +9,9 @@ pub mod optim;
 pub mod run_folder;
 
 pub use checkpoint::{check_safetensors, Checkpoint, TensorsInfo};
-pub use fit::{fit, EpochMetrics, Event, Run, Schedule, Step};
+pub use fit::{
+    fit, prefetch, shuffled, EpochMetrics, Event, InMemory, Load, Run, Schedule, Step, PREFETCH,
+};
 pub use optim::{learning_rate, AdamW};
 pub use run_folder::{RunFolder, RunKind};
 

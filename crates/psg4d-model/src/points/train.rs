@@ -338,6 +338,11 @@ fn flip(s: &PointSample) -> Result<PointSample> {
 
 impl engine::Step for PointStep<'_> {
     type Val = PointVal;
+    type Loader = engine::InMemory;
+
+    fn loader(&self) -> engine::InMemory {
+        engine::InMemory
+    }
 
     fn samples(&self) -> usize {
         self.samples.len()
@@ -347,7 +352,13 @@ impl engine::Step for PointStep<'_> {
         self.val.len()
     }
 
-    fn loss(&mut self, chunk: &[usize], rng: &mut Rng, _step: u64) -> Result<Option<Tensor>> {
+    fn loss(
+        &mut self,
+        chunk: &[usize],
+        _loaded: (),
+        rng: &mut Rng,
+        _step: u64,
+    ) -> Result<Option<Tensor>> {
         let aug: Vec<PointSample> = chunk
             .iter()
             .map(|&i| {

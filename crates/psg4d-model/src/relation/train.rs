@@ -225,6 +225,11 @@ struct RelStep<'a> {
 
 impl engine::Step for RelStep<'_> {
     type Val = RelVal;
+    type Loader = engine::InMemory;
+
+    fn loader(&self) -> engine::InMemory {
+        engine::InMemory
+    }
 
     fn samples(&self) -> usize {
         self.train.len()
@@ -234,7 +239,13 @@ impl engine::Step for RelStep<'_> {
         self.val.len()
     }
 
-    fn loss(&mut self, batch: &[usize], rng: &mut Rng, _step: u64) -> Result<Option<Tensor>> {
+    fn loss(
+        &mut self,
+        batch: &[usize],
+        _loaded: (),
+        rng: &mut Rng,
+        _step: u64,
+    ) -> Result<Option<Tensor>> {
         let mut pick = |n: usize| rng.below(n);
         sample_loss(
             &self.net,

@@ -1,6 +1,7 @@
 //! Training frames from any dataset the readers support: RGB and depth
-//! resized to the model's input, panoptic targets at mask resolution (1/4),
-//! and augmentation (horizontal flip, colour jitter, depth noise).
+//! resized to the model's input (or cropped with scale jitter), panoptic
+//! targets at mask resolution (1/4) or the input's, and augmentation
+//! (horizontal flip, colour jitter, depth noise).
 
 use crate::stage1::config::SegConfig;
 use candle_core::{Device, Result as CResult, Tensor};
@@ -47,6 +48,33 @@ pub fn resize_nearest<T: Copy>(
     out
 }
 
+/// An RGB image of the input's size, normalised, `3×H×W`.
+fn normalised(small: &image::RgbImage) -> Vec<f32> {
+    let (w, h) = small.dimensions();
+    let n = (w * h) as usize;
+    let mut x = vec![0f32; 3 * n];
+    for (i, p) in small.pixels().enumerate() {
+        for c in 0..3 {
+            x[c * n + i] = (p[c] as f32 / 255.0 - MEAN[c]) / STD[c];
+        }
+    }
+    x
+}
+
+/// The depth channels of metric depth (0 = missing): depth / max_depth
+/// (clamped to 1), and validity.
+fn depth_channels(metres: &[f32], max_depth: f64) -> Vec<f32> {
+    let n = metres.len();
+    let mut dx = vec![0f32; 2 * n];
+    for (i, &z) in metres.iter().enumerate() {
+        if z > 0.0 {
+            dx[i] = (z / max_depth as f32).min(1.0);
+            dx[n + i] = 1.0;
+        }
+    }
+    dx
+}
+
 /// Network inputs of one frame (no targets).
 pub fn inputs(
     video: &dyn Video,
@@ -61,86 +89,149 @@ pub fn inputs(
         h as u32,
         image::imageops::FilterType::Triangle,
     );
-    let mut x = vec![0f32; 3 * h * w];
-    for (i, p) in small.pixels().enumerate() {
-        for c in 0..3 {
-            x[c * h * w + i] = (p[c] as f32 / 255.0 - MEAN[c]) / STD[c];
-        }
-    }
     let d = video.depth(t)?;
     let dn = resize_nearest(&d.metres, (d.height as usize, d.width as usize), (h, w));
-    let mut dx = vec![0f32; 2 * h * w];
-    for (i, &z) in dn.iter().enumerate() {
-        if z > 0.0 {
-            dx[i] = (z / cfg.max_depth as f32).min(1.0);
-            dx[h * w + i] = 1.0;
-        }
-    }
-    Ok((x, dx))
+    Ok((normalised(&small), depth_channels(&dn, cfg.max_depth)))
 }
 
-/// Frames `0, stride, 2·stride, …` of the given videos, with targets: at
-/// mask resolution, each segment covering at least 2 cells; or, with
-/// `full`, at the input's resolution, every segment with a pixel.
-pub fn load(
-    ds: &dyn Dataset,
-    ids: &[String],
-    stride: u32,
+/// A training crop (scale jitter): the frame is resized to `scale` times
+/// the input size, and the input-size window whose top-left corner is at
+/// `offset` (row, column) of the resized frame is kept. An offset outside
+/// `0..=resized − input` pads: mean colour, no depth, no segment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Crop {
+    pub scale: f64,
+    pub offset: [i64; 2],
+}
+
+impl Crop {
+    /// A crop drawn as large-scale jitter does: scale uniform in
+    /// `[lo, hi]`, the window uniform over the resized frame (or the frame
+    /// uniform inside the window when it is smaller).
+    pub fn draw(input: [usize; 2], [lo, hi]: [f64; 2], r: &mut dyn FnMut() -> f64) -> Crop {
+        let scale = lo + (hi - lo) * r();
+        let offset = [0, 1].map(|k| {
+            let slack = (scale * input[k] as f64).round() as i64 - input[k] as i64;
+            let u = r();
+            if slack >= 0 {
+                ((slack + 1) as f64 * u).floor().min(slack as f64) as i64
+            } else {
+                ((slack - 1) as f64 * u).ceil().max(slack as f64) as i64
+            }
+        });
+        Crop { scale, offset }
+    }
+
+    /// The resized frame's `[height, width]`.
+    pub fn resized(&self, input: [usize; 2]) -> [usize; 2] {
+        input.map(|s| ((self.scale * s as f64).round() as usize).max(1))
+    }
+
+    /// The input-size window of a `C×rh×rw` map (channels `c`), `fill`
+    /// where the window leaves the resized frame.
+    fn window<T: Copy>(&self, src: &[T], c: usize, input: [usize; 2], fill: T) -> Vec<T> {
+        let ([h, w], [rh, rw]) = (input, self.resized(input));
+        let mut out = vec![fill; c * h * w];
+        for k in 0..c {
+            for y in 0..h {
+                let sy = y as i64 + self.offset[0];
+                if sy < 0 || sy >= rh as i64 {
+                    continue;
+                }
+                for x in 0..w {
+                    let sx = x as i64 + self.offset[1];
+                    if sx >= 0 && sx < rw as i64 {
+                        out[(k * h + y) * w + x] = src[(k * rh + sy as usize) * rw + sx as usize];
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// Entity id → class index of a video's ground truth.
+pub fn class_map(ds: &dyn Dataset, id: &str) -> psg4d_data::Result<HashMap<u32, usize>> {
+    let vocab = ds.vocabulary();
+    Ok(ds
+        .scene_graph(id, false)?
+        .entities
+        .iter()
+        .filter_map(|e| vocab.category_index(&e.category).map(|c| (e.id, c)))
+        .collect())
+}
+
+/// Frame `t` of a video with its targets: at mask resolution, each
+/// segment covering at least 2 cells; or, with `full`, at the input's
+/// resolution, every segment with a pixel. `crop` (training only) crops
+/// and rescales it first.
+pub fn frame_sample(
+    video: &dyn Video,
+    class: &HashMap<u32, usize>,
+    t: u32,
     cfg: &SegConfig,
     full: bool,
-) -> psg4d_data::Result<Vec<Sample>> {
-    let vocab = ds.vocabulary().clone();
+    crop: Option<Crop>,
+) -> psg4d_data::Result<Sample> {
     let [mh, mw] = if full {
         cfg.input_size
     } else {
         cfg.mask_size()
     };
     let min_cells = if full { 1 } else { 2 };
-    let mut out = Vec::new();
-    for id in ids {
-        let video = ds.video(id)?;
-        let g = ds.scene_graph(id, false)?;
-        let class: HashMap<u32, usize> = g
-            .entities
-            .iter()
-            .filter_map(|e| vocab.category_index(&e.category).map(|c| (e.id, c)))
-            .collect();
-        for t in (0..video.num_frames()).step_by(stride.max(1) as usize) {
-            let (rgb, depth) = inputs(video.as_ref(), t, cfg)?;
-            let pan = video.panoptic(t)?;
-            let small = resize_nearest(
-                &pan.ids,
-                (pan.height as usize, pan.width as usize),
-                (mh, mw),
+    let pan = video.panoptic(t)?;
+    let native = (pan.height as usize, pan.width as usize);
+    let (rgb, depth, small) = match crop {
+        None => {
+            let (rgb, depth) = inputs(video, t, cfg)?;
+            (rgb, depth, resize_nearest(&pan.ids, native, (mh, mw)))
+        }
+        Some(crop) => {
+            let input = cfg.input_size;
+            let [rh, rw] = crop.resized(input);
+            let img = image::imageops::resize(
+                &video.rgb(t)?,
+                rw as u32,
+                rh as u32,
+                image::imageops::FilterType::Triangle,
             );
-            let mut counts: std::collections::BTreeMap<u32, usize> =
-                std::collections::BTreeMap::new();
-            for &v in &small {
-                if v != 0 {
-                    *counts.entry(v).or_default() += 1;
-                }
-            }
-            let (mut labels, mut masks, mut eids) = (Vec::new(), Vec::new(), Vec::new());
-            for (&eid, &n) in &counts {
-                let Some(&c) = class.get(&eid) else { continue };
-                if n < min_cells {
-                    continue;
-                }
-                labels.push(c);
-                eids.push(eid);
-                masks.extend(small.iter().map(|&v| (v == eid) as u8 as f32));
-            }
-            out.push(Sample {
-                rgb,
-                depth,
-                labels,
-                masks,
-                mask_size: [mh, mw],
-                ids: eids,
-            });
+            let rgb = crop.window(&normalised(&img), 3, input, 0.0);
+            let d = video.depth(t)?;
+            let dn = resize_nearest(&d.metres, (d.height as usize, d.width as usize), (rh, rw));
+            let depth = crop.window(&depth_channels(&dn, cfg.max_depth), 2, input, 0.0);
+            let ids = crop.window(&resize_nearest(&pan.ids, native, (rh, rw)), 1, input, 0);
+            let small = if full {
+                ids
+            } else {
+                resize_nearest(&ids, (input[0], input[1]), (mh, mw))
+            };
+            (rgb, depth, small)
+        }
+    };
+    let mut counts: std::collections::BTreeMap<u32, usize> = std::collections::BTreeMap::new();
+    for &v in &small {
+        if v != 0 {
+            *counts.entry(v).or_default() += 1;
         }
     }
-    Ok(out)
+    let (mut labels, mut masks, mut eids) = (Vec::new(), Vec::new(), Vec::new());
+    for (&eid, &n) in &counts {
+        let Some(&c) = class.get(&eid) else { continue };
+        if n < min_cells {
+            continue;
+        }
+        labels.push(c);
+        eids.push(eid);
+        masks.extend(small.iter().map(|&v| (v == eid) as u8 as f32));
+    }
+    Ok(Sample {
+        rgb,
+        depth,
+        labels,
+        masks,
+        mask_size: [mh, mw],
+        ids: eids,
+    })
 }
 
 /// Flips a `C×H×W` buffer left–right.

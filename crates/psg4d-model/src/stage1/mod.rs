@@ -2,7 +2,8 @@
 //! pixel decoder and the Mask2Former transformer decoder (`model`), its
 //! shape (`config`), frames and targets (`data`), panoptic
 //! post-processing (`panoptic`) and its thresholds chosen on validation
-//! videos (`calibrate`), training (`train`) and inference with tracking
+//! videos (`calibrate`), training frames streamed from disk with
+//! repeat-factor sampling (`stream`), training (`train`) and inference with tracking
 //! into tubes (`segment`).
 
 pub mod calibrate;
@@ -11,6 +12,7 @@ pub mod data;
 pub mod model;
 pub mod panoptic;
 pub mod segment;
+pub mod stream;
 pub mod train;
 
 pub use config::SegConfig;

@@ -4,10 +4,11 @@
 //! (JSONL) in the run folder.
 
 use super::config::SegConfig;
-use super::data::{augment, batch, load, Sample};
+use super::data::{augment, batch, Sample};
 use super::model::SegModel;
 use super::panoptic::PanopticConfig;
 use super::segment::segment_video;
+use super::stream::{FrameIndex, FrameLoader};
 use crate::engine::{self, EpochMetrics, Event, Rng};
 use crate::error::{ModelError, Result};
 use crate::mask2former::criterion::{batch_loss, LossWeights, Target};
@@ -18,6 +19,7 @@ use psg4d_data::Dataset;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use std::path::Path;
+use std::sync::Arc;
 
 /// Optimisation settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -38,6 +40,15 @@ pub struct TrainConfig {
     /// How masks are supervised (cells at 1/4 of the input unless set).
     #[serde(default, skip_serializing_if = "MaskTargets::is_cells")]
     pub mask_targets: MaskTargets,
+    /// LVIS's repeat-factor sampling with this threshold (a fraction of
+    /// frames, in `(0, 1]`); unset: every frame once an epoch.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub repeat_threshold: Option<f64>,
+    /// Train on input-size crops of the frame resized by a factor drawn
+    /// uniformly from `[lo, hi]` (large-scale jitter); unset: the whole
+    /// frame resized to the input.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crop_scale: Option<[f64; 2]>,
 }
 
 /// How stage 1's masks are supervised.
@@ -75,7 +86,35 @@ impl Default for TrainConfig {
             panoptic: PanopticConfig::default(),
             tracker: TrackerConfig::default(),
             mask_targets: MaskTargets::Cells,
+            repeat_threshold: None,
+            crop_scale: None,
         }
+    }
+}
+
+impl TrainConfig {
+    /// Refuses settings that cannot train, naming the field.
+    pub fn check(&self) -> Result<()> {
+        if self.batch_size == 0 {
+            return Err(ModelError::Input(
+                "train.batch_size: expected at least 1, got 0".into(),
+            ));
+        }
+        if let Some(t) = self.repeat_threshold {
+            if !(t > 0.0 && t <= 1.0) {
+                return Err(ModelError::Input(format!(
+                    "train.repeat_threshold: expected a fraction of frames in (0, 1], got {t}"
+                )));
+            }
+        }
+        if let Some([lo, hi]) = self.crop_scale {
+            if !(lo > 0.0 && lo <= hi && hi.is_finite()) {
+                return Err(ModelError::Input(format!(
+                    "train.crop_scale: expected [lo, hi] with 0 < lo <= hi, got [{lo}, {hi}]"
+                )));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -136,29 +175,48 @@ struct SegStep<'a> {
     cfg: &'a SegConfig,
     tcfg: &'a TrainConfig,
     ds: &'a dyn Dataset,
-    samples: Vec<Sample>,
+    index: Arc<FrameIndex>,
     val: Vec<String>,
     weights: LossWeights,
 }
 
-impl engine::Step for SegStep<'_> {
+impl<'a> engine::Step for SegStep<'a> {
     type Val = SegVal;
+    type Loader = FrameLoader<'a>;
 
     fn samples(&self) -> usize {
-        self.samples.len()
+        self.index.epoch_len()
+    }
+
+    fn loader(&self) -> FrameLoader<'a> {
+        FrameLoader {
+            ds: self.ds,
+            index: self.index.clone(),
+            cfg: self.cfg,
+            full: self.tcfg.mask_targets == MaskTargets::Points,
+            crop_scale: self.tcfg.crop_scale,
+            seed: self.tcfg.seed,
+        }
+    }
+
+    fn order(&self, rng: &mut Rng) -> Vec<usize> {
+        self.index.order(rng)
     }
 
     fn val_items(&self) -> usize {
         self.val.len()
     }
 
-    fn loss(&mut self, chunk: &[usize], rng: &mut Rng, step: u64) -> Result<Option<Tensor>> {
+    fn loss(
+        &mut self,
+        _chunk: &[usize],
+        loaded: Vec<Sample>,
+        rng: &mut Rng,
+        step: u64,
+    ) -> Result<Option<Tensor>> {
         let (dev, mcfg) = (&Device::Cpu, self.cfg);
         let mut uni = || rng.f() as f32;
-        let aug: Vec<Sample> = chunk
-            .iter()
-            .map(|&i| augment(&self.samples[i], mcfg, &mut uni))
-            .collect();
+        let aug: Vec<Sample> = loaded.iter().map(|s| augment(s, mcfg, &mut uni)).collect();
         let refs: Vec<&Sample> = aug.iter().collect();
         let (r, d) = batch(&refs, mcfg, dev).map_err(ModelError::tensor("batch"))?;
         let targets: Vec<Target> = aug
@@ -186,8 +244,15 @@ impl engine::Step for SegStep<'_> {
         Ok(Some(loss))
     }
 
-    fn describe(&self, index: usize, _batch: &[usize]) -> String {
-        format!("batch {index}")
+    fn describe(&self, index: usize, batch: &[usize]) -> String {
+        let frames: Vec<String> = batch
+            .iter()
+            .map(|&i| {
+                let (id, t) = self.index.frame(i);
+                format!("{id} frame {t}")
+            })
+            .collect();
+        format!("batch {index} ({})", frames.join(", "))
     }
 
     fn validate(&mut self) -> Result<SegVal> {
@@ -232,6 +297,7 @@ pub fn train_seg(
     run: &SegRun,
     report: &mut dyn FnMut(Event<SegVal>),
 ) -> Result<SegTrained> {
+    tcfg.check()?;
     let dev = Device::Cpu;
     let config = json!({"format": "psg4d-seg-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": run.train_ids, "val_videos": run.val_ids});
     let mut vm = VarMap::new();
@@ -258,18 +324,23 @@ pub fn train_seg(
         stop_after: run.stop_after,
     };
     let prepare = || {
+        let index = FrameIndex::build(ds, run.train_ids, tcfg.frame_stride, tcfg.repeat_threshold)?;
+        if tcfg.repeat_threshold.is_some() {
+            let path = run.out.join("sampling.json");
+            let text = serde_json::to_vec_pretty(&json!({
+                "frames": index.frames(),
+                "draws_per_epoch": index.epoch_len(),
+                "categories": index.categories(),
+            }))
+            .map_err(ModelError::json(&path, None))?;
+            psg4d_core::io::write_atomic(&path, &text).map_err(ModelError::io(&path))?;
+        }
         Ok(SegStep {
             model,
             cfg: mcfg,
             tcfg,
             ds,
-            samples: load(
-                ds,
-                run.train_ids,
-                tcfg.frame_stride,
-                mcfg,
-                tcfg.mask_targets == MaskTargets::Points,
-            )?,
+            index: Arc::new(index),
             val: run.val_ids.iter().take(tcfg.val_videos).cloned().collect(),
             weights: LossWeights {
                 point_sampling: (tcfg.mask_targets == MaskTargets::Points).then_some((3.0, 0.75)),

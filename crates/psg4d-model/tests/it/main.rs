@@ -6,4 +6,5 @@ mod configs;
 mod parity;
 mod points;
 mod relation;
+mod stream;
 mod tracker_sim;
