@@ -18,13 +18,17 @@
 //!   is what a dense convolution would cost if it only visited the output
 //!   sites (and treated every inactive neighbour as a zero).
 //!
+//! Each layer is timed with the GEMM per offset and, where the CPU has
+//! AVX-512, with the register kernels the op uses by default for 16 and 32
+//! output channels (`sparse::simd`).
+//!
 //! `PSG4D_BENCH_REPS` sets the repetitions (default 5).
 
 #[path = "common/timing.rs"]
 mod timing;
 
 use candle_core::{Device, Tensor};
-use psg4d_model::sparse::{sparse_conv, sparse_conv_grads, Coord, Rulebook, Sites};
+use psg4d_model::sparse::{set_simd, sparse_conv, sparse_conv_grads, Coord, Rulebook, Sites};
 use std::sync::Arc;
 use std::time::Instant;
 use timing::{gemm_ceiling, gemm_seconds, median, reps};
@@ -76,7 +80,7 @@ fn rand(dims: &[usize], seed: u64) -> Tensor {
     Tensor::from_vec(v, dims, &Device::Cpu).unwrap()
 }
 
-fn layer(name: &str, rules: &Arc<Rulebook>, cin: usize, cout: usize, ceiling: f64) {
+fn layer(name: &str, rules: &Arc<Rulebook>, cin: usize, cout: usize, ceiling: f64, kernel: &str) {
     let v = rules.volume();
     let x = rand(&[rules.n_in(), cin], 1);
     let w = (rand(&[v, cin, cout], 2) * 0.1).unwrap();
@@ -92,7 +96,7 @@ fn layer(name: &str, rules: &Arc<Rulebook>, cin: usize, cout: usize, ceiling: f6
     let gf = |f: f64, s: f64| f / s / 1e9;
     let dense = gemm_seconds(rules.n_out(), v * cin, cout);
     println!(
-        "| {name} | {} → {} | {cin} → {cout} | {:.1} % | {:.2} | {:.1} ({:.0} %) | {:.2} | {:.1} ({:.0} %) | {:.2} | {:.2} |",
+        "| {name} | {kernel} | {} → {} | {cin} → {cout} | {:.1} % | {:.2} | {:.1} ({:.0} %) | {:.2} | {:.1} ({:.0} %) | {:.2} | {:.2} |",
         rules.n_in(),
         rules.n_out(),
         100.0 * rules.pair_count() as f64 / (rules.n_out() * v) as f64,
@@ -132,11 +136,25 @@ fn main() {
         sub.pair_count(),
         build_down * 1e3
     );
-    println!("| layer | sites in → out | channels | pairs / (out · volume) | forward ms | forward GFLOP/s (of ceiling) | fwd + bwd ms | fwd + bwd GFLOP/s (of ceiling) | dense im2col GEMM ms | forward / dense |");
-    println!("|---|---|---|---|---|---|---|---|---|---|");
-    layer("sub-manifold 3³", &sub, 16, 16, ceiling);
-    layer("sub-manifold 3³", &sub, 32, 32, ceiling);
-    layer("strided 2³ down", &down, 16, 32, ceiling);
-    layer("sub-manifold 3³ at 1/2", &sub2, 64, 64, ceiling);
-    layer("inverse 2³ up", &up, 32, 16, ceiling);
+    println!("| layer | kernel | sites in → out | channels | pairs / (out · volume) | forward ms | forward GFLOP/s (of ceiling) | fwd + bwd ms | fwd + bwd GFLOP/s (of ceiling) | dense im2col GEMM ms | forward / dense |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let layers: [(&str, &Arc<Rulebook>, usize, usize); 5] = [
+        ("sub-manifold 3³", &sub, 16, 16),
+        ("sub-manifold 3³", &sub, 32, 32),
+        ("strided 2³ down", &down, 16, 32),
+        ("sub-manifold 3³ at 1/2", &sub2, 64, 64),
+        ("inverse 2³ up", &up, 32, 16),
+    ];
+    let simd = psg4d_model::sparse::simd::available(16);
+    for (name, rules, cin, cout) in layers {
+        // The GEMM per offset, then (where this CPU has AVX-512) the
+        // register kernels of `sparse::simd`, which the op uses by default
+        // for 16 and 32 output channels.
+        set_simd(false);
+        layer(name, rules, cin, cout, ceiling, "GEMM per offset");
+        if simd && cout <= 32 {
+            set_simd(true);
+            layer(name, rules, cin, cout, ceiling, "AVX-512 rows");
+        }
+    }
 }

@@ -15,6 +15,7 @@
 //! [`super::Sites::downsample`], [`super::Rulebook::transposed`]).
 
 use super::coords::{Rulebook, NONE};
+use super::simd;
 use crate::kernels::conv::{dispatch, matmul, Float, Mat};
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
@@ -118,6 +119,45 @@ fn gather_gemm<T: Float>(
     out
 }
 
+static SIMD: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+
+/// Turns the single-precision kernels of [`simd`] off (or back on) for the
+/// whole process, so a benchmark can time the GEMM path beside them.
+pub fn set_simd(enabled: bool) {
+    SIMD.store(enabled, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Whether the kernels of [`simd`] run for `cout` output channels.
+fn use_simd(cout: usize) -> bool {
+    SIMD.load(std::sync::atomic::Ordering::Relaxed) && simd::available(cout)
+}
+
+/// The forward pass (or the input gradient, given transposed weights) in
+/// single precision: [`simd::rows`] per block where it runs, else
+/// [`gather_gemm`].
+fn forward_f32(
+    x: &[f32],
+    cin: usize,
+    w: &[f32],
+    cout: usize,
+    table: &[u32],
+    volume: usize,
+) -> Vec<f32> {
+    if !use_simd(cout) {
+        return gather_gemm(x, cin, w, cout, table, volume, false);
+    }
+    let rows = table.len() / volume.max(1);
+    let mut out = vec![0f32; rows * cout];
+    out.par_chunks_mut(BLOCK * cout)
+        .enumerate()
+        .for_each(|(b, block)| {
+            let n = block.len() / cout;
+            let entries = &table[b * BLOCK * volume..(b * BLOCK + n) * volume];
+            simd::rows(block, x, cin, w, entries, volume);
+        });
+    out
+}
+
 /// `dW_t = X[inputs of t]ᵀ · dY[outputs of t]` for every offset.
 fn weight_grad<T: Float>(x: &[T], cin: usize, dy: &[T], cout: usize, rules: &Rulebook) -> Vec<T> {
     let parts: Vec<Vec<T>> = (0..rules.volume())
@@ -193,7 +233,7 @@ impl CustomOp2 for SparseConvOp {
             l1,
             s2,
             l2,
-            |x, w| gather_gemm(x, cin, w, cout, r.out_nbr(), v, false),
+            |x, w| forward_f32(x, cin, w, cout, r.out_nbr(), v),
             |x, w| gather_gemm(x, cin, w, cout, r.out_nbr(), v, false),
         )?;
         Ok((out, Shape::from((r.n_out(), cout))))
@@ -245,7 +285,26 @@ impl CustomOp2 for InputGrad {
             l1,
             s2,
             l2,
-            |dy, w| gather_gemm(dy, cout, w, cin, r.in_nbr(), v, true),
+            |dy, w| {
+                if use_simd(cin) {
+                    // The input gradient reads each offset's weight
+                    // transposed: `cout × cin`.
+                    let mut wt = vec![0f32; w.len()];
+                    for (src, dst) in w
+                        .chunks_exact(cin * cout)
+                        .zip(wt.chunks_exact_mut(cin * cout))
+                    {
+                        for a in 0..cin {
+                            for b in 0..cout {
+                                dst[b * cin + a] = src[a * cout + b];
+                            }
+                        }
+                    }
+                    forward_f32(dy, cout, &wt, cin, r.in_nbr(), v)
+                } else {
+                    gather_gemm(dy, cout, w, cin, r.in_nbr(), v, true)
+                }
+            },
             |dy, w| gather_gemm(dy, cout, w, cin, r.in_nbr(), v, true),
         )?;
         Ok((out, Shape::from((r.n_in(), cin))))
@@ -284,7 +343,21 @@ impl CustomOp2 for WeightGrad {
             l1,
             s2,
             l2,
-            |x, dy| weight_grad(x, cin, dy, cout, r),
+            |x, dy| {
+                if use_simd(cout) {
+                    (0..r.volume())
+                        .into_par_iter()
+                        .map(|t| {
+                            let mut dw = vec![0f32; cin * cout];
+                            simd::weight_rows(&mut dw, x, cin, dy, r.pairs(t));
+                            dw
+                        })
+                        .collect::<Vec<_>>()
+                        .concat()
+                } else {
+                    weight_grad(x, cin, dy, cout, r)
+                }
+            },
             |x, dy| weight_grad(x, cin, dy, cout, r),
         )?;
         Ok((out, Shape::from(self.1.clone())))

@@ -13,9 +13,10 @@
 pub mod conv;
 pub mod coords;
 pub mod nn;
+pub mod simd;
 pub mod voxelize;
 
-pub use conv::{sparse_conv, sparse_conv_grads};
+pub use conv::{set_simd, sparse_conv, sparse_conv_grads};
 pub use coords::{Coord, Rulebook, Sites, NONE};
 pub use nn::{ConvBnRelu, SparseBatchNorm, SparseConv3d};
 pub use voxelize::{voxelize, Voxels};

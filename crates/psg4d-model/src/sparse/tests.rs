@@ -466,3 +466,45 @@ fn voxelize_averages_points_and_keeps_each_points_voxel() {
         "voxelize: point 0 is [0.0, NaN, 0.0]; expected finite coordinates"
     );
 }
+
+/// The single-precision kernels (AVX-512 where the CPU has it, for 16 and
+/// 32 output channels, else the GEMM path) against the double-precision GEMM path, which the
+/// tests above check against dense convolution: output and both gradients,
+/// on sub-manifold, strided and inverse rules, input widths that are and
+/// are not multiples of the register width.
+#[test]
+fn narrow_single_precision_kernels_agree_with_double() {
+    let sites = random_sites([9, 8, 7], 0.45, 61);
+    let s = Sites::new(sites).unwrap();
+    let subm = s.submanifold(3, 1).unwrap().shared();
+    let (_, down) = s.downsample(2).unwrap();
+    let down = down.shared();
+    let up = down.transposed().shared();
+    let to32 = |t: &Tensor| t.to_dtype(DType::F32).unwrap();
+    let to64 = |t: &Tensor| vec(&t.to_dtype(DType::F64).unwrap());
+    let mut seed = 70;
+    for (name, rules) in [("subm", &subm), ("strided", &down), ("inverse", &up)] {
+        for (cin, cout) in [(16, 16), (5, 32), (24, 32), (32, 48), (64, 16)] {
+            seed += 3;
+            let x = rand(&[rules.n_in(), cin], seed, -1.0, 1.0);
+            let w = rand(&[rules.volume(), cin, cout], seed + 1, -0.3, 0.3);
+            let dy = rand(&[rules.n_out(), cout], seed + 2, -1.0, 1.0);
+            let y64 = vec(&sparse_conv(&x, &w, rules).unwrap());
+            let y32 = to64(&sparse_conv(&to32(&x), &to32(&w), rules).unwrap());
+            let (dx64, dw64) = sparse_conv_grads(&x, &w, &dy, rules).unwrap();
+            let (dx32, dw32) = sparse_conv_grads(&to32(&x), &to32(&w), &to32(&dy), rules).unwrap();
+            for (what, a, b) in [
+                ("output", y64, y32),
+                ("input gradient", vec(&dx64), to64(&dx32)),
+                ("weight gradient", vec(&dw64), to64(&dw32)),
+            ] {
+                let scale = a.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                let d = max_diff(&a, &b);
+                assert!(
+                    d < 2e-6 * scale,
+                    "{name} {cin}→{cout}: {what} differs by {d} (scale {scale})"
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,163 @@
+//! Single-precision sparse convolution for narrow layers, with AVX-512.
+//!
+//! With 16 or 32 output channels each offset's GEMM is too small to pay
+//! for its packing (16 channels: 23–27 % of the GEMM ceiling). At 64 the
+//! GEMM per offset is faster again (`benches/sparse.rs`: 91 % of the
+//! ceiling against 59 % here), so these kernels stop at 32. Here each output
+//! row's accumulators stay in registers over all its active offsets: for
+//! every input channel, one broadcast of the input value and one fused
+//! multiply-add per 16 output channels, the weights read from cache. The
+//! input channels are split over `P` partial sums, so that `P · N`
+//! independent FMA chains hide the instruction's latency.
+//!
+//! The same loop computes the weight gradient with the roles swapped: the
+//! `cin × cout` gradient of one offset sits in registers (in row groups),
+//! and every pair adds one outer product `x_iᵀ · dy_o`.
+
+use super::coords::NONE;
+
+/// Whether [`rows`] and [`weight_rows`] run here for `cout` output
+/// channels: 16 or 32, on a CPU with AVX-512F.
+pub fn available(cout: usize) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        (cout == 16 || cout == 32) && std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = cout;
+        false
+    }
+}
+
+/// `block (n × cout) = Σ_t x[entries[r·volume + t]] · w_t` for the `n`
+/// rows of a block, `w_t` the `cin × cout` row-major block `t` of `w`.
+/// Callers check [`available`] first.
+pub fn rows(block: &mut [f32], x: &[f32], cin: usize, w: &[f32], entries: &[u32], volume: usize) {
+    let cout = w.len() / (volume * cin).max(1);
+    assert!(available(cout) && block.len() * volume == entries.len() * cout);
+    assert!(w.len() == volume * cin * cout);
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX-512F is present (`available`), the asserts size every
+    // slice, and each index read from `entries` is bounds-checked against
+    // `x` below.
+    unsafe {
+        match cout {
+            16 => x86::rows::<1, 8>(block, x, cin, w, entries, volume),
+            _ => x86::rows::<2, 4>(block, x, cin, w, entries, volume),
+        }
+    }
+}
+
+/// `dw (cin × cout) += Σ_{(o, i) ∈ pairs} x_iᵀ · dy_o`. Callers check
+/// [`available`] first.
+pub fn weight_rows(dw: &mut [f32], x: &[f32], cin: usize, dy: &[f32], pairs: &[(u32, u32)]) {
+    let cout = dw.len() / cin.max(1);
+    assert!(available(cout) && dw.len() == cin * cout);
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: as for `rows`; pair indices are bounds-checked below.
+    unsafe {
+        match cout {
+            16 => x86::weight_rows::<1>(dw, x, cin, dy, pairs),
+            _ => x86::weight_rows::<2>(dw, x, cin, dy, pairs),
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::NONE;
+    use std::arch::x86_64::*;
+
+    /// `N` registers of 16 output channels, `P` partial sums.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn rows<const N: usize, const P: usize>(
+        block: &mut [f32],
+        x: &[f32],
+        cin: usize,
+        w: &[f32],
+        entries: &[u32],
+        volume: usize,
+    ) {
+        let cout = 16 * N;
+        let main = cin - cin % P;
+        for (r, out) in block.chunks_exact_mut(cout).enumerate() {
+            let mut acc = [[_mm512_setzero_ps(); N]; P];
+            for t in 0..volume {
+                let i = entries[r * volume + t];
+                if i == NONE {
+                    continue;
+                }
+                let xr = &x[i as usize * cin..(i as usize + 1) * cin];
+                let wt = w.as_ptr().add(t * cin * cout);
+                let mut c = 0;
+                while c < main {
+                    for (k, a) in acc.iter_mut().enumerate() {
+                        let b = _mm512_set1_ps(*xr.get_unchecked(c + k));
+                        let wc = wt.add((c + k) * cout);
+                        for (j, aj) in a.iter_mut().enumerate() {
+                            *aj = _mm512_fmadd_ps(b, _mm512_loadu_ps(wc.add(16 * j)), *aj);
+                        }
+                    }
+                    c += P;
+                }
+                for c in main..cin {
+                    let b = _mm512_set1_ps(*xr.get_unchecked(c));
+                    let wc = wt.add(c * cout);
+                    for (j, aj) in acc[0].iter_mut().enumerate() {
+                        *aj = _mm512_fmadd_ps(b, _mm512_loadu_ps(wc.add(16 * j)), *aj);
+                    }
+                }
+            }
+            for j in 0..N {
+                let mut s = acc[0][j];
+                for a in &acc[1..] {
+                    s = _mm512_add_ps(s, a[j]);
+                }
+                _mm512_storeu_ps(out.as_mut_ptr().add(16 * j), s);
+            }
+        }
+    }
+
+    /// Rows of `dw` in groups of `G`, so `G · N` accumulators fit the 32
+    /// registers.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn weight_rows<const N: usize>(
+        dw: &mut [f32],
+        x: &[f32],
+        cin: usize,
+        dy: &[f32],
+        pairs: &[(u32, u32)],
+    ) {
+        const G: usize = 8;
+        let cout = 16 * N;
+        let mut c0 = 0;
+        while c0 < cin {
+            let g = G.min(cin - c0);
+            let mut acc = [[_mm512_setzero_ps(); N]; G];
+            for &(o, i) in pairs {
+                let (o, i) = (o as usize, i as usize);
+                let xr = &x[i * cin + c0..i * cin + c0 + g];
+                let d = &dy[o * cout..(o + 1) * cout];
+                let mut dv = [_mm512_setzero_ps(); N];
+                for (j, v) in dv.iter_mut().enumerate() {
+                    *v = _mm512_loadu_ps(d.as_ptr().add(16 * j));
+                }
+                for (k, a) in acc.iter_mut().take(g).enumerate() {
+                    let b = _mm512_set1_ps(*xr.get_unchecked(k));
+                    for (aj, &v) in a.iter_mut().zip(&dv) {
+                        *aj = _mm512_fmadd_ps(b, v, *aj);
+                    }
+                }
+            }
+            for (k, a) in acc.iter().take(g).enumerate() {
+                let row = dw.as_mut_ptr().add((c0 + k) * cout);
+                for (j, &aj) in a.iter().enumerate() {
+                    let p = row.add(16 * j);
+                    _mm512_storeu_ps(p, _mm512_add_ps(_mm512_loadu_ps(p), aj));
+                }
+            }
+            c0 += g;
+        }
+    }
+}
