@@ -28,6 +28,12 @@ fn stage1_configs_reproduce_the_committed_models() {
             None,
         ),
         (
+            "configs/stage1/hoi_320_points.json",
+            "models/hoi_points_320",
+            20,
+            None,
+        ),
+        (
             "configs/stage1/demo_points.json",
             "models/demo/seg",
             31,
@@ -63,7 +69,7 @@ fn every_config_file_resolves() {
         assert!(!m.name.is_empty());
         n += 1;
     }
-    assert_eq!(n, 7);
+    assert_eq!(n, 8);
 }
 
 #[test]
