@@ -42,8 +42,14 @@ pub fn rows(block: &mut [f32], x: &[f32], cin: usize, w: &[f32], entries: &[u32]
     // slice, and each index read from `entries` is bounds-checked against
     // `x` below.
     unsafe {
-        match cout {
-            16 => x86::rows::<1, 8>(block, x, cin, w, entries, volume),
+        // Weight tiles in registers pay off where rows have many active
+        // offsets (sub-manifold 3³ and larger); with the 8 offsets of a
+        // strided or inverse 2³ rule book, of which 1–4 are active, the
+        // row accumulators are faster (`benches/sparse.rs`).
+        match (cout, cin.is_multiple_of(16) && volume >= 27) {
+            (16, true) => x86::weights_in_registers::<1>(block, x, cin, w, entries, volume),
+            (_, true) => x86::weights_in_registers::<2>(block, x, cin, w, entries, volume),
+            (16, false) => x86::rows::<1, 8>(block, x, cin, w, entries, volume),
             _ => x86::rows::<2, 4>(block, x, cin, w, entries, volume),
         }
     }
@@ -115,6 +121,58 @@ mod x86 {
                     s = _mm512_add_ps(s, a[j]);
                 }
                 _mm512_storeu_ps(out.as_mut_ptr().add(16 * j), s);
+            }
+        }
+    }
+
+    /// For input widths that are multiples of 16: per 16 output channels,
+    /// 16 input channels and offset, that 16 × 16 weight tile sits in
+    /// registers while every row of the block with a neighbour at the
+    /// offset adds its product: one load and one store of the row's 16
+    /// outputs, 16 broadcasts and 16 FMAs. The block's output (256 rows)
+    /// stays in L1; successive rows are independent, so their FMA chains
+    /// overlap.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn weights_in_registers<const S: usize>(
+        block: &mut [f32],
+        x: &[f32],
+        cin: usize,
+        w: &[f32],
+        entries: &[u32],
+        volume: usize,
+    ) {
+        let cout = 16 * S;
+        let n = block.len() / cout;
+        block.fill(0.0);
+        for s in 0..S {
+            for c0 in (0..cin).step_by(16) {
+                for t in 0..volume {
+                    let tile = w.as_ptr().add(t * cin * cout + c0 * cout + 16 * s);
+                    let mut wr = [_mm512_setzero_ps(); 16];
+                    for (c, r) in wr.iter_mut().enumerate() {
+                        *r = _mm512_loadu_ps(tile.add(c * cout));
+                    }
+                    for r in 0..n {
+                        let i = entries[r * volume + t];
+                        if i == NONE {
+                            continue;
+                        }
+                        let at = i as usize * cin + c0;
+                        let xr = &x[at..at + 16];
+                        let o = block.as_mut_ptr().add(r * cout + 16 * s);
+                        let mut a = _mm512_loadu_ps(o);
+                        let mut b = _mm512_setzero_ps();
+                        for c in (0..16).step_by(2) {
+                            a = _mm512_fmadd_ps(_mm512_set1_ps(*xr.get_unchecked(c)), wr[c], a);
+                            b = _mm512_fmadd_ps(
+                                _mm512_set1_ps(*xr.get_unchecked(c + 1)),
+                                wr[c + 1],
+                                b,
+                            );
+                        }
+                        _mm512_storeu_ps(o, _mm512_add_ps(a, b));
+                    }
+                }
             }
         }
     }
