@@ -69,20 +69,17 @@ impl ConvBn {
 
     /// In evaluation the batch norm is folded into the convolution
     /// (`W·γ/σ`, bias `β − μ·γ/σ`), one pass over the output instead of two.
+    /// The bias and the ReLU are applied in the convolution's own pass
+    /// (`kernels::conv::conv2d_eval`).
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let y = if train {
-            self.bn.forward_t(&self.conv.forward(x)?, true)?
-        } else {
-            let (scale, shift) = self.bn.eval_affine()?;
-            let w = self.conv.weight();
-            let folded = w.broadcast_mul(&scale.reshape((w.dim(0)?, 1, 1, 1))?)?;
-            Conv2d::new(folded, Some(shift), self.conv.params()).forward(x)?
-        };
-        if self.relu {
-            y.relu()
-        } else {
-            Ok(y)
+        if train {
+            let y = self.bn.forward_t(&self.conv.forward(x)?, true)?;
+            return if self.relu { y.relu() } else { Ok(y) };
         }
+        let (scale, shift) = self.bn.eval_affine()?;
+        let w = self.conv.weight();
+        let folded = w.broadcast_mul(&scale.reshape((w.dim(0)?, 1, 1, 1))?)?;
+        crate::kernels::conv::conv2d_eval(x, &folded, Some(&shift), self.conv.params(), self.relu)
     }
 }
 

@@ -130,9 +130,29 @@ impl Geom {
 }
 
 /// Element types the kernels run on.
-pub trait Float: Copy + Default + Send + Sync + 'static + std::ops::AddAssign {
+pub trait Float: Copy + Default + Send + Sync + 'static + std::ops::AddAssign + PartialOrd {
     const ONE: Self;
     fn storage(v: Vec<Self>) -> CpuStorage;
+    fn of_f64(v: f64) -> Self;
+    /// Runs `f` on this thread's column buffer, which keeps its size
+    /// between convolutions (so it is not allocated and zeroed again for
+    /// every layer of every frame); a fresh buffer when the thread's is in
+    /// use further up the stack.
+    fn with_scratch<R>(f: impl FnOnce(&mut Vec<Self>) -> R) -> R;
+}
+
+macro_rules! scratch {
+    ($t:ty) => {
+        fn with_scratch<R>(f: impl FnOnce(&mut Vec<$t>) -> R) -> R {
+            thread_local! {
+                static COL: std::cell::RefCell<Vec<$t>> = const { std::cell::RefCell::new(Vec::new()) };
+            }
+            COL.with(|c| match c.try_borrow_mut() {
+                Ok(mut col) => f(&mut col),
+                Err(_) => f(&mut Vec::new()),
+            })
+        }
+    };
 }
 
 impl Float for f32 {
@@ -140,6 +160,10 @@ impl Float for f32 {
     fn storage(v: Vec<f32>) -> CpuStorage {
         CpuStorage::F32(v)
     }
+    fn of_f64(v: f64) -> f32 {
+        v as f32
+    }
+    scratch!(f32);
 }
 
 impl Float for f64 {
@@ -147,6 +171,10 @@ impl Float for f64 {
     fn storage(v: Vec<f64>) -> CpuStorage {
         CpuStorage::F64(v)
     }
+    fn of_f64(v: f64) -> f64 {
+        v
+    }
+    scratch!(f64);
 }
 
 /// `x` (one image, `cin×h×w`) into `col` (`ckk × ohw`).
@@ -300,12 +328,13 @@ fn each_image<T: Float>(
     if parallel {
         out.par_chunks_mut(chunk)
             .enumerate()
-            .for_each_init(Vec::new, |col, item| f(item, col));
+            .for_each(|item| T::with_scratch(|col| f(item, col)));
     } else {
-        let mut col = Vec::new();
-        for item in out.chunks_mut(chunk).enumerate() {
-            f(item, &mut col);
-        }
+        T::with_scratch(|col| {
+            for item in out.chunks_mut(chunk).enumerate() {
+                f(item, col);
+            }
+        });
     }
 }
 
@@ -320,10 +349,18 @@ fn columns<'a, T: Float>(xb: &'a [T], g: &Geom, col: &'a mut Vec<T>) -> &'a [T] 
     col
 }
 
-fn forward<T: Float>(x: &[T], k: &[T], g: &Geom) -> Vec<T> {
+/// What [`forward`] applies to each image's output in place: a bias per
+/// output channel, then a ReLU.
+struct Epilogue<'a> {
+    bias: Option<&'a [f64]>,
+    relu: bool,
+}
+
+fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let mut out = vec![T::default(); g.b * g.cout * ohw];
     let (par_images, gemm_threads) = split(g.b);
+    let bias: Option<Vec<T>> = epi.bias.map(|b| b.iter().map(|&v| T::of_f64(v)).collect());
     each_image(&mut out, g.cout * ohw, par_images > 1, |(bi, o), col| {
         let src = columns(&x[bi * chw..(bi + 1) * chw], g, col);
         matmul(
@@ -334,6 +371,19 @@ fn forward<T: Float>(x: &[T], k: &[T], g: &Geom) -> Vec<T> {
             false,
             gemm_threads,
         );
+        if bias.is_some() || epi.relu {
+            for (c, plane) in o.chunks_exact_mut(ohw).enumerate() {
+                let b = bias.as_ref().map(|b| b[c]);
+                for v in plane.iter_mut() {
+                    if let Some(b) = b {
+                        *v += b;
+                    }
+                    if epi.relu && !(*v > T::default()) {
+                        *v = T::default();
+                    }
+                }
+            }
+        }
     });
     out
 }
@@ -430,8 +480,59 @@ pub(crate) fn dispatch(
     }
 }
 
+/// No bias, no ReLU.
+const NONE: Epilogue<'static> = Epilogue {
+    bias: None,
+    relu: false,
+};
+
 /// The forward op: `(input, kernel) → output`.
 struct Conv2dOp(ConvParams);
+
+/// Inference only (no backward): `(input, kernel) → relu?(output + bias)`
+/// in one pass over the output.
+struct Conv2dEvalOp {
+    p: ConvParams,
+    bias: Option<Vec<f64>>,
+    relu: bool,
+}
+
+impl CustomOp2 for Conv2dEvalOp {
+    fn name(&self) -> &'static str {
+        "psg4d-conv2d-eval"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = Geom::new(l1.dims(), l2.dims(), self.p)?;
+        if self.bias.as_ref().is_some_and(|b| b.len() != g.cout) {
+            candle_core::bail!(
+                "{}: a bias per output channel ({}) expected",
+                self.name(),
+                g.cout
+            );
+        }
+        let epi = Epilogue {
+            bias: self.bias.as_deref(),
+            relu: self.relu,
+        };
+        let out = dispatch(
+            self.name(),
+            s1,
+            l1,
+            s2,
+            l2,
+            |x, k| forward(x, k, &g, &epi),
+            |x, k| forward(x, k, &g, &epi),
+        )?;
+        Ok((out, Shape::from((g.b, g.cout, g.oh, g.ow))))
+    }
+}
 
 impl CustomOp2 for Conv2dOp {
     fn name(&self) -> &'static str {
@@ -452,8 +553,8 @@ impl CustomOp2 for Conv2dOp {
             l1,
             s2,
             l2,
-            |x, k| forward(x, k, &g),
-            |x, k| forward(x, k, &g),
+            |x, k| forward(x, k, &g, &NONE),
+            |x, k| forward(x, k, &g, &NONE),
         )?;
         Ok((out, Shape::from((g.b, g.cout, g.oh, g.ow))))
     }
@@ -573,6 +674,34 @@ pub fn conv2d(x: &Tensor, kernel: &Tensor, p: ConvParams) -> Result<Tensor> {
         .apply_op2(&kernel.contiguous()?, Conv2dOp(p))
 }
 
+/// `relu?(conv2d(x, kernel) + bias)` for inference: one op, no autograd,
+/// exactly the values of the three separate steps.
+pub fn conv2d_eval(
+    x: &Tensor,
+    kernel: &Tensor,
+    bias: Option<&Tensor>,
+    p: ConvParams,
+    relu: bool,
+) -> Result<Tensor> {
+    let ours = x.device().is_cpu()
+        && matches!(x.dtype(), candle_core::DType::F32 | candle_core::DType::F64)
+        && !USE_CANDLE.load(std::sync::atomic::Ordering::Relaxed);
+    if !ours {
+        let y = conv2d(x, kernel, p)?;
+        let y = match bias {
+            Some(b) => y.broadcast_add(&b.reshape((1, b.dim(0)?, 1, 1))?)?,
+            None => y,
+        };
+        return if relu { y.relu() } else { Ok(y) };
+    }
+    let bias = match bias {
+        Some(b) => Some(b.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>()?),
+        None => None,
+    };
+    x.contiguous()?
+        .apply_op2_no_bwd(&kernel.contiguous()?, &Conv2dEvalOp { p, bias, relu })
+}
+
 /// A convolution layer with the state-dict names of `nn.Conv2d`
 /// (`weight`, `bias`), running on [`conv2d`].
 #[derive(Debug, Clone)]
@@ -680,6 +809,37 @@ mod tests {
                 },
             ),
         ]
+    }
+
+    /// The fused inference op gives exactly (bit for bit, f32 and f64) the
+    /// values of convolution, bias add and ReLU as three steps.
+    #[test]
+    fn fused_bias_and_relu_equal_the_three_steps() {
+        for (i, (xd, kd, p)) in cases().into_iter().enumerate() {
+            let x = rand(&xd, 10 + i as u64);
+            let k = rand(&kd, 20 + i as u64);
+            let b = rand(&[kd[0]], 30 + i as u64);
+            for dt in [candle_core::DType::F64, candle_core::DType::F32] {
+                let (x, k, b) = (
+                    x.to_dtype(dt).unwrap(),
+                    k.to_dtype(dt).unwrap(),
+                    b.to_dtype(dt).unwrap(),
+                );
+                let y = conv2d(&x, &k, p).unwrap();
+                let y = y
+                    .broadcast_add(&b.reshape((1, kd[0], 1, 1)).unwrap())
+                    .unwrap();
+                let v = |t: &Tensor| vec(&t.to_dtype(candle_core::DType::F64).unwrap());
+                for relu in [false, true] {
+                    let want = if relu { y.relu().unwrap() } else { y.clone() };
+                    let got = conv2d_eval(&x, &k, Some(&b), p, relu).unwrap();
+                    assert_eq!(got.dims(), want.dims(), "case {i}");
+                    assert_eq!(v(&got), v(&want), "case {i}, {dt:?}, relu {relu}");
+                }
+                let plain = conv2d_eval(&x, &k, None, p, false).unwrap();
+                assert_eq!(v(&plain), v(&conv2d(&x, &k, p).unwrap()), "case {i}");
+            }
+        }
     }
 
     #[test]

@@ -73,18 +73,27 @@ fn every_config_file_resolves() {
 }
 
 #[test]
-fn the_point_config_reproduces_the_committed_point_model() {
+fn the_point_configs_reproduce_the_committed_point_models() {
     use psg4d_model::points::{PointSegConfig, PointTrainConfig};
-    let path = root().join("configs/points/hoi.json");
-    // The hoi vocabulary: 17 thing classes, then 3 stuff classes.
-    let things = (0..20).map(|c| c < 17).collect();
-    let (m, t) = config_file::model_and_train(
-        Some(&path),
-        PointSegConfig::cpu_small(20, things),
-        PointTrainConfig::default(),
-    )
-    .unwrap();
-    let run = RunFolder::expect(&root().join("models/hoi_points_dknet"), RunKind::Points).unwrap();
-    assert_eq!(m, run.section::<PointSegConfig>("model").unwrap());
-    assert_eq!(t, run.section::<PointTrainConfig>("train").unwrap());
+    // (config file, model folder, thing classes, stuff classes)
+    for (file, model, things, stuff) in [
+        ("configs/points/hoi.json", "models/hoi_points_dknet", 17, 3),
+        ("configs/points/gta.json", "models/gta_points_dknet", 22, 9),
+    ] {
+        let path = root().join(file);
+        let flags = (0..things + stuff).map(|c| c < things).collect();
+        let (m, t) = config_file::model_and_train(
+            Some(&path),
+            PointSegConfig::cpu_small(things + stuff, flags),
+            PointTrainConfig::default(),
+        )
+        .unwrap();
+        let run = RunFolder::expect(&root().join(model), RunKind::Points).unwrap();
+        assert_eq!(m, run.section::<PointSegConfig>("model").unwrap(), "{file}");
+        assert_eq!(
+            t,
+            run.section::<PointTrainConfig>("train").unwrap(),
+            "{file}"
+        );
+    }
 }
