@@ -378,7 +378,9 @@ fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> Vec<T> {
                     if let Some(b) = b {
                         *v += b;
                     }
-                    if epi.relu && !(*v > T::default()) {
+                    if epi.relu
+                        && (*v).partial_cmp(&T::default()) != Some(std::cmp::Ordering::Greater)
+                    {
                         *v = T::default();
                     }
                 }
