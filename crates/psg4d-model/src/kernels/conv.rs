@@ -511,29 +511,36 @@ impl CustomOp2 for Conv2dEvalOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let g = Geom::new(l1.dims(), l2.dims(), self.p)?;
-        if self.bias.as_ref().is_some_and(|b| b.len() != g.cout) {
-            candle_core::bail!(
-                "{}: a bias per output channel ({}) expected",
-                self.name(),
-                g.cout
-            );
-        }
         let epi = Epilogue {
             bias: self.bias.as_deref(),
             relu: self.relu,
         };
-        let out = dispatch(
-            self.name(),
-            s1,
-            l1,
-            s2,
-            l2,
-            |x, k| forward(x, k, &g, &epi),
-            |x, k| forward(x, k, &g, &epi),
-        )?;
-        Ok((out, Shape::from((g.b, g.cout, g.oh, g.ow))))
+        run_forward(self.name(), (s1, l1), (s2, l2), self.p, &epi)
     }
+}
+
+/// The forward pass of both ops on candle's storages.
+fn run_forward(
+    name: &str,
+    (s1, l1): (&CpuStorage, &Layout),
+    (s2, l2): (&CpuStorage, &Layout),
+    p: ConvParams,
+    epi: &Epilogue,
+) -> Result<(CpuStorage, Shape)> {
+    let g = Geom::new(l1.dims(), l2.dims(), p)?;
+    if epi.bias.is_some_and(|b| b.len() != g.cout) {
+        candle_core::bail!("{name}: a bias per output channel ({}) expected", g.cout);
+    }
+    let out = dispatch(
+        name,
+        s1,
+        l1,
+        s2,
+        l2,
+        |x, k| forward(x, k, &g, epi),
+        |x, k| forward(x, k, &g, epi),
+    )?;
+    Ok((out, Shape::from((g.b, g.cout, g.oh, g.ow))))
 }
 
 impl CustomOp2 for Conv2dOp {
@@ -548,17 +555,7 @@ impl CustomOp2 for Conv2dOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let g = Geom::new(l1.dims(), l2.dims(), self.0)?;
-        let out = dispatch(
-            self.name(),
-            s1,
-            l1,
-            s2,
-            l2,
-            |x, k| forward(x, k, &g, &NONE),
-            |x, k| forward(x, k, &g, &NONE),
-        )?;
-        Ok((out, Shape::from((g.b, g.cout, g.oh, g.ow))))
+        run_forward(self.name(), (s1, l1), (s2, l2), self.0, &NONE)
     }
 
     fn bwd(
@@ -666,14 +663,18 @@ pub fn use_candle_convolution(yes: bool) {
 /// both. CPU tensors of f32 or f64 run our kernels; anything else falls
 /// back to candle's convolution.
 pub fn conv2d(x: &Tensor, kernel: &Tensor, p: ConvParams) -> Result<Tensor> {
-    let ours = x.device().is_cpu()
-        && matches!(x.dtype(), candle_core::DType::F32 | candle_core::DType::F64)
-        && !USE_CANDLE.load(std::sync::atomic::Ordering::Relaxed);
-    if !ours {
+    if !ours(x) {
         return x.conv2d(kernel, p.padding, p.stride, p.dilation, 1);
     }
     x.contiguous()?
         .apply_op2(&kernel.contiguous()?, Conv2dOp(p))
+}
+
+/// Whether our kernels run on `x` (CPU, f32 or f64, not switched off).
+fn ours(x: &Tensor) -> bool {
+    x.device().is_cpu()
+        && matches!(x.dtype(), candle_core::DType::F32 | candle_core::DType::F64)
+        && !USE_CANDLE.load(std::sync::atomic::Ordering::Relaxed)
 }
 
 /// `relu?(conv2d(x, kernel) + bias)` for inference: one op, no autograd,
@@ -685,10 +686,7 @@ pub fn conv2d_eval(
     p: ConvParams,
     relu: bool,
 ) -> Result<Tensor> {
-    let ours = x.device().is_cpu()
-        && matches!(x.dtype(), candle_core::DType::F32 | candle_core::DType::F64)
-        && !USE_CANDLE.load(std::sync::atomic::Ordering::Relaxed);
-    if !ours {
+    if !ours(x) {
         let y = conv2d(x, kernel, p)?;
         let y = match bias {
             Some(b) => y.broadcast_add(&b.reshape((1, b.dim(0)?, 1, 1))?)?,
