@@ -198,16 +198,10 @@ pub fn load(
     stride: u32,
     cfg: &PointSegConfig,
 ) -> Result<Vec<PointSample>> {
-    let vocab = ds.vocabulary();
     let mut out = Vec::new();
     for id in ids {
         let video = ds.video(id)?;
-        let g = ds.scene_graph(id, false)?;
-        let class_of: HashMap<u32, usize> = g
-            .entities
-            .iter()
-            .filter_map(|e| vocab.category_index(&e.category).map(|c| (e.id, c)))
-            .collect();
+        let class_of = crate::stage1::data::class_map(ds, id)?;
         for t in (0..video.num_frames()).step_by(stride.max(1) as usize) {
             out.push(sample(video.as_ref(), t, cfg, &class_of)?);
         }

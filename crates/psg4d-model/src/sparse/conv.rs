@@ -158,6 +158,44 @@ fn forward_f32(
     out
 }
 
+/// The input gradient (`dy` with `cout` columns → `n_in × cin`) in single
+/// precision: [`forward_f32`] over the reverse table with each offset's
+/// weight transposed to `cout × cin`, else [`gather_gemm`].
+fn input_grad_f32(dy: &[f32], cout: usize, w: &[f32], cin: usize, r: &Rulebook) -> Vec<f32> {
+    if !use_simd(cin) {
+        return gather_gemm(dy, cout, w, cin, r.in_nbr(), r.volume(), true);
+    }
+    let mut wt = vec![0f32; w.len()];
+    for (src, dst) in w
+        .chunks_exact(cin * cout)
+        .zip(wt.chunks_exact_mut(cin * cout))
+    {
+        for a in 0..cin {
+            for b in 0..cout {
+                dst[b * cin + a] = src[a * cout + b];
+            }
+        }
+    }
+    forward_f32(dy, cout, &wt, cin, r.in_nbr(), r.volume())
+}
+
+/// The weight gradient in single precision: [`simd::weight_rows`] per
+/// offset where it runs, else [`weight_grad`].
+fn weight_grad_f32(x: &[f32], cin: usize, dy: &[f32], cout: usize, r: &Rulebook) -> Vec<f32> {
+    if !use_simd(cout) {
+        return weight_grad(x, cin, dy, cout, r);
+    }
+    let parts: Vec<Vec<f32>> = (0..r.volume())
+        .into_par_iter()
+        .map(|t| {
+            let mut dw = vec![0f32; cin * cout];
+            simd::weight_rows(&mut dw, x, cin, dy, r.pairs(t));
+            dw
+        })
+        .collect();
+    parts.concat()
+}
+
 /// `dW_t = X[inputs of t]ᵀ · dY[outputs of t]` for every offset.
 fn weight_grad<T: Float>(x: &[T], cin: usize, dy: &[T], cout: usize, rules: &Rulebook) -> Vec<T> {
     let parts: Vec<Vec<T>> = (0..rules.volume())
@@ -285,26 +323,7 @@ impl CustomOp2 for InputGrad {
             l1,
             s2,
             l2,
-            |dy, w| {
-                if use_simd(cin) {
-                    // The input gradient reads each offset's weight
-                    // transposed: `cout × cin`.
-                    let mut wt = vec![0f32; w.len()];
-                    for (src, dst) in w
-                        .chunks_exact(cin * cout)
-                        .zip(wt.chunks_exact_mut(cin * cout))
-                    {
-                        for a in 0..cin {
-                            for b in 0..cout {
-                                dst[b * cin + a] = src[a * cout + b];
-                            }
-                        }
-                    }
-                    forward_f32(dy, cout, &wt, cin, r.in_nbr(), v)
-                } else {
-                    gather_gemm(dy, cout, w, cin, r.in_nbr(), v, true)
-                }
-            },
+            |dy, w| input_grad_f32(dy, cout, w, cin, r),
             |dy, w| gather_gemm(dy, cout, w, cin, r.in_nbr(), v, true),
         )?;
         Ok((out, Shape::from((r.n_in(), cin))))
@@ -343,21 +362,7 @@ impl CustomOp2 for WeightGrad {
             l1,
             s2,
             l2,
-            |x, dy| {
-                if use_simd(cout) {
-                    (0..r.volume())
-                        .into_par_iter()
-                        .map(|t| {
-                            let mut dw = vec![0f32; cin * cout];
-                            simd::weight_rows(&mut dw, x, cin, dy, r.pairs(t));
-                            dw
-                        })
-                        .collect::<Vec<_>>()
-                        .concat()
-                } else {
-                    weight_grad(x, cin, dy, cout, r)
-                }
-            },
+            |x, dy| weight_grad_f32(x, cin, dy, cout, r),
             |x, dy| weight_grad(x, cin, dy, cout, r),
         )?;
         Ok((out, Shape::from(self.1.clone())))

@@ -243,16 +243,16 @@ fn flip(buf: &mut [f32], c: usize, h: usize, w: usize) {
     }
 }
 
-/// An augmented copy: flip with probability ½, brightness/contrast jitter,
-/// relative depth noise. `r` gives uniforms in `[0, 1)`.
-pub fn augment(s: &Sample, cfg: &SegConfig, r: &mut dyn FnMut() -> f32) -> Sample {
+/// The sample augmented in place: flip with probability ½,
+/// brightness/contrast jitter, relative depth noise. `r` gives uniforms in
+/// `[0, 1)`.
+pub fn augment(mut a: Sample, cfg: &SegConfig, r: &mut dyn FnMut() -> f32) -> Sample {
     let [h, w] = cfg.input_size;
-    let mut a = s.clone();
     if r() < 0.5 {
         flip(&mut a.rgb, 3, h, w);
         flip(&mut a.depth, 2, h, w);
-        let [mh, mw] = s.mask_size;
-        flip(&mut a.masks, s.labels.len(), mh, mw);
+        let [mh, mw] = a.mask_size;
+        flip(&mut a.masks, a.labels.len(), mh, mw);
     }
     let (gain, bias) = (0.8 + 0.4 * r(), 0.3 * (r() - 0.5));
     for v in a.rgb.iter_mut() {

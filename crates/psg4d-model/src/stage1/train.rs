@@ -216,7 +216,10 @@ impl<'a> engine::Step for SegStep<'a> {
     ) -> Result<Option<Tensor>> {
         let (dev, mcfg) = (&Device::Cpu, self.cfg);
         let mut uni = || rng.f() as f32;
-        let aug: Vec<Sample> = loaded.iter().map(|s| augment(s, mcfg, &mut uni)).collect();
+        let aug: Vec<Sample> = loaded
+            .into_iter()
+            .map(|s| augment(s, mcfg, &mut uni))
+            .collect();
         let refs: Vec<&Sample> = aug.iter().collect();
         let (r, d) = batch(&refs, mcfg, dev).map_err(ModelError::tensor("batch"))?;
         let targets: Vec<Target> = aug
