@@ -22,7 +22,9 @@
 //! AVX-512, with the register kernels the op uses by default for 16 and 32
 //! output channels (`sparse::simd`).
 //!
-//! `PSG4D_BENCH_REPS` sets the repetitions (default 5).
+//! `PSG4D_BENCH_REPS` sets the repetitions (default 5);
+//! `PSG4D_BENCH_LAYER=strided` (any part of a layer's name) times only the
+//! layers whose name contains it, e.g. under `perf record`.
 
 #[path = "common/timing.rs"]
 mod timing;
@@ -146,7 +148,11 @@ fn main() {
         ("inverse 2³ up", &up, 32, 16),
     ];
     let simd = psg4d_model::sparse::simd::available(16);
+    let only = std::env::var("PSG4D_BENCH_LAYER").unwrap_or_default();
     for (name, rules, cin, cout) in layers {
+        if !name.contains(only.as_str()) {
+            continue;
+        }
         // The GEMM per offset, then (where this CPU has AVX-512) the
         // register kernels of `sparse::simd`, which the op uses by default
         // for 16 and 32 output channels.

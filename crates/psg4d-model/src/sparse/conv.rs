@@ -48,11 +48,12 @@ fn gather_gemm<T: Float>(
     transpose: bool,
 ) -> Vec<T> {
     let rows = table.len() / volume.max(1);
-    let mut out = vec![T::default(); rows * cout];
     let wt = cin * cout;
-    out.par_chunks_mut(BLOCK * cout).enumerate().for_each_init(
+    zeroed_blocks(
+        rows * cout,
+        BLOCK * cout,
         || (Vec::new(), Vec::new(), Vec::new()),
-        |(sel, buf, tmp): &mut (Vec<usize>, Vec<T>, Vec<T>), (b, block)| {
+        |(sel, buf, tmp): &mut (Vec<usize>, Vec<T>, Vec<T>), b, block| {
             let r0 = b * BLOCK;
             let n = block.len() / cout;
             let entries = &table[r0 * volume..(r0 + n) * volume];
@@ -115,8 +116,7 @@ fn gather_gemm<T: Float>(
                 }
             }
         },
-    );
-    out
+    )
 }
 
 static SIMD: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
@@ -132,29 +132,87 @@ fn use_simd(cout: usize) -> bool {
     SIMD.load(std::sync::atomic::Ordering::Relaxed) && simd::available(cout)
 }
 
-/// The forward pass (or the input gradient, given transposed weights) in
-/// single precision: [`simd::rows`] per block where it runs, else
-/// [`gather_gemm`].
+/// Whether the forward pass (or input gradient) runs [`simd::pair_rows`]
+/// (each offset's weight tile in registers over its pair list) rather than
+/// [`simd::rows`]: for the 2³ rule books of strided and inverse layers,
+/// where most (row, offset) entries are empty (`benches/sparse.rs`).
+fn use_pair_kernel(volume: usize, cin: usize, cout: usize) -> bool {
+    volume < 27 && simd::pairs_available(cin, cout)
+}
+
+/// The forward pass (or the input gradient, given transposed weights and
+/// the reverse table) in single precision: [`simd::pair_rows`] or
+/// [`simd::rows`] per block where they run, else [`gather_gemm`]. `pairs`
+/// lists each offset's `(row of the result, row of x)` pairs, by the
+/// first.
 fn forward_f32(
     x: &[f32],
     cin: usize,
     w: &[f32],
     cout: usize,
     table: &[u32],
-    volume: usize,
+    pairs: &[Vec<(u32, u32)>],
 ) -> Vec<f32> {
+    let volume = pairs.len();
     if !use_simd(cout) {
         return gather_gemm(x, cin, w, cout, table, volume, false);
     }
     let rows = table.len() / volume.max(1);
-    let mut out = vec![0f32; rows * cout];
-    out.par_chunks_mut(BLOCK * cout)
-        .enumerate()
-        .for_each(|(b, block)| {
+    let by_pairs = use_pair_kernel(volume, cin, cout);
+    zeroed_blocks(
+        rows * cout,
+        BLOCK * cout,
+        || (),
+        |_, b, block| {
             let n = block.len() / cout;
-            let entries = &table[b * BLOCK * volume..(b * BLOCK + n) * volume];
-            simd::rows(block, x, cin, w, entries, volume);
+            let r0 = b * BLOCK;
+            if by_pairs {
+                let cut: Vec<&[(u32, u32)]> = pairs
+                    .iter()
+                    .map(|p| {
+                        let lo = p.partition_point(|q| (q.0 as usize) < r0);
+                        let hi = p.partition_point(|q| (q.0 as usize) < r0 + n);
+                        &p[lo..hi]
+                    })
+                    .collect();
+                simd::pair_rows(block, r0, x, cin, w, &cut);
+            } else {
+                let entries = &table[r0 * volume..(r0 + n) * volume];
+                simd::rows(block, x, cin, w, entries, volume);
+            }
+        },
+    )
+}
+
+/// A vector of `len` zeros, each `chunk` of it zeroed and then handed to
+/// `fill` (with its index, and scratch space made by `init` once per
+/// rayon work split) on one of rayon's threads. Zeroing each block
+/// on the thread that fills it, while it sits in that core's cache, saves
+/// the serial memset (and page faults) of a zeroed allocation: on
+/// `benches/sparse.rs` that memset was a third of the strided and inverse
+/// layers' forward time.
+fn zeroed_blocks<T: Float, S>(
+    len: usize,
+    chunk: usize,
+    init: impl Fn() -> S + Sync + Send,
+    fill: impl Fn(&mut S, usize, &mut [T]) + Sync + Send,
+) -> Vec<T> {
+    let mut out: Vec<T> = Vec::with_capacity(len);
+    out.spare_capacity_mut()[..len]
+        .par_chunks_mut(chunk.max(1))
+        .enumerate()
+        .for_each_init(init, |scratch, (b, block)| {
+            for v in block.iter_mut() {
+                v.write(T::default());
+            }
+            // SAFETY: every element of `block` was initialised just above,
+            // and `MaybeUninit<T>` has the layout of `T`.
+            let block = unsafe { &mut *(block as *mut [std::mem::MaybeUninit<T>] as *mut [T]) };
+            fill(scratch, b, block);
         });
+    // SAFETY: the chunks above cover the first `len` elements, and each
+    // was initialised.
+    unsafe { out.set_len(len) };
     out
 }
 
@@ -176,7 +234,7 @@ fn input_grad_f32(dy: &[f32], cout: usize, w: &[f32], cin: usize, r: &Rulebook) 
             }
         }
     }
-    forward_f32(dy, cout, &wt, cin, r.in_nbr(), r.volume())
+    forward_f32(dy, cout, &wt, cin, r.in_nbr(), r.rev_pairs())
 }
 
 /// The weight gradient in single precision: [`simd::weight_rows`] per
@@ -271,7 +329,7 @@ impl CustomOp2 for SparseConvOp {
             l1,
             s2,
             l2,
-            |x, w| forward_f32(x, cin, w, cout, r.out_nbr(), v),
+            |x, w| forward_f32(x, cin, w, cout, r.out_nbr(), r.all_pairs()),
             |x, w| gather_gemm(x, cin, w, cout, r.out_nbr(), v, false),
         )?;
         Ok((out, Shape::from((r.n_out(), cout))))

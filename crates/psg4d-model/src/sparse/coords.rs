@@ -203,6 +203,9 @@ pub struct Rulebook {
     in_nbr: Vec<u32>,
     /// Per offset, the `(output, input)` pairs, by output row.
     pairs: Vec<Vec<(u32, u32)>>,
+    /// Per offset, the same pairs as `(input, output)`, by input row: the
+    /// pair lists of the input gradient.
+    rev_pairs: Vec<Vec<(u32, u32)>>,
 }
 
 impl Rulebook {
@@ -219,6 +222,15 @@ impl Rulebook {
                 }
             }
         }
+        let mut rev_pairs = vec![Vec::new(); volume];
+        for i in 0..n_in {
+            for (t, rev) in rev_pairs.iter_mut().enumerate() {
+                let o = in_nbr[i * volume + t];
+                if o != NONE {
+                    rev.push((i as u32, o));
+                }
+            }
+        }
         Rulebook {
             n_in,
             n_out,
@@ -226,6 +238,7 @@ impl Rulebook {
             out_nbr,
             in_nbr,
             pairs,
+            rev_pairs,
         }
     }
 
@@ -238,15 +251,8 @@ impl Rulebook {
             volume: self.volume,
             out_nbr: self.in_nbr.clone(),
             in_nbr: self.out_nbr.clone(),
-            pairs: self
-                .pairs
-                .iter()
-                .map(|p| {
-                    let mut q: Vec<(u32, u32)> = p.iter().map(|&(o, i)| (i, o)).collect();
-                    q.sort_unstable();
-                    q
-                })
-                .collect(),
+            pairs: self.rev_pairs.clone(),
+            rev_pairs: self.pairs.clone(),
         }
     }
 
@@ -279,6 +285,16 @@ impl Rulebook {
 
     pub(crate) fn pairs(&self, t: usize) -> &[(u32, u32)] {
         &self.pairs[t]
+    }
+
+    /// Per offset, the `(input, output)` pairs by input row.
+    pub(crate) fn rev_pairs(&self) -> &[Vec<(u32, u32)>] {
+        &self.rev_pairs
+    }
+
+    /// Per offset, the `(output, input)` pairs by output row.
+    pub(crate) fn all_pairs(&self) -> &[Vec<(u32, u32)>] {
+        &self.pairs
     }
 
     /// Shared, as the ops hold it.

@@ -30,9 +30,11 @@ pub fn available(cout: usize) -> bool {
     }
 }
 
-/// `block (n × cout) = Σ_t x[entries[r·volume + t]] · w_t` for the `n`
+/// `block (n × cout) += Σ_t x[entries[r·volume + t]] · w_t` for the `n`
 /// rows of a block, `w_t` the `cin × cout` row-major block `t` of `w`.
-/// Callers check [`available`] first.
+/// Callers pass a zeroed block (the row-accumulator kernel overwrites it
+/// with the sum; the weight-tile kernel adds into it) and check
+/// [`available`] first.
 pub fn rows(block: &mut [f32], x: &[f32], cin: usize, w: &[f32], entries: &[u32], volume: usize) {
     let cout = w.len() / (volume * cin).max(1);
     assert!(available(cout) && block.len() * volume == entries.len() * cout);
@@ -55,6 +57,49 @@ pub fn rows(block: &mut [f32], x: &[f32], cin: usize, w: &[f32], entries: &[u32]
     }
 }
 
+/// Whether [`pair_rows`] runs for these widths: [`available`] for `cout`,
+/// and `cin` a multiple of 16.
+pub fn pairs_available(cin: usize, cout: usize) -> bool {
+    available(cout) && cin.is_multiple_of(16) && cin > 0
+}
+
+/// `block (n × cout) += Σ_t Σ_{(o, i) ∈ pairs[t]} x_i · w_t` at row
+/// `o − r0`, for pair lists already cut to the block's output rows
+/// `r0 .. r0 + n`. Callers check [`pairs_available`] first.
+pub fn pair_rows(
+    block: &mut [f32],
+    r0: usize,
+    x: &[f32],
+    cin: usize,
+    w: &[f32],
+    pairs: &[&[(u32, u32)]],
+) {
+    let volume = pairs.len();
+    let cout = w.len() / (volume * cin).max(1);
+    assert!(pairs_available(cin, cout) && w.len() == volume * cin * cout);
+    let n = block.len() / cout;
+    let n_in = x.len() / cin;
+    for list in pairs {
+        for &(o, i) in *list {
+            assert!(
+                (o as usize).wrapping_sub(r0) < n && (i as usize) < n_in,
+                "sparse pair ({o}, {i}) outside rows {r0}..{} of {n_in} inputs",
+                r0 + n
+            );
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX-512F is present (`pairs_available`); every pair was
+    // checked above to address a row of `block` and of `x`, whose widths
+    // are `cout` and `cin` (a multiple of 16).
+    unsafe {
+        match cout {
+            16 => x86::pairs_in_registers::<1>(block, r0, x, cin, w, pairs),
+            _ => x86::pairs_in_registers::<2>(block, r0, x, cin, w, pairs),
+        }
+    }
+}
+
 /// `dw (cin × cout) += Σ_{(o, i) ∈ pairs} x_iᵀ · dy_o`. Callers check
 /// [`available`] first.
 pub fn weight_rows(dw: &mut [f32], x: &[f32], cin: usize, dy: &[f32], pairs: &[(u32, u32)]) {
@@ -64,8 +109,8 @@ pub fn weight_rows(dw: &mut [f32], x: &[f32], cin: usize, dy: &[f32], pairs: &[(
     // SAFETY: as for `rows`; pair indices are bounds-checked below.
     unsafe {
         match cout {
-            16 => x86::weight_rows::<1>(dw, x, cin, dy, pairs),
-            _ => x86::weight_rows::<2>(dw, x, cin, dy, pairs),
+            16 => x86::weight_rows::<1, 16>(dw, x, cin, dy, pairs),
+            _ => x86::weight_rows::<2, 8>(dw, x, cin, dy, pairs),
         }
     }
 }
@@ -143,7 +188,6 @@ mod x86 {
     ) {
         let cout = 16 * S;
         let n = block.len() / cout;
-        block.fill(0.0);
         for s in 0..S {
             for c0 in (0..cin).step_by(16) {
                 for t in 0..volume {
@@ -177,45 +221,105 @@ mod x86 {
         }
     }
 
-    /// Rows of `dw` in groups of `G`, so `G · N` accumulators fit the 32
-    /// registers.
+    /// As [`weights_in_registers`], but each offset's tile visits only
+    /// the rows in its pair list: no scan over inactive entries, which
+    /// with the 8 offsets of a 2³ rule book are half or more of them.
     #[target_feature(enable = "avx512f")]
-    pub unsafe fn weight_rows<const N: usize>(
+    pub unsafe fn pairs_in_registers<const S: usize>(
+        block: &mut [f32],
+        r0: usize,
+        x: &[f32],
+        cin: usize,
+        w: &[f32],
+        pairs: &[&[(u32, u32)]],
+    ) {
+        let cout = 16 * S;
+        for s in 0..S {
+            for c0 in (0..cin).step_by(16) {
+                for (t, list) in pairs.iter().enumerate() {
+                    if list.is_empty() {
+                        continue;
+                    }
+                    let tile = w.as_ptr().add(t * cin * cout + c0 * cout + 16 * s);
+                    let mut wr = [_mm512_setzero_ps(); 16];
+                    for (c, r) in wr.iter_mut().enumerate() {
+                        *r = _mm512_loadu_ps(tile.add(c * cout));
+                    }
+                    for &(o, i) in *list {
+                        let xr = x.as_ptr().add(i as usize * cin + c0);
+                        let op = block.as_mut_ptr().add((o as usize - r0) * cout + 16 * s);
+                        let mut a = _mm512_loadu_ps(op);
+                        let mut b = _mm512_setzero_ps();
+                        for c in (0..16).step_by(2) {
+                            a = _mm512_fmadd_ps(_mm512_set1_ps(*xr.add(c)), wr[c], a);
+                            b = _mm512_fmadd_ps(_mm512_set1_ps(*xr.add(c + 1)), wr[c + 1], b);
+                        }
+                        _mm512_storeu_ps(op, _mm512_add_ps(a, b));
+                    }
+                }
+            }
+        }
+    }
+
+    /// Rows of `dw` in groups of `G`, so `G · N` accumulators fit the 32
+    /// registers (16 of them: each pass over the pairs reloads the output
+    /// gradients, so the fewer passes the better). The last `cin % G` rows
+    /// go one at a time.
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn weight_rows<const N: usize, const G: usize>(
         dw: &mut [f32],
         x: &[f32],
         cin: usize,
         dy: &[f32],
         pairs: &[(u32, u32)],
     ) {
-        const G: usize = 8;
-        let cout = 16 * N;
         let mut c0 = 0;
+        while c0 + G <= cin {
+            weight_group::<N, G>(dw, x, cin, c0, dy, pairs);
+            c0 += G;
+        }
         while c0 < cin {
-            let g = G.min(cin - c0);
-            let mut acc = [[_mm512_setzero_ps(); N]; G];
-            for &(o, i) in pairs {
-                let (o, i) = (o as usize, i as usize);
-                let xr = &x[i * cin + c0..i * cin + c0 + g];
-                let d = &dy[o * cout..(o + 1) * cout];
-                let mut dv = [_mm512_setzero_ps(); N];
-                for (j, v) in dv.iter_mut().enumerate() {
-                    *v = _mm512_loadu_ps(d.as_ptr().add(16 * j));
-                }
-                for (k, a) in acc.iter_mut().take(g).enumerate() {
-                    let b = _mm512_set1_ps(*xr.get_unchecked(k));
-                    for (aj, &v) in a.iter_mut().zip(&dv) {
-                        *aj = _mm512_fmadd_ps(b, v, *aj);
-                    }
+            weight_group::<N, 1>(dw, x, cin, c0, dy, pairs);
+            c0 += 1;
+        }
+    }
+
+    /// Rows `c0 .. c0 + G` of `dw`. `G` is a constant, so the compiler
+    /// unrolls the group and keeps its accumulators in registers (with a
+    /// run-time group size they went to the stack: a load and a store
+    /// around every FMA).
+    #[target_feature(enable = "avx512f")]
+    unsafe fn weight_group<const N: usize, const G: usize>(
+        dw: &mut [f32],
+        x: &[f32],
+        cin: usize,
+        c0: usize,
+        dy: &[f32],
+        pairs: &[(u32, u32)],
+    ) {
+        let cout = 16 * N;
+        let mut acc = [[_mm512_setzero_ps(); N]; G];
+        for &(o, i) in pairs {
+            let (o, i) = (o as usize, i as usize);
+            let xr = &x[i * cin + c0..i * cin + c0 + G];
+            let d = &dy[o * cout..(o + 1) * cout];
+            let mut dv = [_mm512_setzero_ps(); N];
+            for (j, v) in dv.iter_mut().enumerate() {
+                *v = _mm512_loadu_ps(d.as_ptr().add(16 * j));
+            }
+            for (a, &xv) in acc.iter_mut().zip(xr) {
+                let b = _mm512_set1_ps(xv);
+                for (aj, &v) in a.iter_mut().zip(&dv) {
+                    *aj = _mm512_fmadd_ps(b, v, *aj);
                 }
             }
-            for (k, a) in acc.iter().take(g).enumerate() {
-                let row = dw.as_mut_ptr().add((c0 + k) * cout);
-                for (j, &aj) in a.iter().enumerate() {
-                    let p = row.add(16 * j);
-                    _mm512_storeu_ps(p, _mm512_add_ps(_mm512_loadu_ps(p), aj));
-                }
+        }
+        for (k, a) in acc.iter().enumerate() {
+            let row = dw.as_mut_ptr().add((c0 + k) * cout);
+            for (j, &aj) in a.iter().enumerate() {
+                let p = row.add(16 * j);
+                _mm512_storeu_ps(p, _mm512_add_ps(_mm512_loadu_ps(p), aj));
             }
-            c0 += g;
         }
     }
 }

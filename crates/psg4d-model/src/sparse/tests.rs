@@ -7,6 +7,7 @@ use crate::kernels::conv::{conv2d, ConvParams};
 use crate::kernels::testing::{check_gradient, max_diff, rand, vec};
 use candle_core::{DType, Device, Tensor, Var};
 use psg4d_core::Rng;
+use std::sync::Arc;
 
 /// Sites of an `[X, Y, Z]` grid, each occupied with probability `p`.
 fn random_sites(dims: [usize; 3], p: f64, seed: u64) -> Vec<Coord> {
@@ -471,21 +472,44 @@ fn voxelize_averages_points_and_keeps_each_points_voxel() {
 /// 32 output channels, else the GEMM path) against the double-precision GEMM path, which the
 /// tests above check against dense convolution: output and both gradients,
 /// on sub-manifold, strided and inverse rules, input widths that are and
-/// are not multiples of the register width.
+/// are not multiples of the register width; on a small scene (one block of
+/// output rows) and a larger one (several blocks, so each block's cut of
+/// the pair lists is used).
 #[test]
 fn narrow_single_precision_kernels_agree_with_double() {
-    let sites = random_sites([9, 8, 7], 0.45, 61);
-    let s = Sites::new(sites).unwrap();
-    let subm = s.submanifold(3, 1).unwrap().shared();
-    let (_, down) = s.downsample(2).unwrap();
-    let down = down.shared();
-    let up = down.transposed().shared();
+    let mut seed = 70;
+    for (dims, fill) in [([9, 8, 7], 0.45), ([18, 16, 14], 0.4)] {
+        let sites = random_sites(dims, fill, 61);
+        let s = Sites::new(sites).unwrap();
+        let subm = s.submanifold(3, 1).unwrap().shared();
+        let (_, down) = s.downsample(2).unwrap();
+        if dims[0] > 9 {
+            assert!(down.n_out() > 256, "{} coarse sites", down.n_out());
+        }
+        let down = down.shared();
+        let up = down.transposed().shared();
+        narrow_kernels_case(
+            &[("subm", &subm), ("strided", &down), ("inverse", &up)],
+            &mut seed,
+        );
+    }
+}
+
+fn narrow_kernels_case(rules: &[(&str, &Arc<Rulebook>)], seed: &mut u64) {
     let to32 = |t: &Tensor| t.to_dtype(DType::F32).unwrap();
     let to64 = |t: &Tensor| vec(&t.to_dtype(DType::F64).unwrap());
-    let mut seed = 70;
-    for (name, rules) in [("subm", &subm), ("strided", &down), ("inverse", &up)] {
-        for (cin, cout) in [(16, 16), (5, 32), (24, 32), (32, 48), (64, 16)] {
-            seed += 3;
+    for &(name, rules) in rules {
+        for (cin, cout) in [
+            (16, 16),
+            (5, 32),
+            (24, 32),
+            (32, 48),
+            (64, 16),
+            (40, 16),
+            (32, 32),
+        ] {
+            *seed += 3;
+            let seed = *seed;
             let x = rand(&[rules.n_in(), cin], seed, -1.0, 1.0);
             let w = rand(&[rules.volume(), cin, cout], seed + 1, -0.3, 0.3);
             let dy = rand(&[rules.n_out(), cout], seed + 2, -1.0, 1.0);
