@@ -10,6 +10,11 @@
 //! input channels are split over `P` partial sums, so that `P · N`
 //! independent FMA chains hide the instruction's latency.
 //!
+//! Where most of a row's offsets are empty (the 2³ rule books of strided
+//! and inverse layers: 1–4 of 8 active), a third kernel walks each
+//! offset's pair list instead, with that offset's 16 × 16 weight tile in
+//! registers, so no time goes to empty entries.
+//!
 //! The same loop computes the weight gradient with the roles swapped: the
 //! `cin × cout` gradient of one offset sits in registers (in row groups),
 //! and every pair adds one outer product `x_iᵀ · dy_o`.
@@ -119,6 +124,13 @@ pub fn weight_rows(dw: &mut [f32], x: &[f32], cin: usize, dy: &[f32], pairs: &[(
 mod x86 {
     use super::NONE;
     use std::arch::x86_64::*;
+
+    /// How many pairs ahead the pair-list kernels prefetch the rows they
+    /// gather (addresses by `wrapping_add`: a prefetch never faults, and
+    /// the row is bounds-checked when its turn comes). An A/B run in one process (alternating repetitions, 40
+    /// each, medians of three runs) on `benches/sparse.rs`'s strided and
+    /// inverse layers: 2–10 % faster with it.
+    const AHEAD: usize = 8;
 
     /// `N` registers of 16 output channels, `P` partial sums.
     #[target_feature(enable = "avx512f")]
@@ -245,7 +257,12 @@ mod x86 {
                     for (c, r) in wr.iter_mut().enumerate() {
                         *r = _mm512_loadu_ps(tile.add(c * cout));
                     }
-                    for &(o, i) in *list {
+                    for (p, &(o, i)) in list.iter().enumerate() {
+                        if let Some(&(_, ahead)) = list.get(p + AHEAD) {
+                            _mm_prefetch::<_MM_HINT_T0>(
+                                x.as_ptr().wrapping_add(ahead as usize * cin + c0) as *const i8,
+                            );
+                        }
                         let xr = x.as_ptr().add(i as usize * cin + c0);
                         let op = block.as_mut_ptr().add((o as usize - r0) * cout + 16 * s);
                         let mut a = _mm512_loadu_ps(op);
@@ -299,7 +316,15 @@ mod x86 {
     ) {
         let cout = 16 * N;
         let mut acc = [[_mm512_setzero_ps(); N]; G];
-        for &(o, i) in pairs {
+        for (p, &(o, i)) in pairs.iter().enumerate() {
+            if let Some(&(ao, ai)) = pairs.get(p + AHEAD) {
+                _mm_prefetch::<_MM_HINT_T0>(
+                    dy.as_ptr().wrapping_add(ao as usize * cout) as *const i8
+                );
+                _mm_prefetch::<_MM_HINT_T0>(
+                    x.as_ptr().wrapping_add(ai as usize * cin + c0) as *const i8
+                );
+            }
             let (o, i) = (o as usize, i as usize);
             let xr = &x[i * cin + c0..i * cin + c0 + G];
             let d = &dy[o * cout..(o + 1) * cout];
