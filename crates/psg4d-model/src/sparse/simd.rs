@@ -127,9 +127,10 @@ mod x86 {
 
     /// How many pairs ahead the pair-list kernels prefetch the rows they
     /// gather (addresses by `wrapping_add`: a prefetch never faults, and
-    /// the row is bounds-checked when its turn comes). An A/B run in one process (alternating repetitions, 40
-    /// each, medians of three runs) on `benches/sparse.rs`'s strided and
-    /// inverse layers: 2–10 % faster with it.
+    /// the row is bounds-checked when its turn comes). An A/B run in one
+    /// process (alternating repetitions, 40 each, medians of three runs)
+    /// on `benches/sparse.rs`'s strided and inverse layers: 2–10 % faster
+    /// with it.
     const AHEAD: usize = 8;
 
     /// `N` registers of 16 output channels, `P` partial sums.
@@ -182,6 +183,31 @@ mod x86 {
         }
     }
 
+    /// The 16 × 16 weight tile at `tile`: 16 rows `cout` apart.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn load_tile(tile: *const f32, cout: usize) -> [__m512; 16] {
+        let mut wr = [_mm512_setzero_ps(); 16];
+        for (c, r) in wr.iter_mut().enumerate() {
+            *r = _mm512_loadu_ps(tile.add(c * cout));
+        }
+        wr
+    }
+
+    /// `out[0..16] += xr[0..16] · wr`: 16 broadcasts and FMAs over two
+    /// chains, one load and one store of the output.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn add_tile_product(out: *mut f32, xr: *const f32, wr: &[__m512; 16]) {
+        let mut a = _mm512_loadu_ps(out);
+        let mut b = _mm512_setzero_ps();
+        for c in (0..16).step_by(2) {
+            a = _mm512_fmadd_ps(_mm512_set1_ps(*xr.add(c)), wr[c], a);
+            b = _mm512_fmadd_ps(_mm512_set1_ps(*xr.add(c + 1)), wr[c + 1], b);
+        }
+        _mm512_storeu_ps(out, _mm512_add_ps(a, b));
+    }
+
     /// For input widths that are multiples of 16: per 16 output channels,
     /// 16 input channels and offset, that 16 × 16 weight tile sits in
     /// registers while every row of the block with a neighbour at the
@@ -203,11 +229,7 @@ mod x86 {
         for s in 0..S {
             for c0 in (0..cin).step_by(16) {
                 for t in 0..volume {
-                    let tile = w.as_ptr().add(t * cin * cout + c0 * cout + 16 * s);
-                    let mut wr = [_mm512_setzero_ps(); 16];
-                    for (c, r) in wr.iter_mut().enumerate() {
-                        *r = _mm512_loadu_ps(tile.add(c * cout));
-                    }
+                    let wr = load_tile(w.as_ptr().add(t * cin * cout + c0 * cout + 16 * s), cout);
                     for r in 0..n {
                         let i = entries[r * volume + t];
                         if i == NONE {
@@ -215,18 +237,11 @@ mod x86 {
                         }
                         let at = i as usize * cin + c0;
                         let xr = &x[at..at + 16];
-                        let o = block.as_mut_ptr().add(r * cout + 16 * s);
-                        let mut a = _mm512_loadu_ps(o);
-                        let mut b = _mm512_setzero_ps();
-                        for c in (0..16).step_by(2) {
-                            a = _mm512_fmadd_ps(_mm512_set1_ps(*xr.get_unchecked(c)), wr[c], a);
-                            b = _mm512_fmadd_ps(
-                                _mm512_set1_ps(*xr.get_unchecked(c + 1)),
-                                wr[c + 1],
-                                b,
-                            );
-                        }
-                        _mm512_storeu_ps(o, _mm512_add_ps(a, b));
+                        add_tile_product(
+                            block.as_mut_ptr().add(r * cout + 16 * s),
+                            xr.as_ptr(),
+                            &wr,
+                        );
                     }
                 }
             }
@@ -252,26 +267,18 @@ mod x86 {
                     if list.is_empty() {
                         continue;
                     }
-                    let tile = w.as_ptr().add(t * cin * cout + c0 * cout + 16 * s);
-                    let mut wr = [_mm512_setzero_ps(); 16];
-                    for (c, r) in wr.iter_mut().enumerate() {
-                        *r = _mm512_loadu_ps(tile.add(c * cout));
-                    }
+                    let wr = load_tile(w.as_ptr().add(t * cin * cout + c0 * cout + 16 * s), cout);
                     for (p, &(o, i)) in list.iter().enumerate() {
                         if let Some(&(_, ahead)) = list.get(p + AHEAD) {
                             _mm_prefetch::<_MM_HINT_T0>(
                                 x.as_ptr().wrapping_add(ahead as usize * cin + c0) as *const i8,
                             );
                         }
-                        let xr = x.as_ptr().add(i as usize * cin + c0);
-                        let op = block.as_mut_ptr().add((o as usize - r0) * cout + 16 * s);
-                        let mut a = _mm512_loadu_ps(op);
-                        let mut b = _mm512_setzero_ps();
-                        for c in (0..16).step_by(2) {
-                            a = _mm512_fmadd_ps(_mm512_set1_ps(*xr.add(c)), wr[c], a);
-                            b = _mm512_fmadd_ps(_mm512_set1_ps(*xr.add(c + 1)), wr[c + 1], b);
-                        }
-                        _mm512_storeu_ps(op, _mm512_add_ps(a, b));
+                        add_tile_product(
+                            block.as_mut_ptr().add((o as usize - r0) * cout + 16 * s),
+                            x.as_ptr().add(i as usize * cin + c0),
+                            &wr,
+                        );
                     }
                 }
             }
