@@ -550,6 +550,9 @@ pub struct SegArgs {
     /// Torchvision ResNet weights (.safetensors or .pth) for both branches (needs "width": 1.0).
     #[arg(long)]
     pub pretrained: Option<PathBuf>,
+    /// Start from this stage-1 model's weights (a model or run folder of the same architecture): fine-tuning.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
     #[command(flatten)]
     pub data_opts: DataOpts,
 }

@@ -17,8 +17,8 @@ use std::process::ExitCode;
 
 pub fn seg(a: SegArgs) -> Result<ExitCode> {
     if a.modality == ModalityArg::Points {
-        if a.variant != VariantArg::Full || a.pretrained.is_some() {
-            bail!("--modality points: --variant and --pretrained are for the RGB-D model");
+        if a.variant != VariantArg::Full || a.pretrained.is_some() || a.init.is_some() {
+            bail!("--modality points: --variant, --pretrained and --init are for the RGB-D model");
         }
         return train_points(&a);
     }
@@ -31,6 +31,7 @@ pub fn seg(a: SegArgs) -> Result<ExitCode> {
         a.resume,
         a.stop_after,
         a.pretrained.as_deref(),
+        a.init.as_deref(),
         &a.data_opts,
     )
 }
@@ -45,6 +46,7 @@ pub fn pipeline(a: PipelineArgs) -> Result<ExitCode> {
         a.seg_variant,
         None,
         a.resume,
+        None,
         None,
         None,
         &a.data_opts,
@@ -75,6 +77,7 @@ fn train_seg(
     resume: bool,
     stop_after: Option<usize>,
     pretrained: Option<&Path>,
+    init: Option<&Path>,
     data_opts: &datasets::DataOpts,
 ) -> Result<ExitCode> {
     use psg4d_model::engine::Event;
@@ -102,6 +105,7 @@ fn train_seg(
         resume,
         stop_after,
         pretrained,
+        init,
     };
     let done = psg4d_model::stage1::train_seg(ds.as_ref(), &mcfg, &tcfg, &run, &mut |ev| {
         match ev {

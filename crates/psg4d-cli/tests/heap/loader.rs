@@ -159,6 +159,7 @@ fn epoch(videos: usize, hold: bool) -> usize {
         cfg: &cfg,
         full: true,
         crop_scale: Some([0.5, 2.0]),
+        crop_prob: None,
         seed: 9,
     };
     let (mut held, mut drawn) = (Vec::new(), 0);

@@ -476,3 +476,106 @@ fn point_supervised_training_runs_and_resumes_exactly() {
     let saved = std::fs::read_to_string(cells.join("config.json")).unwrap();
     assert!(!saved.contains("mask_targets"), "{saved}");
 }
+
+#[test]
+fn init_starts_from_a_models_weights_and_refuses_another_architecture() {
+    let d = tempfile::tempdir().unwrap();
+    let data = d.path().join("hoi");
+    simulate_hoi(&data, 3, 4, 5);
+    let write = |name: &str, cfg: &serde_json::Value| {
+        let p = d.path().join(name);
+        std::fs::write(&p, cfg.to_string()).unwrap();
+        p
+    };
+    let base = write("base.json", &tiny_seg_config(1));
+    let first = d.path().join("first");
+    let (code, _, err) = psg4d(&[
+        "train",
+        "seg",
+        "--data",
+        s(&data),
+        "--out",
+        s(&first),
+        "--config",
+        s(&base),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    // With a zero learning rate, fine-tuning keeps the loaded weights
+    // (batch norm's running statistics still move).
+    let mut frozen = tiny_seg_config(1);
+    frozen["train"]["lr"] = 0.0.into();
+    let frozen = write("frozen.json", &frozen);
+    let second = d.path().join("second");
+    let (code, _, err) = psg4d(&[
+        "train",
+        "seg",
+        "--data",
+        s(&data),
+        "--out",
+        s(&second),
+        "--config",
+        s(&frozen),
+        "--init",
+        s(&first),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (a, b) = (
+        tensors(&first.join("model.safetensors")),
+        tensors(&second.join("model.safetensors")),
+    );
+    assert_eq!(a.len(), b.len());
+    let learned: Vec<_> = a.keys().filter(|k| !k.contains(".running_")).collect();
+    assert!(learned.len() > 50, "{}", learned.len());
+    for k in learned {
+        assert!(a[k] == b[k], "{k} changed");
+    }
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(second.join("config.json")).unwrap())
+            .unwrap();
+    assert_eq!(saved["init"], s(&first));
+    let mut wider = tiny_seg_config(1);
+    wider["model"]["hidden_dim"] = 48.into();
+    let wider = write("wider.json", &wider);
+    let (code, _, err) = psg4d(&[
+        "train",
+        "seg",
+        "--data",
+        s(&data),
+        "--out",
+        s(&d.path().join("third")),
+        "--config",
+        s(&wider),
+        "--init",
+        s(&first),
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains(&format!(
+            "{}: model: --init needs the architecture being trained; differs in hidden_dim 48 here, 32 there",
+            first.join("config.json").display()
+        )),
+        "{err}"
+    );
+}
+
+/// Each tensor's bytes in a safetensors file, by name.
+fn tensors(path: &std::path::Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let bytes = std::fs::read(path).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let data = &bytes[8 + n..];
+    header
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(k, _)| *k != "__metadata__")
+        .map(|(k, v)| {
+            let o = &v["data_offsets"];
+            let (lo, hi) = (
+                o[0].as_u64().unwrap() as usize,
+                o[1].as_u64().unwrap() as usize,
+            );
+            (k.clone(), data[lo..hi].to_vec())
+        })
+        .collect()
+}

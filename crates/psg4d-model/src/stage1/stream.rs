@@ -184,6 +184,8 @@ pub struct FrameLoader<'a> {
     pub full: bool,
     /// Scale-jitter range of training crops; `None`: the whole frame.
     pub crop_scale: Option<[f64; 2]>,
+    /// Probability that a frame is cropped; `None`: every frame (no draw).
+    pub crop_prob: Option<f64>,
     /// Seed of the crop draws.
     pub seed: u64,
 }
@@ -193,8 +195,14 @@ impl FrameLoader<'_> {
     pub fn sample(&self, frame: usize, rng: &mut Rng) -> Result<Sample> {
         let (id, t) = self.index.frame(frame);
         let video = self.ds.video(id)?;
+        let cropped = match (self.crop_scale, self.crop_prob) {
+            (None, _) => false,
+            (Some(_), None) => true,
+            (Some(_), Some(p)) => rng.f() < p,
+        };
         let crop = self
             .crop_scale
+            .filter(|_| cropped)
             .map(|range| Crop::draw(self.cfg.input_size, range, &mut || rng.f()));
         let class = &self.index.classes[self.index.frames[frame].0 as usize];
         Ok(frame_sample(

@@ -49,6 +49,10 @@ pub struct TrainConfig {
     /// frame resized to the input.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub crop_scale: Option<[f64; 2]>,
+    /// With `crop_scale`: the probability that a training frame is
+    /// cropped (the others are whole frames); unset: every frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crop_prob: Option<f64>,
 }
 
 /// How stage 1's masks are supervised.
@@ -88,6 +92,7 @@ impl Default for TrainConfig {
             mask_targets: MaskTargets::Cells,
             repeat_threshold: None,
             crop_scale: None,
+            crop_prob: None,
         }
     }
 }
@@ -111,6 +116,18 @@ impl TrainConfig {
             if !(lo > 0.0 && lo <= hi && hi.is_finite()) {
                 return Err(ModelError::Input(format!(
                     "train.crop_scale: expected [lo, hi] with 0 < lo <= hi, got [{lo}, {hi}]"
+                )));
+            }
+        }
+        if let Some(p) = self.crop_prob {
+            if self.crop_scale.is_none() {
+                return Err(ModelError::Input(
+                    "train.crop_prob: needs train.crop_scale (the crops' scale range)".into(),
+                ));
+            }
+            if !(p > 0.0 && p <= 1.0) {
+                return Err(ModelError::Input(format!(
+                    "train.crop_prob: expected a probability in (0, 1], got {p}"
                 )));
             }
         }
@@ -195,6 +212,7 @@ impl<'a> engine::Step for SegStep<'a> {
             cfg: self.cfg,
             full: self.tcfg.mask_targets == MaskTargets::Points,
             crop_scale: self.tcfg.crop_scale,
+            crop_prob: self.tcfg.crop_prob,
             seed: self.tcfg.seed,
         }
     }
@@ -270,6 +288,47 @@ impl<'a> engine::Step for SegStep<'a> {
     }
 }
 
+/// Replaces `vm`'s weights by those of the stage-1 model in `dir`, whose
+/// `config.json` must describe the architecture `mcfg` (the name aside).
+fn init_from(vm: &mut VarMap, mcfg: &SegConfig, dir: &Path) -> Result<()> {
+    let path = dir.join("config.json");
+    let v = crate::error::read_json(&path)?;
+    let theirs: SegConfig = serde_json::from_value(v["model"].clone())
+        .map_err(ModelError::json(&path, Some("model")))?;
+    let (mut a, mut b) = (json!(mcfg), json!(theirs));
+    for c in [&mut a, &mut b] {
+        if let Some(o) = c.as_object_mut() {
+            o.remove("name");
+        }
+    }
+    if a != b {
+        let (a, b) = (a.as_object().cloned(), b.as_object().cloned());
+        let differ: Vec<String> = a
+            .iter()
+            .flatten()
+            .filter(|(k, x)| b.as_ref().and_then(|b| b.get(*k)) != Some(*x))
+            .map(|(k, x)| {
+                let y = b
+                    .as_ref()
+                    .and_then(|b| b.get(k))
+                    .cloned()
+                    .unwrap_or_default();
+                format!("{k} {x} here, {y} there")
+            })
+            .collect();
+        return Err(ModelError::invalid(
+            &path,
+            format!(
+                "model: --init needs the architecture being trained; differs in {}",
+                differ.join(", ")
+            ),
+        ));
+    }
+    let weights = dir.join("model.safetensors");
+    vm.load(&weights)
+        .map_err(ModelError::tensor(weights.display().to_string()))
+}
+
 /// Where `train_seg` trains and from what.
 pub struct SegRun<'a> {
     pub train_ids: &'a [String],
@@ -280,6 +339,9 @@ pub struct SegRun<'a> {
     pub stop_after: Option<usize>,
     /// Torchvision ResNet weights for both branches.
     pub pretrained: Option<&'a Path>,
+    /// A stage-1 model or run folder of the same architecture whose
+    /// weights replace the initialisation (fine-tuning).
+    pub init: Option<&'a Path>,
 }
 
 /// What a stage-1 training invocation did.
@@ -302,7 +364,10 @@ pub fn train_seg(
 ) -> Result<SegTrained> {
     tcfg.check()?;
     let dev = Device::Cpu;
-    let config = json!({"format": "psg4d-seg-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": run.train_ids, "val_videos": run.val_ids});
+    let mut config = json!({"format": "psg4d-seg-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": run.train_ids, "val_videos": run.val_ids});
+    if let Some(p) = run.init {
+        config["init"] = json!(p.display().to_string());
+    }
     let mut vm = VarMap::new();
     let model = SegModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))
         .map_err(ModelError::tensor("building the model"))?;
@@ -311,6 +376,9 @@ pub fn train_seg(
         Some(p) => Some(crate::backbone::import::load_torchvision(&vm, p)?),
         None => None,
     };
+    if let Some(dir) = run.init {
+        init_from(&mut vm, mcfg, dir)?;
+    }
     let schedule = engine::Schedule {
         epochs: tcfg.epochs,
         batch_size: tcfg.batch_size,

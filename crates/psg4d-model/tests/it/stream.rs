@@ -4,7 +4,7 @@
 
 use psg4d_model::engine::Rng;
 use psg4d_model::stage1::data::{class_map, frame_sample, Crop};
-use psg4d_model::stage1::stream::FrameIndex;
+use psg4d_model::stage1::stream::{FrameIndex, FrameLoader};
 use psg4d_model::stage1::{train_seg, SegConfig, SegRun, TrainConfig};
 use psg4d_sim::{write::OutLayout, Preset, SimConfig};
 use std::collections::BTreeSet;
@@ -127,6 +127,70 @@ fn drawn_crops_stay_in_range() {
 }
 
 #[test]
+fn crop_prob_mixes_whole_frames_and_crops() {
+    let d = tempfile::tempdir().unwrap();
+    let ds = simulate(d.path());
+    let ids = ds.splits()["train"].clone();
+    let index = std::sync::Arc::new(FrameIndex::build(ds.as_ref(), &ids, 1, None).unwrap());
+    let cfg = tiny(ds.vocabulary().num_categories());
+    let loader = |crop_prob| FrameLoader {
+        ds: ds.as_ref(),
+        index: index.clone(),
+        cfg: &cfg,
+        full: true,
+        crop_scale: Some([0.5, 2.0]),
+        crop_prob,
+        seed: 3,
+    };
+    let (mixed, always) = (loader(Some(0.5)), loader(None));
+    let id = &ids[0];
+    let video = ds.video(id).unwrap();
+    let class = class_map(ds.as_ref(), id).unwrap();
+    let whole = frame_sample(video.as_ref(), &class, 1, &cfg, true, None).unwrap();
+    let frame = (0..index.frames())
+        .find(|&f| index.frame(f) == (id.as_str(), 1))
+        .unwrap();
+    let (mut kept, mut cropped, mut always_whole) = (0, 0, 0);
+    for k in 0..64 {
+        let mut a = Rng::new(k);
+        let mut b = Rng::new(k);
+        let s = mixed.sample(frame, &mut a).unwrap();
+        // A whole frame is the uncropped sample exactly.
+        if s.rgb == whole.rgb && s.masks == whole.masks {
+            kept += 1;
+        } else {
+            cropped += 1;
+        }
+        let c = always.sample(frame, &mut b).unwrap();
+        always_whole += usize::from(c.rgb == whole.rgb);
+    }
+    // 64 draws at p = 0.5: both kinds occur (a scale-1 crop at offset 0
+    // would also equal the whole frame, but the scales are continuous).
+    assert!(
+        kept >= 16 && cropped >= 16,
+        "kept {kept}, cropped {cropped}"
+    );
+    assert_eq!(always_whole, 0);
+    let bad = TrainConfig {
+        crop_prob: Some(0.0),
+        crop_scale: Some([0.5, 1.5]),
+        ..TrainConfig::default()
+    };
+    assert_eq!(
+        bad.check().unwrap_err().to_string(),
+        "train.crop_prob: expected a probability in (0, 1], got 0"
+    );
+    let alone = TrainConfig {
+        crop_prob: Some(0.5),
+        ..TrainConfig::default()
+    };
+    assert_eq!(
+        alone.check().unwrap_err().to_string(),
+        "train.crop_prob: needs train.crop_scale (the crops' scale range)"
+    );
+}
+
+#[test]
 fn repeat_factors_come_from_the_categories_each_frame_shows() {
     let d = tempfile::tempdir().unwrap();
     let ds = simulate(d.path());
@@ -197,6 +261,7 @@ fn a_frame_that_cannot_be_read_during_training_is_named() {
         resume: false,
         stop_after: None,
         pretrained: None,
+        init: None,
     };
     let err = match train_seg(ds.as_ref(), &cfg, &tcfg, &run, &mut |_| {}) {
         Ok(_) => panic!("trained without a panoptic frame"),
