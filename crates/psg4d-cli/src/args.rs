@@ -517,6 +517,10 @@ pub struct TableArgs {
     /// Output folder: one run per row, the stage-1 cache, table.md, table.json.
     #[arg(long)]
     pub out: PathBuf,
+    /// Score on this dataset's test split instead (unseen simulator seeds):
+    /// the rows train on --data as before; tables go to table.<folder name>.md/.json.
+    #[arg(long)]
+    pub test_data: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]

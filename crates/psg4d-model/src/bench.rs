@@ -34,6 +34,10 @@ pub struct TableOptions<'a> {
     pub rows: &'a [String],
     /// One run per row, the stage-1 cache, `table.md` and `table.json`.
     pub out: &'a Path,
+    /// Score on this dataset's test split (its folder and the dataset)
+    /// instead of the training dataset's; the rows still train on `data`.
+    /// The tables are then `table.<folder name>.md` and `.json`.
+    pub test: Option<(&'a Path, &'a dyn Dataset)>,
 }
 
 /// Progress of [`table`].
@@ -58,6 +62,8 @@ pub struct Table {
     pub markdown: String,
     /// `table.json`: the full report of every row.
     pub json: serde_json::Value,
+    /// Where the Markdown and JSON tables were written.
+    pub files: [PathBuf; 2],
 }
 
 /// One row of the table.
@@ -79,14 +85,24 @@ pub fn table(
     report: &mut dyn FnMut(TableEvent),
 ) -> Result<Table> {
     let (train_ids, val_ids) = psg4d_data::splits::train_and_val(ds, opts.data)?;
-    let test_ids = ds.splits().get("test").cloned().unwrap_or_default();
+    let (test_dir, test_ds) = opts.test.unwrap_or((opts.data, ds));
+    if test_ds.vocabulary() != ds.vocabulary() {
+        return Err(ModelError::Mismatch(format!(
+            "{}: the test data's vocabulary differs from the training data's ({})",
+            test_dir.display(),
+            opts.data.display()
+        )));
+    }
+    let test_ids = test_ds.splits().get("test").cloned().unwrap_or_default();
     if test_ids.is_empty() {
         return Err(psg4d_data::DataError::invalid(
-            opts.data,
+            test_dir,
             "splits: expected a non-empty \"test\" split",
         )
         .into());
     }
+    // Samples of another dataset's videos are cached apart (ids may repeat).
+    let test_tag = opts.test.map(|(dir, _)| test_tag(dir));
     let points = RunFolder::open(opts.seg)?.kind == RunKind::Points;
     if points && opts.seg_no_depth.is_some() {
         return Err(ModelError::Mismatch(
@@ -188,7 +204,26 @@ pub fn table(
         };
         let train = split(&train_ids, "stage 1 (train)")?;
         let val = split(&val_ids, "stage 1 (val)")?;
-        let test = split(&test_ids, "stage 1 (test)")?;
+        let test = match &test_tag {
+            None => split(&test_ids, "stage 1 (test)")?,
+            Some(tag) => {
+                report(TableEvent::Samples {
+                    what: "stage 1 (test data)",
+                    total: test_ids.len(),
+                });
+                let s = samples(
+                    stage1.as_ref(),
+                    test_ds,
+                    &test_ids,
+                    row.tubes,
+                    &cfg,
+                    &cache.join(tag),
+                    &mut |id| report(TableEvent::Sample(id)),
+                );
+                report(TableEvent::SamplesDone);
+                s?
+            }
+        };
         let extra = json!({
             "vocabulary": ds.vocabulary(), "stage1": row.seg.display().to_string(),
             "tubes": row.tubes, "data": opts.data.display().to_string(),
@@ -244,19 +279,45 @@ pub fn table(
         }));
     }
     let json = json!({
-        "data": opts.data.display().to_string(), "test_videos": test_ids, "rows": results,
+        "data": opts.data.display().to_string(), "test_data": test_dir.display().to_string(),
+        "test_videos": test_ids, "rows": results,
     });
     std::fs::create_dir_all(opts.out).map_err(ModelError::io(opts.out))?;
-    let md = opts.out.join("table.md");
+    let stem = match &test_tag {
+        None => "table".to_string(),
+        Some(tag) => format!("table.{tag}"),
+    };
+    let md = opts.out.join(format!("{stem}.md"));
     psg4d_core::io::write_atomic(&md, table.as_bytes()).map_err(ModelError::io(&md))?;
-    let jp = opts.out.join("table.json");
+    let jp = opts.out.join(format!("{stem}.json"));
     let text = serde_json::to_string_pretty(&json).map_err(ModelError::json(&jp, None))?;
     psg4d_core::io::write_atomic(&jp, text.as_bytes()).map_err(ModelError::io(&jp))?;
     Ok(Table {
         test_videos: test_ids.len(),
         markdown: table,
         json,
+        files: [md, jp],
     })
+}
+
+/// The name under which another dataset's test samples and tables are
+/// kept: its folder's name (characters outside `[A-Za-z0-9_-]` as `_`).
+fn test_tag(dir: &Path) -> String {
+    let name = dir
+        .canonicalize()
+        .ok()
+        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .or_else(|| dir.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .unwrap_or_else(|| "test".into());
+    name.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
 }
 
 /// The paper's row number of a relation variant: on point clouds #1

@@ -30,6 +30,10 @@ pub fn table(a: TableArgs) -> Result<ExitCode> {
         );
     }
     let ds = open_dataset(&a.data, None)?;
+    let test_ds = match &a.test_data {
+        Some(p) => Some(open_dataset(p, None)?),
+        None => None,
+    };
     let opts = TableOptions {
         data: &a.data,
         seg: &a.seg,
@@ -38,6 +42,7 @@ pub fn table(a: TableArgs) -> Result<ExitCode> {
         epochs: a.epochs,
         rows: &a.rows,
         out: &a.out,
+        test: a.test_data.as_deref().zip(test_ds.as_deref()),
     };
     let mut bar: Option<ProgressBar> = None;
     let t = psg4d_model::bench::table(ds.as_ref(), &opts, &mut |ev| match ev {
@@ -78,13 +83,14 @@ pub fn table(a: TableArgs) -> Result<ExitCode> {
     }
     println!(
         "\n{} on {} test videos (paper protocol, percent):\n\n{}",
-        a.data.display(),
+        a.test_data.as_ref().unwrap_or(&a.data).display(),
         t.test_videos,
         t.markdown
     );
     println!(
-        "written to {} and table.json",
-        a.out.join("table.md").display()
+        "written to {} and {}",
+        t.files[0].display(),
+        t.files[1].display()
     );
     Ok(ExitCode::SUCCESS)
 }

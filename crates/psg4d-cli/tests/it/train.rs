@@ -400,6 +400,90 @@ fn train_pipeline_train_rel_and_bench_table() {
         weights
     );
     assert_eq!(std::fs::read_to_string(b.join("table.md")).unwrap(), table);
+
+    // Scored on another dataset's test split: the rows are not retrained.
+    let sim = |preset: &str, seed: &str, out: &std::path::Path| {
+        let (code, _, err) = psg4d(&[
+            "simulate",
+            "--preset",
+            preset,
+            "--videos",
+            "2",
+            "--frames",
+            "8",
+            "--size",
+            "96x64",
+            "--seed",
+            seed,
+            "--split",
+            "test",
+            "--out",
+            s(out),
+        ]);
+        assert_eq!(code, 0, "{err}");
+    };
+    let other = d.path().join("held out");
+    sim("hoi", "11", &other);
+    let held = |test: &std::path::Path| {
+        psg4d(&[
+            "bench",
+            "table",
+            "--data",
+            s(&data),
+            "--seg",
+            s(&p.join("seg")),
+            "--config",
+            s(&rel_cfg),
+            "--rows",
+            "7",
+            "--out",
+            s(&b),
+            "--test-data",
+            s(test),
+        ])
+    };
+    let (code, out, err) = held(&other);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains(&format!("{} on 2 test videos", other.display())),
+        "{out}"
+    );
+    assert_eq!(
+        std::fs::read(b.join("row7/model.safetensors")).unwrap(),
+        weights
+    );
+    assert_eq!(std::fs::read_to_string(b.join("table.md")).unwrap(), table);
+    let held_md = std::fs::read_to_string(b.join("table.held_out.md")).unwrap();
+    assert_eq!(held_md.lines().count(), 3, "{held_md}");
+    assert!(held_md
+        .lines()
+        .nth(2)
+        .unwrap()
+        .starts_with("| 7 | PSG4DFormer | "));
+    let hj: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(b.join("table.held_out.json")).unwrap())
+            .unwrap();
+    assert_eq!(hj["test_data"], s(&other));
+    assert_eq!(
+        hj["test_videos"],
+        serde_json::json!(["hoi_test_0000", "hoi_test_0001"])
+    );
+    assert!(b
+        .join("cache/seg/predicted/held_out/hoi_test_0000.json")
+        .is_file());
+    // Test data with another vocabulary is refused.
+    let gta = d.path().join("gta");
+    sim("gta", "3", &gta);
+    let (code, _, err) = held(&gta);
+    assert_eq!(code, 2);
+    assert_eq!(
+        err.trim(),
+        format!(
+            "error: {}: the test data's vocabulary differs from the training data's ({})",
+            gta.display(),
+            data.display()
+        )
+    );
 }
 
 #[test]
