@@ -14,7 +14,8 @@
 //!
 //! Medians over repeated runs; weights are random (speed does not depend
 //! on them). `PSG4D_BENCH_REPS` sets the repetitions (default 5);
-//! `PSG4D_BENCH_PROFILE=1` runs only our 128×160 step (for `perf record`).
+//! `PSG4D_BENCH_PROFILE=1` runs only our 128×160 step (for `perf record`),
+//! `PSG4D_BENCH_PROFILE=240x320` that size's.
 
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
@@ -306,10 +307,14 @@ fn inference_table() {
 }
 
 fn main() {
-    // `PSG4D_BENCH_PROFILE=1`: only our 128×160 training step, repeated,
-    // for `perf record`.
-    if std::env::var("PSG4D_BENCH_PROFILE").is_ok() {
-        let mut s = step_setup([128, 160], 4);
+    // `PSG4D_BENCH_PROFILE=1` (or `=HxW`): only our training step at
+    // 128×160 (or that size), repeated, for `perf record`.
+    if let Ok(v) = std::env::var("PSG4D_BENCH_PROFILE") {
+        let size = v
+            .split_once('x')
+            .and_then(|(h, w)| Some([h.parse().ok()?, w.parse().ok()?]))
+            .unwrap_or([128, 160]);
+        let mut s = step_setup(size, 4);
         let t = time_step(&mut s, false).expect("step runs");
         println!("step {:.0} ms", t[4] * 1e3);
         return;
