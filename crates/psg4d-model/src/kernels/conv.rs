@@ -15,7 +15,10 @@
 //! many images as threads, else over the rows of each GEMM. A 1×1
 //! convolution with stride 1 and no padding skips im2col.
 
-use candle_core::{backend::BackendStorage, CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use candle_core::{
+    backend::BackendStorage, CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape,
+    Tensor,
+};
 use rayon::prelude::*;
 
 /// Stride, padding and dilation, the same along both axes.
@@ -565,22 +568,120 @@ impl CustomOp2 for Conv2dOp {
         _res: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let dy = dy.contiguous()?;
-        let dx = dy.apply_op2_no_bwd(
-            k,
-            &InputGrad {
-                p: self.0,
-                x_dims: x.dims().to_vec(),
-            },
-        )?;
-        let dk = x.apply_op2_no_bwd(
-            &dy,
-            &KernelGrad {
-                p: self.0,
-                k_dims: k.dims().to_vec(),
-            },
-        )?;
+        let (dx, dk) = grads(self.0, x, k, &dy.contiguous()?)?;
         Ok((Some(dx), Some(dk)))
+    }
+}
+
+/// `(dX, dW)` of a convolution from its output's gradient (contiguous).
+fn grads(p: ConvParams, x: &Tensor, k: &Tensor, dy: &Tensor) -> Result<(Tensor, Tensor)> {
+    let dx = dy.apply_op2_no_bwd(
+        k,
+        &InputGrad {
+            p,
+            x_dims: x.dims().to_vec(),
+        },
+    )?;
+    let dk = x.apply_op2_no_bwd(
+        dy,
+        &KernelGrad {
+            p,
+            k_dims: k.dims().to_vec(),
+        },
+    )?;
+    Ok((dx, dk))
+}
+
+/// The forward op with a bias: `(input, kernel, bias) → output + bias`,
+/// the bias added in the output pass (no broadcast node, so no separate
+/// pass forward and no reduction and gradient copy backward).
+struct Conv2dBiasOp(ConvParams);
+
+impl CustomOp3 for Conv2dBiasOp {
+    fn name(&self) -> &'static str {
+        "psg4d-conv2d-bias"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let bias: Vec<f64> = match s3 {
+            CpuStorage::F32(v) => super::contiguous(v, l3, self.name())?
+                .iter()
+                .map(|&b| b as f64)
+                .collect(),
+            CpuStorage::F64(v) => super::contiguous(v, l3, self.name())?.to_vec(),
+            _ => candle_core::bail!("{}: expected an f32 or f64 bias", self.name()),
+        };
+        let epi = Epilogue {
+            bias: Some(&bias),
+            relu: false,
+        };
+        run_forward(self.name(), (s1, l1), (s2, l2), self.0, &epi)
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        k: &Tensor,
+        _bias: &Tensor,
+        _res: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let dy = dy.contiguous()?;
+        let (dx, dk) = grads(self.0, x, k, &dy)?;
+        let db = dy.apply_op1_no_bwd(&BiasGrad)?;
+        Ok((Some(dx), Some(dk), Some(db)))
+    }
+}
+
+/// `dY (B×C×H×W) → dBias (C)`: each channel's sum (in f64), over channels
+/// in parallel.
+struct BiasGrad;
+
+fn channel_sums<T: super::norm::Real>(dy: &[T], dims: &[usize]) -> Vec<T> {
+    let (b, c) = (dims[0], dims[1]);
+    let hw: usize = dims[2..].iter().product();
+    (0..c)
+        .into_par_iter()
+        .map(|ch| {
+            let mut s = 0f64;
+            for bi in 0..b {
+                for &v in &dy[(bi * c + ch) * hw..(bi * c + ch + 1) * hw] {
+                    s += v.to_f64();
+                }
+            }
+            T::from_f64(s)
+        })
+        .collect()
+}
+
+impl CustomOp1 for BiasGrad {
+    fn name(&self) -> &'static str {
+        "psg4d-conv2d-bias-grad"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let dims = l.dims();
+        if dims.len() < 2 {
+            candle_core::bail!("{}: expected B×C×…, got {dims:?}", self.name());
+        }
+        let out = match s {
+            CpuStorage::F32(v) => {
+                f32::storage(channel_sums(super::contiguous(v, l, self.name())?, dims))
+            }
+            CpuStorage::F64(v) => {
+                f64::storage(channel_sums(super::contiguous(v, l, self.name())?, dims))
+            }
+            _ => candle_core::bail!("{}: expected f32 or f64", self.name()),
+        };
+        Ok((out, Shape::from(dims[1])))
     }
 }
 
@@ -670,6 +771,17 @@ pub fn conv2d(x: &Tensor, kernel: &Tensor, p: ConvParams) -> Result<Tensor> {
         .apply_op2(&kernel.contiguous()?, Conv2dOp(p))
 }
 
+/// `conv2d(x, kernel) + bias` (one bias per output channel) as one
+/// differentiable op, with exactly the values of the two separate steps.
+pub fn conv2d_bias(x: &Tensor, kernel: &Tensor, bias: &Tensor, p: ConvParams) -> Result<Tensor> {
+    if !ours(x) || bias.dtype() != x.dtype() {
+        let y = conv2d(x, kernel, p)?;
+        return y.broadcast_add(&bias.reshape((1, bias.dim(0)?, 1, 1))?);
+    }
+    x.contiguous()?
+        .apply_op3(&kernel.contiguous()?, &bias.contiguous()?, Conv2dBiasOp(p))
+}
+
 /// Whether our kernels run on `x` (CPU, f32 or f64, not switched off).
 fn ours(x: &Tensor) -> bool {
     x.device().is_cpu()
@@ -731,10 +843,9 @@ impl Conv2d {
 
 impl candle_core::Module for Conv2d {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = conv2d(x, &self.weight, self.params)?;
         match &self.bias {
-            Some(b) => y.broadcast_add(&b.reshape((1, b.dim(0)?, 1, 1))?),
-            None => Ok(y),
+            Some(b) => conv2d_bias(x, &self.weight, b, self.params),
+            None => conv2d(x, &self.weight, self.params),
         }
     }
 }
@@ -838,6 +949,51 @@ mod tests {
                 }
                 let plain = conv2d_eval(&x, &k, None, p, false).unwrap();
                 assert_eq!(v(&plain), v(&conv2d(&x, &k, p).unwrap()), "case {i}");
+            }
+        }
+    }
+
+    /// The op with a bias gives exactly the values of convolution then
+    /// bias add, and the same three gradients (the bias's summed in
+    /// another order: within 1e-12 in f64, 1e-4 relative in f32).
+    #[test]
+    fn conv_with_bias_equals_the_two_steps_forward_and_backward() {
+        for (i, (xd, kd, p)) in cases().into_iter().enumerate() {
+            for dt in [candle_core::DType::F64, candle_core::DType::F32] {
+                let var = |d: &[usize], seed| {
+                    Var::from_tensor(&rand(d, seed).to_dtype(dt).unwrap()).unwrap()
+                };
+                let (x, k, b) = (
+                    var(&xd, 40 + i as u64),
+                    var(&kd, 50 + i as u64),
+                    var(&[kd[0]], 60),
+                );
+                let two = conv2d(x.as_tensor(), k.as_tensor(), p)
+                    .unwrap()
+                    .broadcast_add(&b.as_tensor().reshape((1, kd[0], 1, 1)).unwrap())
+                    .unwrap();
+                let one = conv2d_bias(x.as_tensor(), k.as_tensor(), b.as_tensor(), p).unwrap();
+                let v = |t: &Tensor| vec(&t.to_dtype(candle_core::DType::F64).unwrap());
+                assert_eq!(v(&one), v(&two), "case {i}, {dt:?}");
+                let r = rand(one.dims(), 70 + i as u64).to_dtype(dt).unwrap();
+                let g1 = (one * &r).unwrap().sum_all().unwrap().backward().unwrap();
+                let g2 = (two * &r).unwrap().sum_all().unwrap().backward().unwrap();
+                for (which, w) in [("input", &x), ("kernel", &k)] {
+                    let (a, c) = (v(g1.get(w).unwrap()), v(g2.get(w).unwrap()));
+                    assert_eq!(a, c, "case {i}, {dt:?}, {which} gradient");
+                }
+                let (a, c) = (v(g1.get(&b).unwrap()), v(g2.get(&b).unwrap()));
+                let scale = c.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+                let tol = if dt == candle_core::DType::F64 {
+                    1e-12
+                } else {
+                    1e-4
+                };
+                let d = max_diff(&a, &c);
+                assert!(
+                    d <= tol * scale,
+                    "case {i}, {dt:?}: bias gradient off by {d}"
+                );
             }
         }
     }
