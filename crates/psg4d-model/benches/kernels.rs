@@ -15,7 +15,8 @@
 //! Medians over repeated runs; weights are random (speed does not depend
 //! on them). `PSG4D_BENCH_REPS` sets the repetitions (default 5);
 //! `PSG4D_BENCH_PROFILE=1` runs only our 128×160 step (for `perf record`),
-//! `PSG4D_BENCH_PROFILE=240x320` that size's.
+//! `PSG4D_BENCH_PROFILE=240x320` that size's, `=infer:240x320` inference
+//! frames at that size.
 
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
@@ -309,7 +310,18 @@ fn inference_table() {
 fn main() {
     // `PSG4D_BENCH_PROFILE=1` (or `=HxW`): only our training step at
     // 128×160 (or that size), repeated, for `perf record`.
+    // `PSG4D_BENCH_PROFILE=infer:HxW`: inference frames at that size.
     if let Ok(v) = std::env::var("PSG4D_BENCH_PROFILE") {
+        if let Some(size) = v.strip_prefix("infer:") {
+            let (h, w) = size.split_once('x').expect("infer:HxW");
+            let s = step_setup([h.parse().unwrap(), w.parse().unwrap()], 1);
+            let t = median(reps() * 4, || {
+                let out = s.model.forward_t(&s.rgb, &s.depth, false).unwrap();
+                let _ = out.queries.sum_all().unwrap().to_scalar::<f32>();
+            });
+            println!("frame {:.1} ms", t * 1e3);
+            return;
+        }
         let size = v
             .split_once('x')
             .and_then(|(h, w)| Some([h.parse().ok()?, w.parse().ok()?]))
