@@ -34,6 +34,12 @@ fn stage1_configs_reproduce_the_committed_models() {
             None,
         ),
         (
+            "configs/stage1/hoi_320_ft.json",
+            "models/hoi_points_320_ft",
+            20,
+            Some(4),
+        ),
+        (
             "configs/stage1/demo_points.json",
             "models/demo/seg",
             31,
@@ -69,7 +75,7 @@ fn every_config_file_resolves() {
         assert!(!m.name.is_empty());
         n += 1;
     }
-    assert_eq!(n, 8);
+    assert_eq!(n, 9);
 }
 
 #[test]
