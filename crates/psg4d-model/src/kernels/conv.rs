@@ -568,27 +568,42 @@ impl CustomOp2 for Conv2dOp {
         _res: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let (dx, dk) = grads(self.0, x, k, &dy.contiguous()?)?;
-        Ok((Some(dx), Some(dk)))
+        grads(self.0, x, k, &dy.contiguous()?)
     }
 }
 
-/// `(dX, dW)` of a convolution from its output's gradient (contiguous).
-fn grads(p: ConvParams, x: &Tensor, k: &Tensor, dy: &Tensor) -> Result<(Tensor, Tensor)> {
-    let dx = dy.apply_op2_no_bwd(
-        k,
-        &InputGrad {
-            p,
-            x_dims: x.dims().to_vec(),
-        },
-    )?;
-    let dk = x.apply_op2_no_bwd(
-        dy,
-        &KernelGrad {
-            p,
-            k_dims: k.dims().to_vec(),
-        },
-    )?;
+/// `(dX, dW)` of a convolution from its output's gradient (contiguous),
+/// each only where the graph needs it: an input image or a frozen kernel
+/// (no variable behind it) gets none, which skips that GEMM (and the
+/// col2im of the input gradient) and candle's accumulation of it.
+fn grads(
+    p: ConvParams,
+    x: &Tensor,
+    k: &Tensor,
+    dy: &Tensor,
+) -> Result<(Option<Tensor>, Option<Tensor>)> {
+    let dx = if x.track_op() {
+        Some(dy.apply_op2_no_bwd(
+            k,
+            &InputGrad {
+                p,
+                x_dims: x.dims().to_vec(),
+            },
+        )?)
+    } else {
+        None
+    };
+    let dk = if k.track_op() {
+        Some(x.apply_op2_no_bwd(
+            dy,
+            &KernelGrad {
+                p,
+                k_dims: k.dims().to_vec(),
+            },
+        )?)
+    } else {
+        None
+    };
     Ok((dx, dk))
 }
 
@@ -630,14 +645,18 @@ impl CustomOp3 for Conv2dBiasOp {
         &self,
         x: &Tensor,
         k: &Tensor,
-        _bias: &Tensor,
+        bias: &Tensor,
         _res: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let dy = dy.contiguous()?;
         let (dx, dk) = grads(self.0, x, k, &dy)?;
-        let db = dy.apply_op1_no_bwd(&BiasGrad)?;
-        Ok((Some(dx), Some(dk), Some(db)))
+        let db = if bias.track_op() {
+            Some(dy.apply_op1_no_bwd(&BiasGrad)?)
+        } else {
+            None
+        };
+        Ok((dx, dk, db))
     }
 }
 
@@ -995,6 +1014,29 @@ mod tests {
                     "case {i}, {dt:?}: bias gradient off by {d}"
                 );
             }
+        }
+    }
+
+    /// An input without a variable behind it (an image) gets no gradient,
+    /// and the kernel's and bias's are the same as when it has one.
+    #[test]
+    fn no_input_gradient_for_an_input_image() {
+        let (xd, kd, p) = cases()[3];
+        let x = rand(&xd, 80);
+        let k = Var::from_tensor(&rand(&kd, 81)).unwrap();
+        let b = Var::from_tensor(&rand(&[kd[0]], 82)).unwrap();
+        let r = rand(&conv2d(&x, k.as_tensor(), p).unwrap().dims().to_vec(), 83);
+        let run = |x: &Tensor| {
+            let y = conv2d_bias(x, k.as_tensor(), b.as_tensor(), p).unwrap();
+            (y * &r).unwrap().sum_all().unwrap().backward().unwrap()
+        };
+        let plain = run(&x);
+        assert!(plain.get(&x).is_none());
+        let xv = Var::from_tensor(&x).unwrap();
+        let tracked = run(xv.as_tensor());
+        assert_eq!(tracked.get(&xv).unwrap().dims(), &xd);
+        for w in [k.as_tensor(), b.as_tensor()] {
+            assert_eq!(vec(plain.get(w).unwrap()), vec(tracked.get(w).unwrap()));
         }
     }
 
