@@ -75,7 +75,7 @@ fn every_config_file_resolves() {
         assert!(!m.name.is_empty());
         n += 1;
     }
-    assert_eq!(n, 9);
+    assert_eq!(n, 10);
 }
 
 #[test]
