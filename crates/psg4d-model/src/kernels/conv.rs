@@ -1025,7 +1025,7 @@ mod tests {
         let x = rand(&xd, 80);
         let k = Var::from_tensor(&rand(&kd, 81)).unwrap();
         let b = Var::from_tensor(&rand(&[kd[0]], 82)).unwrap();
-        let r = rand(&conv2d(&x, k.as_tensor(), p).unwrap().dims().to_vec(), 83);
+        let r = rand(conv2d(&x, k.as_tensor(), p).unwrap().dims(), 83);
         let run = |x: &Tensor| {
             let y = conv2d_bias(x, k.as_tensor(), b.as_tensor(), p).unwrap();
             (y * &r).unwrap().sum_all().unwrap().backward().unwrap()
