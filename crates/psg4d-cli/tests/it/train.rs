@@ -332,22 +332,26 @@ fn train_pipeline_train_rel_and_bench_table() {
 
     // bench table, rows 7 and 7*: trained, scored on the test split.
     let b = d.path().join("table");
-    let bench = || {
-        psg4d(&[
+    let seg = p.join("seg");
+    let table_of = |rows: &str, extra: &[&str]| {
+        let mut args = vec![
             "bench",
             "table",
             "--data",
             s(&data),
             "--seg",
-            s(&p.join("seg")),
+            s(&seg),
             "--config",
             s(&rel_cfg),
             "--rows",
-            "7,7*,6",
+            rows,
             "--out",
             s(&b),
-        ])
+        ];
+        args.extend_from_slice(extra);
+        psg4d(&args)
     };
+    let bench = || table_of("7,7*,6", &[]);
     let (code, out, err) = bench();
     assert_eq!(code, 0, "{err}");
     assert!(
@@ -424,24 +428,7 @@ fn train_pipeline_train_rel_and_bench_table() {
     };
     let other = d.path().join("held out");
     sim("hoi", "11", &other);
-    let held = |test: &std::path::Path| {
-        psg4d(&[
-            "bench",
-            "table",
-            "--data",
-            s(&data),
-            "--seg",
-            s(&p.join("seg")),
-            "--config",
-            s(&rel_cfg),
-            "--rows",
-            "7",
-            "--out",
-            s(&b),
-            "--test-data",
-            s(test),
-        ])
-    };
+    let held = |test: &std::path::Path| table_of("7", &["--test-data", s(test)]);
     let (code, out, err) = held(&other);
     assert_eq!(code, 0, "{err}");
     assert!(
@@ -571,18 +558,24 @@ fn init_starts_from_a_models_weights_and_refuses_another_architecture() {
         std::fs::write(&p, cfg.to_string()).unwrap();
         p
     };
+    let train = |out: &std::path::Path, cfg: &std::path::Path, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "seg",
+            "--data",
+            s(&data),
+            "--out",
+            s(out),
+            "--config",
+            s(cfg),
+        ];
+        args.extend_from_slice(extra);
+        let (code, _, err) = psg4d(&args);
+        (code, err)
+    };
     let base = write("base.json", &tiny_seg_config(1));
     let first = d.path().join("first");
-    let (code, _, err) = psg4d(&[
-        "train",
-        "seg",
-        "--data",
-        s(&data),
-        "--out",
-        s(&first),
-        "--config",
-        s(&base),
-    ]);
+    let (code, err) = train(&first, &base, &[]);
     assert_eq!(code, 0, "{err}");
     // With a zero learning rate, fine-tuning keeps the loaded weights
     // (batch norm's running statistics still move).
@@ -590,18 +583,7 @@ fn init_starts_from_a_models_weights_and_refuses_another_architecture() {
     frozen["train"]["lr"] = 0.0.into();
     let frozen = write("frozen.json", &frozen);
     let second = d.path().join("second");
-    let (code, _, err) = psg4d(&[
-        "train",
-        "seg",
-        "--data",
-        s(&data),
-        "--out",
-        s(&second),
-        "--config",
-        s(&frozen),
-        "--init",
-        s(&first),
-    ]);
+    let (code, err) = train(&second, &frozen, &["--init", s(&first)]);
     assert_eq!(code, 0, "{err}");
     let (a, b) = (
         tensors(&first.join("model.safetensors")),
@@ -620,18 +602,7 @@ fn init_starts_from_a_models_weights_and_refuses_another_architecture() {
     let mut wider = tiny_seg_config(1);
     wider["model"]["hidden_dim"] = 48.into();
     let wider = write("wider.json", &wider);
-    let (code, _, err) = psg4d(&[
-        "train",
-        "seg",
-        "--data",
-        s(&data),
-        "--out",
-        s(&d.path().join("third")),
-        "--config",
-        s(&wider),
-        "--init",
-        s(&first),
-    ]);
+    let (code, err) = train(&d.path().join("third"), &wider, &["--init", s(&first)]);
     assert_eq!(code, 2);
     assert!(
         err.contains(&format!(
