@@ -189,6 +189,27 @@ fn train_resume_and_segment() {
 }
 
 /// A tiny stage-1 config (partial: the rest comes from the defaults).
+/// `psg4d train seg --data DATA --out OUT --config CFG EXTRA…`.
+fn train_seg(
+    data: &std::path::Path,
+    out: &std::path::Path,
+    cfg: &std::path::Path,
+    extra: &[&str],
+) -> (i32, String, String) {
+    let mut args = vec![
+        "train",
+        "seg",
+        "--data",
+        s(data),
+        "--out",
+        s(out),
+        "--config",
+        s(cfg),
+    ];
+    args.extend_from_slice(extra);
+    psg4d(&args)
+}
+
 fn tiny_seg_config(epochs: usize) -> serde_json::Value {
     serde_json::json!({
         "model": {"name": "tiny", "width": 0.125, "hidden_dim": 32, "num_queries": 8, "decoder_layers": 2,
@@ -486,18 +507,7 @@ fn point_supervised_training_runs_and_resumes_exactly() {
     let cfg_path = d.path().join("points.json");
     std::fs::write(&cfg_path, cfg.to_string()).unwrap();
     let train = |out: &std::path::Path, extra: &[&str]| {
-        let mut args = vec![
-            "train",
-            "seg",
-            "--data",
-            s(&data),
-            "--out",
-            s(out),
-            "--config",
-            s(&cfg_path),
-        ];
-        args.extend_from_slice(extra);
-        let (code, out, err) = psg4d(&args);
+        let (code, out, err) = train_seg(&data, out, &cfg_path, extra);
         assert_eq!(code, 0, "{err}");
         out
     };
@@ -559,18 +569,7 @@ fn init_starts_from_a_models_weights_and_refuses_another_architecture() {
         p
     };
     let train = |out: &std::path::Path, cfg: &std::path::Path, extra: &[&str]| {
-        let mut args = vec![
-            "train",
-            "seg",
-            "--data",
-            s(&data),
-            "--out",
-            s(out),
-            "--config",
-            s(cfg),
-        ];
-        args.extend_from_slice(extra);
-        let (code, _, err) = psg4d(&args);
+        let (code, _, err) = train_seg(&data, out, cfg, extra);
         (code, err)
     };
     let base = write("base.json", &tiny_seg_config(1));
