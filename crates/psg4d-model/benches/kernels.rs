@@ -280,6 +280,14 @@ fn step_table() {
     }
 }
 
+/// Median seconds of one inference forward (batch of `s`).
+fn frame_seconds(s: &Step) -> f64 {
+    median(reps() * 4, || {
+        let out = s.model.forward_t(&s.rgb, &s.depth, false).unwrap();
+        let _ = out.queries.sum_all().unwrap().to_scalar::<f32>();
+    })
+}
+
 fn inference_table() {
     println!("\n| inference, batch 1 | frames/s | ms per frame |");
     println!("|---|---|---|");
@@ -291,10 +299,7 @@ fn inference_table() {
     ] {
         let s = step_setup(size, 1);
         use_candle_convolution(candle);
-        let t = median(reps() * 4, || {
-            let out = s.model.forward_t(&s.rgb, &s.depth, false).unwrap();
-            let _ = out.queries.sum_all().unwrap().to_scalar::<f32>();
-        });
+        let t = frame_seconds(&s);
         println!(
             "| {}×{}, {} | {:.1} | {:.1} |",
             size[0],
@@ -315,10 +320,7 @@ fn main() {
         if let Some(size) = v.strip_prefix("infer:") {
             let (h, w) = size.split_once('x').expect("infer:HxW");
             let s = step_setup([h.parse().unwrap(), w.parse().unwrap()], 1);
-            let t = median(reps() * 4, || {
-                let out = s.model.forward_t(&s.rgb, &s.depth, false).unwrap();
-                let _ = out.queries.sum_all().unwrap().to_scalar::<f32>();
-            });
+            let t = frame_seconds(&s);
             println!("frame {:.1} ms", t * 1e3);
             return;
         }

@@ -185,7 +185,7 @@ pub fn table(
             row.name,
             row.seg.display()
         )));
-        let mut split = |ids: &[String], what: &str| {
+        let mut split = |ds: &dyn Dataset, ids: &[String], what: &str, cache: &Path| {
             report(TableEvent::Samples {
                 what,
                 total: ids.len(),
@@ -196,33 +196,17 @@ pub fn table(
                 ids,
                 row.tubes,
                 &cfg,
-                &cache,
+                cache,
                 &mut |id| report(TableEvent::Sample(id)),
             );
             report(TableEvent::SamplesDone);
             s
         };
-        let train = split(&train_ids, "stage 1 (train)")?;
-        let val = split(&val_ids, "stage 1 (val)")?;
+        let train = split(ds, &train_ids, "stage 1 (train)", &cache)?;
+        let val = split(ds, &val_ids, "stage 1 (val)", &cache)?;
         let test = match &test_tag {
-            None => split(&test_ids, "stage 1 (test)")?,
-            Some(tag) => {
-                report(TableEvent::Samples {
-                    what: "stage 1 (test data)",
-                    total: test_ids.len(),
-                });
-                let s = samples(
-                    stage1.as_ref(),
-                    test_ds,
-                    &test_ids,
-                    row.tubes,
-                    &cfg,
-                    &cache.join(tag),
-                    &mut |id| report(TableEvent::Sample(id)),
-                );
-                report(TableEvent::SamplesDone);
-                s?
-            }
+            None => split(ds, &test_ids, "stage 1 (test)", &cache)?,
+            Some(tag) => split(test_ds, &test_ids, "stage 1 (test data)", &cache.join(tag))?,
         };
         let extra = json!({
             "vocabulary": ds.vocabulary(), "stage1": row.seg.display().to_string(),
@@ -303,12 +287,10 @@ pub fn table(
 /// The name under which another dataset's test samples and tables are
 /// kept: its folder's name (characters outside `[A-Za-z0-9_-]` as `_`).
 fn test_tag(dir: &Path) -> String {
+    let dir = dir.canonicalize().unwrap_or_else(|_| dir.to_path_buf());
     let name = dir
-        .canonicalize()
-        .ok()
-        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
-        .or_else(|| dir.file_name().map(|n| n.to_string_lossy().into_owned()))
-        .unwrap_or_else(|| "test".into());
+        .file_name()
+        .map_or("test".into(), |n| n.to_string_lossy());
     name.chars()
         .map(|c| {
             if c.is_ascii_alphanumeric() || c == '-' || c == '_' {

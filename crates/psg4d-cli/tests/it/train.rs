@@ -188,7 +188,6 @@ fn train_resume_and_segment() {
     assert!(err.contains("weights do not match config.json"), "{err}");
 }
 
-/// A tiny stage-1 config (partial: the rest comes from the defaults).
 /// `psg4d train seg --data DATA --out OUT --config CFG EXTRA…`.
 fn train_seg(
     data: &std::path::Path,
@@ -210,6 +209,7 @@ fn train_seg(
     psg4d(&args)
 }
 
+/// A tiny stage-1 config (partial: the rest comes from the defaults).
 fn tiny_seg_config(epochs: usize) -> serde_json::Value {
     serde_json::json!({
         "model": {"name": "tiny", "width": 0.125, "hidden_dim": 32, "num_queries": 8, "decoder_layers": 2,
@@ -603,12 +603,12 @@ fn init_starts_from_a_models_weights_and_refuses_another_architecture() {
     let wider = write("wider.json", &wider);
     let (code, err) = train(&d.path().join("third"), &wider, &["--init", s(&first)]);
     assert_eq!(code, 2);
-    assert!(
-        err.contains(&format!(
-            "{}: model: --init needs the architecture being trained; differs in hidden_dim 48 here, 32 there",
+    assert_eq!(
+        err.trim(),
+        format!(
+            "error: {}: model: --init needs the architecture being trained; differs in hidden_dim 48 here, 32 there",
             first.join("config.json").display()
-        )),
-        "{err}"
+        )
     );
 }
 

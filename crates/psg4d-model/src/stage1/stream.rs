@@ -195,15 +195,13 @@ impl FrameLoader<'_> {
     pub fn sample(&self, frame: usize, rng: &mut Rng) -> Result<Sample> {
         let (id, t) = self.index.frame(frame);
         let video = self.ds.video(id)?;
-        let cropped = match (self.crop_scale, self.crop_prob) {
-            (None, _) => false,
-            (Some(_), None) => true,
-            (Some(_), Some(p)) => rng.f() < p,
+        // The crop-or-not draw comes first, and only with a `crop_prob`.
+        let crop = match self.crop_scale {
+            Some(range) if self.crop_prob.is_none_or(|p| rng.f() < p) => {
+                Some(Crop::draw(self.cfg.input_size, range, &mut || rng.f()))
+            }
+            _ => None,
         };
-        let crop = self
-            .crop_scale
-            .filter(|_| cropped)
-            .map(|range| Crop::draw(self.cfg.input_size, range, &mut || rng.f()));
         let class = &self.index.classes[self.index.frames[frame].0 as usize];
         Ok(frame_sample(
             video.as_ref(),

@@ -295,27 +295,15 @@ fn init_from(vm: &mut VarMap, mcfg: &SegConfig, dir: &Path) -> Result<()> {
     let v = crate::error::read_json(&path)?;
     let theirs: SegConfig = serde_json::from_value(v["model"].clone())
         .map_err(ModelError::json(&path, Some("model")))?;
-    let (mut a, mut b) = (json!(mcfg), json!(theirs));
-    for c in [&mut a, &mut b] {
-        if let Some(o) = c.as_object_mut() {
-            o.remove("name");
-        }
-    }
-    if a != b {
-        let (a, b) = (a.as_object().cloned(), b.as_object().cloned());
-        let differ: Vec<String> = a
-            .iter()
-            .flatten()
-            .filter(|(k, x)| b.as_ref().and_then(|b| b.get(*k)) != Some(*x))
-            .map(|(k, x)| {
-                let y = b
-                    .as_ref()
-                    .and_then(|b| b.get(k))
-                    .cloned()
-                    .unwrap_or_default();
-                format!("{k} {x} here, {y} there")
-            })
-            .collect();
+    let (ours, theirs) = (json!(mcfg), json!(theirs));
+    let differ: Vec<String> = ours
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter(|(k, x)| *k != "name" && theirs[k.as_str()] != **x)
+        .map(|(k, x)| format!("{k} {x} here, {} there", theirs[k.as_str()]))
+        .collect();
+    if !differ.is_empty() {
         return Err(ModelError::invalid(
             &path,
             format!(

@@ -164,12 +164,12 @@ fn crop_prob_mixes_whole_frames_and_crops() {
         let c = always.sample(frame, &mut b).unwrap();
         always_whole += usize::from(c.rgb == whole.rgb);
     }
-    // 64 draws at p = 0.5: both kinds occur (a scale-1 crop at offset 0
-    // would also equal the whole frame, but the scales are continuous).
-    assert!(
-        kept >= 16 && cropped >= 16,
-        "kept {kept}, cropped {cropped}"
-    );
+    // The first draw of each stream decides: a whole frame exactly when
+    // it is ≥ 0.5 (a crop at scale 1, offset 0 would equal the whole
+    // frame too, but the scales are continuous).
+    let want = (0..64).filter(|&k| Rng::new(k).f() >= 0.5).count();
+    assert_eq!((kept, cropped), (want, 64 - want));
+    assert!((16..=48).contains(&want), "{want} whole frames of 64");
     assert_eq!(always_whole, 0);
     let bad = TrainConfig {
         crop_prob: Some(0.0),
