@@ -9,19 +9,23 @@
 //!    ceiling.
 //! 3. The whole `cpu_small()` training step (forward, loss, backward,
 //!    AdamW) at batch 4, 128×160, 240×320 (padded to 256×320 inside) and
-//!    256×320, and one inference frame at 128×160 and 240×320, with our
+//!    256×320 with fused conv + batch-norm layers, with the same layers from
+//!    separate ops, and with candle's convolution (the three alternate step
+//!    by step), and one inference frame at 128×160 and 240×320, with our
 //!    convolution and with candle's.
 //!
 //! Medians over repeated runs; weights are random (speed does not depend
 //! on them). `PSG4D_BENCH_REPS` sets the repetitions (default 5);
 //! `PSG4D_BENCH_PROFILE=1` runs only our 128×160 step (for `perf record`),
 //! `PSG4D_BENCH_PROFILE=240x320` that size's, `=infer:240x320` inference
-//! frames at that size.
+//! frames at that size. `PSG4D_BENCH_AB=HxW` times only the step with
+//! fused layers against the same step from separate ops, alternating.
 
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use psg4d_model::engine::optim::AdamW;
 use psg4d_model::kernels::conv::{conv2d, use_candle_convolution, ConvParams};
+use psg4d_model::kernels::fused::use_separate_layers;
 use psg4d_model::mask2former::criterion::{batch_loss, LossWeights, Target};
 use psg4d_model::stage1::config::SegConfig;
 use psg4d_model::stage1::model::SegModel;
@@ -177,50 +181,87 @@ fn step_setup(size: [usize; 2], batch: usize) -> Step {
     }
 }
 
-/// Median `(forward, loss, backward, optimiser, total)` seconds of one step.
-fn time_step(s: &mut Step, candle: bool) -> Option<[f64; 5]> {
-    use_candle_convolution(candle);
-    let mut parts: Vec<[f64; 5]> = Vec::new();
-    let mut failed = false;
+/// Which ops a step runs on.
+#[derive(Clone, Copy, PartialEq)]
+enum Mode {
+    /// Our convolution, with conv + batch norm (+ residual, ReLU) fused.
+    Fused,
+    /// Our convolution, every layer from separate ops.
+    Separate,
+    /// candle's convolution, separate ops.
+    Candle,
+}
+
+impl Mode {
+    fn set(self) {
+        use_candle_convolution(self == Mode::Candle);
+        use_separate_layers(self != Mode::Fused);
+    }
+}
+
+/// Per mode: median `(forward, loss, backward, optimiser, total)` seconds
+/// of one step and the CPU busy fraction, `None` where the step fails.
+/// The modes alternate step by step, so the machine's drift touches all
+/// of them alike.
+fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], f64)>> {
+    let mut parts: Vec<Vec<[f64; 5]>> = vec![Vec::new(); modes.len()];
+    let mut cpu = vec![(0f64, 0f64); modes.len()];
+    let mut failed = vec![false; modes.len()];
     for i in 0..=reps() {
-        let t0 = Instant::now();
-        let out = s.model.forward_t(&s.rgb, &s.depth, true).unwrap();
-        let t1 = Instant::now();
-        let loss = batch_loss(
-            &out.predictions,
-            &s.targets,
-            &LossWeights::default(),
-            i as u64,
-        )
-        .unwrap();
-        let _ = loss.to_scalar::<f32>().unwrap();
-        let t2 = Instant::now();
-        let grads = match loss.backward() {
-            Ok(g) => g,
-            Err(_) => {
-                failed = true;
-                break;
+        for (m, &mode) in modes.iter().enumerate() {
+            if failed[m] {
+                continue;
             }
-        };
-        let t3 = Instant::now();
-        s.opt.step(&grads, 1e-4, 1.0).unwrap();
-        let t4 = Instant::now();
-        if i > 0 {
-            let d = |a: Instant, b: Instant| (b - a).as_secs_f64();
-            parts.push([d(t0, t1), d(t1, t2), d(t2, t3), d(t3, t4), d(t0, t4)]);
+            mode.set();
+            let c0 = cpu_seconds();
+            let t0 = Instant::now();
+            let out = s.model.forward_t(&s.rgb, &s.depth, true).unwrap();
+            let t1 = Instant::now();
+            let loss = batch_loss(
+                &out.predictions,
+                &s.targets,
+                &LossWeights::default(),
+                i as u64,
+            )
+            .unwrap();
+            let _ = loss.to_scalar::<f32>().unwrap();
+            let t2 = Instant::now();
+            let grads = match loss.backward() {
+                Ok(g) => g,
+                Err(_) => {
+                    failed[m] = true;
+                    continue;
+                }
+            };
+            let t3 = Instant::now();
+            s.opt.step(&grads, 1e-4, 1.0).unwrap();
+            let t4 = Instant::now();
+            if i > 0 {
+                let d = |a: Instant, b: Instant| (b - a).as_secs_f64();
+                parts[m].push([d(t0, t1), d(t1, t2), d(t2, t3), d(t3, t4), d(t0, t4)]);
+                cpu[m].0 += cpu_seconds() - c0;
+                cpu[m].1 += d(t0, t4);
+            }
         }
     }
-    use_candle_convolution(false);
-    if failed {
-        return None;
-    }
-    let mut med = [0.0; 5];
-    for (j, m) in med.iter_mut().enumerate() {
-        let mut v: Vec<f64> = parts.iter().map(|p| p[j]).collect();
-        v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        *m = v[v.len() / 2];
-    }
-    Some(med)
+    Mode::Fused.set();
+    (0..modes.len())
+        .map(|m| {
+            if failed[m] {
+                return None;
+            }
+            let mut med = [0.0; 5];
+            for (j, v) in med.iter_mut().enumerate() {
+                let mut col: Vec<f64> = parts[m].iter().map(|p| p[j]).collect();
+                col.sort_by(|a, b| a.partial_cmp(b).unwrap());
+                *v = col[col.len() / 2];
+            }
+            Some((
+                med,
+                cpu[m].0 / cpu[m].1 / rayon::current_num_threads() as f64,
+            ))
+        })
+        .collect()
 }
 
 fn cpu_seconds() -> f64 {
@@ -238,44 +279,34 @@ fn cpu_seconds() -> f64 {
 }
 
 fn step_table() {
-    println!("\n| training step, batch 4 | conv | forward ms | loss ms | backward ms | AdamW ms | total ms | CPU busy | speed-up |");
+    println!("\n| training step, batch 4 | ops | forward ms | loss ms | backward ms | AdamW ms | total ms | CPU busy | vs candle |");
     println!("|---|---|---|---|---|---|---|---|---|");
+    let modes = [Mode::Fused, Mode::Separate, Mode::Candle];
     for size in [[128, 160], [240, 320], [256, 320]] {
         let mut s = step_setup(size, 4);
-        let mut row = |candle: bool| {
-            let (c0, w0) = (cpu_seconds(), Instant::now());
-            let r = time_step(&mut s, candle);
-            let busy = (cpu_seconds() - c0)
-                / w0.elapsed().as_secs_f64()
-                / rayon::current_num_threads() as f64;
-            (r, busy)
-        };
-        let (ours, ob) = row(false);
-        let (theirs, tb) = row(true);
-        let ours = ours.expect("our step runs");
+        let rows = time_steps(&mut s, &modes);
+        let candle_total = rows[2].map(|r| r.0[4]);
         let name = format!("{}×{}", size[0], size[1]);
         let ms = |v: f64| format!("{:.0}", v * 1e3);
-        println!(
-            "| {name} | ours | {} | {} | {} | {} | **{}** | {:.0} % | {} |",
-            ms(ours[0]),
-            ms(ours[1]),
-            ms(ours[2]),
-            ms(ours[3]),
-            ms(ours[4]),
-            100.0 * ob,
-            theirs.map_or("—".into(), |t| format!("{:.2}×", t[4] / ours[4]))
-        );
-        match theirs {
-            Some(t) => println!(
-                "| {name} | candle | {} | {} | {} | {} | {} | {:.0} % | 1× |",
-                ms(t[0]),
-                ms(t[1]),
-                ms(t[2]),
-                ms(t[3]),
-                ms(t[4]),
-                100.0 * tb
-            ),
-            None => println!("| {name} | candle | | | fails | | | | |"),
+        for (mode, row) in modes.iter().zip(&rows) {
+            let label = match mode {
+                Mode::Fused => "ours, fused layers",
+                Mode::Separate => "ours, separate ops",
+                Mode::Candle => "candle conv",
+            };
+            match row {
+                Some((t, busy)) => println!(
+                    "| {name} | {label} | {} | {} | {} | {} | {} | {:.0} % | {} |",
+                    ms(t[0]),
+                    ms(t[1]),
+                    ms(t[2]),
+                    ms(t[3]),
+                    ms(t[4]),
+                    100.0 * busy,
+                    candle_total.map_or("—".into(), |c| format!("{:.2}×", c / t[4]))
+                ),
+                None => println!("| {name} | {label} | | | fails | | | | |"),
+            }
         }
     }
 }
@@ -329,8 +360,26 @@ fn main() {
             .and_then(|(h, w)| Some([h.parse().ok()?, w.parse().ok()?]))
             .unwrap_or([128, 160]);
         let mut s = step_setup(size, 4);
-        let t = time_step(&mut s, false).expect("step runs");
-        println!("step {:.0} ms", t[4] * 1e3);
+        let t = time_steps(&mut s, &[Mode::Fused])[0].expect("step runs");
+        println!("step {:.0} ms", t.0[4] * 1e3);
+        return;
+    }
+    // `PSG4D_BENCH_AB=HxW`: fused layers against separate ops only,
+    // alternating step by step.
+    if let Ok(v) = std::env::var("PSG4D_BENCH_AB") {
+        let (h, w) = v.split_once('x').expect("PSG4D_BENCH_AB=HxW");
+        let mut s = step_setup([h.parse().unwrap(), w.parse().unwrap()], 4);
+        let rows = time_steps(&mut s, &[Mode::Fused, Mode::Separate]);
+        for (name, r) in ["fused", "separate"].iter().zip(rows) {
+            let (t, busy) = r.expect("step runs");
+            println!(
+                "{name}: forward {:.0} backward {:.0} total {:.0} ms, CPU busy {:.0} %",
+                t[0] * 1e3,
+                t[2] * 1e3,
+                t[4] * 1e3,
+                100.0 * busy
+            );
+        }
         return;
     }
     let ceiling = gemm_ceiling();

@@ -2,6 +2,7 @@
 //! last-dim softmax have no backward pass, so training uses these).
 
 use crate::kernels::conv::{conv2d_layer, Conv2d, ConvParams};
+use crate::kernels::fused;
 use crate::kernels::norm::BatchNorm2d;
 use candle_core::{DType, Module, Result, Tensor, D};
 use candle_nn::{Linear, VarBuilder};
@@ -72,14 +73,66 @@ impl ConvBn {
     /// The bias and the ReLU are applied in the convolution's own pass
     /// (`kernels::conv::conv2d_eval`).
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        if train {
-            let y = self.bn.forward_t(&self.conv.forward(x)?, true)?;
-            return if self.relu { y.relu() } else { Ok(y) };
+        self.apply(x, None, self.relu, train)
+    }
+
+    /// `relu(bn(conv(x)) + skip)`: the end of a residual block (this
+    /// layer's own ReLU setting is not used).
+    pub fn forward_residual(&self, x: &Tensor, skip: &Tensor, train: bool) -> Result<Tensor> {
+        self.apply(x, Some(skip), true, train)
+    }
+
+    /// In training on our CPU kernels, the convolution, batch norm,
+    /// residual and ReLU run as one op (`kernels::fused`); elsewhere as
+    /// separate ops with the same values.
+    fn apply(&self, x: &Tensor, skip: Option<&Tensor>, relu: bool, train: bool) -> Result<Tensor> {
+        if train && fused::fused_on(x) {
+            let (gamma, beta, eps) = self.bn.affine();
+            let layer = fused::ConvBnTrain {
+                weight: self.conv.weight(),
+                gamma,
+                beta,
+                params: self.conv.params(),
+                eps,
+                relu,
+            };
+            let (y, stats) = fused::conv_bn_train(x, &layer, skip)?;
+            let dev = x.device();
+            let (mean, var): (Vec<f64>, Vec<f64>) = stats.into_iter().unzip();
+            let dt = gamma.dtype();
+            let mean = Tensor::new(mean, dev)?.to_dtype(dt)?;
+            let var = Tensor::new(var, dev)?.to_dtype(dt)?;
+            let (b, _, h, w) = y.dims4()?;
+            self.bn.update_running(&mean, &var, b * h * w)?;
+            return Ok(y);
         }
-        let (scale, shift) = self.bn.eval_affine()?;
-        let w = self.conv.weight();
-        let folded = w.broadcast_mul(&scale.reshape((w.dim(0)?, 1, 1, 1))?)?;
-        crate::kernels::conv::conv2d_eval(x, &folded, Some(&shift), self.conv.params(), self.relu)
+        let y = if train {
+            self.bn.forward_t(&self.conv.forward(x)?, true)?
+        } else {
+            let (scale, shift) = self.bn.eval_affine()?;
+            let w = self.conv.weight();
+            let folded = w.broadcast_mul(&scale.reshape((w.dim(0)?, 1, 1, 1))?)?;
+            let y = crate::kernels::conv::conv2d_eval(
+                x,
+                &folded,
+                Some(&shift),
+                self.conv.params(),
+                relu && skip.is_none(),
+            )?;
+            if skip.is_none() {
+                return Ok(y);
+            }
+            y
+        };
+        let y = match skip {
+            Some(s) => (y + s)?,
+            None => y,
+        };
+        if relu {
+            y.relu()
+        } else {
+            Ok(y)
+        }
     }
 }
 

@@ -89,15 +89,16 @@ impl Block {
     }
 
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let mut y = x.clone();
-        for c in &self.convs {
-            y = c.forward_t(&y, train)?;
-        }
         let skip = match &self.downsample {
             Some(d) => d.forward_t(x, train)?,
             None => x.clone(),
         };
-        (y + skip)?.relu()
+        let (last, first) = self.convs.split_last().expect("a block has convolutions");
+        let mut y = x.clone();
+        for c in first {
+            y = c.forward_t(&y, train)?;
+        }
+        last.forward_residual(&y, &skip, train)
     }
 }
 

@@ -41,12 +41,12 @@ impl Default for ConvParams {
 
 /// Sizes of one convolution.
 #[derive(Debug, Clone, Copy)]
-struct Geom {
-    b: usize,
+pub(crate) struct Geom {
+    pub(crate) b: usize,
     cin: usize,
     h: usize,
     w: usize,
-    cout: usize,
+    pub(crate) cout: usize,
     kh: usize,
     kw: usize,
     oh: usize,
@@ -55,7 +55,7 @@ struct Geom {
 }
 
 impl Geom {
-    fn new(x: &[usize], k: &[usize], p: ConvParams) -> Result<Geom> {
+    pub(crate) fn new(x: &[usize], k: &[usize], p: ConvParams) -> Result<Geom> {
         let (&[b, cin, h, w], &[cout, kcin, kh, kw]) = (x, k) else {
             candle_core::bail!(
                 "conv2d: expected a B×C×H×W input and an O×C×kh×kw kernel, got {x:?} and {k:?}"
@@ -97,8 +97,13 @@ impl Geom {
     }
 
     /// Output pixels per image.
-    fn ohw(&self) -> usize {
+    pub(crate) fn ohw(&self) -> usize {
         self.oh * self.ow
+    }
+
+    /// The output's shape.
+    pub(crate) fn out_dims(&self) -> [usize; 4] {
+        [self.b, self.cout, self.oh, self.ow]
     }
 
     /// That `dims` is this convolution's output shape (of a gradient).
@@ -136,6 +141,10 @@ impl Geom {
 pub trait Float: Copy + Default + Send + Sync + 'static + std::ops::AddAssign + PartialOrd {
     const ONE: Self;
     fn storage(v: Vec<Self>) -> CpuStorage;
+    /// The elements of a storage of this type.
+    fn elements(s: &CpuStorage) -> Option<&[Self]>;
+    /// A CPU tensor of these values.
+    fn tensor(v: Vec<Self>, dims: &[usize]) -> Result<Tensor>;
     fn of_f64(v: f64) -> Self;
     /// Runs `f` on this thread's column buffer, which keeps its size
     /// between convolutions (so it is not allocated and zeroed again for
@@ -163,6 +172,15 @@ impl Float for f32 {
     fn storage(v: Vec<f32>) -> CpuStorage {
         CpuStorage::F32(v)
     }
+    fn tensor(v: Vec<f32>, dims: &[usize]) -> Result<Tensor> {
+        Tensor::from_vec(v, dims, &candle_core::Device::Cpu)
+    }
+    fn elements(s: &CpuStorage) -> Option<&[f32]> {
+        match s {
+            CpuStorage::F32(v) => Some(v),
+            _ => None,
+        }
+    }
     fn of_f64(v: f64) -> f32 {
         v as f32
     }
@@ -173,6 +191,15 @@ impl Float for f64 {
     const ONE: f64 = 1.0;
     fn storage(v: Vec<f64>) -> CpuStorage {
         CpuStorage::F64(v)
+    }
+    fn tensor(v: Vec<f64>, dims: &[usize]) -> Result<Tensor> {
+        Tensor::from_vec(v, dims, &candle_core::Device::Cpu)
+    }
+    fn elements(s: &CpuStorage) -> Option<&[f64]> {
+        match s {
+            CpuStorage::F64(v) => Some(v),
+            _ => None,
+        }
     }
     fn of_f64(v: f64) -> f64 {
         v
@@ -354,12 +381,12 @@ fn columns<'a, T: Float>(xb: &'a [T], g: &Geom, col: &'a mut Vec<T>) -> &'a [T] 
 
 /// What [`forward`] applies to each image's output in place: a bias per
 /// output channel, then a ReLU.
-struct Epilogue<'a> {
+pub(crate) struct Epilogue<'a> {
     bias: Option<&'a [f64]>,
     relu: bool,
 }
 
-fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> Vec<T> {
+pub(crate) fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let mut out = vec![T::default(); g.b * g.cout * ohw];
     let (par_images, gemm_threads) = split(g.b);
@@ -394,7 +421,7 @@ fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> Vec<T> {
 }
 
 /// `dX = col2im(Wᵀ·dY)` for every image.
-fn backward_input<T: Float>(dy: &[T], k: &[T], g: &Geom) -> Vec<T> {
+pub(crate) fn backward_input<T: Float>(dy: &[T], k: &[T], g: &Geom) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let mut dx = vec![T::default(); g.b * chw];
     let (par_images, gemm_threads) = split(g.b);
@@ -413,7 +440,7 @@ fn backward_input<T: Float>(dy: &[T], k: &[T], g: &Geom) -> Vec<T> {
 }
 
 /// `dW = Σ_b dY_b · col_bᵀ`, partial sums per thread added at the end.
-fn backward_kernel<T: Float>(x: &[T], dy: &[T], g: &Geom) -> Vec<T> {
+pub(crate) fn backward_kernel<T: Float>(x: &[T], dy: &[T], g: &Geom) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let (par_images, gemm_threads) = split(g.b);
     let add_image = |dw: &mut Vec<T>, col: &mut Vec<T>, bi: usize| {
@@ -486,7 +513,7 @@ pub(crate) fn dispatch(
 }
 
 /// No bias, no ReLU.
-const NONE: Epilogue<'static> = Epilogue {
+pub(crate) const NONE: Epilogue<'static> = Epilogue {
     bias: None,
     relu: false,
 };
@@ -802,7 +829,7 @@ pub fn conv2d_bias(x: &Tensor, kernel: &Tensor, bias: &Tensor, p: ConvParams) ->
 }
 
 /// Whether our kernels run on `x` (CPU, f32 or f64, not switched off).
-fn ours(x: &Tensor) -> bool {
+pub(crate) fn ours(x: &Tensor) -> bool {
     x.device().is_cpu()
         && matches!(x.dtype(), candle_core::DType::F32 | candle_core::DType::F64)
         && !USE_CANDLE.load(std::sync::atomic::Ordering::Relaxed)

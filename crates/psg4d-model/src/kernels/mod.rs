@@ -2,6 +2,7 @@
 //! for this model (measured in `benches/kernels.rs`).
 
 pub mod conv;
+pub mod fused;
 pub mod norm;
 pub mod pool;
 

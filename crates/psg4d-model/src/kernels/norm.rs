@@ -36,7 +36,7 @@ impl Real for f64 {
 }
 
 /// Per-channel `(mean, biased variance)` of `x: B×C×HW`.
-fn stats<T: Real>(x: &[T], b: usize, c: usize, hw: usize) -> Vec<(f64, f64)> {
+pub(crate) fn stats<T: Real>(x: &[T], b: usize, c: usize, hw: usize) -> Vec<(f64, f64)> {
     (0..c)
         .into_par_iter()
         .map(|ch| {
@@ -100,7 +100,7 @@ fn bn_forward<T: Real>(
 }
 
 /// `[dx (len x), dγ (C), dβ (C)]`.
-fn bn_backward<T: Real>(
+pub(crate) fn bn_backward<T: Real>(
     x: &[T],
     g: &[T],
     dy: &[T],
@@ -306,15 +306,26 @@ impl BatchNorm2d {
                 .broadcast_add(&self.bias.reshape((1, c, 1, 1))?)?;
             (y, mean.detach().flatten_all()?, var.detach().flatten_all()?)
         };
-        // Running statistics from the same batch (no gradient).
-        let n = (b * h * w) as f64;
+        self.update_running(&mean, &var, b * h * w)?;
+        Ok(y)
+    }
+
+    /// `(γ, β, ε)` for an op that applies this batch norm itself.
+    pub(crate) fn affine(&self) -> (&Tensor, &Tensor, f64) {
+        (&self.weight, &self.bias, self.eps)
+    }
+
+    /// Moves the running statistics towards a batch's (mean and biased
+    /// variance per channel over `n` values; no gradient), as PyTorch does:
+    /// the variance enters unbiased.
+    pub(crate) fn update_running(&self, mean: &Tensor, var: &Tensor, n: usize) -> Result<()> {
+        let n = n as f64;
         let m = self.momentum;
         self.running_mean
             .set(&((self.running_mean.as_tensor() * (1.0 - m))? + (mean * m)?)?)?;
         self.running_var.set(
             &((self.running_var.as_tensor() * (1.0 - m))? + (var * (m * n / (n - 1.0).max(1.0)))?)?,
-        )?;
-        Ok(y)
+        )
     }
 }
 
