@@ -207,31 +207,50 @@ impl Float for f64 {
     scratch!(f64);
 }
 
-/// `x` (one image, `cin×h×w`) into `col` (`ckk × ohw`).
-fn im2col<T: Float>(x: &[T], g: &Geom, col: &mut [T]) {
+/// Elements below which a pass over one image stays on one thread (rayon's
+/// hand-off costs more than it saves).
+const PAR_MIN: usize = 1 << 15;
+
+/// `x` (one image, `cin×h×w`) into `col` (`ckk × ohw`), the input
+/// channels spread over the threads when `parallel` (when the images are
+/// not, as in inference).
+fn im2col<T: Float>(x: &[T], g: &Geom, col: &mut [T], parallel: bool) {
+    let rows = g.kh * g.kw * g.ohw();
+    let col = &mut col[..g.cin * rows];
+    if parallel && g.cin > 1 && col.len() >= PAR_MIN {
+        col.par_chunks_mut(rows)
+            .enumerate()
+            .for_each(|(c, dst)| im2col_channel(x, g, c, dst));
+    } else {
+        for (c, dst) in col.chunks_mut(rows).enumerate() {
+            im2col_channel(x, g, c, dst);
+        }
+    }
+}
+
+/// Input channel `c`'s `kh·kw` rows of the column matrix.
+fn im2col_channel<T: Float>(x: &[T], g: &Geom, c: usize, rows: &mut [T]) {
     let (ohw, s) = (g.ohw(), g.p.stride);
-    for c in 0..g.cin {
-        let plane = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
-        for ki in 0..g.kh {
-            let (ylo, yhi, y0) = g.span(ki, g.h, g.oh);
-            for kj in 0..g.kw {
-                let (xlo, xhi, x0) = g.span(kj, g.w, g.ow);
-                let row = ((c * g.kh + ki) * g.kw + kj) * ohw;
-                let dst = &mut col[row..row + ohw];
-                dst[..ylo * g.ow].fill(T::default());
-                dst[yhi * g.ow..].fill(T::default());
-                for oy in ylo..yhi {
-                    let iy = y0 + (oy - ylo) * s;
-                    let d = &mut dst[oy * g.ow..(oy + 1) * g.ow];
-                    let src = &plane[iy * g.w..(iy + 1) * g.w];
-                    d[..xlo].fill(T::default());
-                    d[xhi..].fill(T::default());
-                    if s == 1 {
-                        d[xlo..xhi].copy_from_slice(&src[x0..x0 + (xhi - xlo)]);
-                    } else {
-                        for (v, &x) in d[xlo..xhi].iter_mut().zip(src[x0..].iter().step_by(s)) {
-                            *v = x;
-                        }
+    let plane = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
+    for ki in 0..g.kh {
+        let (ylo, yhi, y0) = g.span(ki, g.h, g.oh);
+        for kj in 0..g.kw {
+            let (xlo, xhi, x0) = g.span(kj, g.w, g.ow);
+            let row = (ki * g.kw + kj) * ohw;
+            let dst = &mut rows[row..row + ohw];
+            dst[..ylo * g.ow].fill(T::default());
+            dst[yhi * g.ow..].fill(T::default());
+            for oy in ylo..yhi {
+                let iy = y0 + (oy - ylo) * s;
+                let d = &mut dst[oy * g.ow..(oy + 1) * g.ow];
+                let src = &plane[iy * g.w..(iy + 1) * g.w];
+                d[..xlo].fill(T::default());
+                d[xhi..].fill(T::default());
+                if s == 1 {
+                    d[xlo..xhi].copy_from_slice(&src[x0..x0 + (xhi - xlo)]);
+                } else {
+                    for (v, &x) in d[xlo..xhi].iter_mut().zip(src[x0..].iter().step_by(s)) {
+                        *v = x;
                     }
                 }
             }
@@ -369,13 +388,14 @@ fn each_image<T: Float>(
 }
 
 /// The column matrix (`ckk × ohw`) of one image: the image itself for a
-/// pointwise convolution, else im2col into `col`.
-fn columns<'a, T: Float>(xb: &'a [T], g: &Geom, col: &'a mut Vec<T>) -> &'a [T] {
+/// pointwise convolution, else im2col into `col` (over the threads when
+/// `parallel`).
+fn columns<'a, T: Float>(xb: &'a [T], g: &Geom, col: &'a mut Vec<T>, parallel: bool) -> &'a [T] {
     if g.pointwise() {
         return xb;
     }
     col.resize(g.ckk() * g.ohw(), T::default());
-    im2col(xb, g, col);
+    im2col(xb, g, col, parallel);
     col
 }
 
@@ -392,7 +412,7 @@ pub(crate) fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> V
     let (par_images, gemm_threads) = split(g.b);
     let bias: Option<Vec<T>> = epi.bias.map(|b| b.iter().map(|&v| T::of_f64(v)).collect());
     each_image(&mut out, g.cout * ohw, par_images > 1, |(bi, o), col| {
-        let src = columns(&x[bi * chw..(bi + 1) * chw], g, col);
+        let src = columns(&x[bi * chw..(bi + 1) * chw], g, col, gemm_threads > 1);
         matmul(
             o,
             (g.cout, ohw, ckk),
@@ -402,7 +422,7 @@ pub(crate) fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> V
             gemm_threads,
         );
         if bias.is_some() || epi.relu {
-            for (c, plane) in o.chunks_exact_mut(ohw).enumerate() {
+            let finish = |(c, plane): (usize, &mut [T])| {
                 let b = bias.as_ref().map(|b| b[c]);
                 for v in plane.iter_mut() {
                     if let Some(b) = b {
@@ -414,6 +434,11 @@ pub(crate) fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> V
                         *v = T::default();
                     }
                 }
+            };
+            if gemm_threads > 1 && o.len() >= PAR_MIN {
+                o.par_chunks_exact_mut(ohw).enumerate().for_each(finish);
+            } else {
+                o.chunks_exact_mut(ohw).enumerate().for_each(finish);
             }
         }
     });
@@ -444,7 +469,7 @@ pub(crate) fn backward_kernel<T: Float>(x: &[T], dy: &[T], g: &Geom) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let (par_images, gemm_threads) = split(g.b);
     let add_image = |dw: &mut Vec<T>, col: &mut Vec<T>, bi: usize| {
-        let src = columns(&x[bi * chw..(bi + 1) * chw], g, col);
+        let src = columns(&x[bi * chw..(bi + 1) * chw], g, col, gemm_threads > 1);
         let dyb = &dy[bi * g.cout * ohw..(bi + 1) * g.cout * ohw];
         matmul(
             dw,
@@ -1094,6 +1119,34 @@ mod tests {
                 .fold(0.0, f64::max);
             assert!(d < 1e-5, "case {i} f32: max difference {d}");
         }
+    }
+
+    /// One image large enough that its im2col and its bias/ReLU pass run
+    /// over the threads (inference's case): the same values as candle's
+    /// convolution, and the fused epilogue the same bits as the steps.
+    #[test]
+    fn a_single_large_image_split_over_threads_is_exact() {
+        let p = ConvParams {
+            stride: 1,
+            padding: 1,
+            dilation: 1,
+        };
+        let (x, k, b) = (
+            rand(&[1, 3, 64, 70], 7),
+            rand(&[8, 3, 3, 3], 8),
+            rand(&[8], 9),
+        );
+        const { assert!(3 * 9 * 64 * 70 >= PAR_MIN && 8 * 64 * 70 >= PAR_MIN) };
+        let ours = conv2d(&x, &k, p).unwrap();
+        let theirs = x.conv2d(&k, 1, 1, 1, 1).unwrap();
+        assert!(max_diff(&vec(&ours), &vec(&theirs)) < 1e-12);
+        let want = ours
+            .broadcast_add(&b.reshape((1, 8, 1, 1)).unwrap())
+            .unwrap()
+            .relu()
+            .unwrap();
+        let got = conv2d_eval(&x, &k, Some(&b), p, true).unwrap();
+        assert_eq!(vec(&got), vec(&want));
     }
 
     /// Central differences of `Σ conv(x, k) ⊙ r` against both gradients.
