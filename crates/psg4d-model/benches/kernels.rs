@@ -9,7 +9,8 @@
 //!    ceiling.
 //! 3. The whole `cpu_small()` training step (forward, loss, backward,
 //!    AdamW) at batch 4, 128×160, 240×320 (padded to 256×320 inside) and
-//!    256×320 with fused conv + batch-norm layers, with the same layers from
+//!    256×320 as two halves of the batch on two threads (`"batch_splits":
+//!    2`), with fused conv + batch-norm layers, with the same layers from
 //!    separate ops, and with candle's convolution (the three alternate step
 //!    by step), and one inference frame at 128×160 and 240×320, with our
 //!    convolution and with candle's.
@@ -18,15 +19,17 @@
 //! on them). `PSG4D_BENCH_REPS` sets the repetitions (default 5);
 //! `PSG4D_BENCH_PROFILE=1` runs only our 128×160 step (for `perf record`),
 //! `PSG4D_BENCH_PROFILE=240x320` that size's, `=infer:240x320` inference
-//! frames at that size. `PSG4D_BENCH_AB=HxW` times only the step with
-//! fused layers against the same step from separate ops, alternating.
+//! frames at that size. `PSG4D_BENCH_AB=HxW` times only the step as two
+//! halves on two threads, with fused layers, and from separate ops,
+//! alternating.
 
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use psg4d_model::engine::optim::AdamW;
+use psg4d_model::engine::split::{sum_gradients, BatchSplit};
 use psg4d_model::kernels::conv::{conv2d, use_candle_convolution, ConvParams};
 use psg4d_model::kernels::fused::use_separate_layers;
-use psg4d_model::mask2former::criterion::{batch_loss, LossWeights, Target};
+use psg4d_model::mask2former::criterion::{batch_loss, batch_loss_from, LossWeights, Target};
 use psg4d_model::stage1::config::SegConfig;
 use psg4d_model::stage1::model::SegModel;
 use std::time::Instant;
@@ -138,6 +141,8 @@ fn conv_table(ceiling: f64) {
 struct Step {
     model: SegModel,
     opt: AdamW,
+    vars: Vec<(String, Var)>,
+    split: BatchSplit,
     rgb: Tensor,
     depth: Tensor,
     targets: Vec<Target>,
@@ -150,7 +155,7 @@ fn step_setup(size: [usize; 2], batch: usize) -> Step {
     let vm = VarMap::new();
     let model = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
     psg4d_model::init::seeded_init(&vm, 0).unwrap();
-    let vars = vm
+    let vars: Vec<(String, Var)> = vm
         .data()
         .lock()
         .unwrap()
@@ -174,7 +179,9 @@ fn step_setup(size: [usize; 2], batch: usize) -> Step {
         .collect();
     Step {
         model,
-        opt: AdamW::new(vars, 0.05),
+        opt: AdamW::new(vars.clone(), 0.05),
+        vars,
+        split: BatchSplit::new(2).unwrap(),
         rgb: rand(&[batch, 3, h, w]),
         depth: Tensor::rand(0f32, 1.0, (batch, 2, h, w), &dev).unwrap(),
         targets,
@@ -190,12 +197,15 @@ enum Mode {
     Separate,
     /// candle's convolution, separate ops.
     Candle,
+    /// Fused layers, the batch as two halves on two threads
+    /// (`"batch_splits": 2`).
+    Split,
 }
 
 impl Mode {
     fn set(self) {
         use_candle_convolution(self == Mode::Candle);
-        use_separate_layers(self != Mode::Fused);
+        use_separate_layers(matches!(self, Mode::Separate | Mode::Candle));
     }
 }
 
@@ -215,6 +225,47 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], f64)>> {
             mode.set();
             let c0 = cpu_seconds();
             let t0 = Instant::now();
+            if mode == Mode::Split {
+                // Forward, loss and backward of the two halves at once.
+                let b = s.rgb.dim(0).unwrap();
+                let ranges = psg4d_model::engine::split::ranges(b, 2);
+                let model = &s.model;
+                let (rgb, depth, targets) = (&s.rgb, &s.depth, &s.targets);
+                let out = s.split.run(|k| {
+                    let r = ranges[k].clone();
+                    let n = r.len();
+                    let o = model
+                        .forward_t(
+                            &rgb.narrow(0, r.start, n).unwrap(),
+                            &depth.narrow(0, r.start, n).unwrap(),
+                            true,
+                        )
+                        .unwrap();
+                    let loss = (batch_loss_from(
+                        &o.predictions,
+                        &targets[r.clone()],
+                        &LossWeights::default(),
+                        i as u64,
+                        r.start,
+                    )
+                    .unwrap()
+                        * (n as f64 / b as f64))
+                        .unwrap();
+                    let _ = loss.to_scalar::<f32>().unwrap();
+                    Ok(loss.backward().unwrap())
+                });
+                let grads = sum_gradients(&s.vars, out.unwrap()).unwrap();
+                let t3 = Instant::now();
+                s.opt.step(&grads, 1e-4, 1.0).unwrap();
+                let t4 = Instant::now();
+                if i > 0 {
+                    let d = |a: Instant, b: Instant| (b - a).as_secs_f64();
+                    parts[m].push([f64::NAN, f64::NAN, d(t0, t3), d(t3, t4), d(t0, t4)]);
+                    cpu[m].0 += cpu_seconds() - c0;
+                    cpu[m].1 += d(t0, t4);
+                }
+                continue;
+            }
             let out = s.model.forward_t(&s.rgb, &s.depth, true).unwrap();
             let t1 = Instant::now();
             let loss = batch_loss(
@@ -253,7 +304,7 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], f64)>> {
             let mut med = [0.0; 5];
             for (j, v) in med.iter_mut().enumerate() {
                 let mut col: Vec<f64> = parts[m].iter().map(|p| p[j]).collect();
-                col.sort_by(|a, b| a.partial_cmp(b).unwrap());
+                col.sort_by(f64::total_cmp);
                 *v = col[col.len() / 2];
             }
             Some((
@@ -281,15 +332,22 @@ fn cpu_seconds() -> f64 {
 fn step_table() {
     println!("\n| training step, batch 4 | ops | forward ms | loss ms | backward ms | AdamW ms | total ms | CPU busy | vs candle |");
     println!("|---|---|---|---|---|---|---|---|---|");
-    let modes = [Mode::Fused, Mode::Separate, Mode::Candle];
+    let modes = [Mode::Split, Mode::Fused, Mode::Separate, Mode::Candle];
     for size in [[128, 160], [240, 320], [256, 320]] {
         let mut s = step_setup(size, 4);
         let rows = time_steps(&mut s, &modes);
-        let candle_total = rows[2].map(|r| r.0[4]);
+        let candle_total = rows[3].map(|r| r.0[4]);
         let name = format!("{}×{}", size[0], size[1]);
-        let ms = |v: f64| format!("{:.0}", v * 1e3);
+        let ms = |v: f64| {
+            if v.is_nan() {
+                "—".to_string()
+            } else {
+                format!("{:.0}", v * 1e3)
+            }
+        };
         for (mode, row) in modes.iter().zip(&rows) {
             let label = match mode {
+                Mode::Split => "ours, fused, 2 parts on 2 threads",
                 Mode::Fused => "ours, fused layers",
                 Mode::Separate => "ours, separate ops",
                 Mode::Candle => "candle conv",
@@ -369,11 +427,11 @@ fn main() {
     if let Ok(v) = std::env::var("PSG4D_BENCH_AB") {
         let (h, w) = v.split_once('x').expect("PSG4D_BENCH_AB=HxW");
         let mut s = step_setup([h.parse().unwrap(), w.parse().unwrap()], 4);
-        let rows = time_steps(&mut s, &[Mode::Fused, Mode::Separate]);
-        for (name, r) in ["fused", "separate"].iter().zip(rows) {
+        let rows = time_steps(&mut s, &[Mode::Split, Mode::Fused, Mode::Separate]);
+        for (name, r) in ["fused, 2 parts", "fused", "separate"].iter().zip(rows) {
             let (t, busy) = r.expect("step runs");
             println!(
-                "{name}: forward {:.0} backward {:.0} total {:.0} ms, CPU busy {:.0} %",
+                "{name}: forward {:.0} backward {:.0} (with forward and loss where NaN) total {:.0} ms, CPU busy {:.0} %",
                 t[0] * 1e3,
                 t[2] * 1e3,
                 t[4] * 1e3,

@@ -501,9 +501,11 @@ fn point_supervised_training_runs_and_resumes_exactly() {
     simulate_hoi(&data, 3, 6, 2);
     let mut cfg = tiny_seg_config(2);
     cfg["train"]["mask_targets"] = "points".into();
-    // Streamed frames with repeat-factor sampling and scale-jitter crops.
+    // Streamed frames with repeat-factor sampling and scale-jitter crops,
+    // each batch as two parts on two threads.
     cfg["train"]["repeat_threshold"] = 0.5.into();
     cfg["train"]["crop_scale"] = serde_json::json!([0.5, 2.0]);
+    cfg["train"]["batch_splits"] = 2.into();
     let cfg_path = d.path().join("points.json");
     std::fs::write(&cfg_path, cfg.to_string()).unwrap();
     let train = |out: &std::path::Path, extra: &[&str]| {
@@ -518,6 +520,7 @@ fn point_supervised_training_runs_and_resumes_exactly() {
         serde_json::from_str(&std::fs::read_to_string(full.join("config.json")).unwrap()).unwrap();
     assert_eq!(saved["train"]["mask_targets"], "points");
     assert_eq!(saved["train"]["crop_scale"], serde_json::json!([0.5, 2.0]));
+    assert_eq!(saved["train"]["batch_splits"], 2);
     let sampling: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(full.join("sampling.json")).unwrap())
             .unwrap();
@@ -542,7 +545,8 @@ fn point_supervised_training_runs_and_resumes_exactly() {
         "{losses:?}"
     );
     // Importance sampling, the order and the crops draw from seeded
-    // streams: a resumed run is exact.
+    // streams, and the parts' gradients and batch-norm statistics are
+    // combined in a fixed order: a resumed run is exact.
     let part = d.path().join("part");
     train(&part, &["--stop-after", "1"]);
     train(&part, &["--resume"]);

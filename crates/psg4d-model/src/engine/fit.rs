@@ -119,6 +119,36 @@ pub trait Step {
         step: u64,
     ) -> Result<Option<Tensor>>;
 
+    /// The batch's loss value and gradient, the gradient possibly in parts
+    /// to be summed (a batch split over threads); `None` as for
+    /// [`Step::loss`]. Default: [`Step::loss`], then one backward pass
+    /// (none when the loss is not finite: the loop stops on it).
+    fn loss_and_grads(
+        &mut self,
+        batch: &[usize],
+        loaded: <Self::Loader as Load>::Batch,
+        rng: &mut Rng,
+        step: u64,
+    ) -> Result<Option<Gradients>> {
+        let Some(loss) = self.loss(batch, loaded, rng, step)? else {
+            return Ok(None);
+        };
+        let value = loss
+            .to_scalar::<f32>()
+            .map_err(ModelError::tensor("loss"))?;
+        if !value.is_finite() {
+            return Ok(Some(Gradients {
+                loss: value,
+                parts: Vec::new(),
+            }));
+        }
+        let grads = loss.backward().map_err(ModelError::tensor("backward"))?;
+        Ok(Some(Gradients {
+            loss: value,
+            parts: vec![grads],
+        }))
+    }
+
     /// Names batch number `index` (samples `batch`) in an error message.
     fn describe(&self, index: usize, batch: &[usize]) -> String;
 
@@ -152,6 +182,12 @@ pub struct EpochMetrics<V> {
     pub train_seconds: f64,
     /// Training and validation.
     pub seconds: f64,
+}
+
+/// A batch's loss value and its gradient as parts whose sum it is.
+pub struct Gradients {
+    pub loss: f32,
+    pub parts: Vec<candle_core::backprop::GradStore>,
 }
 
 /// What the loop reports to its caller (for progress bars).
@@ -199,7 +235,7 @@ pub fn fit<S: Step>(
         .iter()
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect();
-    let mut opt = AdamW::new(vars, schedule.weight_decay);
+    let mut opt = AdamW::new(vars.clone(), schedule.weight_decay);
     let ck = Checkpoint::open(run.out)?;
     let first_epoch = ck.start(run.config, run.resume, vm, &mut opt)?;
     let mut step = prepare()?;
@@ -225,12 +261,10 @@ pub fn fit<S: Step>(
         let (mut sum, mut steps) = (0f64, 0u64);
         prefetch(step.loader(), epoch, &batches, |bi, loaded| {
             let batch = batches[bi];
-            let Some(loss) = step.loss(batch, loaded, &mut rng, opt.step)? else {
+            let Some(g) = step.loss_and_grads(batch, loaded, &mut rng, opt.step)? else {
                 return Ok(());
             };
-            let lv = loss
-                .to_scalar::<f32>()
-                .map_err(ModelError::tensor("loss"))?;
+            let lv = g.loss;
             if !lv.is_finite() {
                 return Err(ModelError::Diverged {
                     epoch,
@@ -238,7 +272,7 @@ pub fn fit<S: Step>(
                     loss: lv,
                 });
             }
-            let grads = loss.backward().map_err(ModelError::tensor("backward"))?;
+            let grads = super::split::sum_gradients(&vars, g.parts)?;
             let lr = learning_rate(schedule.lr, opt.step, schedule.warmup_steps, total);
             opt.step(&grads, lr, schedule.clip)
                 .map_err(ModelError::tensor("optimiser"))?;

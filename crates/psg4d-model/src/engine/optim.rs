@@ -4,6 +4,7 @@
 
 use candle_core::backprop::GradStore;
 use candle_core::{Result, Tensor, Var};
+use rayon::prelude::*;
 use std::collections::HashMap;
 
 pub struct AdamW {
@@ -33,13 +34,21 @@ impl AdamW {
         }
     }
 
-    /// The global L2 norm of the gradients.
+    /// The global L2 norm of the gradients: each variable's sum of squares
+    /// on any thread, added in name order (the same bits on any number of
+    /// threads).
     pub fn grad_norm(&self, grads: &GradStore) -> Result<f64> {
+        let sums: Vec<f64> = self
+            .vars
+            .par_iter()
+            .map(|(_, v)| match grads.get(v) {
+                Some(g) => Ok(g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64),
+                None => Ok(0.0),
+            })
+            .collect::<Result<_>>()?;
         let mut s = 0f64;
-        for (_, v) in &self.vars {
-            if let Some(g) = grads.get(v) {
-                s += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
-            }
+        for x in sums {
+            s += x;
         }
         Ok(s.sqrt())
     }
@@ -55,23 +64,38 @@ impl AdamW {
         self.step += 1;
         let t = self.step as i32;
         let (bc1, bc2) = (1.0 - self.beta1.powi(t), 1.0 - self.beta2.powi(t));
-        for (name, var) in &self.vars {
-            let Some(g) = grads.get(var) else { continue };
-            // Detached: the moments must not keep each step's graph alive.
-            let g = (g.detach() * scale)?;
-            let m = match self.m.get(name) {
-                Some(m) => ((m * self.beta1)? + (&g * (1.0 - self.beta1))?)?,
-                None => (&g * (1.0 - self.beta1))?,
-            };
-            let v = match self.v.get(name) {
-                Some(v) => ((v * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?,
-                None => (g.sqr()? * (1.0 - self.beta2))?,
-            };
-            let update = ((&m / bc1)? / ((&v / bc2)?.sqrt()? + self.eps)?)?;
-            let decayed = (var.as_tensor().detach() * (1.0 - lr * self.weight_decay))?;
-            var.set(&(decayed - (update * lr)?)?.detach())?;
-            self.m.insert(name.clone(), m.detach());
-            self.v.insert(name.clone(), v.detach());
+        // Every variable's update is independent: spread over the threads
+        // (candle's element-wise ops run on the calling thread).
+        let (b1, b2, eps, wd) = (self.beta1, self.beta2, self.eps, self.weight_decay);
+        let (ms, vs) = (&self.m, &self.v);
+        let moments: Vec<Option<(Tensor, Tensor)>> = self
+            .vars
+            .par_iter()
+            .map(|(name, var)| -> Result<Option<(Tensor, Tensor)>> {
+                let Some(g) = grads.get(var) else {
+                    return Ok(None);
+                };
+                // Detached: the moments must not keep each step's graph alive.
+                let g = (g.detach() * scale)?;
+                let m = match ms.get(name) {
+                    Some(m) => ((m * b1)? + (&g * (1.0 - b1))?)?,
+                    None => (&g * (1.0 - b1))?,
+                };
+                let v = match vs.get(name) {
+                    Some(v) => ((v * b2)? + (g.sqr()? * (1.0 - b2))?)?,
+                    None => (g.sqr()? * (1.0 - b2))?,
+                };
+                let update = ((&m / bc1)? / ((&v / bc2)?.sqrt()? + eps)?)?;
+                let decayed = (var.as_tensor().detach() * (1.0 - lr * wd))?;
+                var.set(&(decayed - (update * lr)?)?.detach())?;
+                Ok(Some((m.detach(), v.detach())))
+            })
+            .collect::<Result<_>>()?;
+        for ((name, _), mv) in self.vars.iter().zip(moments) {
+            if let Some((m, v)) = mv {
+                self.m.insert(name.clone(), m);
+                self.v.insert(name.clone(), v);
+            }
         }
         Ok(norm)
     }

@@ -318,15 +318,119 @@ impl BatchNorm2d {
     /// Moves the running statistics towards a batch's (mean and biased
     /// variance per channel over `n` values; no gradient), as PyTorch does:
     /// the variance enters unbiased.
+    /// Inside [`deferring_running_stats`] the update is recorded instead.
     pub(crate) fn update_running(&self, mean: &Tensor, var: &Tensor, n: usize) -> Result<()> {
-        let n = n as f64;
+        let u = RunningUpdate {
+            running_mean: self.running_mean.clone(),
+            running_var: self.running_var.clone(),
+            momentum: self.momentum,
+            mean: mean.clone(),
+            var: var.clone(),
+            n,
+        };
+        let recorded = DEFERRED.with(|d| match d.borrow_mut().as_mut() {
+            Some(list) => {
+                list.push(u.clone());
+                true
+            }
+            None => false,
+        });
+        if recorded {
+            return Ok(());
+        }
+        u.apply()
+    }
+}
+
+/// One batch norm's pending running-statistics update: the batch's
+/// per-channel mean and biased variance over `n` values.
+#[derive(Debug, Clone)]
+pub struct RunningUpdate {
+    running_mean: candle_core::Var,
+    running_var: candle_core::Var,
+    momentum: f64,
+    mean: Tensor,
+    var: Tensor,
+    n: usize,
+}
+
+impl RunningUpdate {
+    fn apply(&self) -> Result<()> {
+        let n = self.n as f64;
         let m = self.momentum;
         self.running_mean
-            .set(&((self.running_mean.as_tensor() * (1.0 - m))? + (mean * m)?)?)?;
+            .set(&((self.running_mean.as_tensor() * (1.0 - m))? + (&self.mean * m)?)?)?;
         self.running_var.set(
-            &((self.running_var.as_tensor() * (1.0 - m))? + (var * (m * n / (n - 1.0).max(1.0)))?)?,
+            &((self.running_var.as_tensor() * (1.0 - m))?
+                + (&self.var * (m * n / (n - 1.0).max(1.0)))?)?,
         )
     }
+}
+
+thread_local! {
+    static DEFERRED: std::cell::RefCell<Option<Vec<RunningUpdate>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` with this thread's batch norms recording their running-statistics
+/// updates instead of applying them, and returns them in order (for
+/// [`apply_merged`]).
+pub fn deferring_running_stats<R>(f: impl FnOnce() -> R) -> (R, Vec<RunningUpdate>) {
+    let outer = DEFERRED.with(|d| d.borrow_mut().replace(Vec::new()));
+    let r = f();
+    let list = DEFERRED.with(|d| std::mem::replace(&mut *d.borrow_mut(), outer));
+    (r, list.unwrap_or_default())
+}
+
+/// Applies the updates of the parts of one batch (each part's list from
+/// [`deferring_running_stats`], same layers in the same order) as one
+/// update per layer with the whole batch's statistics, pooled exactly:
+/// `μ = Σ nₖμₖ / n`, `σ² = Σ nₖ(σₖ² + (μₖ − μ)²) / n`. So the running
+/// statistics move as if the batch norm had seen the whole batch.
+pub fn apply_merged(parts: &[Vec<RunningUpdate>]) -> Result<()> {
+    let Some(first) = parts.first() else {
+        return Ok(());
+    };
+    for p in parts {
+        if p.len() != first.len() {
+            candle_core::bail!(
+                "batch norm: the batch's parts updated {} and {} layers",
+                first.len(),
+                p.len()
+            );
+        }
+    }
+    for (i, u0) in first.iter().enumerate() {
+        let layer: Vec<&RunningUpdate> = parts.iter().map(|p| &p[i]).collect();
+        if layer
+            .iter()
+            .any(|u| u.running_mean.as_tensor().id() != u0.running_mean.as_tensor().id())
+        {
+            candle_core::bail!("batch norm: the batch's parts ran different layers at update {i}");
+        }
+        let n: usize = layer.iter().map(|u| u.n).sum();
+        let w = |u: &RunningUpdate| u.n as f64 / n.max(1) as f64;
+        let mut mean = (&u0.mean * w(u0))?;
+        for u in &layer[1..] {
+            mean = (mean + (&u.mean * w(u))?)?;
+        }
+        let mut var: Option<Tensor> = None;
+        for u in &layer {
+            let v = ((&u.var + (&u.mean - &mean)?.sqr()?)? * w(u))?;
+            var = Some(match var {
+                None => v,
+                Some(a) => (a + v)?,
+            });
+        }
+        RunningUpdate {
+            mean,
+            var: var.expect("one part"),
+            n,
+            ..u0.clone()
+        }
+        .apply()?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

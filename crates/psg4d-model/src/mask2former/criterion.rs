@@ -206,12 +206,26 @@ pub fn batch_loss(
     w: &LossWeights,
     seed: u64,
 ) -> Result<Tensor> {
+    batch_loss_from(preds, targets, w, seed, 0)
+}
+
+/// [`batch_loss`] of images `first..first + targets.len()` of a larger
+/// batch (a part of it run on its own thread): each image draws the
+/// points it would draw in the whole batch. The mean is over this part.
+pub fn batch_loss_from(
+    preds: &[(Tensor, Tensor)],
+    targets: &[Target],
+    w: &LossWeights,
+    seed: u64,
+    first: usize,
+) -> Result<Tensor> {
     let (_, _, h, wd) = preds[0].1.dims4()?;
     let dev = preds[0].0.device().clone();
     let mut total = Tensor::zeros((), DType::F32, &dev)?;
     for (b, t) in targets.iter().enumerate() {
+        let image = first + b;
         if let Some(sampling) = w.point_sampling {
-            let mut rng = psg4d_core::Rng::derive(seed, b as u64);
+            let mut rng = psg4d_core::Rng::derive(seed, image as u64);
             let uniform = super::point_sample::uniform_points(w.points, &mut rng);
             for (class, masks) in preds {
                 let l = image_loss_points(
@@ -227,7 +241,7 @@ pub fn batch_loss(
             }
             continue;
         }
-        let points = sample_points(h * wd, w.points, seed.wrapping_add(b as u64), &dev)?;
+        let points = sample_points(h * wd, w.points, seed.wrapping_add(image as u64), &dev)?;
         for (class, masks) in preds {
             total = (total + image_loss(&class.i(b)?, &masks.i(b)?, t, &points, w)?)?;
         }

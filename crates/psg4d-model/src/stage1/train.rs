@@ -11,7 +11,7 @@ use super::segment::segment_video;
 use super::stream::{FrameIndex, FrameLoader};
 use crate::engine::{self, EpochMetrics, Event, Rng};
 use crate::error::{ModelError, Result};
-use crate::mask2former::criterion::{batch_loss, LossWeights, Target};
+use crate::mask2former::criterion::{batch_loss_from, LossWeights, Target};
 use crate::tracker::TrackerConfig;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
@@ -53,6 +53,11 @@ pub struct TrainConfig {
     /// cropped (the others are whole frames); unset: every frame.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub crop_prob: Option<f64>,
+    /// Run the batch as this many parts at the same time, each on its own
+    /// thread (batch norm then normalises per part; see
+    /// `engine::split`); unset: the whole batch at once.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub batch_splits: Option<usize>,
 }
 
 /// How stage 1's masks are supervised.
@@ -93,6 +98,7 @@ impl Default for TrainConfig {
             repeat_threshold: None,
             crop_scale: None,
             crop_prob: None,
+            batch_splits: None,
         }
     }
 }
@@ -104,6 +110,14 @@ impl TrainConfig {
             return Err(ModelError::Input(
                 "train.batch_size: expected at least 1, got 0".into(),
             ));
+        }
+        if let Some(n) = self.batch_splits {
+            if n == 0 || n > self.batch_size {
+                return Err(ModelError::Input(format!(
+                    "train.batch_splits: expected 1 to batch_size ({}) parts, got {n}",
+                    self.batch_size
+                )));
+            }
         }
         if let Some(t) = self.repeat_threshold {
             if !(t > 0.0 && t <= 1.0) {
@@ -186,6 +200,58 @@ pub fn seg_val(summary: &psg4d_eval::Stage1Summary) -> SegVal {
     }
 }
 
+impl SegStep<'_> {
+    /// The batch's frames augmented, the draws in frame order.
+    fn augmented(&self, loaded: Vec<Sample>, rng: &mut Rng) -> Vec<Sample> {
+        let mut uni = || rng.f() as f32;
+        loaded
+            .into_iter()
+            .map(|s| augment(s, self.cfg, &mut uni))
+            .collect()
+    }
+
+    /// The loss of frames `range` of the batch `aug`, weighted by their
+    /// share of it (so the parts' losses sum to the batch's mean).
+    fn part_loss(
+        &self,
+        aug: &[Sample],
+        range: std::ops::Range<usize>,
+        step: u64,
+    ) -> Result<Tensor> {
+        let dev = &Device::Cpu;
+        let part = &aug[range.clone()];
+        let refs: Vec<&Sample> = part.iter().collect();
+        let (r, d) = batch(&refs, self.cfg, dev).map_err(ModelError::tensor("batch"))?;
+        let targets: Vec<Target> = part
+            .iter()
+            .map(|s| {
+                let [mh, mw] = s.mask_size;
+                Ok(Target {
+                    labels: s.labels.clone(),
+                    masks: Tensor::from_vec(s.masks.clone(), (s.labels.len(), mh, mw), dev)?,
+                })
+            })
+            .collect::<candle_core::Result<_>>()
+            .map_err(ModelError::tensor("targets"))?;
+        let outp = self
+            .model
+            .forward_t(&r, &d, true)
+            .map_err(ModelError::tensor("forward"))?;
+        let loss = batch_loss_from(
+            &outp.predictions,
+            &targets,
+            &self.weights,
+            self.tcfg.seed ^ step,
+            range.start,
+        )
+        .map_err(ModelError::tensor("loss"))?;
+        if range.len() == aug.len() {
+            return Ok(loss);
+        }
+        (loss * (range.len() as f64 / aug.len() as f64)).map_err(ModelError::tensor("loss"))
+    }
+}
+
 /// One optimisation step of stage 1 over augmented frames.
 struct SegStep<'a> {
     model: SegModel,
@@ -195,6 +261,8 @@ struct SegStep<'a> {
     index: Arc<FrameIndex>,
     val: Vec<String>,
     weights: LossWeights,
+    /// Set when `batch_splits` > 1.
+    split: Option<engine::BatchSplit>,
 }
 
 impl<'a> engine::Step for SegStep<'a> {
@@ -232,37 +300,38 @@ impl<'a> engine::Step for SegStep<'a> {
         rng: &mut Rng,
         step: u64,
     ) -> Result<Option<Tensor>> {
-        let (dev, mcfg) = (&Device::Cpu, self.cfg);
-        let mut uni = || rng.f() as f32;
-        let aug: Vec<Sample> = loaded
-            .into_iter()
-            .map(|s| augment(s, mcfg, &mut uni))
-            .collect();
-        let refs: Vec<&Sample> = aug.iter().collect();
-        let (r, d) = batch(&refs, mcfg, dev).map_err(ModelError::tensor("batch"))?;
-        let targets: Vec<Target> = aug
-            .iter()
-            .map(|s| {
-                let [mh, mw] = s.mask_size;
-                Ok(Target {
-                    labels: s.labels.clone(),
-                    masks: Tensor::from_vec(s.masks.clone(), (s.labels.len(), mh, mw), dev)?,
-                })
-            })
-            .collect::<candle_core::Result<_>>()
-            .map_err(ModelError::tensor("targets"))?;
-        let outp = self
-            .model
-            .forward_t(&r, &d, true)
-            .map_err(ModelError::tensor("forward"))?;
-        let loss = batch_loss(
-            &outp.predictions,
-            &targets,
-            &self.weights,
-            self.tcfg.seed ^ step,
-        )
-        .map_err(ModelError::tensor("loss"))?;
-        Ok(Some(loss))
+        let aug = self.augmented(loaded, rng);
+        Ok(Some(self.part_loss(&aug, 0..aug.len(), step)?))
+    }
+
+    fn loss_and_grads(
+        &mut self,
+        _chunk: &[usize],
+        loaded: Vec<Sample>,
+        rng: &mut Rng,
+        step: u64,
+    ) -> Result<Option<engine::Gradients>> {
+        let aug = self.augmented(loaded, rng);
+        let parts =
+            engine::split::ranges(aug.len(), self.split.as_ref().map_or(1, |sp| sp.parts()));
+        let backward = |range: std::ops::Range<usize>| -> Result<(f32, Option<_>)> {
+            let loss = self.part_loss(&aug, range, step)?;
+            let value = loss
+                .to_scalar::<f32>()
+                .map_err(ModelError::tensor("loss"))?;
+            if !value.is_finite() {
+                return Ok((value, None));
+            }
+            let g = loss.backward().map_err(ModelError::tensor("backward"))?;
+            Ok((value, Some(g)))
+        };
+        let results = match (&self.split, parts.len()) {
+            (Some(sp), n) if n > 1 => sp.run(|k| backward(parts[k].clone()))?,
+            _ => vec![backward(0..aug.len())?],
+        };
+        let loss = results.iter().map(|r| r.0).sum();
+        let parts = results.into_iter().filter_map(|r| r.1).collect();
+        Ok(Some(engine::Gradients { loss, parts }))
     }
 
     fn describe(&self, index: usize, batch: &[usize]) -> String {
@@ -404,6 +473,10 @@ pub fn train_seg(
             weights: LossWeights {
                 point_sampling: (tcfg.mask_targets == MaskTargets::Points).then_some((3.0, 0.75)),
                 ..LossWeights::default()
+            },
+            split: match tcfg.batch_splits {
+                Some(n) if n > 1 => Some(engine::BatchSplit::new(n)?),
+                _ => None,
             },
         })
     };

@@ -191,6 +191,27 @@ fn crop_prob_mixes_whole_frames_and_crops() {
 }
 
 #[test]
+fn batch_splits_must_be_between_one_and_the_batch_size() {
+    for (n, ok) in [(0, false), (1, true), (4, true), (5, false)] {
+        let c = TrainConfig {
+            batch_size: 4,
+            batch_splits: Some(n),
+            ..TrainConfig::default()
+        };
+        match c.check() {
+            Ok(()) => assert!(ok, "{n} parts accepted"),
+            Err(e) => {
+                assert!(!ok, "{n} parts refused");
+                assert_eq!(
+                    e.to_string(),
+                    format!("train.batch_splits: expected 1 to batch_size (4) parts, got {n}")
+                );
+            }
+        }
+    }
+}
+
+#[test]
 fn repeat_factors_come_from_the_categories_each_frame_shows() {
     let d = tempfile::tempdir().unwrap();
     let ds = simulate(d.path());
