@@ -397,6 +397,28 @@ fn inference_table() {
             1.0 / t,
             t * 1e3
         );
+        if !candle {
+            // As `psg4d segment` and `psg4d infer` run a video: one frame
+            // per thread at a time (throughput, not one frame's latency).
+            let pool = psg4d_model::stage1::segment::FramePool::new().unwrap();
+            let k = pool.width() as u32;
+            let items: Vec<u32> = (0..k).collect();
+            let t = median(reps() * 2, || {
+                pool.map(&items, |_| {
+                    let out = s.model.forward_t(&s.rgb, &s.depth, false).unwrap();
+                    let _ = out.queries.sum_all().unwrap().to_scalar::<f32>();
+                    Ok(())
+                })
+                .unwrap();
+            }) / k as f64;
+            println!(
+                "| {}×{}, our conv, {k} frames at once | {:.1} | {:.1} |",
+                size[0],
+                size[1],
+                1.0 / t,
+                t * 1e3
+            );
+        }
     }
     use_candle_convolution(false);
 }

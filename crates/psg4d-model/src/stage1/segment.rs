@@ -37,6 +37,48 @@ fn load_run(run: &RunFolder) -> Result<(SegModel, SegConfig)> {
     Ok((model, cfg))
 }
 
+/// Frames run at the same time, one per thread of the current pool, each
+/// in a pool of its own (its ops on one thread). The results are those of
+/// running the frames one after another.
+pub struct FramePool {
+    split: Option<crate::engine::BatchSplit>,
+}
+
+impl FramePool {
+    pub fn new() -> Result<Self> {
+        let threads = rayon::current_num_threads();
+        Ok(FramePool {
+            split: if threads > 1 {
+                Some(crate::engine::BatchSplit::new(threads)?)
+            } else {
+                None
+            },
+        })
+    }
+
+    /// Frames handled at once.
+    pub fn width(&self) -> usize {
+        self.split.as_ref().map_or(1, |s| s.parts())
+    }
+
+    /// `f` on every item (at most [`FramePool::width`] of them), results
+    /// in order.
+    pub fn map<R: Send>(
+        &self,
+        items: &[u32],
+        f: impl Fn(u32) -> Result<R> + Sync,
+    ) -> Result<Vec<R>> {
+        match &self.split {
+            Some(sp) if items.len() > 1 => {
+                assert!(items.len() <= sp.parts(), "more items than threads");
+                let parts = sp.run(|k| items.get(k).map(|&t| f(t)).transpose())?;
+                Ok(parts.into_iter().flatten().collect())
+            }
+            _ => items.iter().map(|&t| f(t)).collect(),
+        }
+    }
+}
+
 /// The network on frame `t` of a video (resized to the model's input).
 pub fn forward_frame(model: &SegModel, video: &dyn psg4d_data::Video, t: u32) -> Result<SegOutput> {
     let dev = &Device::Cpu;
@@ -130,9 +172,19 @@ pub fn segment_video(
 ) -> Result<(psg4d_core::SceneGraph4D, Vec<TrackOut>)> {
     let (h, w) = video.size();
     let mut tracker = Tracker::new(tracker_cfg.clone());
-    for t in 0..video.num_frames() {
-        tracker.step(t, frame_segments(model, video, t, vocab, pcfg)?);
-        each(t);
+    // Frames are independent until the tracker: one per thread at a time
+    // (much of a forward pass is single-threaded), tracked in order.
+    let frames = FramePool::new()?;
+    let n = video.num_frames();
+    let mut t0 = 0;
+    while t0 < n {
+        let group: Vec<u32> = (t0..n.min(t0 + frames.width() as u32)).collect();
+        let segs = frames.map(&group, |t| frame_segments(model, video, t, vocab, pcfg))?;
+        for (t, s) in group.into_iter().zip(segs) {
+            tracker.step(t, s);
+            each(t);
+        }
+        t0 += frames.width() as u32;
     }
     let tracks = tracker.finish(video.num_frames());
     Ok((

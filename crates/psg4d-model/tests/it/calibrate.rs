@@ -71,3 +71,64 @@ fn calibration_matches_the_direct_path_at_the_current_thresholds() {
     assert_ne!(trials[1].val, trials[0].val);
     assert!(trials[1].thing_recall <= trials[0].thing_recall);
 }
+
+/// `Stage1::track` runs one frame per thread at a time; the scene graph and
+/// the feature tubes are those of running the frames one after another.
+#[test]
+fn frames_at_once_give_the_frame_by_frame_result() {
+    use psg4d_model::stage1::segment::frame_segments;
+    use psg4d_model::tracker::Tracker;
+    let model = Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../models/hoi_cpu_small"
+    ));
+    let stage1 = Stage1::load(model).unwrap();
+    let d = tempfile::tempdir().unwrap();
+    let cfg = SimConfig {
+        preset: Preset::Hoi,
+        videos: 1,
+        frames: 7,
+        width: 160,
+        height: 120,
+        fps: 15.0,
+        seed: 8,
+        splits: vec![("val".into(), 1.0)],
+        scene: None,
+        scene_every: None,
+        sensor: None,
+    };
+    psg4d_sim::simulate(&cfg, OutLayout::Native, d.path(), &psg4d_data::Silent).unwrap();
+    let ds = psg4d_data::open_dataset(d.path(), None).unwrap();
+    let id = ds.splits()["val"][0].clone();
+    let video = ds.video(&id).unwrap();
+    let vocab = ds.vocabulary().clone();
+    let mut order = Vec::new();
+    let (g, tracks) = stage1
+        .track(video.as_ref(), &vocab, &mut |t| order.push(t))
+        .unwrap();
+    assert_eq!(order, (0..7).collect::<Vec<u32>>());
+    let mut tracker = Tracker::new(stage1.settings.tracker.clone());
+    for t in 0..7 {
+        let segs = frame_segments(
+            &stage1.model,
+            video.as_ref(),
+            t,
+            &vocab,
+            &stage1.settings.panoptic,
+        )
+        .unwrap();
+        tracker.step(t, segs);
+    }
+    let want = tracker.finish(7);
+    assert!(!want.is_empty());
+    assert_eq!(tracks.len(), want.len());
+    for (a, b) in tracks.iter().zip(&want) {
+        assert_eq!(a.features, b.features);
+        assert_eq!(a.present, b.present);
+        assert_eq!(
+            serde_json::to_string(&a.entity).unwrap(),
+            serde_json::to_string(&b.entity).unwrap()
+        );
+    }
+    assert_eq!(g.entities.len(), want.len());
+}
