@@ -5,7 +5,7 @@
 
 use super::model::{SegModel, SegOutput};
 use super::panoptic::PanopticConfig;
-use super::segment::{forward_frame, segments_of, FrameGeometry};
+use super::segment::{forward_frame, segments_of, FrameGeometry, FramePool};
 use super::train::{seg_val, SegVal};
 use crate::error::{ModelError, Result};
 use crate::tracker::{tracks_graph, Tracker, TrackerConfig};
@@ -72,19 +72,24 @@ pub fn calibrate(
     grid.check()?;
     let pairs = grid.pairs();
     let mut per: Vec<Vec<psg4d_eval::VideoStage1>> = pairs.iter().map(|_| Vec::new()).collect();
+    let pool = FramePool::new()?;
     for id in ids {
         let video = ds.video(id)?;
         let gt = ds.scene_graph(id, true)?;
         let vocab = ds.vocabulary();
-        let frames: Vec<(SegOutput, FrameGeometry)> = (0..video.num_frames())
-            .map(|t| {
-                let mut out = forward_frame(model, video.as_ref(), t)?;
-                // Post-processing reads the last decoder layer only.
-                let last = out.predictions.len().saturating_sub(1);
-                out.predictions.drain(..last);
-                Ok((out, FrameGeometry::of(video.as_ref(), t)?))
-            })
-            .collect::<Result<_>>()?;
+        let one = |t: u32| -> Result<(SegOutput, FrameGeometry)> {
+            let mut out = forward_frame(model, video.as_ref(), t)?;
+            // Post-processing reads the last decoder layer only.
+            let last = out.predictions.len().saturating_sub(1);
+            out.predictions.drain(..last);
+            Ok((out, FrameGeometry::of(video.as_ref(), t)?))
+        };
+        // One frame per thread at a time, as `segment_video` runs them.
+        let all: Vec<u32> = (0..video.num_frames()).collect();
+        let mut frames: Vec<(SegOutput, FrameGeometry)> = Vec::with_capacity(all.len());
+        for group in all.chunks(pool.width()) {
+            frames.extend(pool.map(group, one)?);
+        }
         each(id);
         let (h, w) = video.size();
         for (k, pcfg) in pairs.iter().enumerate() {
