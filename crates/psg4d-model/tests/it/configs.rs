@@ -75,7 +75,7 @@ fn every_config_file_resolves() {
         assert!(!m.name.is_empty());
         n += 1;
     }
-    assert_eq!(n, 11);
+    assert_eq!(n, 12);
 }
 
 #[test]
