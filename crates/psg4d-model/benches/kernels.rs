@@ -18,8 +18,9 @@
 //! Medians over repeated runs; weights are random (speed does not depend
 //! on them). `PSG4D_BENCH_REPS` sets the repetitions (default 5);
 //! `PSG4D_BENCH_PROFILE=1` runs only our 128×160 step (for `perf record`),
-//! `PSG4D_BENCH_PROFILE=240x320` that size's, `=infer:240x320` inference
-//! frames at that size. `PSG4D_BENCH_AB=HxW` times only the step as two
+//! `PSG4D_BENCH_PROFILE=240x320` that size's, `=split:240x320` that size's
+//! as two halves on two threads, `=infer:240x320` inference frames at that
+//! size. `PSG4D_BENCH_AB=HxW` times only the step as two
 //! halves on two threads, with fused layers, and from separate ops,
 //! alternating.
 
@@ -435,12 +436,16 @@ fn main() {
             println!("frame {:.1} ms", t * 1e3);
             return;
         }
+        let (mode, v) = match v.strip_prefix("split:") {
+            Some(rest) => (Mode::Split, rest),
+            None => (Mode::Fused, v.as_str()),
+        };
         let size = v
             .split_once('x')
             .and_then(|(h, w)| Some([h.parse().ok()?, w.parse().ok()?]))
             .unwrap_or([128, 160]);
         let mut s = step_setup(size, 4);
-        let t = time_steps(&mut s, &[Mode::Fused])[0].expect("step runs");
+        let t = time_steps(&mut s, &[mode])[0].expect("step runs");
         println!("step {:.0} ms", t.0[4] * 1e3);
         return;
     }

@@ -273,8 +273,15 @@ fn col2im<T: Float>(col: &[T], g: &Geom, dx: &mut [T]) {
                     let iy = y0 + (oy - ylo) * s;
                     let sr = &src[oy * g.ow + xlo..oy * g.ow + xhi];
                     let d = &mut plane[iy * g.w + x0..(iy + 1) * g.w];
-                    for (v, &x) in d.iter_mut().step_by(s).zip(sr) {
-                        *v += x;
+                    if s == 1 {
+                        // Contiguous: a plain zip, which vectorises.
+                        for (v, &x) in d[..sr.len()].iter_mut().zip(sr) {
+                            *v += x;
+                        }
+                    } else {
+                        for (v, &x) in d.iter_mut().step_by(s).zip(sr) {
+                            *v += x;
+                        }
                     }
                 }
             }
