@@ -9,22 +9,30 @@ use psg4d_model::stage1::{PanopticConfig, Stage1};
 use psg4d_sim::{write::OutLayout, Preset, SimConfig};
 use std::path::Path;
 
-#[test]
-fn calibration_matches_the_direct_path_at_the_current_thresholds() {
-    let model = Path::new(concat!(
+fn committed_model() -> Stage1 {
+    Stage1::load(Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../../models/hoi_cpu_small"
-    ));
-    let stage1 = Stage1::load(model).unwrap();
+    )))
+    .unwrap()
+}
+
+/// `videos` simulated `hoi` videos of `frames` frames at 160×120, all in
+/// the val split (the folder lives as long as the returned guard).
+fn val_videos(
+    videos: usize,
+    frames: u32,
+    seed: u64,
+) -> (tempfile::TempDir, Box<dyn psg4d_data::Dataset>) {
     let d = tempfile::tempdir().unwrap();
     let cfg = SimConfig {
         preset: Preset::Hoi,
-        videos: 2,
-        frames: 8,
+        videos,
+        frames,
         width: 160,
         height: 120,
         fps: 15.0,
-        seed: 5,
+        seed,
         splits: vec![("val".into(), 1.0)],
         scene: None,
         scene_every: None,
@@ -32,6 +40,13 @@ fn calibration_matches_the_direct_path_at_the_current_thresholds() {
     };
     psg4d_sim::simulate(&cfg, OutLayout::Native, d.path(), &psg4d_data::Silent).unwrap();
     let ds = psg4d_data::open_dataset(d.path(), None).unwrap();
+    (d, ds)
+}
+
+#[test]
+fn calibration_matches_the_direct_path_at_the_current_thresholds() {
+    let stage1 = committed_model();
+    let (_d, ds) = val_videos(2, 8, 5);
     let ids = ds.splits()["val"].clone();
     let current = stage1.settings.panoptic;
     let grid = Grid {
@@ -78,27 +93,8 @@ fn calibration_matches_the_direct_path_at_the_current_thresholds() {
 fn frames_at_once_give_the_frame_by_frame_result() {
     use psg4d_model::stage1::segment::frame_segments;
     use psg4d_model::tracker::Tracker;
-    let model = Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../models/hoi_cpu_small"
-    ));
-    let stage1 = Stage1::load(model).unwrap();
-    let d = tempfile::tempdir().unwrap();
-    let cfg = SimConfig {
-        preset: Preset::Hoi,
-        videos: 1,
-        frames: 7,
-        width: 160,
-        height: 120,
-        fps: 15.0,
-        seed: 8,
-        splits: vec![("val".into(), 1.0)],
-        scene: None,
-        scene_every: None,
-        sensor: None,
-    };
-    psg4d_sim::simulate(&cfg, OutLayout::Native, d.path(), &psg4d_data::Silent).unwrap();
-    let ds = psg4d_data::open_dataset(d.path(), None).unwrap();
+    let stage1 = committed_model();
+    let (_d, ds) = val_videos(1, 7, 8);
     let id = ds.splits()["val"][0].clone();
     let video = ds.video(&id).unwrap();
     let vocab = ds.vocabulary().clone();
