@@ -45,6 +45,12 @@ fn stage1_configs_reproduce_the_committed_models() {
             31,
             Some(8),
         ),
+        (
+            "configs/stage1/gta_320_ft3.json",
+            "models/gta_rgbd_320",
+            31,
+            Some(3),
+        ),
     ] {
         let path = root().join(file);
         let f = config_file::read(&path).unwrap();
