@@ -372,6 +372,12 @@ thread_local! {
         const { std::cell::RefCell::new(None) };
 }
 
+/// Whether this thread's batch norms are recording their updates (inside
+/// [`deferring_running_stats`]).
+pub fn deferring() -> bool {
+    DEFERRED.with(|d| d.borrow().is_some())
+}
+
 /// Runs `f` with this thread's batch norms recording their running-statistics
 /// updates instead of applying them, and returns them in order (for
 /// [`apply_merged`]).

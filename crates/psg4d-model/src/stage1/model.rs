@@ -104,14 +104,29 @@ impl SegModel {
 
     /// The fused feature maps at 1/4, 1/8, 1/16, 1/32.
     fn backbone(&self, rgb: &Tensor, depth: &Tensor, train: bool) -> Result<[Tensor; 4]> {
-        let mut r = self.rgb.stem(rgb, train)?;
         let mut feats = Vec::with_capacity(4);
         match &self.depth {
             Some((dnet, gates)) => {
-                let mut d = dnet.stem(depth, train)?;
+                // The two branches are independent between the gates: run
+                // them on two threads (much of each is single-threaded).
+                // Not while batch-norm updates are being deferred to this
+                // thread (a batch split into parts), which must see them all.
+                let both = |a: &(dyn Fn() -> Result<Tensor> + Sync),
+                            b: &(dyn Fn() -> Result<Tensor> + Sync)|
+                 -> Result<(Tensor, Tensor)> {
+                    if rayon::current_num_threads() > 1 && !crate::kernels::norm::deferring() {
+                        let (x, y) = rayon::join(a, b);
+                        Ok((x?, y?))
+                    } else {
+                        Ok((a()?, b()?))
+                    }
+                };
+                let (mut r, mut d) =
+                    both(&|| self.rgb.stem(rgb, train), &|| dnet.stem(depth, train))?;
                 for (s, gate) in gates.iter().enumerate() {
-                    r = self.rgb.stage(s, &r, train)?;
-                    d = dnet.stage(s, &d, train)?;
+                    (r, d) = both(&|| self.rgb.stage(s, &r, train), &|| {
+                        dnet.stage(s, &d, train)
+                    })?;
                     let (rn, dn, fused) = gate.forward(&r, &d)?;
                     r = rn;
                     d = dn;
@@ -119,6 +134,7 @@ impl SegModel {
                 }
             }
             None => {
+                let mut r = self.rgb.stem(rgb, train)?;
                 for s in 0..4 {
                     r = self.rgb.stage(s, &r, train)?;
                     feats.push(r.clone());
@@ -227,6 +243,65 @@ mod tests {
                 .unwrap();
             assert!(n > 0.0, "{name}: zero gradient");
         }
+    }
+
+    /// The RGB and depth branches run on two threads when there are two;
+    /// the outputs, gradients and running statistics are those of running
+    /// them one after the other on the same two-thread pool (which is what
+    /// happens while batch-norm updates are deferred).
+    #[test]
+    fn branches_on_two_threads_give_the_one_after_the_other_result() {
+        let dev = Device::Cpu;
+        let mut cfg = SegConfig::cpu_small(5);
+        cfg.input_size = [64, 96];
+        let rgb = Tensor::randn(0f32, 1.0, (2, 3, 64, 96), &dev).unwrap();
+        let depth = Tensor::rand(0f32, 1.0, (2, 2, 64, 96), &dev).unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let run = |sequential: bool| {
+            pool.install(|| {
+                let vm = VarMap::new();
+                let m =
+                    SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+                crate::init::seeded_init(&vm, 3).unwrap();
+                let step = || {
+                    let out = m.forward_t(&rgb, &depth, true).unwrap();
+                    let (c, k) = out.predictions.last().unwrap().clone();
+                    let loss =
+                        (c.sum_all().unwrap() + k.sqr().unwrap().mean_all().unwrap()).unwrap();
+                    (c, k, loss.backward().unwrap())
+                };
+                let (c, k, grads) = if sequential {
+                    let (r, updates) = crate::kernels::norm::deferring_running_stats(step);
+                    crate::kernels::norm::apply_merged(&[updates]).unwrap();
+                    r
+                } else {
+                    step()
+                };
+                let data = vm.data().lock().unwrap();
+                let mut names: Vec<&String> = data.keys().collect();
+                names.sort();
+                let v = |t: &Tensor| -> Vec<f32> { t.flatten_all().unwrap().to_vec1().unwrap() };
+                let mut all = vec![v(&c), v(&k)];
+                for n in names {
+                    all.push(v(data[n].as_tensor()));
+                    if let Some(g) = grads.get(&data[n]) {
+                        all.push(v(g));
+                    }
+                }
+                let eval = m.forward_t(&rgb, &depth, false).unwrap();
+                all.push(v(&eval.predictions.last().unwrap().1));
+                all
+            })
+        };
+        let (apart, together) = (run(true), run(false));
+        assert_eq!(apart.len(), together.len());
+        assert!(
+            apart == together,
+            "running the branches at once changed a value"
+        );
     }
 
     /// Frames of any size: padded inside, mask logits cropped to ⌈H/4⌉×⌈W/4⌉,
