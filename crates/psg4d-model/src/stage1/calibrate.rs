@@ -86,10 +86,7 @@ pub fn calibrate(
         };
         // One frame per thread at a time, as `segment_video` runs them.
         let all: Vec<u32> = (0..video.num_frames()).collect();
-        let mut frames: Vec<(SegOutput, FrameGeometry)> = Vec::with_capacity(all.len());
-        for group in all.chunks(pool.width()) {
-            frames.extend(pool.map(group, one)?);
-        }
+        let frames: Vec<(SegOutput, FrameGeometry)> = pool.map(&all, one)?;
         each(id);
         let (h, w) = video.size();
         for (k, pcfg) in pairs.iter().enumerate() {

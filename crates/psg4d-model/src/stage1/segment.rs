@@ -61,21 +61,21 @@ impl FramePool {
         self.split.as_ref().map_or(1, |s| s.parts())
     }
 
-    /// `f` on every item (at most [`FramePool::width`] of them), results
-    /// in order.
+    /// `f` on every item, [`FramePool::width`] at a time, results in order.
     pub fn map<R: Send>(
         &self,
         items: &[u32],
         f: impl Fn(u32) -> Result<R> + Sync,
     ) -> Result<Vec<R>> {
-        match &self.split {
-            Some(sp) if items.len() > 1 => {
-                assert!(items.len() <= sp.parts(), "more items than threads");
-                let parts = sp.run(|k| items.get(k).map(|&t| f(t)).transpose())?;
-                Ok(parts.into_iter().flatten().collect())
-            }
-            _ => items.iter().map(|&t| f(t)).collect(),
+        let Some(sp) = &self.split else {
+            return items.iter().map(|&t| f(t)).collect();
+        };
+        let mut out = Vec::with_capacity(items.len());
+        for group in items.chunks(sp.parts()) {
+            let parts = sp.run(|k| group.get(k).map(|&t| f(t)).transpose())?;
+            out.extend(parts.into_iter().flatten());
         }
+        Ok(out)
     }
 }
 
