@@ -156,13 +156,7 @@ fn step_setup(size: [usize; 2], batch: usize) -> Step {
     let vm = VarMap::new();
     let model = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
     psg4d_model::init::seeded_init(&vm, 0).unwrap();
-    let vars: Vec<(String, Var)> = vm
-        .data()
-        .lock()
-        .unwrap()
-        .iter()
-        .map(|(k, v)| (k.clone(), v.clone()))
-        .collect();
+    let vars = psg4d_model::engine::named_vars(&vm);
     let [h, w] = size;
     let targets = (0..batch)
         .map(|i| {
@@ -210,6 +204,38 @@ impl Mode {
     }
 }
 
+/// The summed gradients of the batch's two halves, run at once on two
+/// threads as `"batch_splits": 2` trains.
+fn split_grads(s: &Step, seed: u64) -> candle_core::backprop::GradStore {
+    let b = s.rgb.dim(0).unwrap();
+    let ranges = psg4d_model::engine::split::ranges(b, 2);
+    let parts = s.split.run(|k| {
+        let r = ranges[k].clone();
+        let n = r.len();
+        let o = s
+            .model
+            .forward_t(
+                &s.rgb.narrow(0, r.start, n).unwrap(),
+                &s.depth.narrow(0, r.start, n).unwrap(),
+                true,
+            )
+            .unwrap();
+        let loss = (batch_loss_from(
+            &o.predictions,
+            &s.targets[r.clone()],
+            &LossWeights::default(),
+            seed,
+            r.start,
+        )
+        .unwrap()
+            * (n as f64 / b as f64))
+            .unwrap();
+        let _ = loss.to_scalar::<f32>().unwrap();
+        Ok(loss.backward().unwrap())
+    });
+    sum_gradients(&s.vars, parts.unwrap()).unwrap()
+}
+
 /// Per mode: median `(forward, loss, backward, optimiser, total)` seconds
 /// of one step and the CPU busy fraction, `None` where the step fails.
 /// The modes alternate step by step, so the machine's drift touches all
@@ -226,63 +252,28 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], f64)>> {
             mode.set();
             let c0 = cpu_seconds();
             let t0 = Instant::now();
-            if mode == Mode::Split {
-                // Forward, loss and backward of the two halves at once.
-                let b = s.rgb.dim(0).unwrap();
-                let ranges = psg4d_model::engine::split::ranges(b, 2);
-                let model = &s.model;
-                let (rgb, depth, targets) = (&s.rgb, &s.depth, &s.targets);
-                let out = s.split.run(|k| {
-                    let r = ranges[k].clone();
-                    let n = r.len();
-                    let o = model
-                        .forward_t(
-                            &rgb.narrow(0, r.start, n).unwrap(),
-                            &depth.narrow(0, r.start, n).unwrap(),
-                            true,
-                        )
-                        .unwrap();
-                    let loss = (batch_loss_from(
-                        &o.predictions,
-                        &targets[r.clone()],
-                        &LossWeights::default(),
-                        i as u64,
-                        r.start,
-                    )
-                    .unwrap()
-                        * (n as f64 / b as f64))
-                        .unwrap();
-                    let _ = loss.to_scalar::<f32>().unwrap();
-                    Ok(loss.backward().unwrap())
-                });
-                let grads = sum_gradients(&s.vars, out.unwrap()).unwrap();
-                let t3 = Instant::now();
-                s.opt.step(&grads, 1e-4, 1.0).unwrap();
-                let t4 = Instant::now();
-                if i > 0 {
-                    let d = |a: Instant, b: Instant| (b - a).as_secs_f64();
-                    parts[m].push([f64::NAN, f64::NAN, d(t0, t3), d(t3, t4), d(t0, t4)]);
-                    cpu[m].0 += cpu_seconds() - c0;
-                    cpu[m].1 += d(t0, t4);
-                }
-                continue;
-            }
-            let out = s.model.forward_t(&s.rgb, &s.depth, true).unwrap();
-            let t1 = Instant::now();
-            let loss = batch_loss(
-                &out.predictions,
-                &s.targets,
-                &LossWeights::default(),
-                i as u64,
-            )
-            .unwrap();
-            let _ = loss.to_scalar::<f32>().unwrap();
-            let t2 = Instant::now();
-            let grads = match loss.backward() {
-                Ok(g) => g,
-                Err(_) => {
-                    failed[m] = true;
-                    continue;
+            // Forward and loss end times (not separable for the halves,
+            // which run both at once), then the gradients.
+            let (marks, grads) = if mode == Mode::Split {
+                (None, split_grads(s, i as u64))
+            } else {
+                let out = s.model.forward_t(&s.rgb, &s.depth, true).unwrap();
+                let t1 = Instant::now();
+                let loss = batch_loss(
+                    &out.predictions,
+                    &s.targets,
+                    &LossWeights::default(),
+                    i as u64,
+                )
+                .unwrap();
+                let _ = loss.to_scalar::<f32>().unwrap();
+                let t2 = Instant::now();
+                match loss.backward() {
+                    Ok(g) => (Some((t1, t2)), g),
+                    Err(_) => {
+                        failed[m] = true;
+                        continue;
+                    }
                 }
             };
             let t3 = Instant::now();
@@ -290,7 +281,10 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], f64)>> {
             let t4 = Instant::now();
             if i > 0 {
                 let d = |a: Instant, b: Instant| (b - a).as_secs_f64();
-                parts[m].push([d(t0, t1), d(t1, t2), d(t2, t3), d(t3, t4), d(t0, t4)]);
+                parts[m].push(match marks {
+                    Some((t1, t2)) => [d(t0, t1), d(t1, t2), d(t2, t3), d(t3, t4), d(t0, t4)],
+                    None => [f64::NAN, f64::NAN, d(t0, t3), d(t3, t4), d(t0, t4)],
+                });
                 cpu[m].0 += cpu_seconds() - c0;
                 cpu[m].1 += d(t0, t4);
             }
@@ -457,10 +451,13 @@ fn main() {
         let rows = time_steps(&mut s, &[Mode::Split, Mode::Fused, Mode::Separate]);
         for (name, r) in ["fused, 2 parts", "fused", "separate"].iter().zip(rows) {
             let (t, busy) = r.expect("step runs");
+            let passes = if t[0].is_nan() {
+                format!("forward + loss + backward {:.0}", t[2] * 1e3)
+            } else {
+                format!("forward {:.0} backward {:.0}", t[0] * 1e3, t[2] * 1e3)
+            };
             println!(
-                "{name}: forward {:.0} backward {:.0} (with forward and loss where NaN) total {:.0} ms, CPU busy {:.0} %",
-                t[0] * 1e3,
-                t[2] * 1e3,
+                "{name}: {passes} total {:.0} ms, CPU busy {:.0} %",
                 t[4] * 1e3,
                 100.0 * busy
             );

@@ -112,12 +112,14 @@ impl ConvBn {
             let (scale, shift) = self.bn.eval_affine()?;
             let w = self.conv.weight();
             let folded = w.broadcast_mul(&scale.reshape((w.dim(0)?, 1, 1, 1))?)?;
+            // Without a residual the ReLU runs in the convolution's pass.
+            let fold_relu = relu && skip.is_none();
             let y = crate::kernels::conv::conv2d_eval(
                 x,
                 &folded,
                 Some(&shift),
                 self.conv.params(),
-                relu && skip.is_none(),
+                fold_relu,
             )?;
             if skip.is_none() {
                 return Ok(y);

@@ -11,6 +11,7 @@ use super::checkpoint::Checkpoint;
 use super::optim::{learning_rate, AdamW};
 use super::Rng;
 use crate::error::{ModelError, Result};
+use candle_core::backprop::GradStore;
 use candle_core::Tensor;
 use candle_nn::VarMap;
 use serde::{Deserialize, Serialize};
@@ -133,19 +134,10 @@ pub trait Step {
         let Some(loss) = self.loss(batch, loaded, rng, step)? else {
             return Ok(None);
         };
-        let value = loss
-            .to_scalar::<f32>()
-            .map_err(ModelError::tensor("loss"))?;
-        if !value.is_finite() {
-            return Ok(Some(Gradients {
-                loss: value,
-                parts: Vec::new(),
-            }));
-        }
-        let grads = loss.backward().map_err(ModelError::tensor("backward"))?;
+        let (value, grads) = value_and_grads(&loss)?;
         Ok(Some(Gradients {
             loss: value,
-            parts: vec![grads],
+            parts: grads.into_iter().collect(),
         }))
     }
 
@@ -184,10 +176,36 @@ pub struct EpochMetrics<V> {
     pub seconds: f64,
 }
 
+/// A loss's value and, when it is finite, its backward pass (the loop
+/// stops on a loss that is not).
+pub fn value_and_grads(loss: &Tensor) -> Result<(f32, Option<GradStore>)> {
+    let value = loss
+        .to_scalar::<f32>()
+        .map_err(ModelError::tensor("loss"))?;
+    if !value.is_finite() {
+        return Ok((value, None));
+    }
+    let grads = loss.backward().map_err(ModelError::tensor("backward"))?;
+    Ok((value, Some(grads)))
+}
+
+/// The variables of `vm` with their names, sorted by name.
+pub fn named_vars(vm: &VarMap) -> Vec<(String, candle_core::Var)> {
+    let mut vars: Vec<(String, candle_core::Var)> = vm
+        .data()
+        .lock()
+        .expect("lock")
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    vars
+}
+
 /// A batch's loss value and its gradient as parts whose sum it is.
 pub struct Gradients {
     pub loss: f32,
-    pub parts: Vec<candle_core::backprop::GradStore>,
+    pub parts: Vec<GradStore>,
 }
 
 /// What the loop reports to its caller (for progress bars).
@@ -228,13 +246,7 @@ pub fn fit<S: Step>(
     prepare: impl FnOnce() -> Result<S>,
     report: &mut dyn FnMut(Event<S::Val>),
 ) -> Result<Option<EpochMetrics<S::Val>>> {
-    let vars: Vec<(String, candle_core::Var)> = vm
-        .data()
-        .lock()
-        .expect("lock")
-        .iter()
-        .map(|(k, v)| (k.clone(), v.clone()))
-        .collect();
+    let vars = named_vars(vm);
     let mut opt = AdamW::new(vars.clone(), schedule.weight_decay);
     let ck = Checkpoint::open(run.out)?;
     let first_epoch = ck.start(run.config, run.resume, vm, &mut opt)?;

@@ -11,8 +11,8 @@ pub mod split;
 
 pub use checkpoint::{check_safetensors, Checkpoint, TensorsInfo};
 pub use fit::{
-    fit, prefetch, shuffled, EpochMetrics, Event, Gradients, InMemory, Load, Run, Schedule, Step,
-    PREFETCH,
+    fit, named_vars, prefetch, shuffled, value_and_grads, EpochMetrics, Event, Gradients, InMemory,
+    Load, Run, Schedule, Step, PREFETCH,
 };
 pub use optim::{learning_rate, AdamW};
 pub use run_folder::{RunFolder, RunKind};

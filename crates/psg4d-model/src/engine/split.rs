@@ -137,14 +137,7 @@ mod tests {
         vm.data().lock().unwrap()["conv.weight"]
             .set(&rand(&[3, 2, 3, 3], 1, -0.5, 0.5))
             .unwrap();
-        let mut vars: Vec<(String, Var)> = vm
-            .data()
-            .lock()
-            .unwrap()
-            .iter()
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
-        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        let vars = crate::engine::named_vars(&vm);
         (vm, cb, vars)
     }
 
@@ -198,30 +191,19 @@ mod tests {
                 _ => panic!("{name}: a gradient on one side only"),
             }
         }
-        assert!(got
-            .get(
-                vars_a
-                    .iter()
-                    .find(|v| v.0 == "conv.weight")
-                    .unwrap()
-                    .1
-                    .as_tensor()
-            )
-            .is_some());
+        let weight = vm_a.data().lock().unwrap()["conv.weight"].clone();
+        assert!(got.get(weight.as_tensor()).is_some());
         // A third copy sees the whole batch at once: the same running
         // statistics as the pooled parts.
         let (vm_c, cb_c, _) = layer();
         cb_c.forward_t(&x, true).unwrap();
+        let running = |vm: &VarMap, n: &str| vec(vm.data().lock().unwrap()[n].as_tensor());
+        let (fresh, _, _) = layer();
         for n in ["bn.running_mean", "bn.running_var"] {
-            let a = vec(vm_a.data().lock().unwrap()[n].as_tensor());
-            let c = vec(vm_c.data().lock().unwrap()[n].as_tensor());
+            let (a, c) = (running(&vm_a, n), running(&vm_c, n));
             assert!(max_diff(&a, &c) < 1e-12, "{n}: {a:?} vs {c:?}");
-            let b = vec(vm_b.data().lock().unwrap()[n].as_tensor());
-            assert_eq!(
-                b,
-                vec(&layer().0.data().lock().unwrap()[n].as_tensor().clone()),
-                "{n}: deferred updates stay unapplied"
-            );
+            // The sequential copy's updates were recorded, never applied.
+            assert_eq!(running(&vm_b, n), running(&fresh, n), "{n}");
         }
     }
 

@@ -19,7 +19,8 @@
 //! Arguments: `x`, the parameters packed as `[W (flattened), γ, β]` (one
 //! `cat` node, whose backward splits the small gradient), and the residual
 //! when there is one. The op keeps `z` and the batch statistics for its
-//! backward and for the caller's running statistics.
+//! backward (which so needs no pass to compute them again) and for the
+//! caller's running statistics.
 
 use super::conv::{self, ConvParams, Float, Geom};
 use super::norm::{self, Real};
@@ -33,6 +34,8 @@ use std::sync::{Arc, Mutex};
 struct Saved {
     /// The convolution's output, before the batch norm.
     z: Tensor,
+    /// Its per-channel statistics.
+    stats: Stats,
 }
 
 /// Per-channel batch mean and biased variance of the last forward pass.
@@ -115,10 +118,11 @@ impl ConvBnOp {
                 *o = v;
             }
         });
+        *self.stats.lock().expect("conv + batch norm statistics") = st.clone();
         *self.saved.lock().expect("conv + batch norm state") = Some(Saved {
             z: T::tensor(z, &dims)?,
+            stats: st,
         });
-        *self.stats.lock().expect("conv + batch norm statistics") = st;
         Ok((T::storage(y), Shape::from(dims.as_slice())))
     }
 
@@ -147,8 +151,8 @@ impl ConvBnOp {
         dy: &Tensor,
         want_skip: bool,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let z = match &*self.saved.lock().expect("conv + batch norm state") {
-            Some(s) => s.z.clone(),
+        let (z, st) = match &*self.saved.lock().expect("conv + batch norm state") {
+            Some(s) => (s.z.clone(), s.stats.clone()),
             None => candle_core::bail!("conv + batch norm: backward before forward"),
         };
         let dy = dy.contiguous()?;
@@ -197,7 +201,7 @@ impl ConvBnOp {
             dv.into()
         };
         let (c, hw) = (g.cout, g.ohw());
-        let all = norm::bn_backward(zv, gamma, &gz, (g.b, c, hw), self.eps);
+        let all = norm::bn_backward_with(&st, zv, gamma, &gz, (g.b, c, hw), self.eps);
         let (dz, dgb) = all.split_at(zv.len());
         let dx = if x.track_op() {
             Some(T::tensor(conv::backward_input(dz, w, &g), x.dims())?)

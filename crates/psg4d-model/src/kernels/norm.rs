@@ -100,14 +100,26 @@ fn bn_forward<T: Real>(
 }
 
 /// `[dx (len x), dγ (C), dβ (C)]`.
-pub(crate) fn bn_backward<T: Real>(
+fn bn_backward<T: Real>(
     x: &[T],
     g: &[T],
     dy: &[T],
     (b, c, hw): (usize, usize, usize),
     eps: f64,
 ) -> Vec<T> {
-    let st = stats(x, b, c, hw);
+    bn_backward_with(&stats(x, b, c, hw), x, g, dy, (b, c, hw), eps)
+}
+
+/// [`bn_backward`] with the forward pass's statistics `st` of `x` (no
+/// pass to compute them again).
+pub(crate) fn bn_backward_with<T: Real>(
+    st: &[(f64, f64)],
+    x: &[T],
+    g: &[T],
+    dy: &[T],
+    (b, c, hw): (usize, usize, usize),
+    eps: f64,
+) -> Vec<T> {
     let n = (b * hw) as f64;
     // Σ dy and Σ dy·x̂ per channel.
     let sums: Vec<(f64, f64)> = (0..c)
@@ -328,17 +340,13 @@ impl BatchNorm2d {
             var: var.clone(),
             n,
         };
-        let recorded = DEFERRED.with(|d| match d.borrow_mut().as_mut() {
+        DEFERRED.with(|d| match d.borrow_mut().as_mut() {
             Some(list) => {
-                list.push(u.clone());
-                true
+                list.push(u);
+                Ok(())
             }
-            None => false,
-        });
-        if recorded {
-            return Ok(());
-        }
-        u.apply()
+            None => u.apply(),
+        })
     }
 }
 
@@ -420,17 +428,14 @@ pub fn apply_merged(parts: &[Vec<RunningUpdate>]) -> Result<()> {
         for u in &layer[1..] {
             mean = (mean + (&u.mean * w(u))?)?;
         }
-        let mut var: Option<Tensor> = None;
-        for u in &layer {
-            let v = ((&u.var + (&u.mean - &mean)?.sqr()?)? * w(u))?;
-            var = Some(match var {
-                None => v,
-                Some(a) => (a + v)?,
-            });
+        let spread = |u: &RunningUpdate| (&u.var + (&u.mean - &mean)?.sqr()?)? * w(u);
+        let mut var = spread(u0)?;
+        for u in &layer[1..] {
+            var = (var + spread(u)?)?;
         }
         RunningUpdate {
             mean,
-            var: var.expect("one part"),
+            var,
             n,
             ..u0.clone()
         }

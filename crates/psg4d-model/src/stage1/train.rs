@@ -314,16 +314,8 @@ impl<'a> engine::Step for SegStep<'a> {
         let aug = self.augmented(loaded, rng);
         let parts =
             engine::split::ranges(aug.len(), self.split.as_ref().map_or(1, |sp| sp.parts()));
-        let backward = |range: std::ops::Range<usize>| -> Result<(f32, Option<_>)> {
-            let loss = self.part_loss(&aug, range, step)?;
-            let value = loss
-                .to_scalar::<f32>()
-                .map_err(ModelError::tensor("loss"))?;
-            if !value.is_finite() {
-                return Ok((value, None));
-            }
-            let g = loss.backward().map_err(ModelError::tensor("backward"))?;
-            Ok((value, Some(g)))
+        let backward = |range: std::ops::Range<usize>| {
+            engine::value_and_grads(&self.part_loss(&aug, range, step)?)
         };
         let results = match (&self.split, parts.len()) {
             (Some(sp), n) if n > 1 => sp.run(|k| backward(parts[k].clone()))?,
