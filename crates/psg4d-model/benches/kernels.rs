@@ -141,6 +141,9 @@ fn conv_table(ceiling: f64) {
 
 struct Step {
     model: SegModel,
+    /// The same weights as plain tensors, as `psg4d infer` loads them (no
+    /// autograd graph).
+    frozen: SegModel,
     opt: AdamW,
     vars: Vec<(String, Var)>,
     split: BatchSplit,
@@ -157,6 +160,11 @@ fn step_setup(size: [usize; 2], batch: usize) -> Step {
     let model = SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
     psg4d_model::init::seeded_init(&vm, 0).unwrap();
     let vars = psg4d_model::engine::named_vars(&vm);
+    let plain = vars
+        .iter()
+        .map(|(n, v)| (n.clone(), v.as_tensor().detach()))
+        .collect();
+    let frozen = SegModel::new(&cfg, VarBuilder::from_tensors(plain, DType::F32, &dev)).unwrap();
     let [h, w] = size;
     let targets = (0..batch)
         .map(|i| {
@@ -174,6 +182,7 @@ fn step_setup(size: [usize; 2], batch: usize) -> Step {
         .collect();
     Step {
         model,
+        frozen,
         opt: AdamW::new(vars.clone(), 0.05),
         vars,
         split: BatchSplit::new(2).unwrap(),
@@ -367,7 +376,7 @@ fn step_table() {
 /// Median seconds of one inference forward (batch of `s`).
 fn frame_seconds(s: &Step) -> f64 {
     median(reps() * 4, || {
-        let out = s.model.forward_t(&s.rgb, &s.depth, false).unwrap();
+        let out = s.frozen.forward_t(&s.rgb, &s.depth, false).unwrap();
         let _ = out.queries.sum_all().unwrap().to_scalar::<f32>();
     })
 }
@@ -400,7 +409,7 @@ fn inference_table() {
             let items: Vec<u32> = (0..k).collect();
             let t = median(reps() * 2, || {
                 pool.map(&items, |_| {
-                    let out = s.model.forward_t(&s.rgb, &s.depth, false).unwrap();
+                    let out = s.frozen.forward_t(&s.rgb, &s.depth, false).unwrap();
                     let _ = out.queries.sum_all().unwrap().to_scalar::<f32>();
                     Ok(())
                 })
@@ -418,7 +427,48 @@ fn inference_table() {
     use_candle_convolution(false);
 }
 
+/// `PSG4D_BENCH_CONV=b,cin,h,w,cout,k,stride,pad`: our inference
+/// convolution (bias + ReLU in its pass) of that shape alone.
+fn conv_alone(spec: &str) {
+    let v: Vec<usize> = spec
+        .split(',')
+        .map(|x| x.parse().expect("a number"))
+        .collect();
+    let [b, cin, h, w, cout, k, stride, padding] = v[..] else {
+        panic!("PSG4D_BENCH_CONV=b,cin,h,w,cout,k,stride,pad");
+    };
+    let p = ConvParams {
+        stride,
+        padding,
+        dilation: 1,
+    };
+    let x = rand(&[b, cin, h, w]);
+    let kt = rand(&[cout, cin, k, k]);
+    let bias = rand(&[cout]);
+    let t = median(reps() * 4, || {
+        let y = psg4d_model::kernels::conv::conv2d_eval(&x, &kt, Some(&bias), p, true).unwrap();
+        let _ = y.flatten_all().unwrap().get(0).unwrap().to_scalar::<f32>();
+    });
+    let (oh, ow) = (
+        (h + 2 * padding - k) / stride + 1,
+        (w + 2 * padding - k) / stride + 1,
+    );
+    let flops = 2.0 * (b * cout * cin * k * k * oh * ow) as f64;
+    println!(
+        "conv {spec}: {:.3} ms, {:.1} GFLOP/s",
+        t * 1e3,
+        flops / t / 1e9
+    );
+}
+
 fn main() {
+    if let Ok(v) = std::env::var("PSG4D_BENCH_CONV") {
+        println!("GEMM ceiling {:.1} GFLOP/s", gemm_ceiling());
+        for spec in v.split(';') {
+            conv_alone(spec);
+        }
+        return;
+    }
     // `PSG4D_BENCH_PROFILE=1` (or `=HxW`): only our training step at
     // 128×160 (or that size), repeated, for `perf record`.
     // `PSG4D_BENCH_PROFILE=infer:HxW`: inference frames at that size.
@@ -427,7 +477,24 @@ fn main() {
             let (h, w) = size.split_once('x').expect("infer:HxW");
             let s = step_setup([h.parse().unwrap(), w.parse().unwrap()], 1);
             let t = frame_seconds(&s);
-            println!("frame {:.1} ms", t * 1e3);
+            let mut parts = [Vec::new(), Vec::new(), Vec::new()];
+            for _ in 0..reps() * 2 {
+                let (_, d) = s.frozen.forward_profiled(&s.rgb, &s.depth).unwrap();
+                for (p, d) in parts.iter_mut().zip(d) {
+                    p.push(d.as_secs_f64() * 1e3);
+                }
+            }
+            let med = |v: &mut Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            println!(
+                "frame {:.1} ms (backbone {:.1}, pixel decoder {:.1}, transformer decoder {:.1})",
+                t * 1e3,
+                med(&mut parts[0]),
+                med(&mut parts[1]),
+                med(&mut parts[2])
+            );
             return;
         }
         let (mode, v) = match v.strip_prefix("split:") {

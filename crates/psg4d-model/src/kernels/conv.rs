@@ -207,42 +207,71 @@ impl Float for f64 {
     scratch!(f64);
 }
 
-/// Elements below which a pass over one image stays on one thread (rayon's
-/// hand-off costs more than it saves).
-const PAR_MIN: usize = 1 << 15;
+/// Column-matrix elements per tile (256 KiB of f32): a tile's block of
+/// the column matrix is written by im2col and read by its GEMM while it is
+/// still in this core's L2 cache, instead of the whole matrix (up to
+/// 12 MB for the 7×7 stem) going out to memory and back.
+#[cfg(not(test))]
+const TILE_ELEMS: usize = 1 << 16;
+/// This crate's unit tests use small tiles, so that the small shapes they
+/// check against candle, PyTorch and finite differences span many tiles.
+#[cfg(test)]
+const TILE_ELEMS: usize = 1 << 9;
 
-/// `x` (one image, `cin×h×w`) into `col` (`ckk × ohw`), the input
-/// channels spread over the threads when `parallel` (when the images are
-/// not, as in inference).
-fn im2col<T: Float>(x: &[T], g: &Geom, col: &mut [T], parallel: bool) {
-    let rows = g.kh * g.kw * g.ohw();
-    let col = &mut col[..g.cin * rows];
-    if parallel && g.cin > 1 && col.len() >= PAR_MIN {
-        col.par_chunks_mut(rows)
-            .enumerate()
-            .for_each(|(c, dst)| im2col_channel(x, g, c, dst));
-    } else {
-        for (c, dst) in col.chunks_mut(rows).enumerate() {
-            im2col_channel(x, g, c, dst);
-        }
+/// Multiply-adds below which a convolution stays on one thread.
+const PAR_MIN_MACS: usize = 1 << 20;
+
+impl Geom {
+    /// Output rows per tile: as many as keep the tile's columns within
+    /// [`TILE_ELEMS`], at least one. It depends on the shape only, never on
+    /// the number of threads, so every result has the same bits on any
+    /// number of threads.
+    fn tile_rows(&self) -> usize {
+        (TILE_ELEMS / (self.ckk() * self.ow).max(1)).clamp(1, self.oh.max(1))
+    }
+
+    /// Tiles per image.
+    fn tiles(&self) -> usize {
+        self.oh.div_ceil(self.tile_rows())
+    }
+
+    /// Tile `t`'s output rows.
+    fn tile(&self, t: usize) -> (usize, usize) {
+        let r = self.tile_rows();
+        (t * r, ((t + 1) * r).min(self.oh))
+    }
+
+    fn macs(&self) -> usize {
+        self.b * self.cout * self.ohw() * self.ckk()
     }
 }
 
-/// Input channel `c`'s `kh·kw` rows of the column matrix.
-fn im2col_channel<T: Float>(x: &[T], g: &Geom, c: usize, rows: &mut [T]) {
-    let (ohw, s) = (g.ohw(), g.p.stride);
+/// The column matrix of output rows `y0..y1` of one image `x` (`cin×h×w`)
+/// into `col` (`ckk × (y1 − y0)·ow`).
+fn im2col_rows<T: Float>(x: &[T], g: &Geom, (y0, y1): (usize, usize), col: &mut [T]) {
+    let rows = g.kh * g.kw * (y1 - y0) * g.ow;
+    for (c, dst) in col[..g.cin * rows].chunks_mut(rows).enumerate() {
+        im2col_channel(x, g, c, (y0, y1), dst);
+    }
+}
+
+/// Input channel `c`'s `kh·kw` rows of the column matrix, for output rows
+/// `y0..y1`.
+fn im2col_channel<T: Float>(x: &[T], g: &Geom, c: usize, (y0, y1): (usize, usize), rows: &mut [T]) {
+    let (n, s) = ((y1 - y0) * g.ow, g.p.stride);
     let plane = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
     for ki in 0..g.kh {
-        let (ylo, yhi, y0) = g.span(ki, g.h, g.oh);
+        let (ylo, yhi, iy0) = g.span(ki, g.h, g.oh);
+        let (lo, hi) = (ylo.clamp(y0, y1), yhi.clamp(y0, y1));
         for kj in 0..g.kw {
             let (xlo, xhi, x0) = g.span(kj, g.w, g.ow);
-            let row = (ki * g.kw + kj) * ohw;
-            let dst = &mut rows[row..row + ohw];
-            dst[..ylo * g.ow].fill(T::default());
-            dst[yhi * g.ow..].fill(T::default());
-            for oy in ylo..yhi {
-                let iy = y0 + (oy - ylo) * s;
-                let d = &mut dst[oy * g.ow..(oy + 1) * g.ow];
+            let row = (ki * g.kw + kj) * n;
+            let dst = &mut rows[row..row + n];
+            dst[..(lo - y0) * g.ow].fill(T::default());
+            dst[(hi - y0) * g.ow..].fill(T::default());
+            for oy in lo..hi {
+                let iy = iy0 + (oy - ylo) * s;
+                let d = &mut dst[(oy - y0) * g.ow..(oy - y0 + 1) * g.ow];
                 let src = &plane[iy * g.w..(iy + 1) * g.w];
                 d[..xlo].fill(T::default());
                 d[xhi..].fill(T::default());
@@ -258,20 +287,23 @@ fn im2col_channel<T: Float>(x: &[T], g: &Geom, c: usize, rows: &mut [T]) {
     }
 }
 
-/// Adds `col` (`ckk × ohw`) back into `dx` (one image, `cin×h×w`).
-fn col2im<T: Float>(col: &[T], g: &Geom, dx: &mut [T]) {
-    let (ohw, s) = (g.ohw(), g.p.stride);
+/// Adds the column block of output rows `y0..y1` (`ckk × (y1 − y0)·ow`)
+/// back into `dx` (one image, `cin×h×w`).
+fn col2im_rows<T: Float>(col: &[T], g: &Geom, (y0, y1): (usize, usize), dx: &mut [T]) {
+    let (n, s) = ((y1 - y0) * g.ow, g.p.stride);
     for c in 0..g.cin {
         let plane = &mut dx[c * g.h * g.w..(c + 1) * g.h * g.w];
         for ki in 0..g.kh {
-            let (ylo, yhi, y0) = g.span(ki, g.h, g.oh);
+            let (ylo, yhi, iy0) = g.span(ki, g.h, g.oh);
+            let (lo, hi) = (ylo.clamp(y0, y1), yhi.clamp(y0, y1));
             for kj in 0..g.kw {
                 let (xlo, xhi, x0) = g.span(kj, g.w, g.ow);
-                let row = ((c * g.kh + ki) * g.kw + kj) * ohw;
-                let src = &col[row..row + ohw];
-                for oy in ylo..yhi {
-                    let iy = y0 + (oy - ylo) * s;
-                    let sr = &src[oy * g.ow + xlo..oy * g.ow + xhi];
+                let row = ((c * g.kh + ki) * g.kw + kj) * n;
+                let src = &col[row..row + n];
+                for oy in lo..hi {
+                    let iy = iy0 + (oy - ylo) * s;
+                    let r = (oy - y0) * g.ow;
+                    let sr = &src[r + xlo..r + xhi];
                     let d = &mut plane[iy * g.w + x0..(iy + 1) * g.w];
                     if s == 1 {
                         // Contiguous: a plain zip, which vectorises.
@@ -313,6 +345,44 @@ impl<T> Mat<T> {
             cs: cols as isize,
         }
     }
+    /// The columns `from..` of the row-major `s` whose rows are `stride`
+    /// long.
+    fn columns_from(s: &[T], stride: usize, from: usize) -> Self {
+        Mat {
+            ptr: s[from..].as_ptr(),
+            rs: stride as isize,
+            cs: 1,
+        }
+    }
+}
+
+impl<T> Mat<T> {
+    /// This matrix transposed.
+    fn t(self) -> Self {
+        Mat {
+            ptr: self.ptr,
+            rs: self.cs,
+            cs: self.rs,
+        }
+    }
+}
+
+/// A pointer that tiles writing disjoint parts of one output share.
+#[derive(Clone, Copy)]
+struct Shared<T>(*mut T);
+// SAFETY: only used to write disjoint elements from different threads.
+unsafe impl<T> Send for Shared<T> {}
+unsafe impl<T> Sync for Shared<T> {}
+
+impl<T> Shared<T> {
+    /// The element `i` places on. (A method, so that closures capture the
+    /// whole `Shared`, not its raw pointer.)
+    ///
+    /// # Safety
+    /// `i` must be inside the allocation.
+    unsafe fn at(self, i: usize) -> *mut T {
+        unsafe { self.0.add(i) }
+    }
 }
 
 /// `dst (m×n, row-major) = [dst +] lhs (m×k) · rhs (k×n)`.
@@ -325,21 +395,49 @@ pub(crate) fn matmul<T: Float>(
     threads: usize,
 ) {
     assert!(dst.len() >= m * n);
+    // SAFETY: `dst` holds m×n elements with rows n apart.
+    unsafe {
+        matmul_to(
+            dst.as_mut_ptr(),
+            n,
+            (m, n, k),
+            lhs,
+            rhs,
+            accumulate,
+            threads,
+        )
+    }
+}
+
+/// [`matmul`] into `m` rows of `n` elements, `rs` apart, from `dst`.
+///
+/// # Safety
+/// `dst` must be valid for writes of those elements, and no other thread
+/// may touch them meanwhile.
+unsafe fn matmul_to<T: Float>(
+    dst: *mut T,
+    rs: usize,
+    (m, n, k): (usize, usize, usize),
+    lhs: Mat<T>,
+    rhs: Mat<T>,
+    accumulate: bool,
+    threads: usize,
+) {
     let par = if threads > 1 {
         gemm::Parallelism::Rayon(threads)
     } else {
         gemm::Parallelism::None
     };
-    // SAFETY: `dst` holds m×n elements; `lhs` and `rhs` point into slices
-    // that the callers size as m×k and k×n under the given strides.
+    // SAFETY: the caller vouches for `dst`; `lhs` and `rhs` point into
+    // slices that the callers size as m×k and k×n under the given strides.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            dst.as_mut_ptr(),
+            dst,
             1,
-            n as isize,
+            rs as isize,
             accumulate,
             lhs.ptr,
             lhs.cs,
@@ -394,16 +492,31 @@ fn each_image<T: Float>(
     }
 }
 
-/// The column matrix (`ckk × ohw`) of one image: the image itself for a
-/// pointwise convolution, else im2col into `col` (over the threads when
-/// `parallel`).
-fn columns<'a, T: Float>(xb: &'a [T], g: &Geom, col: &'a mut Vec<T>, parallel: bool) -> &'a [T] {
-    if g.pointwise() {
-        return xb;
+/// Runs `f(item)` for `0..n`, over the threads when `parallel`, each
+/// call with this thread's scratch buffer.
+fn each_item<T: Float>(n: usize, parallel: bool, f: impl Fn(usize, &mut Vec<T>) + Sync) {
+    if parallel && n > 1 && threads() > 1 {
+        (0..n)
+            .into_par_iter()
+            .for_each(|i| T::with_scratch(|col| f(i, col)));
+    } else {
+        T::with_scratch(|col| (0..n).for_each(|i| f(i, col)));
     }
-    col.resize(g.ckk() * g.ohw(), T::default());
-    im2col(xb, g, col, parallel);
-    col
+}
+
+/// The right-hand side of tile `rows`' GEMM (`ckk × (y1 − y0)·ow`): the
+/// image itself for a pointwise convolution, else its im2col block in
+/// `col`.
+fn tile_columns<T: Float>(xb: &[T], g: &Geom, rows: (usize, usize), col: &mut Vec<T>) -> Mat<T> {
+    if g.pointwise() {
+        return Mat::columns_from(xb, g.ohw(), rows.0 * g.ow);
+    }
+    let n = (rows.1 - rows.0) * g.ow;
+    if col.len() < g.ckk() * n {
+        col.resize(g.ckk() * n, T::default());
+    }
+    im2col_rows(xb, g, rows, col);
+    Mat::rows(col, n)
 }
 
 /// What [`forward`] applies to each image's output in place: a bias per
@@ -413,25 +526,39 @@ pub(crate) struct Epilogue<'a> {
     relu: bool,
 }
 
+/// One GEMM per tile of output rows of each image (im2col of just that
+/// tile, so its columns stay in cache), the tiles over the threads, the
+/// bias and ReLU applied to each tile as it is finished.
 pub(crate) fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let mut out = vec![T::default(); g.b * g.cout * ohw];
-    let (par_images, gemm_threads) = split(g.b);
     let bias: Option<Vec<T>> = epi.bias.map(|b| b.iter().map(|&v| T::of_f64(v)).collect());
-    each_image(&mut out, g.cout * ohw, par_images > 1, |(bi, o), col| {
-        let src = columns(&x[bi * chw..(bi + 1) * chw], g, col, gemm_threads > 1);
-        matmul(
-            o,
-            (g.cout, ohw, ckk),
-            Mat::rows(k, ckk),
-            Mat::rows(src, ohw),
-            false,
-            gemm_threads,
-        );
+    let tiles = g.tiles();
+    let dst = Shared(out.as_mut_ptr());
+    each_item(g.b * tiles, g.macs() >= PAR_MIN_MACS, |item, col| {
+        let (bi, rows) = (item / tiles, g.tile(item % tiles));
+        let (p0, n) = (rows.0 * g.ow, (rows.1 - rows.0) * g.ow);
+        let rhs = tile_columns(&x[bi * chw..(bi + 1) * chw], g, rows, col);
+        let base = bi * g.cout * ohw + p0;
+        // SAFETY: tile `item` writes only columns `p0..p0 + n` of image
+        // `bi`'s `cout` rows, which no other tile touches.
+        unsafe {
+            matmul_to(
+                dst.at(base),
+                ohw,
+                (g.cout, n, ckk),
+                Mat::rows(k, ckk),
+                rhs,
+                false,
+                1,
+            );
+        }
         if bias.is_some() || epi.relu {
-            let finish = |(c, plane): (usize, &mut [T])| {
+            for c in 0..g.cout {
+                // SAFETY: as above, one row's piece of this tile.
+                let row = unsafe { std::slice::from_raw_parts_mut(dst.at(base + c * ohw), n) };
                 let b = bias.as_ref().map(|b| b[c]);
-                for v in plane.iter_mut() {
+                for v in row.iter_mut() {
                     if let Some(b) = b {
                         *v += b;
                     }
@@ -441,80 +568,80 @@ pub(crate) fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> V
                         *v = T::default();
                     }
                 }
-            };
-            if gemm_threads > 1 && o.len() >= PAR_MIN {
-                o.par_chunks_exact_mut(ohw).enumerate().for_each(finish);
-            } else {
-                o.chunks_exact_mut(ohw).enumerate().for_each(finish);
             }
         }
     });
     out
 }
 
-/// `dX = col2im(Wᵀ·dY)` for every image.
+/// `dX = col2im(Wᵀ·dY)` for every image, tile by tile (the tiles of one
+/// image add into overlapping input rows, so they run in order).
 pub(crate) fn backward_input<T: Float>(dy: &[T], k: &[T], g: &Geom) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let mut dx = vec![T::default(); g.b * chw];
     let (par_images, gemm_threads) = split(g.b);
     each_image(&mut dx, chw, par_images > 1, |(bi, d), col| {
+        let lhs = Mat::transposed(k, ckk);
         let dyb = &dy[bi * g.cout * ohw..(bi + 1) * g.cout * ohw];
-        let (lhs, rhs) = (Mat::transposed(k, ckk), Mat::rows(dyb, ohw));
         if g.pointwise() {
-            matmul(d, (ckk, ohw, g.cout), lhs, rhs, false, gemm_threads);
-        } else {
-            col.resize(ckk * ohw, T::default());
-            matmul(col, (ckk, ohw, g.cout), lhs, rhs, false, gemm_threads);
-            col2im(col, g, d);
+            let rhs = Mat::rows(dyb, ohw);
+            return matmul(d, (ckk, ohw, g.cout), lhs, rhs, false, gemm_threads);
+        }
+        for t in 0..g.tiles() {
+            let rows = g.tile(t);
+            let n = (rows.1 - rows.0) * g.ow;
+            if col.len() < ckk * n {
+                col.resize(ckk * n, T::default());
+            }
+            let rhs = Mat::columns_from(dyb, ohw, rows.0 * g.ow);
+            matmul(col, (ckk, n, g.cout), lhs, rhs, false, gemm_threads);
+            col2im_rows(col, g, rows, d);
         }
     });
     dx
 }
 
-/// `dW = Σ_b dY_b · col_bᵀ`, partial sums per thread added at the end.
+/// `dW = Σ_b Σ_tiles dY_tile · col_tileᵀ`: each image's sum on one
+/// thread, the images' sums added in order (the same bits on any number
+/// of threads).
 pub(crate) fn backward_kernel<T: Float>(x: &[T], dy: &[T], g: &Geom) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let (par_images, gemm_threads) = split(g.b);
-    let add_image = |dw: &mut Vec<T>, col: &mut Vec<T>, bi: usize| {
-        let src = columns(&x[bi * chw..(bi + 1) * chw], g, col, gemm_threads > 1);
+    let image = |bi: usize, col: &mut Vec<T>| {
+        let mut dw = vec![T::default(); g.cout * ckk];
+        let xb = &x[bi * chw..(bi + 1) * chw];
         let dyb = &dy[bi * g.cout * ohw..(bi + 1) * g.cout * ohw];
-        matmul(
-            dw,
-            (g.cout, ckk, ohw),
-            Mat::rows(dyb, ohw),
-            Mat::transposed(src, ohw),
-            true,
-            gemm_threads,
-        );
+        for t in 0..g.tiles() {
+            let rows = g.tile(t);
+            let (p0, n) = (rows.0 * g.ow, (rows.1 - rows.0) * g.ow);
+            let cols = tile_columns(xb, g, rows, col);
+            matmul(
+                &mut dw,
+                (g.cout, ckk, n),
+                Mat::columns_from(dyb, ohw, p0),
+                cols.t(),
+                t > 0,
+                gemm_threads,
+            );
+        }
+        dw
     };
-    let zero = || (vec![T::default(); g.cout * ckk], Vec::new());
-    if par_images > 1 {
-        let chunk = g.b.div_ceil(par_images);
-        let parts: Vec<Vec<T>> = (0..par_images)
+    let parts: Vec<Vec<T>> = if par_images > 1 {
+        (0..g.b)
             .into_par_iter()
-            .map(|t| {
-                let (mut dw, mut col) = zero();
-                for bi in t * chunk..((t + 1) * chunk).min(g.b) {
-                    add_image(&mut dw, &mut col, bi);
-                }
-                dw
-            })
-            .collect();
-        let mut it = parts.into_iter();
-        let mut dw = it.next().expect("one part");
-        for p in it {
-            for (a, b) in dw.iter_mut().zip(p) {
-                *a += b;
-            }
-        }
-        dw
+            .map(|bi| T::with_scratch(|col| image(bi, col)))
+            .collect()
     } else {
-        let (mut dw, mut col) = zero();
-        for bi in 0..g.b {
-            add_image(&mut dw, &mut col, bi);
+        T::with_scratch(|col| (0..g.b).map(|bi| image(bi, col)).collect())
+    };
+    let mut it = parts.into_iter();
+    let mut dw = it.next().expect("one image");
+    for p in it {
+        for (a, b) in dw.iter_mut().zip(p) {
+            *a += b;
         }
-        dw
     }
+    dw
 }
 
 /// Runs `f` on the two operands as f32 or f64 slices.
@@ -1128,9 +1255,9 @@ mod tests {
         }
     }
 
-    /// One image large enough that its im2col and its bias/ReLU pass run
-    /// over the threads (inference's case): the same values as candle's
-    /// convolution, and the fused epilogue the same bits as the steps.
+    /// One image large enough to be split into tiles over the threads
+    /// (inference's case): the same values as candle's convolution, and
+    /// the fused epilogue the same bits as the steps.
     #[test]
     fn a_single_large_image_split_over_threads_is_exact() {
         let p = ConvParams {
@@ -1139,11 +1266,12 @@ mod tests {
             dilation: 1,
         };
         let (x, k, b) = (
-            rand(&[1, 3, 64, 70], 7),
+            rand(&[1, 3, 96, 70], 7),
             rand(&[8, 3, 3, 3], 8),
             rand(&[8], 9),
         );
-        const { assert!(3 * 9 * 64 * 70 >= PAR_MIN && 8 * 64 * 70 >= PAR_MIN) };
+        let g = Geom::new(x.dims(), k.dims(), p).unwrap();
+        assert!(g.macs() >= PAR_MIN_MACS && g.tiles() > 8, "{}", g.tiles());
         let ours = conv2d(&x, &k, p).unwrap();
         let theirs = x.conv2d(&k, 1, 1, 1, 1).unwrap();
         assert!(max_diff(&vec(&ours), &vec(&theirs)) < 1e-12);
@@ -1154,6 +1282,47 @@ mod tests {
             .unwrap();
         let got = conv2d_eval(&x, &k, Some(&b), p, true).unwrap();
         assert_eq!(vec(&got), vec(&want));
+    }
+
+    /// The tiles depend on the shape alone: the output and both gradients
+    /// have the same bits on one thread as on three, in f32.
+    #[test]
+    fn results_do_not_depend_on_the_number_of_threads() {
+        let p = ConvParams {
+            stride: 2,
+            padding: 3,
+            dilation: 1,
+        };
+        let f32s =
+            |dims: &[usize], seed| rand(dims, seed).to_dtype(candle_core::DType::F32).unwrap();
+        let (x, k) = (
+            Var::from_tensor(&f32s(&[2, 3, 61, 47], 11)).unwrap(),
+            Var::from_tensor(&f32s(&[6, 3, 7, 7], 12)).unwrap(),
+        );
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let y = conv2d(x.as_tensor(), k.as_tensor(), p).unwrap();
+                let r = f32s(y.dims(), 13);
+                let g = (&y * &r).unwrap().sum_all().unwrap().backward().unwrap();
+                let bits = |t: &Tensor| -> Vec<u32> {
+                    t.flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap()
+                        .iter()
+                        .map(|v| v.to_bits())
+                        .collect()
+                };
+                [bits(&y), bits(g.get(&x).unwrap()), bits(g.get(&k).unwrap())]
+            })
+        };
+        let g = Geom::new(&[2, 3, 61, 47], &[6, 3, 7, 7], p).unwrap();
+        assert!(g.tiles() > 4);
+        assert_eq!(run(1), run(3));
     }
 
     /// Central differences of `Σ conv(x, k) ⊙ r` against both gradients.
