@@ -45,6 +45,11 @@ pub struct ConvBn {
     conv: Conv2d,
     bn: BatchNorm2d,
     relu: bool,
+    /// The evaluation-mode folded kernel and bias, kept while the weights
+    /// are plain tensors (a model loaded for inference), so they are not
+    /// computed again for every frame; dropped whenever a training pass
+    /// may have changed the running statistics.
+    folded: std::sync::Arc<std::sync::Mutex<Option<(Tensor, Tensor)>>>,
 }
 
 impl ConvBn {
@@ -65,7 +70,12 @@ impl ConvBn {
         };
         let conv = conv2d_layer(cin, cout, k, params, false, vb_conv)?;
         let bn = BatchNorm2d::new(cout, vb_bn)?;
-        Ok(ConvBn { conv, bn, relu })
+        Ok(ConvBn {
+            conv,
+            bn,
+            relu,
+            folded: Default::default(),
+        })
     }
 
     /// In evaluation the batch norm is folded into the convolution
@@ -86,6 +96,9 @@ impl ConvBn {
     /// residual and ReLU run as one op (`kernels::fused`); elsewhere as
     /// separate ops with the same values.
     fn apply(&self, x: &Tensor, skip: Option<&Tensor>, relu: bool, train: bool) -> Result<Tensor> {
+        if train {
+            *self.folded.lock().unwrap_or_else(|e| e.into_inner()) = None;
+        }
         if train && fused::fused_on(x) {
             let (gamma, beta, eps) = self.bn.affine();
             let layer = fused::ConvBnTrain {
@@ -109,22 +122,16 @@ impl ConvBn {
         let y = if train {
             self.bn.forward_t(&self.conv.forward(x)?, true)?
         } else {
-            let (scale, shift) = self.bn.eval_affine()?;
-            let w = self.conv.weight();
-            let folded = w.broadcast_mul(&scale.reshape((w.dim(0)?, 1, 1, 1))?)?;
-            // Without a residual the ReLU runs in the convolution's pass.
-            let fold_relu = relu && skip.is_none();
-            let y = crate::kernels::conv::conv2d_eval(
+            let (folded, shift) = self.folded()?;
+            // The residual and the ReLU run in the convolution's pass.
+            return crate::kernels::conv::conv2d_eval_residual(
                 x,
                 &folded,
                 Some(&shift),
+                skip,
                 self.conv.params(),
-                fold_relu,
-            )?;
-            if skip.is_none() {
-                return Ok(y);
-            }
-            y
+                relu,
+            );
         };
         let y = match skip {
             Some(s) => (y + s)?,
@@ -135,6 +142,30 @@ impl ConvBn {
         } else {
             Ok(y)
         }
+    }
+}
+
+impl ConvBn {
+    /// The kernel and bias with the evaluation-mode batch norm folded in,
+    /// from the cache when the weights are plain tensors.
+    fn folded(&self) -> Result<(Tensor, Tensor)> {
+        let fold = || -> Result<(Tensor, Tensor)> {
+            let (scale, shift) = self.bn.eval_affine()?;
+            let w = self.conv.weight();
+            let folded = w.broadcast_mul(&scale.reshape((w.dim(0)?, 1, 1, 1))?)?;
+            Ok((folded, shift))
+        };
+        let (gamma, _, _) = self.bn.affine();
+        if self.conv.weight().is_variable() || gamma.is_variable() {
+            return fold();
+        }
+        let mut cache = self.folded.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(f) = cache.as_ref() {
+            return Ok(f.clone());
+        }
+        let f = fold()?;
+        *cache = Some(f.clone());
+        Ok(f)
     }
 }
 
@@ -280,6 +311,66 @@ mod tests {
                 .to_scalar::<f64>()
                 .unwrap()
         });
+    }
+
+    /// A layer loaded for inference (plain tensors) folds its batch norm
+    /// once and reuses it: the same bits as folding afresh, with and
+    /// without a residual; a training pass (which moves the running
+    /// statistics) drops the fold.
+    #[test]
+    fn the_folded_evaluation_layer_is_cached_and_refreshed_after_training() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+        ConvBn::new(3, 4, 3, 1, true, vb.pp("conv"), vb.pp("bn")).unwrap();
+        crate::init::seeded_init(&vm, 5).unwrap();
+        let plain = vm
+            .data()
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|(n, v)| (n.clone(), v.as_tensor().detach()))
+            .collect();
+        let vb = VarBuilder::from_tensors(plain, DType::F32, &dev);
+        let layer = ConvBn::new(3, 4, 3, 1, true, vb.pp("conv"), vb.pp("bn")).unwrap();
+        let x = Tensor::randn(0f32, 1.0, (2, 3, 9, 7), &dev).unwrap();
+        let skip = Tensor::randn(0f32, 1.0, (2, 4, 9, 7), &dev).unwrap();
+        let bits = |t: Tensor| -> Vec<u32> {
+            let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+            v.iter().map(|x| x.to_bits()).collect()
+        };
+        let fresh = |layer: &ConvBn, skip: Option<&Tensor>| {
+            let (scale, shift) = layer.bn.eval_affine().unwrap();
+            let w = layer.conv.weight();
+            let k = w
+                .broadcast_mul(&scale.reshape((4, 1, 1, 1)).unwrap())
+                .unwrap();
+            bits(
+                crate::kernels::conv::conv2d_eval_residual(
+                    &x,
+                    &k,
+                    Some(&shift),
+                    skip,
+                    layer.conv.params(),
+                    true,
+                )
+                .unwrap(),
+            )
+        };
+        let first = bits(layer.forward_t(&x, false).unwrap());
+        assert!(layer.folded.lock().unwrap().is_some());
+        assert_eq!(bits(layer.forward_t(&x, false).unwrap()), first);
+        assert_eq!(first, fresh(&layer, None));
+        assert_eq!(
+            bits(layer.forward_residual(&x, &skip, false).unwrap()),
+            fresh(&layer, Some(&skip))
+        );
+        // Training mode updates the running statistics and drops the fold.
+        layer.forward_t(&(&x * 3.0).unwrap(), true).unwrap();
+        assert!(layer.folded.lock().unwrap().is_none());
+        let after = bits(layer.forward_t(&x, false).unwrap());
+        assert_ne!(after, first);
+        assert_eq!(after, fresh(&layer, None));
     }
 
     #[test]

@@ -528,8 +528,15 @@ pub(crate) struct Epilogue<'a> {
 
 /// One GEMM per tile of output rows of each image (im2col of just that
 /// tile, so its columns stay in cache), the tiles over the threads, the
-/// bias and ReLU applied to each tile as it is finished.
-pub(crate) fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> Vec<T> {
+/// bias, the residual `skip` (the output's shape) and the ReLU applied to
+/// each tile as it is finished, in that order.
+pub(crate) fn forward<T: Float>(
+    x: &[T],
+    k: &[T],
+    g: &Geom,
+    epi: &Epilogue,
+    skip: Option<&[T]>,
+) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
     let mut out = vec![T::default(); g.b * g.cout * ohw];
     let bias: Option<Vec<T>> = epi.bias.map(|b| b.iter().map(|&v| T::of_f64(v)).collect());
@@ -553,14 +560,19 @@ pub(crate) fn forward<T: Float>(x: &[T], k: &[T], g: &Geom, epi: &Epilogue) -> V
                 1,
             );
         }
-        if bias.is_some() || epi.relu {
+        if bias.is_some() || epi.relu || skip.is_some() {
             for c in 0..g.cout {
+                let at = base + c * ohw;
                 // SAFETY: as above, one row's piece of this tile.
-                let row = unsafe { std::slice::from_raw_parts_mut(dst.at(base + c * ohw), n) };
+                let row = unsafe { std::slice::from_raw_parts_mut(dst.at(at), n) };
                 let b = bias.as_ref().map(|b| b[c]);
-                for v in row.iter_mut() {
+                let sk = skip.map(|s| &s[at..at + n]);
+                for (j, v) in row.iter_mut().enumerate() {
                     if let Some(b) = b {
                         *v += b;
+                    }
+                    if let Some(s) = sk {
+                        *v += s[j];
                     }
                     if epi.relu
                         && (*v).partial_cmp(&T::default()) != Some(std::cmp::Ordering::Greater)
@@ -688,6 +700,15 @@ struct Conv2dEvalOp {
     relu: bool,
 }
 
+impl Conv2dEvalOp {
+    fn epilogue(&self) -> Epilogue<'_> {
+        Epilogue {
+            bias: self.bias.as_deref(),
+            relu: self.relu,
+        }
+    }
+}
+
 impl CustomOp2 for Conv2dEvalOp {
     fn name(&self) -> &'static str {
         "psg4d-conv2d-eval"
@@ -700,11 +721,59 @@ impl CustomOp2 for Conv2dEvalOp {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let epi = Epilogue {
-            bias: self.bias.as_deref(),
-            relu: self.relu,
+        run_forward(self.name(), (s1, l1), (s2, l2), self.p, &self.epilogue())
+    }
+}
+
+/// Inference with a residual (no backward): `(input, kernel, skip) →
+/// relu?(output + bias + skip)` in one pass over the output.
+struct Conv2dEvalResidualOp(Conv2dEvalOp);
+
+impl CustomOp3 for Conv2dEvalResidualOp {
+    fn name(&self) -> &'static str {
+        "psg4d-conv2d-eval-residual"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let name = self.name();
+        let g = Geom::new(l1.dims(), l2.dims(), self.0.p)?;
+        if self.0.bias.as_ref().is_some_and(|b| b.len() != g.cout) {
+            candle_core::bail!("{name}: a bias per output channel ({}) expected", g.cout);
+        }
+        if l3.dims() != g.out_dims() {
+            candle_core::bail!(
+                "{name}: residual {:?}, expected the output's shape {:?}",
+                l3.dims(),
+                g.out_dims()
+            );
+        }
+        let epi = self.0.epilogue();
+        use super::contiguous as c;
+        let out = match (s1, s2, s3) {
+            (CpuStorage::F32(x), CpuStorage::F32(k), CpuStorage::F32(r)) => {
+                let skip = Some(c(r, l3, name)?);
+                f32::storage(forward(c(x, l1, name)?, c(k, l2, name)?, &g, &epi, skip))
+            }
+            (CpuStorage::F64(x), CpuStorage::F64(k), CpuStorage::F64(r)) => {
+                let skip = Some(c(r, l3, name)?);
+                f64::storage(forward(c(x, l1, name)?, c(k, l2, name)?, &g, &epi, skip))
+            }
+            _ => candle_core::bail!(
+                "{name}: expected three f32 or three f64 tensors, got {:?}, {:?} and {:?}",
+                s1.dtype(),
+                s2.dtype(),
+                s3.dtype()
+            ),
         };
-        run_forward(self.name(), (s1, l1), (s2, l2), self.p, &epi)
+        Ok((out, Shape::from(&g.out_dims())))
     }
 }
 
@@ -726,8 +795,8 @@ fn run_forward(
         l1,
         s2,
         l2,
-        |x, k| forward(x, k, &g, epi),
-        |x, k| forward(x, k, &g, epi),
+        |x, k| forward(x, k, &g, epi, None),
+        |x, k| forward(x, k, &g, epi, None),
     )?;
     Ok((out, Shape::from((g.b, g.cout, g.oh, g.ow))))
 }
@@ -1003,10 +1072,27 @@ pub fn conv2d_eval(
     p: ConvParams,
     relu: bool,
 ) -> Result<Tensor> {
+    conv2d_eval_residual(x, kernel, bias, None, p, relu)
+}
+
+/// `relu?(conv2d(x, kernel) + bias + skip)` for inference: one op, no
+/// autograd, exactly the values of the separate steps in that order.
+pub fn conv2d_eval_residual(
+    x: &Tensor,
+    kernel: &Tensor,
+    bias: Option<&Tensor>,
+    skip: Option<&Tensor>,
+    p: ConvParams,
+    relu: bool,
+) -> Result<Tensor> {
     if !ours(x) {
         let y = conv2d(x, kernel, p)?;
         let y = match bias {
             Some(b) => y.broadcast_add(&b.reshape((1, b.dim(0)?, 1, 1))?)?,
+            None => y,
+        };
+        let y = match skip {
+            Some(s) => (y + s)?,
             None => y,
         };
         return if relu { y.relu() } else { Ok(y) };
@@ -1015,8 +1101,12 @@ pub fn conv2d_eval(
         Some(b) => Some(b.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>()?),
         None => None,
     };
-    x.contiguous()?
-        .apply_op2_no_bwd(&kernel.contiguous()?, &Conv2dEvalOp { p, bias, relu })
+    let op = Conv2dEvalOp { p, bias, relu };
+    let (x, kernel) = (x.contiguous()?, kernel.contiguous()?);
+    match skip {
+        Some(s) => x.apply_op3_no_bwd(&kernel, &s.contiguous()?, &Conv2dEvalResidualOp(op)),
+        None => x.apply_op2_no_bwd(&kernel, &op),
+    }
 }
 
 /// A convolution layer with the state-dict names of `nn.Conv2d`
@@ -1154,8 +1244,30 @@ mod tests {
                 }
                 let plain = conv2d_eval(&x, &k, None, p, false).unwrap();
                 assert_eq!(v(&plain), v(&conv2d(&x, &k, p).unwrap()), "case {i}");
+                // A residual block's end: conv + bias, + skip, ReLU.
+                let skip = rand(y.dims(), 40 + i as u64).to_dtype(dt).unwrap();
+                let want = (&y + &skip).unwrap().relu().unwrap();
+                let got = conv2d_eval_residual(&x, &k, Some(&b), Some(&skip), p, true).unwrap();
+                assert_eq!(v(&got), v(&want), "case {i}, {dt:?}, residual");
             }
         }
+    }
+
+    #[test]
+    fn a_residual_of_the_wrong_shape_is_an_error() {
+        let (x, k) = (rand(&[1, 3, 8, 8], 1), rand(&[4, 3, 3, 3], 2));
+        let p = ConvParams {
+            padding: 1,
+            ..Default::default()
+        };
+        let skip = rand(&[1, 4, 8, 7], 3);
+        let e = conv2d_eval_residual(&x, &k, None, Some(&skip), p, true).unwrap_err();
+        assert!(
+            e.to_string().contains(
+                "psg4d-conv2d-eval-residual: residual [1, 4, 8, 7], expected the output's shape [1, 4, 8, 8]"
+            ),
+            "{e}"
+        );
     }
 
     /// The op with a bias gives exactly the values of convolution then

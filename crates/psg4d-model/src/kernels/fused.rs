@@ -97,7 +97,7 @@ impl ConvBnOp {
             }
             None => None,
         };
-        let z = conv::forward(x, w, &g, &conv::NONE);
+        let z = conv::forward(x, w, &g, &conv::NONE, None);
         let (c, hw) = (g.cout, g.ohw());
         let st = norm::stats(&z, g.b, c, hw);
         let mut y = vec![T::default(); z.len()];
