@@ -255,8 +255,34 @@ impl Attention {
     }
 }
 
-/// Sine positional encoding of a `H×W` map, `(H·W)×dim` (DETR's).
+/// Sine positional encoding of a `H×W` map, `(H·W)×dim` (DETR's). On the
+/// CPU the encodings of the last few sizes are kept (every frame of a
+/// video asks for the same ones).
 pub fn sine_position(
+    h: usize,
+    w: usize,
+    dim: usize,
+    device: &candle_core::Device,
+) -> Result<Tensor> {
+    type Cache = std::collections::HashMap<(usize, usize, usize), Tensor>;
+    static CACHE: std::sync::Mutex<Option<Cache>> = std::sync::Mutex::new(None);
+    if !device.is_cpu() {
+        return sine_position_uncached(h, w, dim, device);
+    }
+    let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    let cache = cache.get_or_insert_with(Default::default);
+    if let Some(t) = cache.get(&(h, w, dim)) {
+        return Ok(t.clone());
+    }
+    if cache.len() >= 16 {
+        cache.clear();
+    }
+    let t = sine_position_uncached(h, w, dim, device)?;
+    cache.insert((h, w, dim), t.clone());
+    Ok(t)
+}
+
+fn sine_position_uncached(
     h: usize,
     w: usize,
     dim: usize,

@@ -48,6 +48,22 @@ impl SaGate {
         let a_d = candle_nn::ops::sigmoid(&self.fc_depth.forward(&ctx)?)?
             .unsqueeze(2)?
             .unsqueeze(3)?;
+        // Inference (nothing needs a gradient) on our CPU kernels: the
+        // per-pixel parts as two passes, with the same values.
+        let tracked =
+            [r, d, &a_r, &a_d].iter().any(|t| t.track_op()) || self.gate.weight().is_variable();
+        if !tracked && crate::kernels::conv::ours(r) {
+            let (b, c) = (r.dim(0)?, r.dim(1)?);
+            let mixed = crate::kernels::gate::cross_mix(
+                r,
+                d,
+                &a_r.reshape((b, c))?,
+                &a_d.reshape((b, c))?,
+            )?;
+            let logits = self.gate.forward(&mixed)?;
+            let (fused, rn, dn) = crate::kernels::gate::gate_fuse(r, d, &mixed, &logits)?;
+            return Ok((rn, dn, fused));
+        }
         let r2 = (r + d.broadcast_mul(&a_d)?)?;
         let d2 = (d + r.broadcast_mul(&a_r)?)?;
         let logits = self.gate.forward(&Tensor::cat(&[&r2, &d2], 1)?)?;
@@ -65,6 +81,52 @@ mod tests {
     use super::*;
     use candle_core::{DType, Device, Var};
     use candle_nn::VarMap;
+
+    /// With plain weights and inputs (a model loaded for inference) the
+    /// fusion runs on `kernels::gate`: the same bits as the candle ops the
+    /// trainable layer runs, in f32 and f64, batch 2.
+    #[test]
+    fn the_inference_kernels_equal_the_differentiable_ops() {
+        let dev = Device::Cpu;
+        for dt in [DType::F32, DType::F64] {
+            let vm = VarMap::new();
+            let trained = SaGate::new(8, VarBuilder::from_varmap(&vm, dt, &dev)).unwrap();
+            let plain = vm
+                .data()
+                .lock()
+                .unwrap()
+                .iter()
+                .map(|(n, v)| (n.clone(), v.as_tensor().detach()))
+                .collect();
+            let frozen = SaGate::new(8, VarBuilder::from_tensors(plain, dt, &dev)).unwrap();
+            let r = Tensor::randn(0f64, 1.0, (2, 8, 5, 7), &dev)
+                .unwrap()
+                .to_dtype(dt)
+                .unwrap();
+            let d = Tensor::randn(0f64, 1.0, (2, 8, 5, 7), &dev)
+                .unwrap()
+                .to_dtype(dt)
+                .unwrap();
+            let bits = |t: &Tensor| -> Vec<u64> {
+                let v: Vec<f64> = t
+                    .to_dtype(DType::F64)
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap();
+                v.iter().map(|x| x.to_bits()).collect()
+            };
+            let (a, b) = (
+                trained.forward(&r, &d).unwrap(),
+                frozen.forward(&r, &d).unwrap(),
+            );
+            for (x, y) in [(&a.0, &b.0), (&a.1, &b.1), (&a.2, &b.2)] {
+                assert_eq!(x.dims(), y.dims());
+                assert_eq!(bits(x), bits(y), "{dt:?}");
+            }
+        }
+    }
 
     /// Analytic gradients of the fusion (and of the differentiable pool
     /// and layer norm it builds on elsewhere) against central differences.

@@ -3,6 +3,7 @@
 
 pub mod conv;
 pub mod fused;
+pub mod gate;
 pub mod norm;
 pub mod pool;
 

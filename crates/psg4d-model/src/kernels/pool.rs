@@ -37,15 +37,16 @@ impl Pool {
             (ox * self.stride) as isize - self.pad as isize,
         );
         let mut best = usize::MAX;
-        let mut bv = f64::NEG_INFINITY;
+        let mut bv = T::default();
         for y in y0.max(0)..(y0 + self.k as isize).min(h as isize) {
             for x in x0.max(0)..(x0 + self.k as isize).min(w as isize) {
                 let i = y as usize * w + x as usize;
-                let v = plane[i].to_f64();
-                if best == usize::MAX || v > bv || v.is_nan() {
+                let v = plane[i];
+                if best == usize::MAX || better(v, bv) {
                     best = i;
                     bv = v;
-                    if v.is_nan() {
+                    #[allow(clippy::eq_op)]
+                    if v != v {
                         return i;
                     }
                 }
@@ -66,13 +67,52 @@ fn slice<'a, T>(v: &'a [T], l: &Layout) -> Result<&'a [T]> {
     super::contiguous(v, l, "max pool")
 }
 
+/// The window of output `o` along an axis of `n`: `lo..hi`, never empty
+/// (the padding is smaller than the kernel).
+#[inline]
+fn window(p: Pool, o: usize, n: usize) -> (usize, usize) {
+    let start = (o * p.stride) as isize - p.pad as isize;
+    (
+        start.max(0) as usize,
+        ((start + p.k as isize).max(0) as usize).min(n),
+    )
+}
+
+/// `v` replaces the running maximum `b`: larger, or the first NaN.
+#[inline]
+fn better<T: Real>(v: T, b: T) -> bool {
+    #[allow(clippy::eq_op)]
+    let (v_nan, b_nan) = (v != v, b != b);
+    !b_nan && (v > b || v_nan)
+}
+
+/// Each window's first maximum in row-major order, as two passes: the
+/// first maximum along each row's windows, then the first of those down
+/// the rows (the same element, so the same value, as scanning each window).
 fn forward<T: Real>(x: &[T], p: Pool, (h, w): (usize, usize), (oh, ow): (usize, usize)) -> Vec<T> {
     let mut y = vec![T::default(); x.len() / (h * w) * oh * ow];
+    let first_max = |v: &mut dyn Iterator<Item = T>| {
+        let mut b = v.next().expect("a window is never empty");
+        for e in v {
+            if better(e, b) {
+                b = e;
+            }
+        }
+        b
+    };
     y.par_chunks_mut(oh * ow).enumerate().for_each(|(pl, out)| {
         let plane = &x[pl * h * w..(pl + 1) * h * w];
+        let mut rows = vec![T::default(); h * ow];
+        for (src, dst) in plane.chunks_exact(w).zip(rows.chunks_exact_mut(ow)) {
+            for (ox, d) in dst.iter_mut().enumerate() {
+                let (lo, hi) = window(p, ox, w);
+                *d = first_max(&mut src[lo..hi].iter().copied());
+            }
+        }
         for oy in 0..oh {
+            let (lo, hi) = window(p, oy, h);
             for ox in 0..ow {
-                out[oy * ow + ox] = plane[p.argmax(plane, (h, w), oy, ox)];
+                out[oy * ow + ox] = first_max(&mut (lo..hi).map(|y| rows[y * ow + ox]));
             }
         }
     });
@@ -208,6 +248,38 @@ mod tests {
                     .unwrap(),
             );
             assert_eq!(ga, gb, "{dims:?}");
+        }
+    }
+
+    /// The two-pass forward picks the element the backward's window scan
+    /// picks, bit for bit, on inputs full of ties (−0 against +0) and NaNs,
+    /// for several kernels, strides and paddings.
+    #[test]
+    fn forward_values_are_each_windows_first_maximum() {
+        let mut rng = psg4d_core::Rng::new(4);
+        let choices = [-0.0f32, 0.0, 1.0, -1.0, f32::NAN];
+        let (h, w) = (9, 11);
+        let x: Vec<f32> = (0..2 * h * w)
+            .map(|_| choices[rng.below(choices.len())])
+            .collect();
+        for (k, stride, pad) in [(3, 2, 1), (2, 2, 0), (3, 1, 1), (5, 3, 2), (1, 1, 0)] {
+            let p = Pool { k, stride, pad };
+            let (oh, ow) = (p.out(h).unwrap(), p.out(w).unwrap());
+            let y = forward(&x, p, (h, w), (oh, ow));
+            for pl in 0..2 {
+                let plane = &x[pl * h * w..(pl + 1) * h * w];
+                for oy in 0..oh {
+                    for ox in 0..ow {
+                        let want = plane[p.argmax(plane, (h, w), oy, ox)];
+                        let got = y[(pl * oh + oy) * ow + ox];
+                        assert_eq!(
+                            got.to_bits(),
+                            want.to_bits(),
+                            "k {k} s {stride} at {oy},{ox}"
+                        );
+                    }
+                }
+            }
         }
     }
 

@@ -1,0 +1,205 @@
+//! The SA-Gate's per-pixel arithmetic for inference (no backward), each
+//! part one pass instead of about a dozen candle ops, with exactly their
+//! values (`sa_gate.rs` has the formulas):
+//!
+//! - [`cross_mix`]: `[r + d·a_d ; d + r·a_r]`, the gate convolution's input;
+//! - [`gate_fuse`]: the two-way softmax of the gate logits, the fused map
+//!   and both branches' next inputs.
+
+use super::conv::Float;
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+/// Element types of these ops: candle's own f32/f64 arithmetic.
+pub(crate) trait Elem:
+    Float
+    + std::ops::Mul<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::Add<Output = Self>
+{
+    fn exp(self) -> Self;
+    const HALF: Self;
+}
+
+impl Elem for f32 {
+    fn exp(self) -> f32 {
+        f32::exp(self)
+    }
+    const HALF: f32 = 0.5;
+}
+
+impl Elem for f64 {
+    fn exp(self) -> f64 {
+        f64::exp(self)
+    }
+    const HALF: f64 = 0.5;
+}
+
+fn dims4(l: &Layout, op: &str) -> Result<[usize; 4]> {
+    match *l.dims() {
+        [b, c, h, w] => Ok([b, c, h, w]),
+        ref d => candle_core::bail!("{op}: expected B×C×H×W, got {d:?}"),
+    }
+}
+
+fn same(l: &Layout, want: &[usize], what: &str, op: &str) -> Result<()> {
+    if l.dims() != want {
+        candle_core::bail!("{op}: {what} {:?}, expected {want:?}", l.dims());
+    }
+    Ok(())
+}
+
+/// `(r ‖ a)`: the two maps side by side (`2·B×C×H×W`, r's images then d's)
+/// and the two channel gates (`2·B×C`, a_d's then a_r's).
+struct CrossMix;
+
+impl CustomOp2 for CrossMix {
+    fn name(&self) -> &'static str {
+        "psg4d-sa-gate-mix"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let name = self.name();
+        let [b2, c, h, w] = dims4(l1, name)?;
+        same(l2, &[b2, c], "gates", name)?;
+        let b = b2 / 2;
+        fn run<T: Elem>(maps: &[T], gates: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
+            let (hw, chw) = (h * w, c * h * w);
+            let mut out = vec![T::default(); b * 2 * chw];
+            // Output image i: [r_i + d_i·a_d ; d_i + r_i·a_r], channel by channel.
+            out.par_chunks_mut(hw).enumerate().for_each(|(k, o)| {
+                let (i, half, ch) = (k / (2 * c), (k / c) % 2, k % c);
+                let (r, d) = (
+                    &maps[(i * c + ch) * hw..][..hw],
+                    &maps[((b + i) * c + ch) * hw..][..hw],
+                );
+                let (own, other, a) = if half == 0 {
+                    (r, d, gates[i * c + ch])
+                } else {
+                    (d, r, gates[(b + i) * c + ch])
+                };
+                for ((o, &x), &y) in o.iter_mut().zip(own).zip(other) {
+                    *o = x + y * a;
+                }
+            });
+            out
+        }
+        use super::contiguous as cg;
+        let dims = [b, c, h, w];
+        let out = match (s1, s2) {
+            (CpuStorage::F32(m), CpuStorage::F32(g)) => {
+                f32::storage(run(cg(m, l1, name)?, cg(g, l2, name)?, dims))
+            }
+            (CpuStorage::F64(m), CpuStorage::F64(g)) => {
+                f64::storage(run(cg(m, l1, name)?, cg(g, l2, name)?, dims))
+            }
+            _ => candle_core::bail!("{name}: expected f32 or f64 tensors of one type"),
+        };
+        Ok((out, Shape::from((b, 2 * c, h, w))))
+    }
+}
+
+/// `[r + d·a_d ; d + r·a_r]` along the channels (`B×2C×H×W`), for maps `r`,
+/// `d` (`B×C×H×W`) and channel gates `a_r`, `a_d` (`B×C`).
+pub fn cross_mix(r: &Tensor, d: &Tensor, a_r: &Tensor, a_d: &Tensor) -> Result<Tensor> {
+    let maps = Tensor::cat(&[r, d], 0)?;
+    let gates = Tensor::cat(&[a_d, a_r], 0)?;
+    maps.apply_op2_no_bwd(&gates, &CrossMix)
+}
+
+/// `(r ‖ d, mixed, logits) → [fused ; r_next ; d_next]` (`3×B×C×H×W`).
+struct GateFuse;
+
+impl CustomOp3 for GateFuse {
+    fn name(&self) -> &'static str {
+        "psg4d-sa-gate-fuse"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let name = self.name();
+        let [b2, c, h, w] = dims4(l1, name)?;
+        let b = b2 / 2;
+        same(l2, &[b, 2 * c, h, w], "mixed maps", name)?;
+        same(l3, &[b, 2, h, w], "gate logits", name)?;
+        fn run<T: Elem>(maps: &[T], mixed: &[T], logits: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
+            let (hw, chw) = (h * w, c * h * w);
+            let mut out = vec![T::default(); 3 * b * chw];
+            // Output plane k: part k / (b·c) (fused, r_next, d_next), image,
+            // channel.
+            out.par_chunks_mut(hw).enumerate().for_each(|(k, o)| {
+                let (part, i, ch) = (k / (b * c), (k / c) % b, k % c);
+                let r2 = &mixed[(i * 2 * c + ch) * hw..][..hw];
+                let d2 = &mixed[(i * 2 * c + c + ch) * hw..][..hw];
+                let (l0, l1) = (
+                    &logits[i * 2 * hw..][..hw],
+                    &logits[(i * 2 + 1) * hw..][..hw],
+                );
+                let base = match part {
+                    0 => None,
+                    1 => Some(&maps[(i * c + ch) * hw..][..hw]),
+                    _ => Some(&maps[((b + i) * c + ch) * hw..][..hw]),
+                };
+                for p in 0..hw {
+                    // candle's softmax over the two logits: exp(x − max) / Σ.
+                    let (x0, x1) = (l0[p], l1[p]);
+                    let m = if x1 > x0 { x1 } else { x0 };
+                    let (e0, e1) = ((x0 - m).exp(), (x1 - m).exp());
+                    let den = T::default() + e0 + e1;
+                    let f = r2[p] * (e0 / den) + d2[p] * (e1 / den);
+                    o[p] = match base {
+                        None => f,
+                        // `(x + f) · 0.5` as candle's affine map: v·0.5 + 0.
+                        Some(x) => (x[p] + f) * T::HALF + T::default(),
+                    };
+                }
+            });
+            out
+        }
+        use super::contiguous as cg;
+        let dims = [b, c, h, w];
+        let out = match (s1, s2, s3) {
+            (CpuStorage::F32(m), CpuStorage::F32(x), CpuStorage::F32(g)) => f32::storage(run(
+                cg(m, l1, name)?,
+                cg(x, l2, name)?,
+                cg(g, l3, name)?,
+                dims,
+            )),
+            (CpuStorage::F64(m), CpuStorage::F64(x), CpuStorage::F64(g)) => f64::storage(run(
+                cg(m, l1, name)?,
+                cg(x, l2, name)?,
+                cg(g, l3, name)?,
+                dims,
+            )),
+            _ => candle_core::bail!("{name}: expected f32 or f64 tensors of one type"),
+        };
+        Ok((out, Shape::from((3, b, c, h, w))))
+    }
+}
+
+/// `(fused, r_next, d_next)` from the maps `r`, `d`, the mixed maps of
+/// [`cross_mix`] and the gate logits (`B×2×H×W`).
+pub fn gate_fuse(
+    r: &Tensor,
+    d: &Tensor,
+    mixed: &Tensor,
+    logits: &Tensor,
+) -> Result<(Tensor, Tensor, Tensor)> {
+    let maps = Tensor::cat(&[r, d], 0)?;
+    let out = maps.apply_op3_no_bwd(&mixed.contiguous()?, &logits.contiguous()?, &GateFuse)?;
+    Ok((out.get(0)?, out.get(1)?, out.get(2)?))
+}
