@@ -241,10 +241,20 @@ impl Attention {
         let nk = k.dim(1)?;
         let h = self.heads;
         let dh = d / h;
+        let (q, k, v) = (self.q.forward(q)?, self.k.forward(k)?, self.v.forward(v)?);
+        // Inference (nothing needs a gradient) on the CPU: one op from the
+        // projections to the output projection.
+        let tracked = [&q, &k, &v].iter().any(|t| t.track_op())
+            || mask.is_some_and(|m| m.track_op())
+            || self.out.weight().is_variable();
+        if !tracked && crate::kernels::conv::ours(&q) {
+            let y = crate::kernels::attention::attention(&q, &k, &v, mask, h)?;
+            return self.out.forward(&y);
+        }
         let split = |x: Tensor, n: usize| x.reshape((b, n, h, dh))?.transpose(1, 2)?.contiguous();
-        let q = split(self.q.forward(q)?, nq)?;
-        let k = split(self.k.forward(k)?, nk)?;
-        let v = split(self.v.forward(v)?, nk)?;
+        let q = split(q, nq)?;
+        let k = split(k, nk)?;
+        let v = split(v, nk)?;
         let mut att = (q.matmul(&k.transpose(2, 3)?.contiguous()?)? / (dh as f64).sqrt())?;
         if let Some(m) = mask {
             att = att.broadcast_add(m)?;
@@ -337,6 +347,58 @@ mod tests {
                 .to_scalar::<f64>()
                 .unwrap()
         });
+    }
+
+    /// With plain weights (inference) attention runs as one op: the values
+    /// of the differentiable path to float rounding, with and without an
+    /// additive mask (some keys masked off with −1e4, as the decoder does).
+    #[test]
+    fn inference_attention_equals_the_differentiable_path() {
+        let dev = Device::Cpu;
+        for dt in [DType::F64, DType::F32] {
+            let vm = VarMap::new();
+            let trained = Attention::new(16, 4, VarBuilder::from_varmap(&vm, dt, &dev)).unwrap();
+            let plain = vm
+                .data()
+                .lock()
+                .unwrap()
+                .iter()
+                .map(|(n, v)| (n.clone(), v.as_tensor().detach()))
+                .collect();
+            let frozen = Attention::new(16, 4, VarBuilder::from_tensors(plain, dt, &dev)).unwrap();
+            let r = |dims: (usize, usize, usize)| {
+                Tensor::randn(0f64, 1.0, dims, &dev)
+                    .unwrap()
+                    .to_dtype(dt)
+                    .unwrap()
+            };
+            let (q, kv) = (r((2, 5, 16)), r((2, 37, 16)));
+            let keep = Tensor::rand(0f64, 1.0, (2, 1, 5, 37), &dev)
+                .unwrap()
+                .ge(0.3)
+                .unwrap();
+            let mask = ((keep.to_dtype(dt).unwrap() - 1.0).unwrap() * 1e4).unwrap();
+            for m in [None, Some(&mask)] {
+                let a = trained.forward(&q, &kv, &kv, m).unwrap();
+                let b = frozen.forward(&q, &kv, &kv, m).unwrap();
+                assert_eq!(a.dims(), b.dims());
+                let v = |t: &Tensor| -> Vec<f64> {
+                    t.to_dtype(DType::F64)
+                        .unwrap()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1()
+                        .unwrap()
+                };
+                let diff = v(&a)
+                    .iter()
+                    .zip(v(&b))
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0, f64::max);
+                let tol = if dt == DType::F64 { 1e-12 } else { 1e-5 };
+                assert!(diff < tol, "{dt:?} mask {}: {diff}", m.is_some());
+            }
+        }
     }
 
     /// A layer loaded for inference (plain tensors) folds its batch norm

@@ -7,34 +7,9 @@
 //!   and both branches' next inputs.
 
 use super::conv::Float;
+use super::Arith;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
-
-/// Element types of these ops: candle's own f32/f64 arithmetic.
-pub(crate) trait Elem:
-    Float
-    + std::ops::Mul<Output = Self>
-    + std::ops::Sub<Output = Self>
-    + std::ops::Div<Output = Self>
-    + std::ops::Add<Output = Self>
-{
-    fn exp(self) -> Self;
-    const HALF: Self;
-}
-
-impl Elem for f32 {
-    fn exp(self) -> f32 {
-        f32::exp(self)
-    }
-    const HALF: f32 = 0.5;
-}
-
-impl Elem for f64 {
-    fn exp(self) -> f64 {
-        f64::exp(self)
-    }
-    const HALF: f64 = 0.5;
-}
 
 fn dims4(l: &Layout, op: &str) -> Result<[usize; 4]> {
     match *l.dims() {
@@ -70,7 +45,7 @@ impl CustomOp2 for CrossMix {
         let [b2, c, h, w] = dims4(l1, name)?;
         same(l2, &[b2, c], "gates", name)?;
         let b = b2 / 2;
-        fn run<T: Elem>(maps: &[T], gates: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
+        fn run<T: Arith>(maps: &[T], gates: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
             let (hw, chw) = (h * w, c * h * w);
             let mut out = vec![T::default(); b * 2 * chw];
             // Output image i: [r_i + d_i·a_d ; d_i + r_i·a_r], channel by channel.
@@ -136,7 +111,12 @@ impl CustomOp3 for GateFuse {
         let b = b2 / 2;
         same(l2, &[b, 2 * c, h, w], "mixed maps", name)?;
         same(l3, &[b, 2, h, w], "gate logits", name)?;
-        fn run<T: Elem>(maps: &[T], mixed: &[T], logits: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
+        fn run<T: Arith>(
+            maps: &[T],
+            mixed: &[T],
+            logits: &[T],
+            [b, c, h, w]: [usize; 4],
+        ) -> Vec<T> {
             let (hw, chw) = (h * w, c * h * w);
             let mut out = vec![T::default(); 3 * b * chw];
             // Output plane k: part k / (b·c) (fused, r_next, d_next), image,

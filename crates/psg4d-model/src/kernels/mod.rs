@@ -1,6 +1,7 @@
 //! Our CPU ops with forward and backward, where candle's are slow or wrong
 //! for this model (measured in `benches/kernels.rs`).
 
+pub mod attention;
 pub mod conv;
 pub mod fused;
 pub mod gate;
@@ -8,6 +9,36 @@ pub mod norm;
 pub mod pool;
 
 pub use conv::{conv2d, Conv2d, ConvParams};
+
+/// Element arithmetic of the inference kernels (`gate`, `attention`): f32
+/// and f64, with the operations candle's own CPU ops use.
+pub(crate) trait Arith:
+    conv::Float
+    + std::ops::Mul<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::Add<Output = Self>
+{
+    const HALF: Self;
+    const NEG_INFINITY: Self;
+    fn exp(self) -> Self;
+}
+
+impl Arith for f32 {
+    const HALF: f32 = 0.5;
+    const NEG_INFINITY: f32 = f32::NEG_INFINITY;
+    fn exp(self) -> f32 {
+        f32::exp(self)
+    }
+}
+
+impl Arith for f64 {
+    const HALF: f64 = 0.5;
+    const NEG_INFINITY: f64 = f64::NEG_INFINITY;
+    fn exp(self) -> f64 {
+        f64::exp(self)
+    }
+}
 
 /// The elements of a contiguous operand (our ops make their inputs
 /// contiguous before they run).

@@ -91,28 +91,32 @@ fn better<T: Real>(v: T, b: T) -> bool {
 /// the rows (the same element, so the same value, as scanning each window).
 fn forward<T: Real>(x: &[T], p: Pool, (h, w): (usize, usize), (oh, ow): (usize, usize)) -> Vec<T> {
     let mut y = vec![T::default(); x.len() / (h * w) * oh * ow];
-    let first_max = |v: &mut dyn Iterator<Item = T>| {
-        let mut b = v.next().expect("a window is never empty");
-        for e in v {
-            if better(e, b) {
-                b = e;
-            }
-        }
-        b
-    };
+    let xs: Vec<(usize, usize)> = (0..ow).map(|o| window(p, o, w)).collect();
     y.par_chunks_mut(oh * ow).enumerate().for_each(|(pl, out)| {
         let plane = &x[pl * h * w..(pl + 1) * h * w];
+        // The first maximum of each row's windows.
         let mut rows = vec![T::default(); h * ow];
         for (src, dst) in plane.chunks_exact(w).zip(rows.chunks_exact_mut(ow)) {
-            for (ox, d) in dst.iter_mut().enumerate() {
-                let (lo, hi) = window(p, ox, w);
-                *d = first_max(&mut src[lo..hi].iter().copied());
+            for (d, &(lo, hi)) in dst.iter_mut().zip(&xs) {
+                let mut b = src[lo];
+                for &e in &src[lo + 1..hi] {
+                    if better(e, b) {
+                        b = e;
+                    }
+                }
+                *d = b;
             }
         }
-        for oy in 0..oh {
+        // The first of those down each window's rows.
+        for (oy, o) in out.chunks_exact_mut(ow).enumerate() {
             let (lo, hi) = window(p, oy, h);
-            for ox in 0..ow {
-                out[oy * ow + ox] = first_max(&mut (lo..hi).map(|y| rows[y * ow + ox]));
+            o.copy_from_slice(&rows[lo * ow..(lo + 1) * ow]);
+            for r in rows[(lo + 1) * ow..hi * ow].chunks_exact(ow) {
+                for (b, &e) in o.iter_mut().zip(r) {
+                    if better(e, *b) {
+                        *b = e;
+                    }
+                }
             }
         }
     });

@@ -1,0 +1,183 @@
+//! Multi-head attention for inference (no backward) as one op: scores,
+//! additive mask, softmax and the weighted sum of values, per query row,
+//! without materialising the heads' transposed copies or the `B×H×Q×S`
+//! score tensors that the differentiable path builds from about a dozen
+//! candle ops. Values agree with that path to float rounding (test): the
+//! dot products add in a different order than candle's GEMM.
+
+use super::conv::Float;
+use super::Arith;
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+/// `(q, k, v)` → attention output, `heads` heads, optional additive mask
+/// `B×1×Q×S` (the fourth operand is passed through the op as the mask or,
+/// without one, an empty tensor).
+struct AttentionOp {
+    heads: usize,
+    mask: Option<Tensor>,
+}
+
+fn dims3(l: &Layout, what: &str) -> Result<[usize; 3]> {
+    match *l.dims() {
+        [a, b, c] => Ok([a, b, c]),
+        ref d => candle_core::bail!("attention: expected {what} as B×N×D, got {d:?}"),
+    }
+}
+
+/// The attention of queries `q` (`B×Q×D`) over keys `k` and values `v`
+/// (`B×S×D`), `heads` heads of `D / heads`.
+fn run<T: Arith>(
+    q: &[T],
+    k: &[T],
+    v: &[T],
+    mask: Option<&[T]>,
+    (b, nq, ns, d, heads): (usize, usize, usize, usize, usize),
+) -> Vec<T> {
+    let dh = d / heads;
+    // Keys transposed per image and head (`dh × S`), so that the scores of
+    // one query over all keys are a contiguous, vectorisable loop.
+    let mut kt = vec![T::default(); b * heads * dh * ns];
+    kt.par_chunks_mut(dh * ns)
+        .enumerate()
+        .for_each(|(bh, dst)| {
+            let (bi, h) = (bh / heads, bh % heads);
+            for j in 0..ns {
+                let row = &k[(bi * ns + j) * d + h * dh..][..dh];
+                for (t, &x) in row.iter().enumerate() {
+                    dst[t * ns + j] = x;
+                }
+            }
+        });
+    // candle's `att / √dh`: an affine map by 1/√dh.
+    let scale = T::of_f64(1.0 / (dh as f64).sqrt());
+    let mut out = vec![T::default(); b * nq * d];
+    out.par_chunks_mut(d).enumerate().for_each(|(row, o)| {
+        let (bi, qi) = (row / nq, row % nq);
+        let mut s = vec![T::default(); ns];
+        for h in 0..heads {
+            let qh = &q[row * d + h * dh..][..dh];
+            let kh = &kt[(bi * heads + h) * dh * ns..][..dh * ns];
+            s.fill(T::default());
+            for (t, &x) in qh.iter().enumerate() {
+                for (sj, &kj) in s.iter_mut().zip(&kh[t * ns..(t + 1) * ns]) {
+                    *sj += x * kj;
+                }
+            }
+            let m = mask.map(|m| &m[(bi * nq + qi) * ns..][..ns]);
+            let mut max = T::NEG_INFINITY;
+            for (j, sj) in s.iter_mut().enumerate() {
+                *sj = *sj * scale + T::default();
+                if let Some(m) = m {
+                    *sj += m[j];
+                }
+                if *sj > max {
+                    max = *sj;
+                }
+            }
+            let mut sum = T::default();
+            for sj in s.iter_mut() {
+                *sj = (*sj - max).exp();
+                sum += *sj;
+            }
+            let oh = &mut o[h * dh..(h + 1) * dh];
+            for (j, &p) in s.iter().enumerate() {
+                let p = p / sum;
+                let vj = &v[(bi * ns + j) * d + h * dh..][..dh];
+                for (ot, &x) in oh.iter_mut().zip(vj) {
+                    *ot += p * x;
+                }
+            }
+        }
+    });
+    out
+}
+
+impl CustomOp3 for AttentionOp {
+    fn name(&self) -> &'static str {
+        "psg4d-attention"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let name = self.name();
+        let [b, nq, d] = dims3(l1, "queries")?;
+        let [kb, ns, kd] = dims3(l2, "keys")?;
+        if (kb, kd) != (b, d) || l3.dims() != l2.dims() || d % self.heads != 0 {
+            candle_core::bail!(
+                "{name}: queries {:?}, keys {:?} and values {:?} do not fit {} heads",
+                l1.dims(),
+                l2.dims(),
+                l3.dims(),
+                self.heads
+            );
+        }
+        let mask = match &self.mask {
+            Some(m) => {
+                if m.dims() != [b, 1, nq, ns] {
+                    candle_core::bail!(
+                        "{name}: mask {:?}, expected {:?}",
+                        m.dims(),
+                        [b, 1, nq, ns]
+                    );
+                }
+                Some(m.flatten_all()?)
+            }
+            None => None,
+        };
+        let sizes = (b, nq, ns, d, self.heads);
+        use super::contiguous as c;
+        let out = match (s1, s2, s3) {
+            (CpuStorage::F32(q), CpuStorage::F32(k), CpuStorage::F32(v)) => {
+                let m = mask.as_ref().map(|m| m.to_vec1::<f32>()).transpose()?;
+                f32::storage(run(
+                    c(q, l1, name)?,
+                    c(k, l2, name)?,
+                    c(v, l3, name)?,
+                    m.as_deref(),
+                    sizes,
+                ))
+            }
+            (CpuStorage::F64(q), CpuStorage::F64(k), CpuStorage::F64(v)) => {
+                let m = mask.as_ref().map(|m| m.to_vec1::<f64>()).transpose()?;
+                f64::storage(run(
+                    c(q, l1, name)?,
+                    c(k, l2, name)?,
+                    c(v, l3, name)?,
+                    m.as_deref(),
+                    sizes,
+                ))
+            }
+            _ => candle_core::bail!("{name}: expected f32 or f64 tensors of one type"),
+        };
+        Ok((out, Shape::from((b, nq, d))))
+    }
+}
+
+/// Attention of projected queries `q` (`B×Q×D`) over projected keys and
+/// values (`B×S×D`), `heads` heads, with an optional additive mask
+/// `B×1×Q×S`; `B×Q×D` before the output projection. Inference only.
+pub fn attention(
+    q: &Tensor,
+    k: &Tensor,
+    v: &Tensor,
+    mask: Option<&Tensor>,
+    heads: usize,
+) -> Result<Tensor> {
+    let mask = match mask {
+        Some(m) => Some(m.to_dtype(q.dtype())?.contiguous()?),
+        None => None,
+    };
+    q.contiguous()?.apply_op3_no_bwd(
+        &k.contiguous()?,
+        &v.contiguous()?,
+        &AttentionOp { heads, mask },
+    )
+}
