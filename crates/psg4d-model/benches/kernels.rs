@@ -462,6 +462,15 @@ fn conv_alone(spec: &str) {
 }
 
 fn main() {
+    if std::env::var("PSG4D_BENCH_POOL").is_ok() {
+        let x = rand(&[1, 16, 128, 160]);
+        let t = median(reps() * 10, || {
+            let y = psg4d_model::kernels::pool::max_pool2d(&x, 3, 2, 1).unwrap();
+            let _ = y.flatten_all().unwrap().get(0).unwrap().to_scalar::<f32>();
+        });
+        println!("stem max pool 16×128×160: {:.3} ms", t * 1e3);
+        return;
+    }
     if let Ok(v) = std::env::var("PSG4D_BENCH_CONV") {
         println!("GEMM ceiling {:.1} GFLOP/s", gemm_ceiling());
         for spec in v.split(';') {

@@ -86,36 +86,46 @@ fn better<T: Real>(v: T, b: T) -> bool {
     !b_nan && (v > b || v_nan)
 }
 
-/// Each window's first maximum in row-major order, as two passes: the
-/// first maximum along each row's windows, then the first of those down
-/// the rows (the same element, so the same value, as scanning each window).
+/// Each window's first maximum in row-major order. A plane without NaNs
+/// takes two branch-free passes: the first maximum along each row's
+/// windows, then the first of those down the rows (the same element, so
+/// the same value, as scanning each window; a strict `>` keeps the first
+/// of equal values, −0 before +0 included). A plane with a NaN scans each
+/// window as the backward pass does (the first NaN wins).
 fn forward<T: Real>(x: &[T], p: Pool, (h, w): (usize, usize), (oh, ow): (usize, usize)) -> Vec<T> {
     let mut y = vec![T::default(); x.len() / (h * w) * oh * ow];
     let xs: Vec<(usize, usize)> = (0..ow).map(|o| window(p, o, w)).collect();
+    #[inline(always)]
+    fn keep_first_max<T: Real>(b: T, e: T) -> T {
+        if e > b {
+            e
+        } else {
+            b
+        }
+    }
     y.par_chunks_mut(oh * ow).enumerate().for_each(|(pl, out)| {
         let plane = &x[pl * h * w..(pl + 1) * h * w];
-        // The first maximum of each row's windows.
+        #[allow(clippy::eq_op)]
+        if plane.iter().any(|&v| v != v) {
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = plane[p.argmax(plane, (h, w), i / ow, i % ow)];
+            }
+            return;
+        }
         let mut rows = vec![T::default(); h * ow];
         for (src, dst) in plane.chunks_exact(w).zip(rows.chunks_exact_mut(ow)) {
             for (d, &(lo, hi)) in dst.iter_mut().zip(&xs) {
-                let mut b = src[lo];
-                for &e in &src[lo + 1..hi] {
-                    if better(e, b) {
-                        b = e;
-                    }
-                }
-                *d = b;
+                *d = src[lo + 1..hi]
+                    .iter()
+                    .fold(src[lo], |b, &e| keep_first_max(b, e));
             }
         }
-        // The first of those down each window's rows.
         for (oy, o) in out.chunks_exact_mut(ow).enumerate() {
             let (lo, hi) = window(p, oy, h);
             o.copy_from_slice(&rows[lo * ow..(lo + 1) * ow]);
             for r in rows[(lo + 1) * ow..hi * ow].chunks_exact(ow) {
                 for (b, &e) in o.iter_mut().zip(r) {
-                    if better(e, *b) {
-                        *b = e;
-                    }
+                    *b = keep_first_max(*b, e);
                 }
             }
         }
@@ -134,9 +144,30 @@ fn backward<T: Real>(
     dx.par_chunks_mut(h * w).enumerate().for_each(|(pl, d)| {
         let plane = &x[pl * h * w..(pl + 1) * h * w];
         let g = &dy[pl * oh * ow..(pl + 1) * oh * ow];
+        #[allow(clippy::eq_op)]
+        if plane.iter().any(|&v| v != v) {
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    d[p.argmax(plane, (h, w), oy, ox)] += g[oy * ow + ox];
+                }
+            }
+            return;
+        }
+        // Without NaNs: the first maximum by a strict `>`, selected without
+        // branches (random data makes the comparisons unpredictable).
+        let xs: Vec<(usize, usize)> = (0..ow).map(|o| window(p, o, w)).collect();
         for oy in 0..oh {
-            for ox in 0..ow {
-                d[p.argmax(plane, (h, w), oy, ox)] += g[oy * ow + ox];
+            let (ylo, yhi) = window(p, oy, h);
+            for (ox, &(xlo, xhi)) in xs.iter().enumerate() {
+                let (mut bi, mut bv) = (ylo * w + xlo, plane[ylo * w + xlo]);
+                for y in ylo..yhi {
+                    for i in y * w + xlo..y * w + xhi {
+                        let better = plane[i] > bv;
+                        bi = if better { i } else { bi };
+                        bv = if better { plane[i] } else { bv };
+                    }
+                }
+                d[bi] += g[oy * ow + ox];
             }
         }
     });
@@ -261,11 +292,14 @@ mod tests {
     #[test]
     fn forward_values_are_each_windows_first_maximum() {
         let mut rng = psg4d_core::Rng::new(4);
-        let choices = [-0.0f32, 0.0, 1.0, -1.0, f32::NAN];
         let (h, w) = (9, 11);
-        let x: Vec<f32> = (0..2 * h * w)
-            .map(|_| choices[rng.below(choices.len())])
+        // Plane 0 has no NaN (the two-pass path), plane 1 has some.
+        let mut x: Vec<f32> = (0..2 * h * w)
+            .map(|_| [-0.0f32, 0.0, 1.0, -1.0][rng.below(4)])
             .collect();
+        for i in [h * w + 3, h * w + 40, 2 * h * w - 1] {
+            x[i] = f32::NAN;
+        }
         for (k, stride, pad) in [(3, 2, 1), (2, 2, 0), (3, 1, 1), (5, 3, 2), (1, 1, 0)] {
             let p = Pool { k, stride, pad };
             let (oh, ow) = (p.out(h).unwrap(), p.out(w).unwrap());
