@@ -161,10 +161,11 @@ fn backward<T: Real>(
             for (ox, &(xlo, xhi)) in xs.iter().enumerate() {
                 let (mut bi, mut bv) = (ylo * w + xlo, plane[ylo * w + xlo]);
                 for y in ylo..yhi {
-                    for i in y * w + xlo..y * w + xhi {
-                        let better = plane[i] > bv;
-                        bi = if better { i } else { bi };
-                        bv = if better { plane[i] } else { bv };
+                    let start = y * w + xlo;
+                    for (i, &v) in plane[start..y * w + xhi].iter().enumerate() {
+                        let better = v > bv;
+                        bi = if better { start + i } else { bi };
+                        bv = if better { v } else { bv };
                     }
                 }
                 d[bi] += g[oy * ow + ox];
