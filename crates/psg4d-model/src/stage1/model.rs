@@ -200,6 +200,72 @@ mod tests {
     use candle_core::{DType, Device};
     use candle_nn::VarMap;
 
+    /// A model whose weights are plain tensors (as `psg4d segment` and
+    /// `psg4d infer` load one) runs the inference kernels: folded batch
+    /// norm with the residual and ReLU in the convolution's pass, the
+    /// SA-Gate's two passes, one-op attention. Its outputs equal those of
+    /// the same weights as variables (the differentiable ops) within
+    /// 1e-4, on a frame that needs padding, at batch 2.
+    #[test]
+    fn the_inference_kernels_change_no_output_beyond_1e_4() {
+        let dev = Device::Cpu;
+        let mut cfg = SegConfig::cpu_small(7);
+        cfg.input_size = [72, 100];
+        let vm = VarMap::new();
+        let trainable =
+            SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+        crate::init::seeded_init(&vm, 11).unwrap();
+        let plain = vm
+            .data()
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|(n, v)| (n.clone(), v.as_tensor().detach()))
+            .collect();
+        let frozen =
+            SegModel::new(&cfg, VarBuilder::from_tensors(plain, DType::F32, &dev)).unwrap();
+        let rgb = Tensor::randn(0f32, 1.0, (2, 3, 72, 100), &dev).unwrap();
+        let depth = Tensor::rand(0f32, 1.0, (2, 2, 72, 100), &dev).unwrap();
+        let a = trainable.forward_t(&rgb, &depth, false).unwrap();
+        let b = frozen.forward_t(&rgb, &depth, false).unwrap();
+        let diff = |x: &Tensor, y: &Tensor| -> f32 {
+            assert_eq!(x.dims(), y.dims());
+            (x - y)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_scalar()
+                .unwrap()
+        };
+        assert_eq!(a.predictions.len(), b.predictions.len());
+        for (i, ((ca, ma), (cb, mb))) in a.predictions.iter().zip(&b.predictions).enumerate() {
+            println!("layer {i}: classes {:e}, masks {:e}", diff(ca, cb), diff(ma, mb));
+            assert!(diff(ca, cb) <= 1e-4, "layer {i} classes: {}", diff(ca, cb));
+            assert!(diff(ma, mb) <= 1e-4, "layer {i} masks: {}", diff(ma, mb));
+        }
+        assert!(
+            diff(&a.queries, &b.queries) <= 1e-4,
+            "queries: {}",
+            diff(&a.queries, &b.queries)
+        );
+        // The check has teeth: the logits are not all zero.
+        let scale: f32 = a.predictions[3]
+            .1
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar()
+            .unwrap();
+        assert!(scale > 0.1, "{scale}");
+    }
+
     #[test]
     fn the_deformable_pixel_decoder_runs_and_trains_its_offsets() {
         let dev = Device::Cpu;

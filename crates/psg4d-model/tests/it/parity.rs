@@ -35,6 +35,18 @@ fn set_all(vm: &VarMap, fx: &HashMap<String, Tensor>, from: &str, to: &str) -> u
     n
 }
 
+/// The variables of `vm` as plain tensors: a model built from them runs
+/// the inference kernels (folded batch norm, fused residual, one-op
+/// attention), as a model loaded from a file does.
+fn plain(vm: &VarMap) -> VarBuilder<'static> {
+    let data = vm.data().lock().unwrap();
+    let map = data
+        .iter()
+        .map(|(n, v)| (n.clone(), v.as_tensor().detach()))
+        .collect();
+    VarBuilder::from_tensors(map, DType::F32, &Device::Cpu)
+}
+
 fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
     assert_eq!(a.dims(), b.dims());
     (a - b)
@@ -63,17 +75,20 @@ fn resnet_backbone_matches_pytorch() {
         vm.all_vars().len(),
         "every backbone variable comes from the fixture"
     );
-    let mut x = net.stem(&fx["input.rgb"], false).unwrap();
-    assert!(
-        max_diff(&x, &fx["out.stem"]) < 1e-4,
-        "stem {}",
-        max_diff(&x, &fx["out.stem"])
-    );
-    for s in 0..4 {
-        x = net.stage(s, &x, false).unwrap();
-        let d = max_diff(&x, &fx[&format!("out.stage{s}")]);
-        println!("stage {s}: max diff {d:e}");
-        assert!(d < 1e-4, "stage {s}: max |diff| {d}");
+    let frozen = ResNet::new(&cfg, 3, plain(&vm)).unwrap();
+    for (what, net) in [("variables", &net), ("plain tensors", &frozen)] {
+        let mut x = net.stem(&fx["input.rgb"], false).unwrap();
+        assert!(
+            max_diff(&x, &fx["out.stem"]) < 1e-4,
+            "{what}: stem {}",
+            max_diff(&x, &fx["out.stem"])
+        );
+        for s in 0..4 {
+            x = net.stage(s, &x, false).unwrap();
+            let d = max_diff(&x, &fx[&format!("out.stage{s}")]);
+            println!("{what}, stage {s}: max diff {d:e}");
+            assert!(d < 1e-4, "{what}: stage {s}: max |diff| {d}");
+        }
     }
 }
 
@@ -95,17 +110,20 @@ fn one_decoder_layer_matches_pytorch() {
     let n = set_all(&vm, &fx, "dec.", "layers.0.");
     assert_eq!(n, 8 + 8 + 4 + 6);
     let mask = fx["in.mask"].unsqueeze(1).unwrap();
-    let y = dec
-        .layer_forward(
-            0,
-            &fx["in.q"],
-            &fx["in.qpos"],
-            &fx["in.src"],
-            &fx["in.pos"],
-            &mask,
-        )
-        .unwrap();
-    let d = max_diff(&y, &fx["out.dec"]);
-    println!("decoder layer: max diff {d:e}");
-    assert!(d < 1e-4, "max |diff| {d}");
+    let frozen = TransformerDecoder::new(32, 4, 48, 1, 6, 3, plain(&vm)).unwrap();
+    for (what, dec) in [("variables", &dec), ("plain tensors", &frozen)] {
+        let y = dec
+            .layer_forward(
+                0,
+                &fx["in.q"],
+                &fx["in.qpos"],
+                &fx["in.src"],
+                &fx["in.pos"],
+                &mask,
+            )
+            .unwrap();
+        let d = max_diff(&y, &fx["out.dec"]);
+        println!("{what}, decoder layer: max diff {d:e}");
+        assert!(d < 1e-4, "{what}: max |diff| {d}");
+    }
 }
