@@ -1186,6 +1186,38 @@ impl Conv2d {
     }
 }
 
+impl Conv2d {
+    /// `relu?(conv(x) + bias + skip)`: in one pass over the output when
+    /// nothing needs a gradient (inference on plain weights), else from
+    /// the differentiable ops; the same values either way.
+    pub fn forward_then(&self, x: &Tensor, skip: Option<&Tensor>, relu: bool) -> Result<Tensor> {
+        let tracked = x.track_op()
+            || self.weight.is_variable()
+            || self.bias.as_ref().is_some_and(|b| b.is_variable())
+            || skip.is_some_and(|s| s.track_op());
+        if !tracked && ours(x) {
+            return conv2d_eval_residual(
+                x,
+                &self.weight,
+                self.bias.as_ref(),
+                skip,
+                self.params,
+                relu,
+            );
+        }
+        let y = candle_core::Module::forward(self, x)?;
+        let y = match skip {
+            Some(s) => (y + s)?,
+            None => y,
+        };
+        if relu {
+            y.relu()
+        } else {
+            Ok(y)
+        }
+    }
+}
+
 impl candle_core::Module for Conv2d {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         match &self.bias {

@@ -7,6 +7,7 @@ pub mod fused;
 pub mod gate;
 pub mod norm;
 pub mod pool;
+pub mod resize;
 
 pub use conv::{conv2d, Conv2d, ConvParams};
 

@@ -78,6 +78,14 @@ fn window(p: Pool, o: usize, n: usize) -> (usize, usize) {
     )
 }
 
+/// Whether `v` holds a NaN: a pass without an early exit, which
+/// vectorises (an `any` stops at the first NaN but compares one by one).
+fn has_nan<T: Real>(v: &[T]) -> bool {
+    #[allow(clippy::eq_op)]
+    v.chunks(64)
+        .any(|c| c.iter().fold(false, |a, &x| a | (x != x)))
+}
+
 /// `v` replaces the running maximum `b`: larger, or the first NaN.
 #[inline]
 fn better<T: Real>(v: T, b: T) -> bool {
@@ -105,19 +113,54 @@ fn forward<T: Real>(x: &[T], p: Pool, (h, w): (usize, usize), (oh, ow): (usize, 
     }
     y.par_chunks_mut(oh * ow).enumerate().for_each(|(pl, out)| {
         let plane = &x[pl * h * w..(pl + 1) * h * w];
-        #[allow(clippy::eq_op)]
-        if plane.iter().any(|&v| v != v) {
+        if has_nan(plane) {
             for (i, o) in out.iter_mut().enumerate() {
                 *o = plane[p.argmax(plane, (h, w), i / ow, i % ow)];
             }
             return;
         }
         let mut rows = vec![T::default(); h * ow];
+        // Along a row: the outputs whose windows lie inside run tap by tap
+        // over the row split by column phase (contiguous, vectorised); the
+        // others fold their clipped window.
+        let (st, wq) = (p.stride, w.div_ceil(p.stride));
+        let a = p.pad.div_ceil(st).min(ow);
+        let b = if w + p.pad >= p.k {
+            ((w + p.pad - p.k) / st + 1).min(ow)
+        } else {
+            0
+        }
+        .max(a);
+        let mut phases = vec![T::default(); st * wq];
         for (src, dst) in plane.chunks_exact(w).zip(rows.chunks_exact_mut(ow)) {
-            for (d, &(lo, hi)) in dst.iter_mut().zip(&xs) {
-                *d = src[lo + 1..hi]
+            for (r, ph) in phases.chunks_exact_mut(wq).enumerate() {
+                for (d, &v) in ph.iter_mut().zip(src.iter().skip(r).step_by(st)) {
+                    *d = v;
+                }
+            }
+            for kj in 0..p.k {
+                // Input column ox·s − pad + kj = (ox + q)·s + r.
+                let off = kj as isize - p.pad as isize;
+                let (q, r) = (
+                    off.div_euclid(st as isize),
+                    off.rem_euclid(st as isize) as usize,
+                );
+                let from = (a as isize + q) as usize;
+                let tap = &phases[r * wq + from..r * wq + from + (b - a)];
+                let d = &mut dst[a..b];
+                if kj == 0 {
+                    d.copy_from_slice(tap);
+                } else {
+                    for (m, &e) in d.iter_mut().zip(tap) {
+                        *m = keep_first_max(*m, e);
+                    }
+                }
+            }
+            for ox in (0..a).chain(b..ow) {
+                let (lo, hi) = xs[ox];
+                dst[ox] = src[lo + 1..hi]
                     .iter()
-                    .fold(src[lo], |b, &e| keep_first_max(b, e));
+                    .fold(src[lo], |m, &e| keep_first_max(m, e));
             }
         }
         for (oy, o) in out.chunks_exact_mut(ow).enumerate() {
@@ -144,8 +187,7 @@ fn backward<T: Real>(
     dx.par_chunks_mut(h * w).enumerate().for_each(|(pl, d)| {
         let plane = &x[pl * h * w..(pl + 1) * h * w];
         let g = &dy[pl * oh * ow..(pl + 1) * oh * ow];
-        #[allow(clippy::eq_op)]
-        if plane.iter().any(|&v| v != v) {
+        if has_nan(plane) {
             for oy in 0..oh {
                 for ox in 0..ow {
                     d[p.argmax(plane, (h, w), oy, ox)] += g[oy * ow + ox];

@@ -40,18 +40,13 @@ impl FpnDecoder {
     pub fn forward(&self, feats: &[Tensor; 4]) -> Result<(Vec<Tensor>, Tensor)> {
         let mut outs: Vec<Tensor> = vec![Tensor::zeros(1, feats[0].dtype(), feats[0].device())?; 4];
         let mut top = self.lateral[3].forward(&feats[3])?;
-        outs[3] = self.output[3].forward(&top)?.relu()?;
+        outs[3] = self.output[3].forward_then(&top, None, true)?;
         for i in (0..3).rev() {
-            let lat = self.lateral[i].forward(&feats[i])?;
-            let (h, w) = (lat.dim(2)?, lat.dim(3)?);
-            let up = top.upsample_nearest2d(top.dim(2)? * 2, top.dim(3)? * 2)?;
-            let up = if (up.dim(2)?, up.dim(3)?) != (h, w) {
-                up.narrow(2, 0, h)?.narrow(3, 0, w)?
-            } else {
-                up
-            };
-            top = (lat + up)?;
-            outs[i] = self.output[i].forward(&top)?.relu()?;
+            // lateral(feats[i]) + the 2× upsampled path (cropped to it).
+            let (h, w) = (feats[i].dim(2)?, feats[i].dim(3)?);
+            let up = crate::kernels::resize::nearest_2x(&top, h, w)?;
+            top = self.lateral[i].forward_then(&feats[i], Some(&up), false)?;
+            outs[i] = self.output[i].forward_then(&top, None, true)?;
         }
         let mask = self.mask_features.forward(&outs[0])?;
         Ok((

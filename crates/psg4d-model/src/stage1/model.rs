@@ -243,7 +243,11 @@ mod tests {
         };
         assert_eq!(a.predictions.len(), b.predictions.len());
         for (i, ((ca, ma), (cb, mb))) in a.predictions.iter().zip(&b.predictions).enumerate() {
-            println!("layer {i}: classes {:e}, masks {:e}", diff(ca, cb), diff(ma, mb));
+            println!(
+                "layer {i}: classes {:e}, masks {:e}",
+                diff(ca, cb),
+                diff(ma, mb)
+            );
             assert!(diff(ca, cb) <= 1e-4, "layer {i} classes: {}", diff(ca, cb));
             assert!(diff(ma, mb) <= 1e-4, "layer {i} masks: {}", diff(ma, mb));
         }
