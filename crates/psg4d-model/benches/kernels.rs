@@ -20,7 +20,10 @@
 //! `PSG4D_BENCH_PROFILE=1` runs only our 128×160 step (for `perf record`),
 //! `PSG4D_BENCH_PROFILE=240x320` that size's, `=split:240x320` that size's
 //! as two halves on two threads, `=infer:240x320` inference frames at that
-//! size. `PSG4D_BENCH_AB=HxW` times only the step as two
+//! size. `PSG4D_BENCH_TABLES=conv,step,inference` picks tables,
+//! `PSG4D_BENCH_CONV=b,cin,h,w,cout,k,stride,pad` times one inference
+//! convolution, `PSG4D_BENCH_POOL=1` the stem's max pool.
+//! `PSG4D_BENCH_AB=HxW` times only the step as two
 //! halves on two threads, with fused layers, and from separate ops,
 //! alternating.
 
@@ -545,7 +548,16 @@ fn main() {
         "GEMM ceiling (1024³ f32, {} threads): {ceiling:.1} GFLOP/s",
         rayon::current_num_threads()
     );
-    conv_table(ceiling);
-    step_table();
-    inference_table();
+    // `PSG4D_BENCH_TABLES=conv,step,inference` (any of them; default all).
+    let tables = std::env::var("PSG4D_BENCH_TABLES").unwrap_or_default();
+    let on = |t: &str| tables.is_empty() || tables.split(',').any(|x| x == t);
+    if on("conv") {
+        conv_table(ceiling);
+    }
+    if on("step") {
+        step_table();
+    }
+    if on("inference") {
+        inference_table();
+    }
 }

@@ -241,6 +241,14 @@ impl Geom {
         (t * r, ((t + 1) * r).min(self.oh))
     }
 
+    /// The backward passes' tiles: four times as many rows (up to 1 MiB
+    /// of columns), since each of their GEMMs also packs the whole kernel
+    /// or reads and writes the whole kernel gradient.
+    fn back_tiles(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        let r = (4 * self.tile_rows()).min(self.oh.max(1));
+        (0..self.oh.div_ceil(r)).map(move |t| (t * r, ((t + 1) * r).min(self.oh)))
+    }
+
     fn macs(&self) -> usize {
         self.b * self.cout * self.ohw() * self.ckk()
     }
@@ -260,7 +268,8 @@ fn im2col_rows<T: Float>(x: &[T], g: &Geom, (y0, y1): (usize, usize), col: &mut 
 fn im2col_channel<T: Float>(x: &[T], g: &Geom, c: usize, (y0, y1): (usize, usize), rows: &mut [T]) {
     let (n, s) = ((y1 - y0) * g.ow, g.p.stride);
     let plane = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
-    if s > 1 {
+    // Splitting rows by phase pays when several taps read each phase row.
+    if s > 1 && g.kw > s {
         return im2col_channel_strided(plane, g, (y0, y1), rows);
     }
     for ki in 0..g.kh {
@@ -649,8 +658,7 @@ pub(crate) fn backward_input<T: Float>(dy: &[T], k: &[T], g: &Geom) -> Vec<T> {
             let rhs = Mat::rows(dyb, ohw);
             return matmul(d, (ckk, ohw, g.cout), lhs, rhs, false, gemm_threads);
         }
-        for t in 0..g.tiles() {
-            let rows = g.tile(t);
+        for rows in g.back_tiles() {
             let n = (rows.1 - rows.0) * g.ow;
             if col.len() < ckk * n {
                 col.resize(ckk * n, T::default());
@@ -663,38 +671,47 @@ pub(crate) fn backward_input<T: Float>(dy: &[T], k: &[T], g: &Geom) -> Vec<T> {
     dx
 }
 
-/// `dW = Σ_b Σ_tiles dY_tile · col_tileᵀ`: each image's sum on one
-/// thread, the images' sums added in order (the same bits on any number
+/// Images per partial sum of [`backward_kernel`]: a fixed number, so the
+/// order of the additions (and the bits) does not depend on the threads.
+const KERNEL_GRAD_GROUP: usize = 2;
+
+/// `dW = Σ_b Σ_tiles dY_tile · col_tileᵀ`: the images in fixed groups of
+/// [`KERNEL_GRAD_GROUP`], each group's sum accumulated in order on one
+/// thread, the groups' sums added in order (the same bits on any number
 /// of threads).
 pub(crate) fn backward_kernel<T: Float>(x: &[T], dy: &[T], g: &Geom) -> Vec<T> {
     let (ckk, ohw, chw) = (g.ckk(), g.ohw(), g.cin * g.h * g.w);
-    let (par_images, gemm_threads) = split(g.b);
-    let image = |bi: usize, col: &mut Vec<T>| {
+    let groups = g.b.div_ceil(KERNEL_GRAD_GROUP);
+    let gemm_threads = if groups >= threads() { 1 } else { threads() };
+    let group = |gi: usize, col: &mut Vec<T>| {
         let mut dw = vec![T::default(); g.cout * ckk];
-        let xb = &x[bi * chw..(bi + 1) * chw];
-        let dyb = &dy[bi * g.cout * ohw..(bi + 1) * g.cout * ohw];
-        for t in 0..g.tiles() {
-            let rows = g.tile(t);
-            let (p0, n) = (rows.0 * g.ow, (rows.1 - rows.0) * g.ow);
-            let cols = tile_columns(xb, g, rows, col);
-            matmul(
-                &mut dw,
-                (g.cout, ckk, n),
-                Mat::columns_from(dyb, ohw, p0),
-                cols.t(),
-                t > 0,
-                gemm_threads,
-            );
+        let mut first = true;
+        for bi in gi * KERNEL_GRAD_GROUP..((gi + 1) * KERNEL_GRAD_GROUP).min(g.b) {
+            let xb = &x[bi * chw..(bi + 1) * chw];
+            let dyb = &dy[bi * g.cout * ohw..(bi + 1) * g.cout * ohw];
+            for rows in g.back_tiles() {
+                let (p0, n) = (rows.0 * g.ow, (rows.1 - rows.0) * g.ow);
+                let cols = tile_columns(xb, g, rows, col);
+                matmul(
+                    &mut dw,
+                    (g.cout, ckk, n),
+                    Mat::columns_from(dyb, ohw, p0),
+                    cols.t(),
+                    !first,
+                    gemm_threads,
+                );
+                first = false;
+            }
         }
         dw
     };
-    let parts: Vec<Vec<T>> = if par_images > 1 {
-        (0..g.b)
+    let parts: Vec<Vec<T>> = if groups > 1 && gemm_threads == 1 {
+        (0..groups)
             .into_par_iter()
-            .map(|bi| T::with_scratch(|col| image(bi, col)))
+            .map(|gi| T::with_scratch(|col| group(gi, col)))
             .collect()
     } else {
-        T::with_scratch(|col| (0..g.b).map(|bi| image(bi, col)).collect())
+        T::with_scratch(|col| (0..groups).map(|gi| group(gi, col)).collect())
     };
     let mut it = parts.into_iter();
     let mut dw = it.next().expect("one image");
