@@ -199,10 +199,7 @@ impl Module for Mlp {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut y = x.clone();
         for (i, l) in self.layers.iter().enumerate() {
-            y = l.forward(&y)?;
-            if i + 1 < self.layers.len() {
-                y = y.relu()?;
-            }
+            y = crate::kernels::attention::linear(l, &y, i + 1 < self.layers.len())?;
         }
         Ok(y)
     }
@@ -241,7 +238,12 @@ impl Attention {
         let nk = k.dim(1)?;
         let h = self.heads;
         let dh = d / h;
-        let (q, k, v) = (self.q.forward(q)?, self.k.forward(k)?, self.v.forward(v)?);
+        use crate::kernels::attention::linear;
+        let (q, k, v) = (
+            linear(&self.q, q, false)?,
+            linear(&self.k, k, false)?,
+            linear(&self.v, v, false)?,
+        );
         // Inference (nothing needs a gradient) on the CPU: one op from the
         // projections to the output projection.
         let tracked = [&q, &k, &v].iter().any(|t| t.track_op())
@@ -249,7 +251,7 @@ impl Attention {
             || self.out.weight().is_variable();
         if !tracked && crate::kernels::conv::ours(&q) {
             let y = crate::kernels::attention::attention(&q, &k, &v, mask, h)?;
-            return self.out.forward(&y);
+            return linear(&self.out, &y, false);
         }
         let split = |x: Tensor, n: usize| x.reshape((b, n, h, dh))?.transpose(1, 2)?.contiguous();
         let q = split(q, nq)?;
@@ -347,6 +349,47 @@ mod tests {
                 .to_scalar::<f64>()
                 .unwrap()
         });
+    }
+
+    /// With plain weights a linear layer runs as one op (GEMM, bias and
+    /// ReLU in one pass): the same values as candle's layer and ReLU, on
+    /// inputs of rank 2 and 3, small and large.
+    #[test]
+    fn the_inference_linear_layer_equals_candles() {
+        let dev = Device::Cpu;
+        for dt in [DType::F32, DType::F64] {
+            let vm = VarMap::new();
+            let l = candle_nn::linear(64, 48, VarBuilder::from_varmap(&vm, dt, &dev)).unwrap();
+            let (w, b) = (l.weight().detach(), l.bias().unwrap().detach());
+            let plain = Linear::new(w, Some(b));
+            for dims in [vec![5, 64], vec![2, 700, 64]] {
+                let x = Tensor::randn(0f64, 1.0, dims.as_slice(), &dev)
+                    .unwrap()
+                    .to_dtype(dt)
+                    .unwrap();
+                for relu in [false, true] {
+                    let want = l.forward(&x).unwrap();
+                    let want = if relu { want.relu().unwrap() } else { want };
+                    let got = crate::kernels::attention::linear(&plain, &x, relu).unwrap();
+                    assert_eq!(got.dims(), want.dims());
+                    let v = |t: &Tensor| -> Vec<f64> {
+                        t.to_dtype(DType::F64)
+                            .unwrap()
+                            .flatten_all()
+                            .unwrap()
+                            .to_vec1()
+                            .unwrap()
+                    };
+                    let d = v(&got)
+                        .iter()
+                        .zip(v(&want))
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max);
+                    let tol = if dt == DType::F64 { 1e-12 } else { 1e-5 };
+                    assert!(d < tol, "{dt:?} {dims:?} relu {relu}: {d}");
+                }
+            }
+        }
     }
 
     /// With plain weights (inference) attention runs as one op: the values

@@ -181,3 +181,119 @@ pub fn attention(
         &AttentionOp { heads, mask },
     )
 }
+
+/// `relu?(x·Wᵀ + b)` over the last dimension for inference: `(x, W, b)`.
+struct LinearOp {
+    relu: bool,
+}
+
+impl CustomOp3 for LinearOp {
+    fn name(&self) -> &'static str {
+        "psg4d-linear"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let name = self.name();
+        let dims = l1.dims();
+        let (&din, lead) = dims
+            .split_last()
+            .ok_or_else(|| candle_core::Error::Msg(format!("{name}: a scalar input")))?;
+        let (dout, wdin) = match *l2.dims() {
+            [o, i] => (o, i),
+            ref d => candle_core::bail!("{name}: expected an out×in weight, got {d:?}"),
+        };
+        if wdin != din || l3.dims() != [dout] {
+            candle_core::bail!(
+                "{name}: input {dims:?}, weight {:?} and bias {:?} do not fit",
+                l2.dims(),
+                l3.dims()
+            );
+        }
+        let m: usize = lead.iter().product();
+        let relu = self.relu;
+        fn run<T: Arith>(
+            x: &[T],
+            w: &[T],
+            b: &[T],
+            (m, din, dout): (usize, usize, usize),
+            relu: bool,
+        ) -> Vec<T> {
+            let mut y = vec![T::default(); m * dout];
+            let threads = if m * din * dout >= 1 << 20 {
+                super::conv::threads()
+            } else {
+                1
+            };
+            super::conv::matmul(
+                &mut y,
+                (m, dout, din),
+                super::conv::Mat::rows(x, din),
+                super::conv::Mat::transposed(w, din),
+                false,
+                threads,
+            );
+            for row in y.chunks_exact_mut(dout) {
+                for (v, &bias) in row.iter_mut().zip(b) {
+                    *v += bias;
+                    if relu && (*v).partial_cmp(&T::default()) != Some(std::cmp::Ordering::Greater)
+                    {
+                        *v = T::default();
+                    }
+                }
+            }
+            y
+        }
+        use super::contiguous as c;
+        let sizes = (m, din, dout);
+        let out = match (s1, s2, s3) {
+            (CpuStorage::F32(x), CpuStorage::F32(w), CpuStorage::F32(b)) => f32::storage(run(
+                c(x, l1, name)?,
+                c(w, l2, name)?,
+                c(b, l3, name)?,
+                sizes,
+                relu,
+            )),
+            (CpuStorage::F64(x), CpuStorage::F64(w), CpuStorage::F64(b)) => f64::storage(run(
+                c(x, l1, name)?,
+                c(w, l2, name)?,
+                c(b, l3, name)?,
+                sizes,
+                relu,
+            )),
+            _ => candle_core::bail!("{name}: expected f32 or f64 tensors of one type"),
+        };
+        let mut shape = lead.to_vec();
+        shape.push(dout);
+        Ok((out, Shape::from(shape)))
+    }
+}
+
+/// `relu?(layer(x))` for a linear layer with a bias: one op when nothing
+/// needs a gradient (inference on plain weights), else candle's layer.
+pub fn linear(layer: &candle_nn::Linear, x: &Tensor, relu: bool) -> Result<Tensor> {
+    let w = layer.weight();
+    match layer.bias() {
+        Some(b)
+            if !x.track_op() && !w.is_variable() && !b.is_variable() && super::conv::ours(x) =>
+        {
+            x.contiguous()?
+                .apply_op3_no_bwd(&w.contiguous()?, &b.contiguous()?, &LinearOp { relu })
+        }
+        _ => {
+            let y = candle_core::Module::forward(layer, x)?;
+            if relu {
+                y.relu()
+            } else {
+                Ok(y)
+            }
+        }
+    }
+}

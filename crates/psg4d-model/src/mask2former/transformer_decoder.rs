@@ -74,7 +74,7 @@ impl TransformerDecoder {
 
     fn predict(&self, q: &Tensor, mask_feat: &Tensor) -> Result<Prediction> {
         let o = self.norm.forward(q)?;
-        let class = self.class_head.forward(&o)?;
+        let class = crate::kernels::attention::linear(&self.class_head, &o, false)?;
         let emb = self.mask_embed.forward(&o)?;
         let (b, c, h, w) = mask_feat.dims4()?;
         let masks =
