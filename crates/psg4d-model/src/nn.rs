@@ -133,15 +133,7 @@ impl ConvBn {
                 relu,
             );
         };
-        let y = match skip {
-            Some(s) => (y + s)?,
-            None => y,
-        };
-        if relu {
-            y.relu()
-        } else {
-            Ok(y)
-        }
+        crate::kernels::conv::add_relu(y, skip, relu)
     }
 }
 
@@ -371,20 +363,7 @@ mod tests {
                     let want = l.forward(&x).unwrap();
                     let want = if relu { want.relu().unwrap() } else { want };
                     let got = crate::kernels::attention::linear(&plain, &x, relu).unwrap();
-                    assert_eq!(got.dims(), want.dims());
-                    let v = |t: &Tensor| -> Vec<f64> {
-                        t.to_dtype(DType::F64)
-                            .unwrap()
-                            .flatten_all()
-                            .unwrap()
-                            .to_vec1()
-                            .unwrap()
-                    };
-                    let d = v(&got)
-                        .iter()
-                        .zip(v(&want))
-                        .map(|(a, b)| (a - b).abs())
-                        .fold(0.0, f64::max);
+                    let d = crate::kernels::testing::tensor_diff(&got, &want);
                     let tol = if dt == DType::F64 { 1e-12 } else { 1e-5 };
                     assert!(d < tol, "{dt:?} {dims:?} relu {relu}: {d}");
                 }
@@ -401,14 +380,7 @@ mod tests {
         for dt in [DType::F64, DType::F32] {
             let vm = VarMap::new();
             let trained = Attention::new(16, 4, VarBuilder::from_varmap(&vm, dt, &dev)).unwrap();
-            let plain = vm
-                .data()
-                .lock()
-                .unwrap()
-                .iter()
-                .map(|(n, v)| (n.clone(), v.as_tensor().detach()))
-                .collect();
-            let frozen = Attention::new(16, 4, VarBuilder::from_tensors(plain, dt, &dev)).unwrap();
+            let frozen = Attention::new(16, 4, crate::kernels::testing::plain(&vm, dt)).unwrap();
             let r = |dims: (usize, usize, usize)| {
                 Tensor::randn(0f64, 1.0, dims, &dev)
                     .unwrap()
@@ -424,20 +396,7 @@ mod tests {
             for m in [None, Some(&mask)] {
                 let a = trained.forward(&q, &kv, &kv, m).unwrap();
                 let b = frozen.forward(&q, &kv, &kv, m).unwrap();
-                assert_eq!(a.dims(), b.dims());
-                let v = |t: &Tensor| -> Vec<f64> {
-                    t.to_dtype(DType::F64)
-                        .unwrap()
-                        .flatten_all()
-                        .unwrap()
-                        .to_vec1()
-                        .unwrap()
-                };
-                let diff = v(&a)
-                    .iter()
-                    .zip(v(&b))
-                    .map(|(x, y)| (x - y).abs())
-                    .fold(0.0, f64::max);
+                let diff = crate::kernels::testing::tensor_diff(&a, &b);
                 let tol = if dt == DType::F64 { 1e-12 } else { 1e-5 };
                 assert!(diff < tol, "{dt:?} mask {}: {diff}", m.is_some());
             }
@@ -455,14 +414,7 @@ mod tests {
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
         ConvBn::new(3, 4, 3, 1, true, vb.pp("conv"), vb.pp("bn")).unwrap();
         crate::init::seeded_init(&vm, 5).unwrap();
-        let plain = vm
-            .data()
-            .lock()
-            .unwrap()
-            .iter()
-            .map(|(n, v)| (n.clone(), v.as_tensor().detach()))
-            .collect();
-        let vb = VarBuilder::from_tensors(plain, DType::F32, &dev);
+        let vb = crate::kernels::testing::plain(&vm, DType::F32);
         let layer = ConvBn::new(3, 4, 3, 1, true, vb.pp("conv"), vb.pp("bn")).unwrap();
         let x = Tensor::randn(0f32, 1.0, (2, 3, 9, 7), &dev).unwrap();
         let skip = Tensor::randn(0f32, 1.0, (2, 4, 9, 7), &dev).unwrap();

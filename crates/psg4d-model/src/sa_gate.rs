@@ -91,14 +91,7 @@ mod tests {
         for dt in [DType::F32, DType::F64] {
             let vm = VarMap::new();
             let trained = SaGate::new(8, VarBuilder::from_varmap(&vm, dt, &dev)).unwrap();
-            let plain = vm
-                .data()
-                .lock()
-                .unwrap()
-                .iter()
-                .map(|(n, v)| (n.clone(), v.as_tensor().detach()))
-                .collect();
-            let frozen = SaGate::new(8, VarBuilder::from_tensors(plain, dt, &dev)).unwrap();
+            let frozen = SaGate::new(8, crate::kernels::testing::plain(&vm, dt)).unwrap();
             let r = Tensor::randn(0f64, 1.0, (2, 8, 5, 7), &dev)
                 .unwrap()
                 .to_dtype(dt)

@@ -5,7 +5,6 @@
 //! candle ops. Values agree with that path to float rounding (test): the
 //! dot products add in a different order than candle's GEMM.
 
-use super::conv::Float;
 use super::Arith;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
@@ -16,6 +15,10 @@ use rayon::prelude::*;
 struct AttentionOp {
     heads: usize,
     mask: Option<Tensor>,
+}
+
+fn q_is_f32(s: &CpuStorage) -> bool {
+    matches!(s, CpuStorage::F32(_))
 }
 
 fn dims3(l: &Layout, what: &str) -> Result<[usize; 3]> {
@@ -133,30 +136,19 @@ impl CustomOp3 for AttentionOp {
             None => None,
         };
         let sizes = (b, nq, ns, d, self.heads);
-        use super::contiguous as c;
-        let out = match (s1, s2, s3) {
-            (CpuStorage::F32(q), CpuStorage::F32(k), CpuStorage::F32(v)) => {
-                let m = mask.as_ref().map(|m| m.to_vec1::<f32>()).transpose()?;
-                f32::storage(run(
-                    c(q, l1, name)?,
-                    c(k, l2, name)?,
-                    c(v, l3, name)?,
-                    m.as_deref(),
-                    sizes,
-                ))
-            }
-            (CpuStorage::F64(q), CpuStorage::F64(k), CpuStorage::F64(v)) => {
-                let m = mask.as_ref().map(|m| m.to_vec1::<f64>()).transpose()?;
-                f64::storage(run(
-                    c(q, l1, name)?,
-                    c(k, l2, name)?,
-                    c(v, l3, name)?,
-                    m.as_deref(),
-                    sizes,
-                ))
-            }
-            _ => candle_core::bail!("{name}: expected f32 or f64 tensors of one type"),
+        let (m32, m64) = match &mask {
+            Some(m) if q_is_f32(s1) => (Some(m.to_vec1::<f32>()?), None),
+            Some(m) => (None, Some(m.to_vec1::<f64>()?)),
+            None => (None, None),
         };
+        let out = super::dispatch3(
+            name,
+            (s1, l1),
+            (s2, l2),
+            (s3, l3),
+            |q, k, v| run(q, k, v, m32.as_deref(), sizes),
+            |q, k, v| run(q, k, v, m64.as_deref(), sizes),
+        )?;
         Ok((out, Shape::from((b, nq, d))))
     }
 }
@@ -251,25 +243,15 @@ impl CustomOp3 for LinearOp {
             }
             y
         }
-        use super::contiguous as c;
         let sizes = (m, din, dout);
-        let out = match (s1, s2, s3) {
-            (CpuStorage::F32(x), CpuStorage::F32(w), CpuStorage::F32(b)) => f32::storage(run(
-                c(x, l1, name)?,
-                c(w, l2, name)?,
-                c(b, l3, name)?,
-                sizes,
-                relu,
-            )),
-            (CpuStorage::F64(x), CpuStorage::F64(w), CpuStorage::F64(b)) => f64::storage(run(
-                c(x, l1, name)?,
-                c(w, l2, name)?,
-                c(b, l3, name)?,
-                sizes,
-                relu,
-            )),
-            _ => candle_core::bail!("{name}: expected f32 or f64 tensors of one type"),
-        };
+        let out = super::dispatch3(
+            name,
+            (s1, l1),
+            (s2, l2),
+            (s3, l3),
+            |x, w, b| run(x, w, b, sizes, relu),
+            |x, w, b| run(x, w, b, sizes, relu),
+        )?;
         let mut shape = lead.to_vec();
         shape.push(dout);
         Ok((out, Shape::from(shape)))

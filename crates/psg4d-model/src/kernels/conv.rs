@@ -823,23 +823,14 @@ impl CustomOp3 for Conv2dEvalResidualOp {
             );
         }
         let epi = self.0.epilogue();
-        use super::contiguous as c;
-        let out = match (s1, s2, s3) {
-            (CpuStorage::F32(x), CpuStorage::F32(k), CpuStorage::F32(r)) => {
-                let skip = Some(c(r, l3, name)?);
-                f32::storage(forward(c(x, l1, name)?, c(k, l2, name)?, &g, &epi, skip))
-            }
-            (CpuStorage::F64(x), CpuStorage::F64(k), CpuStorage::F64(r)) => {
-                let skip = Some(c(r, l3, name)?);
-                f64::storage(forward(c(x, l1, name)?, c(k, l2, name)?, &g, &epi, skip))
-            }
-            _ => candle_core::bail!(
-                "{name}: expected three f32 or three f64 tensors, got {:?}, {:?} and {:?}",
-                s1.dtype(),
-                s2.dtype(),
-                s3.dtype()
-            ),
-        };
+        let out = super::dispatch3(
+            name,
+            (s1, l1),
+            (s2, l2),
+            (s3, l3),
+            |x, k, r| forward(x, k, &g, &epi, Some(r)),
+            |x, k, r| forward(x, k, &g, &epi, Some(r)),
+        )?;
         Ok((out, Shape::from(&g.out_dims())))
     }
 }
@@ -1142,6 +1133,20 @@ pub fn conv2d_eval(
     conv2d_eval_residual(x, kernel, bias, None, p, relu)
 }
 
+/// `relu?(y + skip)` from differentiable ops: the end of the layers whose
+/// inference runs in one pass.
+pub(crate) fn add_relu(y: Tensor, skip: Option<&Tensor>, relu: bool) -> Result<Tensor> {
+    let y = match skip {
+        Some(s) => (y + s)?,
+        None => y,
+    };
+    if relu {
+        y.relu()
+    } else {
+        Ok(y)
+    }
+}
+
 /// `relu?(conv2d(x, kernel) + bias + skip)` for inference: one op, no
 /// autograd, exactly the values of the separate steps in that order.
 pub fn conv2d_eval_residual(
@@ -1158,11 +1163,7 @@ pub fn conv2d_eval_residual(
             Some(b) => y.broadcast_add(&b.reshape((1, b.dim(0)?, 1, 1))?)?,
             None => y,
         };
-        let y = match skip {
-            Some(s) => (y + s)?,
-            None => y,
-        };
-        return if relu { y.relu() } else { Ok(y) };
+        return add_relu(y, skip, relu);
     }
     let bias = match bias {
         Some(b) => Some(b.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>()?),
@@ -1222,16 +1223,7 @@ impl Conv2d {
                 relu,
             );
         }
-        let y = candle_core::Module::forward(self, x)?;
-        let y = match skip {
-            Some(s) => (y + s)?,
-            None => y,
-        };
-        if relu {
-            y.relu()
-        } else {
-            Ok(y)
-        }
+        add_relu(candle_core::Module::forward(self, x)?, skip, relu)
     }
 }
 

@@ -11,13 +11,6 @@ use super::Arith;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-fn dims4(l: &Layout, op: &str) -> Result<[usize; 4]> {
-    match *l.dims() {
-        [b, c, h, w] => Ok([b, c, h, w]),
-        ref d => candle_core::bail!("{op}: expected B×C×H×W, got {d:?}"),
-    }
-}
-
 fn same(l: &Layout, want: &[usize], what: &str, op: &str) -> Result<()> {
     if l.dims() != want {
         candle_core::bail!("{op}: {what} {:?}, expected {want:?}", l.dims());
@@ -42,7 +35,7 @@ impl CustomOp2 for CrossMix {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let name = self.name();
-        let [b2, c, h, w] = dims4(l1, name)?;
+        let [b2, c, h, w] = super::dims4(l1, name)?;
         same(l2, &[b2, c], "gates", name)?;
         let b = b2 / 2;
         fn run<T: Arith>(maps: &[T], gates: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
@@ -107,7 +100,7 @@ impl CustomOp3 for GateFuse {
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let name = self.name();
-        let [b2, c, h, w] = dims4(l1, name)?;
+        let [b2, c, h, w] = super::dims4(l1, name)?;
         let b = b2 / 2;
         same(l2, &[b, 2 * c, h, w], "mixed maps", name)?;
         same(l3, &[b, 2, h, w], "gate logits", name)?;
@@ -150,23 +143,15 @@ impl CustomOp3 for GateFuse {
             });
             out
         }
-        use super::contiguous as cg;
         let dims = [b, c, h, w];
-        let out = match (s1, s2, s3) {
-            (CpuStorage::F32(m), CpuStorage::F32(x), CpuStorage::F32(g)) => f32::storage(run(
-                cg(m, l1, name)?,
-                cg(x, l2, name)?,
-                cg(g, l3, name)?,
-                dims,
-            )),
-            (CpuStorage::F64(m), CpuStorage::F64(x), CpuStorage::F64(g)) => f64::storage(run(
-                cg(m, l1, name)?,
-                cg(x, l2, name)?,
-                cg(g, l3, name)?,
-                dims,
-            )),
-            _ => candle_core::bail!("{name}: expected f32 or f64 tensors of one type"),
-        };
+        let out = super::dispatch3(
+            name,
+            (s1, l1),
+            (s2, l2),
+            (s3, l3),
+            |m, x, g| run(m, x, g, dims),
+            |m, x, g| run(m, x, g, dims),
+        )?;
         Ok((out, Shape::from((3, b, c, h, w))))
     }
 }

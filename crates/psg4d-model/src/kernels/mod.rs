@@ -54,6 +54,44 @@ pub(crate) fn contiguous<'a, T>(
     }
 }
 
+/// The `B×C×H×W` sizes of an operand of `op`.
+pub(crate) fn dims4(l: &candle_core::Layout, op: &str) -> candle_core::Result<[usize; 4]> {
+    match *l.dims() {
+        [b, c, h, w] => Ok([b, c, h, w]),
+        ref d => candle_core::bail!("{op}: expected B×C×H×W, got {d:?}"),
+    }
+}
+
+/// Runs `f` on three contiguous operands of one type, f32 or f64.
+pub(crate) fn dispatch3(
+    op: &str,
+    (s1, l1): (&candle_core::CpuStorage, &candle_core::Layout),
+    (s2, l2): (&candle_core::CpuStorage, &candle_core::Layout),
+    (s3, l3): (&candle_core::CpuStorage, &candle_core::Layout),
+    f32f: impl FnOnce(&[f32], &[f32], &[f32]) -> Vec<f32>,
+    f64f: impl FnOnce(&[f64], &[f64], &[f64]) -> Vec<f64>,
+) -> candle_core::Result<candle_core::CpuStorage> {
+    use candle_core::{backend::BackendStorage, CpuStorage as S};
+    match (s1, s2, s3) {
+        (S::F32(a), S::F32(b), S::F32(c)) => Ok(S::F32(f32f(
+            contiguous(a, l1, op)?,
+            contiguous(b, l2, op)?,
+            contiguous(c, l3, op)?,
+        ))),
+        (S::F64(a), S::F64(b), S::F64(c)) => Ok(S::F64(f64f(
+            contiguous(a, l1, op)?,
+            contiguous(b, l2, op)?,
+            contiguous(c, l3, op)?,
+        ))),
+        _ => candle_core::bail!(
+            "{op}: expected three f32 or three f64 tensors, got {:?}, {:?} and {:?}",
+            s1.dtype(),
+            s2.dtype(),
+            s3.dtype()
+        ),
+    }
+}
+
 /// Helpers of the model's gradient tests.
 #[cfg(test)]
 pub(crate) mod testing {
@@ -95,6 +133,28 @@ pub(crate) mod testing {
                 analytic[e]
             );
         }
+    }
+
+    /// The variables of `vm` as plain tensors of type `dt`: a layer built
+    /// from them runs the inference kernels, as one loaded from a file.
+    pub fn plain(vm: &candle_nn::VarMap, dt: candle_core::DType) -> candle_nn::VarBuilder<'static> {
+        let map = vm
+            .data()
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|(n, v)| (n.clone(), v.as_tensor().detach()))
+            .collect();
+        candle_nn::VarBuilder::from_tensors(map, dt, &Device::Cpu)
+    }
+
+    /// The largest absolute difference of two tensors of one shape.
+    pub fn tensor_diff(a: &Tensor, b: &Tensor) -> f64 {
+        assert_eq!(a.dims(), b.dims());
+        max_diff(
+            &vec(&a.to_dtype(candle_core::DType::F64).unwrap()),
+            &vec(&b.to_dtype(candle_core::DType::F64).unwrap()),
+        )
     }
 
     pub fn max_diff(a: &[f64], b: &[f64]) -> f64 {

@@ -56,13 +56,6 @@ impl Pool {
     }
 }
 
-fn dims4(l: &Layout) -> Result<(usize, usize, usize, usize)> {
-    match *l.dims() {
-        [b, c, h, w] => Ok((b, c, h, w)),
-        ref d => candle_core::bail!("max pool: expected B×C×H×W, got {d:?}"),
-    }
-}
-
 fn slice<'a, T>(v: &'a [T], l: &Layout) -> Result<&'a [T]> {
     super::contiguous(v, l, "max pool")
 }
@@ -225,7 +218,7 @@ impl CustomOp1 for MaxPoolOp {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (b, c, h, w) = dims4(l)?;
+        let [b, c, h, w] = super::dims4(l, "max pool")?;
         let (oh, ow) = (self.0.out(h)?, self.0.out(w)?);
         let y = match s {
             CpuStorage::F32(v) => CpuStorage::F32(forward(slice(v, l)?, self.0, (h, w), (oh, ow))),
@@ -257,7 +250,7 @@ impl CustomOp2 for MaxPoolGrad {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (_, _, h, w) = dims4(l1)?;
+        let [_, _, h, w] = super::dims4(l1, "max pool")?;
         let (oh, ow) = (self.0.out(h)?, self.0.out(w)?);
         let dx = match (s1, s2) {
             (CpuStorage::F32(x), CpuStorage::F32(g)) => CpuStorage::F32(backward(

@@ -215,32 +215,12 @@ mod tests {
         let trainable =
             SegModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
         crate::init::seeded_init(&vm, 11).unwrap();
-        let plain = vm
-            .data()
-            .lock()
-            .unwrap()
-            .iter()
-            .map(|(n, v)| (n.clone(), v.as_tensor().detach()))
-            .collect();
-        let frozen =
-            SegModel::new(&cfg, VarBuilder::from_tensors(plain, DType::F32, &dev)).unwrap();
+        let frozen = SegModel::new(&cfg, crate::kernels::testing::plain(&vm, DType::F32)).unwrap();
         let rgb = Tensor::randn(0f32, 1.0, (2, 3, 72, 100), &dev).unwrap();
         let depth = Tensor::rand(0f32, 1.0, (2, 2, 72, 100), &dev).unwrap();
         let a = trainable.forward_t(&rgb, &depth, false).unwrap();
         let b = frozen.forward_t(&rgb, &depth, false).unwrap();
-        let diff = |x: &Tensor, y: &Tensor| -> f32 {
-            assert_eq!(x.dims(), y.dims());
-            (x - y)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_scalar()
-                .unwrap()
-        };
+        let diff = crate::kernels::testing::tensor_diff;
         assert_eq!(a.predictions.len(), b.predictions.len());
         for (i, ((ca, ma), (cb, mb))) in a.predictions.iter().zip(&b.predictions).enumerate() {
             println!(
