@@ -171,10 +171,13 @@ impl TransformerDecoder {
             .enumerate()
             .map(|(lvl, s)| {
                 let (_, d, h, w) = s.dims4()?;
+                // The level embedding added in the map's own (contiguous)
+                // layout, then transposed to tokens: the same values as
+                // adding it to the tokens, without candle's strided path.
                 let flat = s
+                    .broadcast_add(&self.level_embed.get(lvl)?.reshape((1, d, 1, 1))?)?
                     .reshape((b, d, h * w))?
                     .transpose(1, 2)?
-                    .broadcast_add(&self.level_embed.get(lvl)?)?
                     .contiguous()?;
                 let pos = sine_position(h, w, d, s.device())?
                     .unsqueeze(0)?
