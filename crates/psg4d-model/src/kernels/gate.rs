@@ -111,6 +111,23 @@ impl CustomOp3 for GateFuse {
             [b, c, h, w]: [usize; 4],
         ) -> Vec<T> {
             let (hw, chw) = (h * w, c * h * w);
+            // Each pixel's two gates, once per image (every channel and
+            // output part uses them): candle's softmax over the two
+            // logits, exp(x − max) / Σ.
+            let mut gates = vec![(T::default(), T::default()); b * hw];
+            gates.par_chunks_mut(hw).enumerate().for_each(|(i, g)| {
+                let (l0, l1) = (
+                    &logits[i * 2 * hw..][..hw],
+                    &logits[(i * 2 + 1) * hw..][..hw],
+                );
+                for (p, gp) in g.iter_mut().enumerate() {
+                    let (x0, x1) = (l0[p], l1[p]);
+                    let m = if x1 > x0 { x1 } else { x0 };
+                    let (e0, e1) = ((x0 - m).exp(), (x1 - m).exp());
+                    let den = T::default() + e0 + e1;
+                    *gp = (e0 / den, e1 / den);
+                }
+            });
             let mut out = vec![T::default(); 3 * b * chw];
             // Output plane k: part k / (b·c) (fused, r_next, d_next), image,
             // channel.
@@ -118,22 +135,15 @@ impl CustomOp3 for GateFuse {
                 let (part, i, ch) = (k / (b * c), (k / c) % b, k % c);
                 let r2 = &mixed[(i * 2 * c + ch) * hw..][..hw];
                 let d2 = &mixed[(i * 2 * c + c + ch) * hw..][..hw];
-                let (l0, l1) = (
-                    &logits[i * 2 * hw..][..hw],
-                    &logits[(i * 2 + 1) * hw..][..hw],
-                );
+                let g = &gates[i * hw..][..hw];
                 let base = match part {
                     0 => None,
                     1 => Some(&maps[(i * c + ch) * hw..][..hw]),
                     _ => Some(&maps[((b + i) * c + ch) * hw..][..hw]),
                 };
                 for p in 0..hw {
-                    // candle's softmax over the two logits: exp(x − max) / Σ.
-                    let (x0, x1) = (l0[p], l1[p]);
-                    let m = if x1 > x0 { x1 } else { x0 };
-                    let (e0, e1) = ((x0 - m).exp(), (x1 - m).exp());
-                    let den = T::default() + e0 + e1;
-                    let f = r2[p] * (e0 / den) + d2[p] * (e1 / den);
+                    let (g0, g1) = g[p];
+                    let f = r2[p] * g0 + d2[p] * g1;
                     o[p] = match base {
                         None => f,
                         // `(x + f) · 0.5` as candle's affine map: v·0.5 + 0.
