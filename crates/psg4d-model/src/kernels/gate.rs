@@ -6,9 +6,8 @@
 //! - [`gate_fuse`]: the two-way softmax of the gate logits, the fused map
 //!   and both branches' next inputs.
 
-use super::conv::Float;
 use super::Arith;
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 fn same(l: &Layout, want: &[usize], what: &str, op: &str) -> Result<()> {
@@ -18,11 +17,11 @@ fn same(l: &Layout, want: &[usize], what: &str, op: &str) -> Result<()> {
     Ok(())
 }
 
-/// `(r ‖ a)`: the two maps side by side (`2·B×C×H×W`, r's images then d's)
-/// and the two channel gates (`2·B×C`, a_d's then a_r's).
+/// `(r, d, gates)`: the two maps (`B×C×H×W`) and the two channel gates
+/// side by side (`2·B×C`, a_d's then a_r's).
 struct CrossMix;
 
-impl CustomOp2 for CrossMix {
+impl CustomOp3 for CrossMix {
     fn name(&self) -> &'static str {
         "psg4d-sa-gate-mix"
     }
@@ -33,21 +32,20 @@ impl CustomOp2 for CrossMix {
         l1: &Layout,
         s2: &CpuStorage,
         l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let name = self.name();
-        let [b2, c, h, w] = super::dims4(l1, name)?;
-        same(l2, &[b2, c], "gates", name)?;
-        let b = b2 / 2;
-        fn run<T: Arith>(maps: &[T], gates: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
+        let [b, c, h, w] = super::dims4(l1, name)?;
+        same(l2, &[b, c, h, w], "depth map", name)?;
+        same(l3, &[2 * b, c], "gates", name)?;
+        fn run<T: Arith>(r: &[T], d: &[T], gates: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
             let (hw, chw) = (h * w, c * h * w);
             let mut out = vec![T::default(); b * 2 * chw];
             // Output image i: [r_i + d_i·a_d ; d_i + r_i·a_r], channel by channel.
             out.par_chunks_mut(hw).enumerate().for_each(|(k, o)| {
                 let (i, half, ch) = (k / (2 * c), (k / c) % 2, k % c);
-                let (r, d) = (
-                    &maps[(i * c + ch) * hw..][..hw],
-                    &maps[((b + i) * c + ch) * hw..][..hw],
-                );
+                let (r, d) = (&r[(i * c + ch) * hw..][..hw], &d[(i * c + ch) * hw..][..hw]);
                 let (own, other, a) = if half == 0 {
                     (r, d, gates[i * c + ch])
                 } else {
@@ -59,17 +57,15 @@ impl CustomOp2 for CrossMix {
             });
             out
         }
-        use super::contiguous as cg;
         let dims = [b, c, h, w];
-        let out = match (s1, s2) {
-            (CpuStorage::F32(m), CpuStorage::F32(g)) => {
-                f32::storage(run(cg(m, l1, name)?, cg(g, l2, name)?, dims))
-            }
-            (CpuStorage::F64(m), CpuStorage::F64(g)) => {
-                f64::storage(run(cg(m, l1, name)?, cg(g, l2, name)?, dims))
-            }
-            _ => candle_core::bail!("{name}: expected f32 or f64 tensors of one type"),
-        };
+        let out = super::dispatch3(
+            name,
+            (s1, l1),
+            (s2, l2),
+            (s3, l3),
+            |r, d, g| run(r, d, g, dims),
+            |r, d, g| run(r, d, g, dims),
+        )?;
         Ok((out, Shape::from((b, 2 * c, h, w))))
     }
 }
@@ -77,13 +73,16 @@ impl CustomOp2 for CrossMix {
 /// `[r + d·a_d ; d + r·a_r]` along the channels (`B×2C×H×W`), for maps `r`,
 /// `d` (`B×C×H×W`) and channel gates `a_r`, `a_d` (`B×C`).
 pub fn cross_mix(r: &Tensor, d: &Tensor, a_r: &Tensor, a_d: &Tensor) -> Result<Tensor> {
-    let maps = Tensor::cat(&[r, d], 0)?;
     let gates = Tensor::cat(&[a_d, a_r], 0)?;
-    maps.apply_op2_no_bwd(&gates, &CrossMix)
+    r.contiguous()?
+        .apply_op3_no_bwd(&d.contiguous()?, &gates.contiguous()?, &CrossMix)
 }
 
-/// `(r ‖ d, mixed, logits) → [fused ; r_next ; d_next]` (`3×B×C×H×W`).
-struct GateFuse;
+/// `(r, d, mixed) → [fused ; r_next ; d_next]` (`3×B×C×H×W`), with the
+/// gate logits (`B×2×H×W`) carried by the op.
+struct GateFuse {
+    logits: Tensor,
+}
 
 impl CustomOp3 for GateFuse {
     fn name(&self) -> &'static str {
@@ -100,12 +99,20 @@ impl CustomOp3 for GateFuse {
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let name = self.name();
-        let [b2, c, h, w] = super::dims4(l1, name)?;
-        let b = b2 / 2;
-        same(l2, &[b, 2 * c, h, w], "mixed maps", name)?;
-        same(l3, &[b, 2, h, w], "gate logits", name)?;
+        let [b, c, h, w] = super::dims4(l1, name)?;
+        same(l2, &[b, c, h, w], "depth map", name)?;
+        same(l3, &[b, 2 * c, h, w], "mixed maps", name)?;
+        if self.logits.dims() != [b, 2, h, w] {
+            candle_core::bail!(
+                "{name}: gate logits {:?}, expected {:?}",
+                self.logits.dims(),
+                [b, 2, h, w]
+            );
+        }
+        let logits = self.logits.flatten_all()?;
         fn run<T: Arith>(
-            maps: &[T],
+            r: &[T],
+            d: &[T],
             mixed: &[T],
             logits: &[T],
             [b, c, h, w]: [usize; 4],
@@ -138,8 +145,8 @@ impl CustomOp3 for GateFuse {
                 let g = &gates[i * hw..][..hw];
                 let base = match part {
                     0 => None,
-                    1 => Some(&maps[(i * c + ch) * hw..][..hw]),
-                    _ => Some(&maps[((b + i) * c + ch) * hw..][..hw]),
+                    1 => Some(&r[(i * c + ch) * hw..][..hw]),
+                    _ => Some(&d[(i * c + ch) * hw..][..hw]),
                 };
                 for p in 0..hw {
                     let (g0, g1) = g[p];
@@ -154,13 +161,20 @@ impl CustomOp3 for GateFuse {
             out
         }
         let dims = [b, c, h, w];
+        let (g32, g64) = match s1 {
+            CpuStorage::F32(_) => (logits.to_vec1::<f32>()?, Vec::new()),
+            _ => (
+                Vec::new(),
+                logits.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>()?,
+            ),
+        };
         let out = super::dispatch3(
             name,
             (s1, l1),
             (s2, l2),
             (s3, l3),
-            |m, x, g| run(m, x, g, dims),
-            |m, x, g| run(m, x, g, dims),
+            |r, d, x| run(r, d, x, &g32, dims),
+            |r, d, x| run(r, d, x, &g64, dims),
         )?;
         Ok((out, Shape::from((3, b, c, h, w))))
     }
@@ -174,7 +188,11 @@ pub fn gate_fuse(
     mixed: &Tensor,
     logits: &Tensor,
 ) -> Result<(Tensor, Tensor, Tensor)> {
-    let maps = Tensor::cat(&[r, d], 0)?;
-    let out = maps.apply_op3_no_bwd(&mixed.contiguous()?, &logits.contiguous()?, &GateFuse)?;
+    let op = GateFuse {
+        logits: logits.to_dtype(r.dtype())?,
+    };
+    let out = r
+        .contiguous()?
+        .apply_op3_no_bwd(&d.contiguous()?, &mixed.contiguous()?, &op)?;
     Ok((out.get(0)?, out.get(1)?, out.get(2)?))
 }
