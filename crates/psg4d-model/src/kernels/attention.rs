@@ -5,6 +5,7 @@
 //! candle ops. Values agree with that path to float rounding (test): the
 //! dot products add in a different order than candle's GEMM.
 
+use super::conv::Float;
 use super::Arith;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
@@ -278,4 +279,93 @@ pub fn linear(layer: &candle_nn::Linear, x: &Tensor, relu: bool) -> Result<Tenso
             }
         }
     }
+}
+
+/// Mask2Former's additive attention mask from mask logits `B×Q×MH×MW`
+/// (no gradient flows into it): each logit map average-pooled to `h×w`
+/// as candle's `avg_pool2d` does (the same sums, so the same signs), a
+/// cell kept where the pooled logit is ≥ 0 and the cell is `valid`; a
+/// query that keeps nothing keeps every valid cell. `0` where kept, else
+/// `−1e4`; `B×1×Q×(h·w)`.
+struct MaskPoolOp {
+    h: usize,
+    w: usize,
+    valid: Option<Vec<bool>>,
+}
+
+impl candle_core::CustomOp1 for MaskPoolOp {
+    fn name(&self) -> &'static str {
+        "psg4d-attention-mask"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let name = self.name();
+        let [b, q, mh, mw] = super::dims4(l, name)?;
+        let (h, w) = (self.h, self.w);
+        if h == 0 || w == 0 || mh % h != 0 || mw % w != 0 {
+            candle_core::bail!("{name}: {mh}×{mw} masks do not pool evenly to {h}×{w}");
+        }
+        if self.valid.as_ref().is_some_and(|v| v.len() != h * w) {
+            candle_core::bail!("{name}: a validity flag per {h}×{w} cell expected");
+        }
+        let (kh, kw) = (mh / h, mw / w);
+        let valid = self.valid.as_deref();
+        fn run<T: Arith>(
+            x: &[T],
+            (mh, mw, h, w, kh, kw): (usize, usize, usize, usize, usize, usize),
+            valid: Option<&[bool]>,
+        ) -> Vec<T> {
+            let scale = T::of_f64(1.0 / (kh * kw) as f64);
+            let off = T::of_f64(-1e4);
+            let mut out = vec![T::default(); x.len() / (mh * mw) * h * w];
+            out.par_chunks_mut(h * w).enumerate().for_each(|(pl, o)| {
+                let src = &x[pl * mh * mw..(pl + 1) * mh * mw];
+                let mut keep = vec![false; h * w];
+                for (i, k) in keep.iter_mut().enumerate() {
+                    let (y, xo) = (i / w, i % w);
+                    let mut sum = T::default();
+                    for m in 0..kh {
+                        for n in 0..kw {
+                            sum += src[(y * kh + m) * mw + xo * kw + n];
+                        }
+                    }
+                    let pooled = sum * scale;
+                    *k = pooled >= T::default() && valid.is_none_or(|v| v[i]);
+                }
+                let any = keep.iter().any(|&k| k);
+                for (i, v) in o.iter_mut().enumerate() {
+                    let kept = if any {
+                        keep[i]
+                    } else {
+                        valid.is_none_or(|v| v[i])
+                    };
+                    *v = if kept { T::default() } else { off };
+                }
+            });
+            out
+        }
+        let sizes = (mh, mw, h, w, kh, kw);
+        use super::contiguous as c;
+        let out = match s {
+            CpuStorage::F32(v) => f32::storage(run(c(v, l, name)?, sizes, valid)),
+            CpuStorage::F64(v) => f64::storage(run(c(v, l, name)?, sizes, valid)),
+            _ => candle_core::bail!("{name}: expected f32 or f64"),
+        };
+        Ok((out, Shape::from((b, 1, q, h * w))))
+    }
+}
+
+/// The attention mask of [`MaskPoolOp`] for logits `B×Q×MH×MW` whose size
+/// pools evenly to `h×w`; `valid` (`h·w` flags) marks the cells that hold
+/// the image rather than padding.
+pub fn pooled_attention_mask(
+    masks: &Tensor,
+    h: usize,
+    w: usize,
+    valid: Option<Vec<bool>>,
+) -> Result<Tensor> {
+    masks
+        .detach()
+        .contiguous()?
+        .apply_op1_no_bwd(&MaskPoolOp { h, w, valid })
 }

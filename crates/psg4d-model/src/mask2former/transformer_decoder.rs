@@ -94,6 +94,33 @@ impl TransformerDecoder {
         valid: Option<&Tensor>,
     ) -> Result<Tensor> {
         let m = masks.detach();
+        let (_, _, mh, mw) = m.dims4()?;
+        // On our CPU kernels, when the masks pool evenly: one pass with
+        // exactly these values (no gradient flows here in any case).
+        if mh % h == 0 && mw % w == 0 && crate::kernels::conv::ours(&m) {
+            let flags = match valid {
+                Some(v) => Some(
+                    v.flatten_all()?
+                        .to_dtype(DType::F32)?
+                        .to_vec1::<f32>()?
+                        .iter()
+                        .map(|&x| x > 0.0)
+                        .collect(),
+                ),
+                None => None,
+            };
+            return crate::kernels::attention::pooled_attention_mask(&m, h, w, flags);
+        }
+        Self::attention_mask_from_ops(&m, h, w, valid)
+    }
+
+    /// [`TransformerDecoder::attention_mask`] from candle's ops.
+    fn attention_mask_from_ops(
+        m: &Tensor,
+        h: usize,
+        w: usize,
+        valid: Option<&Tensor>,
+    ) -> Result<Tensor> {
         let (b, q, mh, mw) = m.dims4()?;
         let small = if mh % h == 0 && mw % w == 0 {
             m.avg_pool2d((mh / h, mw / w))?
@@ -216,6 +243,30 @@ mod tests {
 
     /// Padding cells get −1e4 always; a query whose mask misses every
     /// image cell attends to all image cells, never to padding.
+    /// The one-pass mask equals the one from candle's ops, value for
+    /// value: random logits (many near zero), a query that keeps nothing,
+    /// with and without padding cells, at each level's pooling.
+    #[test]
+    fn the_pooled_mask_kernel_equals_the_ops() {
+        let dev = Device::Cpu;
+        let mut m = Tensor::randn(0f32, 1.0, (2, 5, 16, 20), &dev).unwrap();
+        // Query 3 of image 1: negative everywhere.
+        let neg = Tensor::full(-1f32, (1, 1, 16, 20), &dev).unwrap();
+        m = m.slice_assign(&[1..2, 3..4, 0..16, 0..20], &neg).unwrap();
+        for (h, w) in [(2, 2), (4, 5), (8, 10), (16, 20)] {
+            let flags: Vec<f32> = (0..h * w).map(|i| ((i % w) + 1 < w) as u8 as f32).collect();
+            let valid = Tensor::from_vec(flags, (1, 1, h * w), &dev).unwrap();
+            for v in [None, Some(&valid)] {
+                let fast = TransformerDecoder::attention_mask(&m, h, w, v).unwrap();
+                let ops = TransformerDecoder::attention_mask_from_ops(&m, h, w, v).unwrap();
+                assert_eq!(fast.dims(), ops.dims());
+                let a: Vec<f32> = fast.flatten_all().unwrap().to_vec1().unwrap();
+                let b: Vec<f32> = ops.flatten_all().unwrap().to_vec1().unwrap();
+                assert_eq!(a, b, "{h}×{w}, valid {}", v.is_some());
+            }
+        }
+    }
+
     #[test]
     fn attention_masks_keep_padding_out() {
         let dev = Device::Cpu;
