@@ -135,9 +135,7 @@ impl ConvBn {
         };
         crate::kernels::conv::add_relu(y, skip, relu)
     }
-}
 
-impl ConvBn {
     /// The kernel and bias with the evaluation-mode batch norm folded in,
     /// from the cache when the weights are plain tensors.
     fn folded(&self) -> Result<(Tensor, Tensor)> {
@@ -147,8 +145,8 @@ impl ConvBn {
             let folded = w.broadcast_mul(&scale.reshape((w.dim(0)?, 1, 1, 1))?)?;
             Ok((folded, shift))
         };
-        let (gamma, _, _) = self.bn.affine();
-        if self.conv.weight().is_variable() || gamma.is_variable() {
+        let (gamma, beta, _) = self.bn.affine();
+        if !crate::kernels::inference(&[self.conv.weight(), gamma, beta]) {
             return fold();
         }
         let mut cache = self.folded.lock().unwrap_or_else(|e| e.into_inner());
@@ -238,10 +236,9 @@ impl Attention {
         );
         // Inference (nothing needs a gradient) on the CPU: one op from the
         // projections to the output projection.
-        let tracked = [&q, &k, &v].iter().any(|t| t.track_op())
-            || mask.is_some_and(|m| m.track_op())
-            || self.out.weight().is_variable();
-        if !tracked && crate::kernels::conv::ours(&q) {
+        let mut ts = vec![&q, &k, &v, self.out.weight()];
+        ts.extend(mask);
+        if crate::kernels::inference(&ts) {
             let y = crate::kernels::attention::attention(&q, &k, &v, mask, h)?;
             return linear(&self.out, &y, false);
         }

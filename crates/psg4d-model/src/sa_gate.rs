@@ -50,9 +50,7 @@ impl SaGate {
             .unsqueeze(3)?;
         // Inference (nothing needs a gradient) on our CPU kernels: the
         // per-pixel parts as two passes, with the same values.
-        let tracked =
-            [r, d, &a_r, &a_d].iter().any(|t| t.track_op()) || self.gate.weight().is_variable();
-        if !tracked && crate::kernels::conv::ours(r) {
+        if crate::kernels::inference(&[r, d, &a_r, &a_d, self.gate.weight()]) {
             let (b, c) = (r.dim(0)?, r.dim(1)?);
             let mixed = crate::kernels::gate::cross_mix(
                 r,

@@ -1,25 +1,25 @@
-//! Multi-head attention for inference (no backward) as one op: scores,
-//! additive mask, softmax and the weighted sum of values, per query row,
-//! without materialising the heads' transposed copies or the `B×H×Q×S`
-//! score tensors that the differentiable path builds from about a dozen
-//! candle ops. Values agree with that path to float rounding (test): the
-//! dot products add in a different order than candle's GEMM.
+//! The transformer decoder's inference ops (no backward):
+//!
+//! - [`attention`]: multi-head attention as one op (scores, additive
+//!   mask, softmax and the weighted sum of values, per query row), without
+//!   the heads' transposed copies or the `B×H×Q×S` score tensors that the
+//!   differentiable path builds from about a dozen candle ops. Values
+//!   agree with that path to float rounding (test): the dot products add
+//!   in a different order than candle's GEMM.
+//! - [`linear`]: a linear layer as one op (GEMM, bias, ReLU).
+//! - [`pooled_attention_mask`]: Mask2Former's attention mask from the
+//!   previous layer's mask logits in one pass, with exactly the ops'
+//!   values.
 
-use super::conv::Float;
-use super::Arith;
+use super::norm::Real;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-/// `(q, k, v)` → attention output, `heads` heads, optional additive mask
-/// `B×1×Q×S` (the fourth operand is passed through the op as the mask or,
-/// without one, an empty tensor).
+/// `(q, k, v)` → attention output, `heads` heads, with an optional
+/// additive mask `B×1×Q×S` carried by the op.
 struct AttentionOp {
     heads: usize,
     mask: Option<Tensor>,
-}
-
-fn q_is_f32(s: &CpuStorage) -> bool {
-    matches!(s, CpuStorage::F32(_))
 }
 
 fn dims3(l: &Layout, what: &str) -> Result<[usize; 3]> {
@@ -31,7 +31,7 @@ fn dims3(l: &Layout, what: &str) -> Result<[usize; 3]> {
 
 /// The attention of queries `q` (`B×Q×D`) over keys `k` and values `v`
 /// (`B×S×D`), `heads` heads of `D / heads`.
-fn run<T: Arith>(
+fn run<T: Real>(
     q: &[T],
     k: &[T],
     v: &[T],
@@ -132,23 +132,18 @@ impl CustomOp3 for AttentionOp {
                         [b, 1, nq, ns]
                     );
                 }
-                Some(m.flatten_all()?)
+                Some(super::carried(m, s1)?)
             }
             None => None,
         };
         let sizes = (b, nq, ns, d, self.heads);
-        let (m32, m64) = match &mask {
-            Some(m) if q_is_f32(s1) => (Some(m.to_vec1::<f32>()?), None),
-            Some(m) => (None, Some(m.to_vec1::<f64>()?)),
-            None => (None, None),
-        };
         let out = super::dispatch3(
             name,
             (s1, l1),
             (s2, l2),
             (s3, l3),
-            |q, k, v| run(q, k, v, m32.as_deref(), sizes),
-            |q, k, v| run(q, k, v, m64.as_deref(), sizes),
+            |q, k, v| run(q, k, v, mask.as_ref().map(|m| m.0.as_slice()), sizes),
+            |q, k, v| run(q, k, v, mask.as_ref().map(|m| m.1.as_slice()), sizes),
         )?;
         Ok((out, Shape::from((b, nq, d))))
     }
@@ -164,10 +159,7 @@ pub fn attention(
     mask: Option<&Tensor>,
     heads: usize,
 ) -> Result<Tensor> {
-    let mask = match mask {
-        Some(m) => Some(m.to_dtype(q.dtype())?.contiguous()?),
-        None => None,
-    };
+    let mask = mask.cloned();
     q.contiguous()?.apply_op3_no_bwd(
         &k.contiguous()?,
         &v.contiguous()?,
@@ -212,7 +204,7 @@ impl CustomOp3 for LinearOp {
         }
         let m: usize = lead.iter().product();
         let relu = self.relu;
-        fn run<T: Arith>(
+        fn run<T: Real>(
             x: &[T],
             w: &[T],
             b: &[T],
@@ -220,7 +212,7 @@ impl CustomOp3 for LinearOp {
             relu: bool,
         ) -> Vec<T> {
             let mut y = vec![T::default(); m * dout];
-            let threads = if m * din * dout >= 1 << 20 {
+            let threads = if m * din * dout >= super::conv::PAR_MIN_MACS {
                 super::conv::threads()
             } else {
                 1
@@ -236,9 +228,8 @@ impl CustomOp3 for LinearOp {
             for row in y.chunks_exact_mut(dout) {
                 for (v, &bias) in row.iter_mut().zip(b) {
                     *v += bias;
-                    if relu && (*v).partial_cmp(&T::default()) != Some(std::cmp::Ordering::Greater)
-                    {
-                        *v = T::default();
+                    if relu {
+                        *v = super::conv::relu(*v);
                     }
                 }
             }
@@ -264,20 +255,11 @@ impl CustomOp3 for LinearOp {
 pub fn linear(layer: &candle_nn::Linear, x: &Tensor, relu: bool) -> Result<Tensor> {
     let w = layer.weight();
     match layer.bias() {
-        Some(b)
-            if !x.track_op() && !w.is_variable() && !b.is_variable() && super::conv::ours(x) =>
-        {
+        Some(b) if super::inference(&[x, w, b]) => {
             x.contiguous()?
                 .apply_op3_no_bwd(&w.contiguous()?, &b.contiguous()?, &LinearOp { relu })
         }
-        _ => {
-            let y = candle_core::Module::forward(layer, x)?;
-            if relu {
-                y.relu()
-            } else {
-                Ok(y)
-            }
-        }
+        _ => super::conv::add_relu(candle_core::Module::forward(layer, x)?, None, relu),
     }
 }
 
@@ -310,7 +292,7 @@ impl candle_core::CustomOp1 for MaskPoolOp {
         }
         let (kh, kw) = (mh / h, mw / w);
         let valid = self.valid.as_deref();
-        fn run<T: Arith>(
+        fn run<T: Real>(
             x: &[T],
             (mh, mw, h, w, kh, kw): (usize, usize, usize, usize, usize, usize),
             valid: Option<&[bool]>,
@@ -345,12 +327,12 @@ impl candle_core::CustomOp1 for MaskPoolOp {
             out
         }
         let sizes = (mh, mw, h, w, kh, kw);
-        use super::contiguous as c;
-        let out = match s {
-            CpuStorage::F32(v) => f32::storage(run(c(v, l, name)?, sizes, valid)),
-            CpuStorage::F64(v) => f64::storage(run(c(v, l, name)?, sizes, valid)),
-            _ => candle_core::bail!("{name}: expected f32 or f64"),
-        };
+        let out = super::dispatch1(
+            name,
+            (s, l),
+            |x| run(x, sizes, valid),
+            |x| run(x, sizes, valid),
+        )?;
         Ok((out, Shape::from((b, 1, q, h * w))))
     }
 }

@@ -218,8 +218,19 @@ const TILE_ELEMS: usize = 1 << 16;
 #[cfg(test)]
 const TILE_ELEMS: usize = 1 << 9;
 
-/// Multiply-adds below which a convolution stays on one thread.
-const PAR_MIN_MACS: usize = 1 << 20;
+/// Multiply-adds below which a convolution (or a GEMM of the inference
+/// kernels) stays on one thread.
+pub(crate) const PAR_MIN_MACS: usize = 1 << 20;
+
+/// PyTorch's ReLU: `v` where it is > 0, else 0 (NaN included).
+#[inline]
+pub(crate) fn relu<T: Float>(v: T) -> T {
+    if v.partial_cmp(&T::default()) == Some(std::cmp::Ordering::Greater) {
+        v
+    } else {
+        T::default()
+    }
+}
 
 impl Geom {
     /// Output rows per tile: as many as keep the tile's columns within
@@ -633,10 +644,8 @@ pub(crate) fn forward<T: Float>(
                     if let Some(s) = sk {
                         *v += s[j];
                     }
-                    if epi.relu
-                        && (*v).partial_cmp(&T::default()) != Some(std::cmp::Ordering::Greater)
-                    {
-                        *v = T::default();
+                    if epi.relu {
+                        *v = relu(*v);
                     }
                 }
             }
@@ -714,7 +723,9 @@ pub(crate) fn backward_kernel<T: Float>(x: &[T], dy: &[T], g: &Geom) -> Vec<T> {
         T::with_scratch(|col| (0..groups).map(|gi| group(gi, col)).collect())
     };
     let mut it = parts.into_iter();
-    let mut dw = it.next().expect("one image");
+    let Some(mut dw) = it.next() else {
+        return vec![T::default(); g.cout * ckk];
+    };
     for p in it {
         for (a, b) in dw.iter_mut().zip(p) {
             *a += b;
@@ -989,7 +1000,7 @@ fn channel_sums<T: super::norm::Real>(dy: &[T], dims: &[usize]) -> Vec<T> {
                     s += v.to_f64();
                 }
             }
-            T::from_f64(s)
+            T::of_f64(s)
         })
         .collect()
 }
@@ -1209,11 +1220,10 @@ impl Conv2d {
     /// nothing needs a gradient (inference on plain weights), else from
     /// the differentiable ops; the same values either way.
     pub fn forward_then(&self, x: &Tensor, skip: Option<&Tensor>, relu: bool) -> Result<Tensor> {
-        let tracked = x.track_op()
-            || self.weight.is_variable()
-            || self.bias.as_ref().is_some_and(|b| b.is_variable())
-            || skip.is_some_and(|s| s.track_op());
-        if !tracked && ours(x) {
+        let mut ts = vec![x, &self.weight];
+        ts.extend(self.bias.as_ref());
+        ts.extend(skip);
+        if super::inference(&ts) {
             return conv2d_eval_residual(
                 x,
                 &self.weight,

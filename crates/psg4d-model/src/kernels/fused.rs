@@ -108,7 +108,7 @@ impl ConvBnOp {
             let shift = beta[ch].to_f64() - mean * scale;
             let r = plane * hw..(plane + 1) * hw;
             for (i, (o, &v)) in o.iter_mut().zip(&z[r.clone()]).enumerate() {
-                let mut v = T::from_f64(v.to_f64() * scale + shift);
+                let mut v = T::of_f64(v.to_f64() * scale + shift);
                 if let Some(s) = skip {
                     v += s[r.start + i];
                 }

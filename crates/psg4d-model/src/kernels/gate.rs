@@ -6,7 +6,7 @@
 //! - [`gate_fuse`]: the two-way softmax of the gate logits, the fused map
 //!   and both branches' next inputs.
 
-use super::Arith;
+use super::norm::Real;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
@@ -39,7 +39,7 @@ impl CustomOp3 for CrossMix {
         let [b, c, h, w] = super::dims4(l1, name)?;
         same(l2, &[b, c, h, w], "depth map", name)?;
         same(l3, &[2 * b, c], "gates", name)?;
-        fn run<T: Arith>(r: &[T], d: &[T], gates: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
+        fn run<T: Real>(r: &[T], d: &[T], gates: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
             let (hw, chw) = (h * w, c * h * w);
             let mut out = vec![T::default(); b * 2 * chw];
             // Output image i: [r_i + d_i·a_d ; d_i + r_i·a_r], channel by channel.
@@ -109,8 +109,7 @@ impl CustomOp3 for GateFuse {
                 [b, 2, h, w]
             );
         }
-        let logits = self.logits.flatten_all()?;
-        fn run<T: Arith>(
+        fn run<T: Real>(
             r: &[T],
             d: &[T],
             mixed: &[T],
@@ -161,13 +160,7 @@ impl CustomOp3 for GateFuse {
             out
         }
         let dims = [b, c, h, w];
-        let (g32, g64) = match s1 {
-            CpuStorage::F32(_) => (logits.to_vec1::<f32>()?, Vec::new()),
-            _ => (
-                Vec::new(),
-                logits.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>()?,
-            ),
-        };
+        let (g32, g64) = super::carried(&self.logits, s1)?;
         let out = super::dispatch3(
             name,
             (s1, l1),
@@ -189,7 +182,7 @@ pub fn gate_fuse(
     logits: &Tensor,
 ) -> Result<(Tensor, Tensor, Tensor)> {
     let op = GateFuse {
-        logits: logits.to_dtype(r.dtype())?,
+        logits: logits.clone(),
     };
     let out = r
         .contiguous()?

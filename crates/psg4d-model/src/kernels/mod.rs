@@ -11,34 +11,12 @@ pub mod resize;
 
 pub use conv::{conv2d, Conv2d, ConvParams};
 
-/// Element arithmetic of the inference kernels (`gate`, `attention`): f32
-/// and f64, with the operations candle's own CPU ops use.
-pub(crate) trait Arith:
-    conv::Float
-    + std::ops::Mul<Output = Self>
-    + std::ops::Sub<Output = Self>
-    + std::ops::Div<Output = Self>
-    + std::ops::Add<Output = Self>
-{
-    const HALF: Self;
-    const NEG_INFINITY: Self;
-    fn exp(self) -> Self;
-}
-
-impl Arith for f32 {
-    const HALF: f32 = 0.5;
-    const NEG_INFINITY: f32 = f32::NEG_INFINITY;
-    fn exp(self) -> f32 {
-        f32::exp(self)
-    }
-}
-
-impl Arith for f64 {
-    const HALF: f64 = 0.5;
-    const NEG_INFINITY: f64 = f64::NEG_INFINITY;
-    fn exp(self) -> f64 {
-        f64::exp(self)
-    }
+/// Whether the inference-only kernels may run on these tensors: none of
+/// them needs a gradient (plain weights, as a model loaded from a file
+/// has, and inputs computed from such), and the first is one our CPU
+/// kernels take.
+pub(crate) fn inference(ts: &[&candle_core::Tensor]) -> bool {
+    ts.iter().all(|t| !t.track_op()) && ts.first().is_some_and(|t| conv::ours(t))
 }
 
 /// The elements of a contiguous operand (our ops make their inputs
@@ -60,6 +38,35 @@ pub(crate) fn dims4(l: &candle_core::Layout, op: &str) -> candle_core::Result<[u
         [b, c, h, w] => Ok([b, c, h, w]),
         ref d => candle_core::bail!("{op}: expected B×C×H×W, got {d:?}"),
     }
+}
+
+/// Runs `f` on one contiguous operand, f32 or f64.
+pub(crate) fn dispatch1(
+    op: &str,
+    (s, l): (&candle_core::CpuStorage, &candle_core::Layout),
+    f32f: impl FnOnce(&[f32]) -> Vec<f32>,
+    f64f: impl FnOnce(&[f64]) -> Vec<f64>,
+) -> candle_core::Result<candle_core::CpuStorage> {
+    use candle_core::CpuStorage as S;
+    match s {
+        S::F32(v) => Ok(S::F32(f32f(contiguous(v, l, op)?))),
+        S::F64(v) => Ok(S::F64(f64f(contiguous(v, l, op)?))),
+        _ => candle_core::bail!("{op}: expected f32 or f64"),
+    }
+}
+
+/// The values of a tensor an op carries besides its operands, in the
+/// element type of the operand `like` (the other vector stays empty).
+pub(crate) fn carried(
+    t: &candle_core::Tensor,
+    like: &candle_core::CpuStorage,
+) -> candle_core::Result<(Vec<f32>, Vec<f64>)> {
+    use candle_core::DType;
+    let t = t.flatten_all()?;
+    Ok(match like {
+        candle_core::CpuStorage::F32(_) => (t.to_dtype(DType::F32)?.to_vec1()?, Vec::new()),
+        _ => (Vec::new(), t.to_dtype(DType::F64)?.to_vec1()?),
+    })
 }
 
 /// Runs `f` on three contiguous operands of one type, f32 or f64.

@@ -12,30 +12,41 @@ use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 /// Conversions the statistics need (accumulated in f64).
-pub trait Real: Float {
+pub trait Real:
+    Float
+    + std::ops::Mul<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::Add<Output = Self>
+{
+    const HALF: Self;
+    const NEG_INFINITY: Self;
     fn to_f64(self) -> f64;
-    fn from_f64(v: f64) -> Self;
+    fn exp(self) -> Self;
 }
 
 impl Real for f32 {
+    const HALF: f32 = 0.5;
+    const NEG_INFINITY: f32 = f32::NEG_INFINITY;
     fn to_f64(self) -> f64 {
         self as f64
     }
-    fn from_f64(v: f64) -> Self {
-        v as f32
+    fn exp(self) -> f32 {
+        f32::exp(self)
     }
 }
 
 impl Real for f64 {
+    const HALF: f64 = 0.5;
+    const NEG_INFINITY: f64 = f64::NEG_INFINITY;
     fn to_f64(self) -> f64 {
         self
     }
-    fn from_f64(v: f64) -> Self {
-        v
+    fn exp(self) -> f64 {
+        f64::exp(self)
     }
 }
 
-/// Per-channel `(mean, biased variance)` of `x: B×C×HW`.
 pub(crate) fn stats<T: Real>(x: &[T], b: usize, c: usize, hw: usize) -> Vec<(f64, f64)> {
     (0..c)
         .into_par_iter()
@@ -89,12 +100,12 @@ fn bn_forward<T: Real>(
         let scale = g[ch].to_f64() / (var + eps).sqrt();
         let shift = bt[ch].to_f64() - mean * scale;
         for (o, &v) in o.iter_mut().zip(&x[plane * hw..(plane + 1) * hw]) {
-            *o = T::from_f64(v.to_f64() * scale + shift);
+            *o = T::of_f64(v.to_f64() * scale + shift);
         }
     });
     for (ch, &(mean, var)) in st.iter().enumerate() {
-        rest[ch] = T::from_f64(mean);
-        rest[c + ch] = T::from_f64(var);
+        rest[ch] = T::of_f64(mean);
+        rest[c + ch] = T::of_f64(var);
     }
     out
 }
@@ -150,12 +161,12 @@ pub(crate) fn bn_backward_with<T: Real>(
         let r = plane * hw..(plane + 1) * hw;
         for ((o, &d), &v) in o.iter_mut().zip(&dy[r.clone()]).zip(&x[r]) {
             let xh = (v.to_f64() - mean) * inv;
-            *o = T::from_f64(k * (n * d.to_f64() - sd - xh * sdx));
+            *o = T::of_f64(k * (n * d.to_f64() - sd - xh * sdx));
         }
     });
     for ch in 0..c {
-        rest[ch] = T::from_f64(sums[ch].1);
-        rest[c + ch] = T::from_f64(sums[ch].0);
+        rest[ch] = T::of_f64(sums[ch].1);
+        rest[c + ch] = T::of_f64(sums[ch].0);
     }
     out
 }

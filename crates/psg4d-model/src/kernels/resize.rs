@@ -19,10 +19,7 @@ impl CustomOp1 for Nearest2x {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let name = self.name();
-        let [b, c, h, w] = match *l.dims() {
-            [b, c, h, w] => [b, c, h, w],
-            ref d => candle_core::bail!("{name}: expected B×C×H×W, got {d:?}"),
-        };
+        let [b, c, h, w] = super::dims4(l, name)?;
         let (oh, ow) = (self.h, self.w);
         if oh > 2 * h || ow > 2 * w {
             candle_core::bail!("{name}: {oh}×{ow} is larger than twice {h}×{w}");
@@ -40,12 +37,12 @@ impl CustomOp1 for Nearest2x {
             });
             out
         }
-        use super::contiguous as cg;
-        let out = match s {
-            CpuStorage::F32(v) => f32::storage(run(cg(v, l, name)?, (h, w), (oh, ow))),
-            CpuStorage::F64(v) => f64::storage(run(cg(v, l, name)?, (h, w), (oh, ow))),
-            _ => candle_core::bail!("{name}: expected f32 or f64"),
-        };
+        let out = super::dispatch1(
+            name,
+            (s, l),
+            |x| run(x, (h, w), (oh, ow)),
+            |x| run(x, (h, w), (oh, ow)),
+        )?;
         Ok((out, Shape::from((b, c, oh, ow))))
     }
 }
@@ -53,7 +50,7 @@ impl CustomOp1 for Nearest2x {
 /// `x` (`B×C×H×W`) upsampled 2× by repeating each pixel, keeping the top
 /// left `h×w` (at most `2H×2W`).
 pub fn nearest_2x(x: &Tensor, h: usize, w: usize) -> Result<Tensor> {
-    if x.track_op() || !super::conv::ours(x) {
+    if !super::inference(&[x]) {
         let up = x.upsample_nearest2d(x.dim(2)? * 2, x.dim(3)? * 2)?;
         return if (up.dim(2)?, up.dim(3)?) == (h, w) {
             Ok(up)
