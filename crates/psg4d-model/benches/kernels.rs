@@ -30,7 +30,7 @@
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use psg4d_model::engine::optim::AdamW;
-use psg4d_model::engine::split::{sum_gradients, BatchSplit};
+use psg4d_model::engine::split::BatchSplit;
 use psg4d_model::kernels::conv::{conv2d, use_candle_convolution, ConvParams};
 use psg4d_model::kernels::fused::use_separate_layers;
 use psg4d_model::mask2former::criterion::{batch_loss, batch_loss_from, LossWeights, Target};
@@ -148,7 +148,6 @@ struct Step {
     /// autograd graph).
     frozen: SegModel,
     opt: AdamW,
-    vars: Vec<(String, Var)>,
     split: BatchSplit,
     rgb: Tensor,
     depth: Tensor,
@@ -186,8 +185,7 @@ fn step_setup(size: [usize; 2], batch: usize) -> Step {
     Step {
         model,
         frozen,
-        opt: AdamW::new(vars.clone(), 0.05),
-        vars,
+        opt: AdamW::new(vars, 0.05),
         split: BatchSplit::new(2).unwrap(),
         rgb: rand(&[batch, 3, h, w]),
         depth: Tensor::rand(0f32, 1.0, (batch, 2, h, w), &dev).unwrap(),
@@ -216,9 +214,9 @@ impl Mode {
     }
 }
 
-/// The summed gradients of the batch's two halves, run at once on two
-/// threads as `"batch_splits": 2` trains.
-fn split_grads(s: &Step, seed: u64) -> candle_core::backprop::GradStore {
+/// The gradients of the batch's two halves, run at once on two threads as
+/// `"batch_splits": 2` trains (the optimiser sums them).
+fn split_grads(s: &Step, seed: u64) -> Vec<candle_core::backprop::GradStore> {
     let b = s.rgb.dim(0).unwrap();
     let ranges = psg4d_model::engine::split::ranges(b, 2);
     let parts = s.split.run(|k| {
@@ -245,7 +243,7 @@ fn split_grads(s: &Step, seed: u64) -> candle_core::backprop::GradStore {
         let _ = loss.to_scalar::<f32>().unwrap();
         Ok(loss.backward().unwrap())
     });
-    sum_gradients(&s.vars, parts.unwrap()).unwrap()
+    parts.unwrap()
 }
 
 /// Per mode: median `(forward, loss, backward, optimiser, total)` seconds
@@ -281,7 +279,7 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], f64)>> {
                 let _ = loss.to_scalar::<f32>().unwrap();
                 let t2 = Instant::now();
                 match loss.backward() {
-                    Ok(g) => (Some((t1, t2)), g),
+                    Ok(g) => (Some((t1, t2)), vec![g]),
                     Err(_) => {
                         failed[m] = true;
                         continue;
@@ -289,7 +287,7 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], f64)>> {
                 }
             };
             let t3 = Instant::now();
-            s.opt.step(&grads, 1e-4, 1.0).unwrap();
+            s.opt.step_parts(&grads, 1e-4, 1.0).unwrap();
             let t4 = Instant::now();
             if i > 0 {
                 let d = |a: Instant, b: Instant| (b - a).as_secs_f64();
@@ -518,8 +516,14 @@ fn main() {
             .and_then(|(h, w)| Some([h.parse().ok()?, w.parse().ok()?]))
             .unwrap_or([128, 160]);
         let mut s = step_setup(size, 4);
-        let t = time_steps(&mut s, &[mode])[0].expect("step runs");
-        println!("step {:.0} ms", t.0[4] * 1e3);
+        let (t, busy) = time_steps(&mut s, &[mode])[0].expect("step runs");
+        println!(
+            "step {:.0} ms (gradients {:.0}, AdamW {:.1}), CPU {:.0} %",
+            t[4] * 1e3,
+            (t[4] - t[3]) * 1e3,
+            t[3] * 1e3,
+            busy * 100.0
+        );
         return;
     }
     // `PSG4D_BENCH_AB=HxW`: fused layers against separate ops only,

@@ -238,7 +238,8 @@ impl Checkpoint {
             let moments =
                 candle_core::safetensors::load(out.join("optim.safetensors"), &Device::Cpu)
                     .map_err(ModelError::tensor("optim.safetensors"))?;
-            opt.load_state(moments, st["step"].as_u64().unwrap_or(0));
+            opt.load_state(moments, st["step"].as_u64().unwrap_or(0))
+                .map_err(ModelError::tensor("optim.safetensors"))?;
             first_epoch = st["epoch"].as_u64().unwrap_or(0) as usize + 1;
         } else {
             // A fresh run: nothing of an earlier run may be resumed later.

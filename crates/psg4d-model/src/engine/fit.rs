@@ -246,8 +246,7 @@ pub fn fit<S: Step>(
     prepare: impl FnOnce() -> Result<S>,
     report: &mut dyn FnMut(Event<S::Val>),
 ) -> Result<Option<EpochMetrics<S::Val>>> {
-    let vars = named_vars(vm);
-    let mut opt = AdamW::new(vars.clone(), schedule.weight_decay);
+    let mut opt = AdamW::new(named_vars(vm), schedule.weight_decay);
     let ck = Checkpoint::open(run.out)?;
     let first_epoch = ck.start(run.config, run.resume, vm, &mut opt)?;
     let mut step = prepare()?;
@@ -284,9 +283,8 @@ pub fn fit<S: Step>(
                     loss: lv,
                 });
             }
-            let grads = super::split::sum_gradients(&vars, g.parts)?;
             let lr = learning_rate(schedule.lr, opt.step, schedule.warmup_steps, total);
-            opt.step(&grads, lr, schedule.clip)
+            opt.step_parts(&g.parts, lr, schedule.clip)
                 .map_err(ModelError::tensor("optimiser"))?;
             sum += lv as f64;
             steps += 1;

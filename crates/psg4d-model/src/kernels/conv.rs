@@ -143,6 +143,8 @@ pub trait Float: Copy + Default + Send + Sync + 'static + std::ops::AddAssign + 
     fn storage(v: Vec<Self>) -> CpuStorage;
     /// The elements of a storage of this type.
     fn elements(s: &CpuStorage) -> Option<&[Self]>;
+    /// The elements of a storage of this type, to write.
+    fn elements_mut(s: &mut CpuStorage) -> Option<&mut [Self]>;
     /// A CPU tensor of these values.
     fn tensor(v: Vec<Self>, dims: &[usize]) -> Result<Tensor>;
     fn of_f64(v: f64) -> Self;
@@ -181,6 +183,12 @@ impl Float for f32 {
             _ => None,
         }
     }
+    fn elements_mut(s: &mut CpuStorage) -> Option<&mut [f32]> {
+        match s {
+            CpuStorage::F32(v) => Some(v),
+            _ => None,
+        }
+    }
     fn of_f64(v: f64) -> f32 {
         v as f32
     }
@@ -196,6 +204,12 @@ impl Float for f64 {
         Tensor::from_vec(v, dims, &candle_core::Device::Cpu)
     }
     fn elements(s: &CpuStorage) -> Option<&[f64]> {
+        match s {
+            CpuStorage::F64(v) => Some(v),
+            _ => None,
+        }
+    }
+    fn elements_mut(s: &mut CpuStorage) -> Option<&mut [f64]> {
         match s {
             CpuStorage::F64(v) => Some(v),
             _ => None,

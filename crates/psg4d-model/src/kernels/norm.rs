@@ -23,6 +23,7 @@ pub trait Real:
     const NEG_INFINITY: Self;
     fn to_f64(self) -> f64;
     fn exp(self) -> Self;
+    fn sqrt(self) -> Self;
 }
 
 impl Real for f32 {
@@ -34,6 +35,9 @@ impl Real for f32 {
     fn exp(self) -> f32 {
         f32::exp(self)
     }
+    fn sqrt(self) -> f32 {
+        f32::sqrt(self)
+    }
 }
 
 impl Real for f64 {
@@ -44,6 +48,9 @@ impl Real for f64 {
     }
     fn exp(self) -> f64 {
         f64::exp(self)
+    }
+    fn sqrt(self) -> f64 {
+        f64::sqrt(self)
     }
 }
 
