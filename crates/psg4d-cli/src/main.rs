@@ -16,6 +16,7 @@ mod rrd;
 use args::{BenchCommand, Cli, Command, EvalCommand, PrepareCommand, TrainCommand};
 
 fn main() -> ExitCode {
+    psg4d_model::kernels::retain_freed_memory();
     // Output cut short (`psg4d info … | head`) ends the program quietly, as
     // Unix tools do, instead of a panic on a broken pipe.
     // SAFETY: restoring the default disposition of SIGPIPE before any

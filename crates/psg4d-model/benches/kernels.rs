@@ -463,6 +463,7 @@ fn conv_alone(spec: &str) {
 }
 
 fn main() {
+    psg4d_model::kernels::retain_freed_memory();
     if std::env::var("PSG4D_BENCH_POOL").is_ok() {
         let x = rand(&[1, 16, 128, 160]);
         let t = median(reps() * 10, || {

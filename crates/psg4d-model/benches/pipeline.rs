@@ -38,6 +38,7 @@ fn video(dir: &Path, w: u32, h: u32, frames: u32) -> psg4d_data::native::NativeV
 }
 
 fn main() {
+    psg4d_model::kernels::retain_freed_memory();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/demo");
     let p = Pipeline::load(&root).unwrap();
     let tmp = tempfile::tempdir().unwrap();

@@ -24,6 +24,7 @@ mod common;
 static A: common::Counting = common::Counting;
 
 fn main() {
+    psg4d_model::kernels::retain_freed_memory();
     let dev = Device::Cpu;
     let d = tempfile::tempdir().unwrap();
     let sim = psg4d_sim::SimConfig {

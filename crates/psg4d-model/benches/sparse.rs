@@ -114,6 +114,7 @@ fn layer(name: &str, rules: &Arc<Rulebook>, cin: usize, cout: usize, ceiling: f6
 }
 
 fn main() {
+    psg4d_model::kernels::retain_freed_memory();
     let ceiling = gemm_ceiling();
     println!(
         "GEMM ceiling (1024³, f32, {} threads): {ceiling:.1} GFLOP/s\n",

@@ -11,6 +11,31 @@ pub mod resize;
 
 pub use conv::{conv2d, Conv2d, ConvParams};
 
+/// Tells the C allocator to keep freed memory for the next allocation
+/// instead of handing it back to the kernel (glibc on Linux; elsewhere
+/// nothing). A frame or training step allocates and frees the same
+/// tensor-sized blocks (up to a few MB each) again and again; by default
+/// glibc serves the larger ones with fresh `mmap`s and trims the heap,
+/// so every frame faults its pages in again: about 1 900 page faults per
+/// 240×320 inference frame, against about 150 with this setting
+/// (`perf stat -e page-faults` on the kernels bench). Blocks up to 32 MB
+/// come from the heap, and up to 1 GB of freed heap is kept. Call it
+/// first in `main`, before any thread starts; the `psg4d` binary and the
+/// benchmarks do. `PSG4D_MALLOC=default` leaves the allocator alone (to
+/// measure the difference).
+pub fn retain_freed_memory() {
+    if std::env::var("PSG4D_MALLOC").is_ok_and(|v| v == "default") {
+        return;
+    }
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: `mallopt` only sets allocator parameters; called before
+    // other threads allocate.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+    }
+}
+
 /// Whether the inference-only kernels may run on these tensors: none of
 /// them needs a gradient (plain weights, as a model loaded from a file
 /// has, and inputs computed from such), and the first is one our CPU
