@@ -16,9 +16,10 @@ pub use conv::{conv2d, Conv2d, ConvParams};
 /// nothing). A frame or training step allocates and frees the same
 /// tensor-sized blocks (up to a few MB each) again and again; by default
 /// glibc serves the larger ones with fresh `mmap`s and trims the heap,
-/// so every frame faults its pages in again: about 1 900 page faults per
-/// 240×320 inference frame, against about 150 with this setting
-/// (`perf stat -e page-faults` on the kernels bench). Blocks up to 32 MB
+/// so every frame faults its pages in again: about 2 100 page faults per
+/// 240×320 inference frame, against none once warm with this setting
+/// (`perf stat -e page-faults` on the kernels bench's `infer:240x320`
+/// profile at two repetition counts). Blocks up to 32 MB
 /// come from the heap, and up to 1 GB of freed heap is kept. Call it
 /// first in `main`, before any thread starts; the `psg4d` binary and the
 /// benchmarks do. `PSG4D_MALLOC=default` leaves the allocator alone (to
