@@ -6,6 +6,7 @@
 # a throw-away venv (TORCH_PY, default /tmp/torchvenv/bin/python).
 #
 #   tools/bench/ab_torch.sh [ROUNDS]        # default 3
+#   INFERENCE_ONLY=1 tools/bench/ab_torch.sh 8   # short rounds, frames only
 #
 # The machine's speed drifts from minute to minute, so compare within a
 # round and take medians over rounds.
@@ -19,10 +20,14 @@ for l in sys.stdin:
     m = json.loads(l)
     if m.get('reason') == 'compiler-artifact' and m['target']['name'] == 'kernels' and m.get('executable'):
         print(m['executable'])")
+only=${INFERENCE_ONLY:+--inference-only}
+torch_reps=${INFERENCE_ONLY:+20}
 for i in $(seq "$rounds"); do
   echo "== round $i: PyTorch"
-  "$py" tools/bench/torch_cpu_small.py --threads 2 --reps 5 2>&1 | grep -E "^\| (128x160|240x320|256x320)"
+  "$py" tools/bench/torch_cpu_small.py --threads 2 --reps "${torch_reps:-5}" $only 2>&1 | grep -E "^\| (128x160|240x320|256x320)"
   echo "== round $i: psg4d"
-  for m in split:128x160 split:240x320; do echo -n "$m "; PSG4D_BENCH_REPS=5 PSG4D_BENCH_PROFILE=$m "$bin"; done
+  if [ -z "$only" ]; then
+    for m in split:128x160 split:240x320; do echo -n "$m "; PSG4D_BENCH_REPS=5 PSG4D_BENCH_PROFILE=$m "$bin"; done
+  fi
   for m in infer:128x160 infer:240x320; do echo -n "$m "; PSG4D_BENCH_REPS=5 PSG4D_BENCH_PROFILE=$m "$bin"; done
 done

@@ -504,6 +504,7 @@ def main():
         help="stem pool as nine shifted maxima (our Rust op) instead of F.max_pool2d",
     )
     ap.add_argument("--skip-240", action="store_true", help="leave out the 240x320 rows")
+    ap.add_argument("--inference-only", action="store_true", help="leave out the training steps")
     ap.add_argument("--check-names", metavar="SAFETENSORS", help="compare with a Rust checkpoint")
     args = ap.parse_args()
 
@@ -525,6 +526,8 @@ def main():
     opt = torch.optim.AdamW(model.parameters(), lr=LR, weight_decay=WEIGHT_DECAY)
 
     train_sizes = [(128, 160), (256, 320)] + ([] if args.skip_240 else [(240, 320)])
+    if args.inference_only:
+        train_sizes = []
     infer_sizes = [(128, 160)] + ([] if args.skip_240 else [(240, 320)])
     star = lambda h: " *" if h % 32 else ""
 
