@@ -25,6 +25,9 @@ impl LayerNorm {
 
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if let Some(y) = crate::kernels::attention::layer_norm(x, &self.weight, &self.bias)? {
+            return Ok(y);
+        }
         let mean = x.mean_keepdim(D::Minus1)?;
         let xc = x.broadcast_sub(&mean)?;
         let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
@@ -364,6 +367,45 @@ mod tests {
                     let tol = if dt == DType::F64 { 1e-12 } else { 1e-5 };
                     assert!(d < tol, "{dt:?} {dims:?} relu {relu}: {d}");
                 }
+            }
+        }
+    }
+
+    /// With plain weights a layer norm runs as one op with the bits of the
+    /// differentiable ops: rows of 64 and of 7 (random scale and shift,
+    /// one constant row), f32 and f64.
+    #[test]
+    fn the_inference_layer_norm_equals_the_ops_bit_for_bit() {
+        let dev = Device::Cpu;
+        for dt in [DType::F32, DType::F64] {
+            for d in [64, 7] {
+                let vm = VarMap::new();
+                let trained = LayerNorm::new(d, VarBuilder::from_varmap(&vm, dt, &dev)).unwrap();
+                for (name, v) in vm.data().lock().unwrap().iter() {
+                    let seed = u64::from(name == "weight");
+                    v.set(
+                        &crate::kernels::testing::rand(&[d], seed, -2.0, 2.0)
+                            .to_dtype(dt)
+                            .unwrap(),
+                    )
+                    .unwrap();
+                }
+                let frozen = LayerNorm::new(d, crate::kernels::testing::plain(&vm, dt)).unwrap();
+                let x = crate::kernels::testing::rand(&[2, 9, d], 3, -3.0, 5.0)
+                    .to_dtype(dt)
+                    .unwrap();
+                let x = x
+                    .slice_assign(
+                        &[0..1, 4..5, 0..d],
+                        &Tensor::ones((1, 1, d), dt, &dev).unwrap(),
+                    )
+                    .unwrap();
+                let f64s =
+                    |t: Tensor| crate::kernels::testing::vec(&t.to_dtype(DType::F64).unwrap());
+                let want = f64s(trained.forward(&x).unwrap());
+                let got = f64s(frozen.forward(&x).unwrap());
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&want), "{dt:?}, rows of {d}");
             }
         }
     }

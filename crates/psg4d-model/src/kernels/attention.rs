@@ -7,6 +7,8 @@
 //!   agree with that path to float rounding (test): the dot products add
 //!   in a different order than candle's GEMM.
 //! - [`linear`]: a linear layer as one op (GEMM, bias, ReLU).
+//! - [`layer_norm`]: a layer norm over the last dimension as one op, with
+//!   the bits of the eight candle ops it replaces.
 //! - [`pooled_attention_mask`]: Mask2Former's attention mask from the
 //!   previous layer's mask logits in one pass, with exactly the ops'
 //!   values.
@@ -261,6 +263,87 @@ pub fn linear(layer: &candle_nn::Linear, x: &Tensor, relu: bool) -> Result<Tenso
         }
         _ => super::conv::add_relu(candle_core::Module::forward(layer, x)?, None, relu),
     }
+}
+
+/// Layer norm over the last dimension for inference: `(x, γ, β)`, ε
+/// `1e-5`.
+struct LayerNormOp;
+
+impl CustomOp3 for LayerNormOp {
+    fn name(&self) -> &'static str {
+        "psg4d-layer-norm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let name = self.name();
+        let d = match l1.dims().last() {
+            Some(&d) if d > 0 => d,
+            _ => candle_core::bail!("{name}: expected a last dimension, got {:?}", l1.dims()),
+        };
+        if l2.dims() != [d] || l3.dims() != [d] {
+            candle_core::bail!(
+                "{name}: input {:?}, weight {:?} and bias {:?} do not fit",
+                l1.dims(),
+                l2.dims(),
+                l3.dims()
+            );
+        }
+        /// Per row, candle's `mean_keepdim` (a sum in order, times `1/d`
+        /// as an affine map), the centred row, its mean square the same
+        /// way, `√(var·1 + ε)`, the quotient, `·γ`, `+β`.
+        fn run<T: Real>(x: &[T], g: &[T], b: &[T], d: usize) -> Vec<T> {
+            let z = T::default();
+            let inv = T::of_f64(1.0 / d as f64);
+            let eps = T::of_f64(1e-5);
+            let mut y = vec![T::default(); x.len()];
+            for (x, y) in x.chunks_exact(d).zip(y.chunks_exact_mut(d)) {
+                let mut s = T::default();
+                for &v in x {
+                    s += v;
+                }
+                let mean = s * inv + z;
+                let mut q = T::default();
+                for (o, &v) in y.iter_mut().zip(x) {
+                    *o = v - mean;
+                    q += *o * *o;
+                }
+                let den = ((q * inv + z) * T::ONE + eps).sqrt();
+                for ((o, &g), &b) in y.iter_mut().zip(g).zip(b) {
+                    *o = *o / den * g + b;
+                }
+            }
+            y
+        }
+        let out = super::dispatch3(
+            name,
+            (s1, l1),
+            (s2, l2),
+            (s3, l3),
+            |x, g, b| run(x, g, b, d),
+            |x, g, b| run(x, g, b, d),
+        )?;
+        Ok((out, l1.shape().clone()))
+    }
+}
+
+/// Layer norm of `x` over its last dimension with weight `γ` and bias
+/// `β` as one op when nothing needs a gradient; `None` otherwise (the
+/// caller runs the differentiable ops).
+pub fn layer_norm(x: &Tensor, gamma: &Tensor, beta: &Tensor) -> Result<Option<Tensor>> {
+    if !super::inference(&[x, gamma, beta]) {
+        return Ok(None);
+    }
+    x.contiguous()?
+        .apply_op3_no_bwd(&gamma.contiguous()?, &beta.contiguous()?, &LayerNormOp)
+        .map(Some)
 }
 
 /// Mask2Former's additive attention mask from mask logits `B×Q×MH×MW`
