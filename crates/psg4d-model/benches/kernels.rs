@@ -22,7 +22,8 @@
 //! as two halves on two threads, `=infer:240x320` inference frames at that
 //! size. `PSG4D_BENCH_TABLES=conv,step,inference` picks tables,
 //! `PSG4D_BENCH_CONV=b,cin,h,w,cout,k,stride,pad` times one inference
-//! convolution, `PSG4D_BENCH_POOL=1` the stem's max pool.
+//! convolution, `PSG4D_BENCH_POOL=1` the stem's max pool,
+//! `PSG4D_BENCH_ATTN=q,s` the decoder's attention pieces.
 //! `PSG4D_BENCH_AB=HxW` times only the step as two
 //! halves on two threads, with fused layers, and from separate ops,
 //! alternating.
@@ -462,6 +463,45 @@ fn conv_alone(spec: &str) {
     );
 }
 
+/// `PSG4D_BENCH_ATTN=q,s`: the decoder's cross-attention pieces at `q`
+/// queries over `s` keys (`cpu_small()`: width 64, 4 heads): one key
+/// projection (linear op), the attention op with a mask, and the mask
+/// logits' matmul (`q×64` by `64×s`).
+fn attention_alone(spec: &str) {
+    let v: Vec<usize> = spec
+        .split(',')
+        .map(|x| x.parse().expect("a number"))
+        .collect();
+    let [q, s] = v[..] else {
+        panic!("PSG4D_BENCH_ATTN=q,s");
+    };
+    let dev = Device::Cpu;
+    let lin = candle_nn::Linear::new(rand(&[64, 64]), Some(rand(&[64])));
+    let (qt, kt, vt) = (rand(&[1, q, 64]), rand(&[1, s, 64]), rand(&[1, s, 64]));
+    let keep = Tensor::rand(0f32, 1.0, (1, 1, q, s), &dev)
+        .unwrap()
+        .ge(0.3)
+        .unwrap();
+    let mask = ((keep.to_dtype(DType::F32).unwrap() - 1.0).unwrap() * 1e4).unwrap();
+    let feat = rand(&[1, 64, s]);
+    let n = reps() * 20;
+    let t_lin = median(n, || {
+        let _ = psg4d_model::kernels::attention::linear(&lin, &kt, false).unwrap();
+    });
+    let t_att = median(n, || {
+        let _ = psg4d_model::kernels::attention::attention(&qt, &kt, &vt, Some(&mask), 4).unwrap();
+    });
+    let t_mm = median(n, || {
+        let _ = qt.matmul(&feat).unwrap();
+    });
+    println!(
+        "q {q}, s {s}: key projection {:.3} ms, attention {:.3} ms, mask matmul {:.3} ms",
+        t_lin * 1e3,
+        t_att * 1e3,
+        t_mm * 1e3
+    );
+}
+
 fn main() {
     psg4d_model::kernels::retain_freed_memory();
     if std::env::var("PSG4D_BENCH_POOL").is_ok() {
@@ -471,6 +511,10 @@ fn main() {
             let _ = y.flatten_all().unwrap().get(0).unwrap().to_scalar::<f32>();
         });
         println!("stem max pool 16×128×160: {:.3} ms", t * 1e3);
+        return;
+    }
+    if let Ok(v) = std::env::var("PSG4D_BENCH_ATTN") {
+        attention_alone(&v);
         return;
     }
     if let Ok(v) = std::env::var("PSG4D_BENCH_CONV") {

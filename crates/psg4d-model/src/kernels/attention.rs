@@ -32,7 +32,11 @@ fn dims3(l: &Layout, what: &str) -> Result<[usize; 3]> {
 }
 
 /// The attention of queries `q` (`B×Q×D`) over keys `k` and values `v`
-/// (`B×S×D`), `heads` heads of `D / heads`.
+/// (`B×S×D`), `heads` heads of `D / heads`: per image and head, the
+/// scores `Q_h·K_hᵀ` as one GEMM on strided views (no copies of the
+/// heads), each row's softmax, and `P·V_h` as a second GEMM written into
+/// the head's columns of the output. The image-heads run over the threads,
+/// each GEMM on one.
 fn run<T: Real>(
     q: &[T],
     k: &[T],
@@ -40,63 +44,111 @@ fn run<T: Real>(
     mask: Option<&[T]>,
     (b, nq, ns, d, heads): (usize, usize, usize, usize, usize),
 ) -> Vec<T> {
+    use super::conv::{matmul_to, Mat, Shared};
     let dh = d / heads;
-    // Keys transposed per image and head (`dh × S`), so that the scores of
-    // one query over all keys are a contiguous, vectorisable loop.
-    let mut kt = vec![T::default(); b * heads * dh * ns];
-    kt.par_chunks_mut(dh * ns)
-        .enumerate()
-        .for_each(|(bh, dst)| {
-            let (bi, h) = (bh / heads, bh % heads);
-            for j in 0..ns {
-                let row = &k[(bi * ns + j) * d + h * dh..][..dh];
-                for (t, &x) in row.iter().enumerate() {
-                    dst[t * ns + j] = x;
-                }
-            }
-        });
     // candle's `att / √dh`: an affine map by 1/√dh.
     let scale = T::of_f64(1.0 / (dh as f64).sqrt());
     let mut out = vec![T::default(); b * nq * d];
-    out.par_chunks_mut(d).enumerate().for_each(|(row, o)| {
-        let (bi, qi) = (row / nq, row % nq);
-        let mut s = vec![T::default(); ns];
-        for h in 0..heads {
-            let qh = &q[row * d + h * dh..][..dh];
-            let kh = &kt[(bi * heads + h) * dh * ns..][..dh * ns];
-            s.fill(T::default());
-            for (t, &x) in qh.iter().enumerate() {
-                for (sj, &kj) in s.iter_mut().zip(&kh[t * ns..(t + 1) * ns]) {
-                    *sj += x * kj;
-                }
-            }
+    if nq == 0 || ns == 0 || dh == 0 {
+        return out;
+    }
+    let dst = Shared(out.as_mut_ptr());
+    (0..b * heads).into_par_iter().for_each(|bh| {
+        let (bi, h) = (bh / heads, bh % heads);
+        let qh = &q[bi * nq * d + h * dh..];
+        let kh = &k[bi * ns * d + h * dh..];
+        let vh = &v[bi * ns * d + h * dh..];
+        let mut p = vec![T::default(); nq * ns];
+        // SAFETY: `p` holds nq×ns elements; the views stay inside `q`
+        // and `k` (rows `d` apart, `dh` columns from the head's offset).
+        unsafe {
+            matmul_to(
+                p.as_mut_ptr(),
+                ns,
+                (nq, ns, dh),
+                Mat::strided(qh, d, 1),
+                Mat::strided(kh, 1, d),
+                false,
+                1,
+            )
+        };
+        for (qi, row) in p.chunks_exact_mut(ns).enumerate() {
             let m = mask.map(|m| &m[(bi * nq + qi) * ns..][..ns]);
-            let mut max = T::NEG_INFINITY;
-            for (j, sj) in s.iter_mut().enumerate() {
-                *sj = *sj * scale + T::default();
-                if let Some(m) = m {
-                    *sj += m[j];
+            match m {
+                Some(m) => {
+                    for (x, &mj) in row.iter_mut().zip(m) {
+                        *x = (*x * scale + T::default()) + mj;
+                    }
                 }
-                if *sj > max {
-                    max = *sj;
+                None => {
+                    for x in row.iter_mut() {
+                        *x = *x * scale + T::default();
+                    }
                 }
             }
-            let mut sum = T::default();
-            for sj in s.iter_mut() {
-                *sj = (*sj - max).exp();
-                sum += *sj;
-            }
-            let oh = &mut o[h * dh..(h + 1) * dh];
-            for (j, &p) in s.iter().enumerate() {
-                let p = p / sum;
-                let vj = &v[(bi * ns + j) * d + h * dh..][..dh];
-                for (ot, &x) in oh.iter_mut().zip(vj) {
-                    *ot += p * x;
-                }
+            let inv = softmax_weights(row);
+            for x in row.iter_mut() {
+                *x = *x * inv;
             }
         }
+        // SAFETY: this image-head alone writes its nq rows × dh columns
+        // of `out` (rows `d` apart from its offset); `vh` stays inside
+        // `v`.
+        unsafe {
+            matmul_to(
+                dst.at(bi * nq * d + h * dh),
+                d,
+                (nq, dh, ns),
+                Mat::rows(&p, ns),
+                Mat::strided(vh, d, 1),
+                false,
+                1,
+            )
+        };
     });
     out
+}
+
+/// Lanes of the softmax's maximum and sum: eight independent partial
+/// results, so both loops vectorise (a single running maximum or sum is
+/// a serial chain).
+const LANES: usize = 8;
+
+/// `s ← e^(s − max s)` and `1 / Σ s`: a row's unnormalised softmax
+/// weights and their normaliser.
+fn softmax_weights<T: Real>(s: &mut [T]) -> T {
+    let mut max = [T::NEG_INFINITY; LANES];
+    let mut chunks = s.chunks_exact(LANES);
+    for c in &mut chunks {
+        for (m, &x) in max.iter_mut().zip(c) {
+            if x > *m {
+                *m = x;
+            }
+        }
+    }
+    let mut top = T::NEG_INFINITY;
+    for &x in max.iter().chain(chunks.remainder()) {
+        if x > top {
+            top = x;
+        }
+    }
+    let mut sum = [T::default(); LANES];
+    let mut chunks = s.chunks_exact_mut(LANES);
+    for c in &mut chunks {
+        for (a, x) in sum.iter_mut().zip(c) {
+            *x = (*x - top).exp_vectorisable();
+            *a += *x;
+        }
+    }
+    let mut total = T::default();
+    for x in chunks.into_remainder() {
+        *x = (*x - top).exp_vectorisable();
+        total += *x;
+    }
+    for a in sum {
+        total += a;
+    }
+    T::ONE / total
 }
 
 impl CustomOp3 for AttentionOp {

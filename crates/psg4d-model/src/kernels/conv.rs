@@ -429,6 +429,15 @@ impl<T> Mat<T> {
             cs: cols as isize,
         }
     }
+    /// The matrix at `s` whose element `(i, j)` is `s[i·rs + j·cs]` (the
+    /// caller's `m`, `n` or `k` must keep it inside `s`).
+    pub(crate) fn strided(s: &[T], rs: usize, cs: usize) -> Self {
+        Mat {
+            ptr: s.as_ptr(),
+            rs: rs as isize,
+            cs: cs as isize,
+        }
+    }
     /// The columns `from..` of the row-major `s` whose rows are `stride`
     /// long.
     fn columns_from(s: &[T], stride: usize, from: usize) -> Self {
@@ -453,7 +462,7 @@ impl<T> Mat<T> {
 
 /// A pointer that tiles writing disjoint parts of one output share.
 #[derive(Clone, Copy)]
-struct Shared<T>(*mut T);
+pub(crate) struct Shared<T>(pub(crate) *mut T);
 // SAFETY: only used to write disjoint elements from different threads.
 unsafe impl<T> Send for Shared<T> {}
 unsafe impl<T> Sync for Shared<T> {}
@@ -464,7 +473,7 @@ impl<T> Shared<T> {
     ///
     /// # Safety
     /// `i` must be inside the allocation.
-    unsafe fn at(self, i: usize) -> *mut T {
+    pub(crate) unsafe fn at(self, i: usize) -> *mut T {
         unsafe { self.0.add(i) }
     }
 }
@@ -498,7 +507,7 @@ pub(crate) fn matmul<T: Float>(
 /// # Safety
 /// `dst` must be valid for writes of those elements, and no other thread
 /// may touch them meanwhile.
-unsafe fn matmul_to<T: Float>(
+pub(crate) unsafe fn matmul_to<T: Float>(
     dst: *mut T,
     rs: usize,
     (m, n, k): (usize, usize, usize),

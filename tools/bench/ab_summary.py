@@ -1,0 +1,45 @@
+#!/usr/bin/env python3
+"""Summarises the output of tools/bench/ab_torch.sh: per round and as
+medians, our time / PyTorch's for each row the script measures.
+
+    python3 tools/bench/ab_summary.py runs/bench14/ab_final.txt
+"""
+import re
+import statistics
+import sys
+
+ROWS = [
+    ("step 128x160", r"^\| 128x160 \|(?: [\d.]+ \|){4} ([\d.]+) \|$", r"^split:128x160 step (\d+) ms"),
+    ("step 240x320", r"^\| 240x320 \* \|(?: [\d.]+ \|){4} ([\d.]+) \|$", r"^split:240x320 step (\d+) ms"),
+    ("inference 128x160", r"^\| 128x160 \| [\d.]+ \| ([\d.]+) \|$", r"^infer:128x160 frame ([\d.]+) ms"),
+    ("inference 240x320", r"^\| 240x320 \* \| [\d.]+ \| ([\d.]+) \|$", r"^infer:240x320 frame ([\d.]+) ms"),
+]
+CPU = r"^split:(\d+x\d+) step .*CPU (\d+) %"
+
+
+def main(path):
+    lines = open(path).read().splitlines()
+    print("| row | ours, ms per round | PyTorch, ms per round | ratio per round | medians, ours / PyTorch (ratio) | median of ratios |")
+    print("|---|---|---|---|---|---|")
+    for name, torch_re, ours_re in ROWS:
+        t = [float(m.group(1)) for l in lines if (m := re.match(torch_re, l))]
+        o = [float(m.group(1)) for l in lines if (m := re.match(ours_re, l))]
+        if not t or len(t) != len(o):
+            continue
+        r = [a / b for a, b in zip(o, t)]
+        mo, mt = statistics.median(o), statistics.median(t)
+        fmt = lambda v: ", ".join(f"{x:g}" for x in v)
+        print(
+            f"| {name} | {fmt(o)} | {fmt(t)} | {', '.join(f'{x:.2f}' for x in r)} |"
+            f" {mo:g} / {mt:g} ({mo / mt:.2f}×) | {statistics.median(r):.2f}× |"
+        )
+    cpu = {}
+    for l in lines:
+        if m := re.match(CPU, l):
+            cpu.setdefault(m.group(1), []).append(int(m.group(2)))
+    for size, v in cpu.items():
+        print(f"\nCPU busy over the {size} step: {', '.join(map(str, v))} % (median {statistics.median(v):g} %)")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
