@@ -14,7 +14,8 @@ ROWS = [
     ("inference 128x160", r"^\| 128x160 \| [\d.]+ \| ([\d.]+) \|$", r"^infer:128x160 frame ([\d.]+) ms"),
     ("inference 240x320", r"^\| 240x320 \* \| [\d.]+ \| ([\d.]+) \|$", r"^infer:240x320 frame ([\d.]+) ms"),
 ]
-CPU = r"^split:(\d+x\d+) step .*CPU (\d+) %"
+# "CPU 72 %" or, from the current bench, "CPU 72 % (host steal 30 %)".
+CPU = r"^split:(\d+x\d+) step .*CPU (\d+) %(?: \(host steal (\d+) %\))?"
 
 
 def main(path):
@@ -33,12 +34,21 @@ def main(path):
             f"| {name} | {fmt(o)} | {fmt(t)} | {', '.join(f'{x:.2f}' for x in r)} |"
             f" {mo:g} / {mt:g} ({mo / mt:.2f}×) | {statistics.median(r):.2f}× |"
         )
-    cpu = {}
+    cpu, steal = {}, {}
     for l in lines:
         if m := re.match(CPU, l):
             cpu.setdefault(m.group(1), []).append(int(m.group(2)))
+            if m.group(3) is not None:
+                steal.setdefault(m.group(1), []).append(int(m.group(3)))
     for size, v in cpu.items():
         print(f"\nCPU busy over the {size} step: {', '.join(map(str, v))} % (median {statistics.median(v):g} %)")
+        if len(steal.get(size, [])) == len(v):
+            s = steal[size]
+            free = [100 * c / (100 - h) for c, h in zip(v, s) if h < 100]
+            print(
+                f"host steal over the {size} step: {', '.join(map(str, s))} % (median {statistics.median(s):g} %);"
+                f" busy as a share of the time the host left us: median {statistics.median(free):.0f} %"
+            )
 
 
 if __name__ == "__main__":

@@ -248,12 +248,13 @@ fn split_grads(s: &Step, seed: u64) -> Vec<candle_core::backprop::GradStore> {
 }
 
 /// Per mode: median `(forward, loss, backward, optimiser, total)` seconds
-/// of one step and the CPU busy fraction, `None` where the step fails.
+/// of one step and how busy the CPU was, `None` where the step fails.
 /// The modes alternate step by step, so the machine's drift touches all
 /// of them alike.
-fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], f64)>> {
+fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], Busy)>> {
     let mut parts: Vec<Vec<[f64; 5]>> = vec![Vec::new(); modes.len()];
     let mut cpu = vec![(0f64, 0f64); modes.len()];
+    let mut steal = vec![(0f64, 0f64); modes.len()];
     let mut failed = vec![false; modes.len()];
     for i in 0..=reps() {
         for (m, &mode) in modes.iter().enumerate() {
@@ -262,6 +263,7 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], f64)>> {
             }
             mode.set();
             let c0 = cpu_seconds();
+            let h0 = host_ticks();
             let t0 = Instant::now();
             // Forward and loss end times (not separable for the halves,
             // which run both at once), then the gradients.
@@ -298,6 +300,9 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], f64)>> {
                 });
                 cpu[m].0 += cpu_seconds() - c0;
                 cpu[m].1 += d(t0, t4);
+                let h1 = host_ticks();
+                steal[m].0 += h1.0 - h0.0;
+                steal[m].1 += h1.1 - h0.1;
             }
         }
     }
@@ -315,10 +320,50 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], f64)>> {
             }
             Some((
                 med,
-                cpu[m].0 / cpu[m].1 / rayon::current_num_threads() as f64,
+                Busy {
+                    cpu: cpu[m].0 / cpu[m].1 / rayon::current_num_threads() as f64,
+                    steal: steal[m].0 / steal[m].1.max(1.0),
+                },
             ))
         })
         .collect()
+}
+
+/// How busy the CPU was over the timed steps: this process's CPU time
+/// over wall time and threads, and the share of the machine's time that
+/// its hypervisor gave to other guests ("steal" in /proc/stat). On a
+/// virtual machine the process cannot be busier than 1 − steal.
+#[derive(Clone, Copy)]
+struct Busy {
+    cpu: f64,
+    steal: f64,
+}
+
+impl std::fmt::Display for Busy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:.0} % (host steal {:.0} %)",
+            100.0 * self.cpu,
+            100.0 * self.steal
+        )
+    }
+}
+
+/// `(steal, all)` clock ticks of the whole machine so far, from the first
+/// line of /proc/stat (Linux; zeros elsewhere).
+fn host_ticks() -> (f64, f64) {
+    let s = std::fs::read_to_string("/proc/stat").unwrap_or_default();
+    let v: Vec<f64> = s
+        .lines()
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .skip(1)
+        .take(8)
+        .filter_map(|t| t.parse().ok())
+        .collect();
+    (v.get(7).copied().unwrap_or(0.0), v.iter().sum())
 }
 
 fn cpu_seconds() -> f64 {
@@ -360,13 +405,12 @@ fn step_table() {
             };
             match row {
                 Some((t, busy)) => println!(
-                    "| {name} | {label} | {} | {} | {} | {} | {} | {:.0} % | {} |",
+                    "| {name} | {label} | {} | {} | {} | {} | {} | {busy} | {} |",
                     ms(t[0]),
                     ms(t[1]),
                     ms(t[2]),
                     ms(t[3]),
                     ms(t[4]),
-                    100.0 * busy,
                     candle_total.map_or("—".into(), |c| format!("{:.2}×", c / t[4]))
                 ),
                 None => println!("| {name} | {label} | | | fails | | | | |"),
@@ -563,11 +607,10 @@ fn main() {
         let mut s = step_setup(size, 4);
         let (t, busy) = time_steps(&mut s, &[mode])[0].expect("step runs");
         println!(
-            "step {:.0} ms (gradients {:.0}, AdamW {:.1}), CPU {:.0} %",
+            "step {:.0} ms (gradients {:.0}, AdamW {:.1}), CPU {busy}",
             t[4] * 1e3,
             (t[4] - t[3]) * 1e3,
             t[3] * 1e3,
-            busy * 100.0
         );
         return;
     }
@@ -585,9 +628,8 @@ fn main() {
                 format!("forward {:.0} backward {:.0}", t[0] * 1e3, t[2] * 1e3)
             };
             println!(
-                "{name}: {passes} total {:.0} ms, CPU busy {:.0} %",
+                "{name}: {passes} total {:.0} ms, CPU busy {busy}",
                 t[4] * 1e3,
-                100.0 * busy
             );
         }
         return;
