@@ -15,6 +15,7 @@ ROWS = [
     ("inference 240x320", r"^\| 240x320 \* \| [\d.]+ \| ([\d.]+) \|$", r"^infer:240x320 frame ([\d.]+) ms"),
 ]
 # "CPU 72 %" or, from the current bench, "CPU 72 % (host steal 30 %)".
+FRAME_STEAL = r"^infer:(\d+x\d+) frame .*host steal (\d+) %"
 CPU = r"^split:(\d+x\d+) step .*CPU (\d+) %(?: \(host steal (\d+) %\))?"
 
 
@@ -40,6 +41,12 @@ def main(path):
             cpu.setdefault(m.group(1), []).append(int(m.group(2)))
             if m.group(3) is not None:
                 steal.setdefault(m.group(1), []).append(int(m.group(3)))
+    frame_steal = {}
+    for l in lines:
+        if m := re.match(FRAME_STEAL, l):
+            frame_steal.setdefault(m.group(1), []).append(int(m.group(2)))
+    for size, v in frame_steal.items():
+        print(f"\nhost steal over the {size} frames: {', '.join(map(str, v))} % (median {statistics.median(v):g} %)")
     for size, v in cpu.items():
         print(f"\nCPU busy over the {size} step: {', '.join(map(str, v))} % (median {statistics.median(v):g} %)")
         if len(steal.get(size, [])) == len(v):

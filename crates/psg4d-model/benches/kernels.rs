@@ -575,7 +575,10 @@ fn main() {
         if let Some(size) = v.strip_prefix("infer:") {
             let (h, w) = size.split_once('x').expect("infer:HxW");
             let s = step_setup([h.parse().unwrap(), w.parse().unwrap()], 1);
+            let h0 = host_ticks();
             let t = frame_seconds(&s);
+            let h1 = host_ticks();
+            let steal = (h1.0 - h0.0) / (h1.1 - h0.1).max(1.0);
             let mut parts = [Vec::new(), Vec::new(), Vec::new()];
             for _ in 0..reps() * 2 {
                 let (_, d) = s.frozen.forward_profiled(&s.rgb, &s.depth).unwrap();
@@ -588,11 +591,12 @@ fn main() {
                 v[v.len() / 2]
             };
             println!(
-                "frame {:.1} ms (backbone {:.1}, pixel decoder {:.1}, transformer decoder {:.1})",
+                "frame {:.1} ms (backbone {:.1}, pixel decoder {:.1}, transformer decoder {:.1}), host steal {:.0} %",
                 t * 1e3,
                 med(&mut parts[0]),
                 med(&mut parts[1]),
-                med(&mut parts[2])
+                med(&mut parts[2]),
+                100.0 * steal
             );
             return;
         }
