@@ -457,10 +457,7 @@ mod tests {
         let layer = ConvBn::new(3, 4, 3, 1, true, vb.pp("conv"), vb.pp("bn")).unwrap();
         let x = Tensor::randn(0f32, 1.0, (2, 3, 9, 7), &dev).unwrap();
         let skip = Tensor::randn(0f32, 1.0, (2, 4, 9, 7), &dev).unwrap();
-        let bits = |t: Tensor| -> Vec<u32> {
-            let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
-            v.iter().map(|x| x.to_bits()).collect()
-        };
+        let bits = |t: Tensor| crate::kernels::testing::f32_bits(&t);
         let fresh = |layer: &ConvBn, skip: Option<&Tensor>| {
             let (scale, shift) = layer.bn.eval_affine().unwrap();
             let w = layer.conv.weight();

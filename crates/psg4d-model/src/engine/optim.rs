@@ -482,15 +482,7 @@ mod tests {
             );
             assert_eq!(got.to_bits(), want.to_bits(), "norm at step {step}");
             for ((n, a), (_, b)) in va.iter().zip(&vb) {
-                let bits = |t: &Tensor| -> Vec<u32> {
-                    t.flatten_all()
-                        .unwrap()
-                        .to_vec1::<f32>()
-                        .unwrap()
-                        .iter()
-                        .map(|x| x.to_bits())
-                        .collect()
-                };
+                let bits = crate::kernels::testing::f32_bits;
                 assert_eq!(
                     bits(a.as_tensor()),
                     bits(b.as_tensor()),

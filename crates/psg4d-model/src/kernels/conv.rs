@@ -1544,15 +1544,7 @@ mod tests {
                 let y = conv2d(x.as_tensor(), k.as_tensor(), p).unwrap();
                 let r = f32s(y.dims(), 13);
                 let g = (&y * &r).unwrap().sum_all().unwrap().backward().unwrap();
-                let bits = |t: &Tensor| -> Vec<u32> {
-                    t.flatten_all()
-                        .unwrap()
-                        .to_vec1::<f32>()
-                        .unwrap()
-                        .iter()
-                        .map(|v| v.to_bits())
-                        .collect()
-                };
+                let bits = crate::kernels::testing::f32_bits;
                 [bits(&y), bits(g.get(&x).unwrap()), bits(g.get(&k).unwrap())]
             })
         };

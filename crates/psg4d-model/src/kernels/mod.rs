@@ -142,6 +142,12 @@ pub(crate) mod testing {
         t.flatten_all().unwrap().to_vec1().unwrap()
     }
 
+    /// The bits of an f32 tensor's values, for bit-for-bit comparisons.
+    pub fn f32_bits(t: &Tensor) -> Vec<u32> {
+        let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
     /// Checks `analytic`, the gradient of `f` at `base`, against central
     /// differences of step `eps` at every `stride`-th element, to `tol`
     /// relative to `1 + |numeric|`. `f` gets the perturbed values.
