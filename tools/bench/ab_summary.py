@@ -14,8 +14,8 @@ ROWS = [
     ("inference 128x160", r"^\| 128x160 \| [\d.]+ \| ([\d.]+) \|$", r"^infer:128x160 frame ([\d.]+) ms"),
     ("inference 240x320", r"^\| 240x320 \* \| [\d.]+ \| ([\d.]+) \|$", r"^infer:240x320 frame ([\d.]+) ms"),
 ]
-# "CPU 72 %" or, from the current bench, "CPU 72 % (host steal 30 %)".
 FRAME_STEAL = r"^infer:(\d+x\d+) frame .*host steal (\d+) %"
+# "CPU 72 %" or, from the current bench, "CPU 72 % (host steal 30 %)".
 CPU = r"^split:(\d+x\d+) step .*CPU (\d+) %(?: \(host steal (\d+) %\))?"
 
 
@@ -35,15 +35,13 @@ def main(path):
             f"| {name} | {fmt(o)} | {fmt(t)} | {', '.join(f'{x:.2f}' for x in r)} |"
             f" {mo:g} / {mt:g} ({mo / mt:.2f}×) | {statistics.median(r):.2f}× |"
         )
-    cpu, steal = {}, {}
+    cpu, steal, frame_steal = {}, {}, {}
     for l in lines:
         if m := re.match(CPU, l):
             cpu.setdefault(m.group(1), []).append(int(m.group(2)))
             if m.group(3) is not None:
                 steal.setdefault(m.group(1), []).append(int(m.group(3)))
-    frame_steal = {}
-    for l in lines:
-        if m := re.match(FRAME_STEAL, l):
+        elif m := re.match(FRAME_STEAL, l):
             frame_steal.setdefault(m.group(1), []).append(int(m.group(2)))
     for size, v in frame_steal.items():
         print(f"\nhost steal over the {size} frames: {', '.join(map(str, v))} % (median {statistics.median(v):g} %)")

@@ -300,9 +300,9 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], Busy)>> {
                 });
                 cpu[m].0 += cpu_seconds() - c0;
                 cpu[m].1 += d(t0, t4);
-                let h1 = host_ticks();
-                steal[m].0 += h1.0 - h0.0;
-                steal[m].1 += h1.1 - h0.1;
+                let (st, all) = ticks_since(h0);
+                steal[m].0 += st;
+                steal[m].1 += all;
             }
         }
     }
@@ -322,7 +322,7 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], Busy)>> {
                 med,
                 Busy {
                     cpu: cpu[m].0 / cpu[m].1 / rayon::current_num_threads() as f64,
-                    steal: steal[m].0 / steal[m].1.max(1.0),
+                    steal: steal_share(steal[m]),
                 },
             ))
         })
@@ -364,6 +364,17 @@ fn host_ticks() -> (f64, f64) {
         .filter_map(|t| t.parse().ok())
         .collect();
     (v.get(7).copied().unwrap_or(0.0), v.iter().sum())
+}
+
+/// `(steal, all)` ticks since `h0`, a [`host_ticks`] reading.
+fn ticks_since(h0: (f64, f64)) -> (f64, f64) {
+    let h1 = host_ticks();
+    (h1.0 - h0.0, h1.1 - h0.1)
+}
+
+/// The steal share of `(steal, all)` ticks (0 when no tick passed).
+fn steal_share((steal, all): (f64, f64)) -> f64 {
+    steal / all.max(1.0)
 }
 
 fn cpu_seconds() -> f64 {
@@ -577,8 +588,7 @@ fn main() {
             let s = step_setup([h.parse().unwrap(), w.parse().unwrap()], 1);
             let h0 = host_ticks();
             let t = frame_seconds(&s);
-            let h1 = host_ticks();
-            let steal = (h1.0 - h0.0) / (h1.1 - h0.1).max(1.0);
+            let steal = steal_share(ticks_since(h0));
             let mut parts = [Vec::new(), Vec::new(), Vec::new()];
             for _ in 0..reps() * 2 {
                 let (_, d) = s.frozen.forward_profiled(&s.rgb, &s.depth).unwrap();
