@@ -14,7 +14,7 @@ not depend on):
 
 The Rust sources are the specification; each class below names the file it
 mirrors. Parameter names follow our safetensors state dict, and
-`--check-names models/hoi_cpu_small/model.safetensors` compares every name
+`--check-names models/hoi_rgbd_160/model.safetensors` compares every name
 and shape against a saved Rust checkpoint.
 """
 

@@ -4,18 +4,23 @@
 # train rel, bench table and the demo. Wall-clock numbers are masked;
 # everything else must be byte-identical.
 #
-#   tools/dev/same_behaviour.sh OLD_BINARY NEW_BINARY WORK_DIR
-# (run from the repository root: the demo uses ./models/demo)
+#   tools/dev/same_behaviour.sh OLD_BINARY NEW_BINARY WORK_DIR [OLD_MODELS]
+# (run from the repository root: the new binary uses ./models; the old one
+# OLD_MODELS, the models/ folder of the old checkout, default ./models —
+# give it when the change renamed model folders or their config fields)
 set -euo pipefail
 old="$1"; new="$2"; work="$3"
-demo_model="$(realpath models/demo)"
+models_new="$(realpath models)"
+models_old="$(realpath "${4:-models}")"
+# The point-cloud model of each side (renamed hoi_points_dknet → hoi_cloud_160).
+cloud_of() { if [ -d "$1/hoi_cloud_160" ]; then echo "$1/hoi_cloud_160"; else echo "$1/hoi_points_dknet"; fi; }
 rm -rf "$work"; mkdir -p "$work"
 fail=0
 same() { # same WHAT A B
   if diff -r "$2" "$3" >"$work/diff.txt" 2>&1; then echo "same: $1"; else echo "DIFFERENT: $1"; head -20 "$work/diff.txt"; fail=1; fi
 }
 mask() { # wall-clock numbers in printed lines and metrics
-  sed -E 's/[0-9]+\.[0-9]+ s\b/T s/g; s/\([0-9.]+ frames\/s\)/(F frames\/s)/g; s/in [0-9]+ s/in T s/g; s/\+[0-9]+ s/+T s/g; s/"(train_)?seconds":[0-9.e+-]+/"\1seconds":T/g; s/\| [0-9]+ s \|/| T s |/g; s/, [0-9]+ s$/, T s/' "$1"
+  sed -E 's/[0-9]+\.[0-9]+ s\b/T s/g; s/\([0-9.]+ frames\/s\)/(F frames\/s)/g; s/in [0-9]+ s/in T s/g; s/took [0-9]+ s/took T s/g; s/\+[0-9]+ s/+T s/g; s/"(train_)?seconds":[0-9.e+-]+/"\1seconds":T/g; s/\| [0-9]+ s \|/| T s |/g; s/, [0-9]+ s$/, T s/' "$1"
 }
 mask_tree() { # copy a tree with metrics.jsonl and table files masked
   rm -rf "$2"; cp -r "$1" "$2"
@@ -31,7 +36,7 @@ json.dump(d,open('$f','w'),indent=1)"; done
 for bin in old new; do
   b=${!bin}; mkdir -p "$work/help_$bin"
   for c in "" info validate convert eval "eval merge" simulate points agent viz demo infer run "bench table" "train seg" "train rel" "train pipeline" segment example-data doctor "prepare hoi"; do
-    $b $c --help >"$work/help_$bin/${c// /_}.txt" 2>&1 || true
+    $b $c --help 2>&1 | sed "s#Usage: $(basename "$b")#Usage: psg4d#" >"$work/help_$bin/${c// /_}.txt" || true
   done
 done
 same "help texts" "$work/help_old" "$work/help_new"
@@ -59,16 +64,32 @@ for bin in old new; do
   $b bench table --data "$data" --seg "$o/seg" --epochs 2 --rows 4,5,7,7* --out "$o/table" >"$o/table.log"
   $b segment --model "$o/seg" --video "$data" --id hoi_test_0000 --out "$o/segment" >"$o/segment.log"
   $b infer --model "$o/rel" --video "$data" --id hoi_test_0000 --out "$o/infer.json" >"$o/infer.log"
+  $b calibrate --model "$o/seg" --data "$data" --videos 1 --json "$o/calibrate.json" >"$o/calibrate.log"
+  # The point-cloud stage 1 (shipped model): segment, a relation model on
+  # its tubes, infer, and its validation scores.
+  models="models_$bin"; cloud="$(cloud_of "${!models}")"
+  $b segment --model "$cloud" --video "$data" --id hoi_test_0000 --out "$o/segment_cloud" >"$o/segment_cloud.log"
+  $b train rel --seg "$cloud" --data "$data" --out "$o/rel_cloud" --epochs 1 >"$o/rel_cloud.log"
+  $b infer --model "$o/rel_cloud" --video "$data" --id hoi_test_0000 --out "$o/infer_cloud.json" >"$o/infer_cloud.log"
+  $b calibrate --model "$cloud" --data "$data" --videos 1 >"$o/calibrate_cloud.log"
   mask_tree "$o" "$work/masked_$bin"
 done
-# The logs name their own folder: compare with the folder name replaced.
-for bin in old new; do find "$work/masked_$bin" -type f \( -name '*.log' -o -name '*.json' -o -name '*.md' \) -exec sed -i "s#run_$bin#run_X#g" {} +; done
-same "train seg, train rel, bench table, segment, infer" "$work/masked_old" "$work/masked_new"
+# The logs name their own folder (and the shipped model's): compare with
+# those replaced. The relation run on the cloud model records its stage 1's
+# path and copies its config.json into seg/, whose name fields were renamed
+# (model.name, format, mask_targets): compare the copied weights only.
+for bin in old new; do
+  models="models_$bin"
+  find "$work/masked_$bin" -type f \( -name '*.log' -o -name '*.json' -o -name '*.md' \) -exec sed -i "s#run_$bin#run_X#g; s#$(cloud_of "${!models}")#CLOUD#g" {} +
+  rm -f "$work/masked_$bin/rel_cloud/seg/config.json"
+done
+same "train seg, train rel, bench table, segment, infer, calibrate (RGB-D and cloud)" "$work/masked_old" "$work/masked_new"
 
 # The demo.
 for bin in old new; do
-  (cd "$work" && ${!bin} demo --out "demo_$bin" --model "$demo_model" >"demo_$bin.log")
-  mask "$work/demo_$bin.log" | sed "s#demo_$bin#demo_X#g" >"$work/demo_$bin.masked"
+  models="models_$bin"
+  (cd "$work" && ${!bin} demo --out "demo_$bin" --model "${!models}/demo" >"demo_$bin.log")
+  mask "$work/demo_$bin.log" | sed "s#demo_$bin#demo_X#g; s#${!models}#MODELS#g" >"$work/demo_$bin.masked"
   rm -f "$work/demo_$bin.log"
 done
 same "demo output" "$work/demo_old.masked" "$work/demo_new.masked"

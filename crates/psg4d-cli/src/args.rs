@@ -178,7 +178,21 @@ pub enum VariantArg {
 #[derive(Clone, Copy, PartialEq, ValueEnum)]
 pub enum ModalityArg {
     Rgbd,
+    Cloud,
+    /// The cloud model's name before: still accepted, with a note.
+    #[value(hide = true)]
     Points,
+}
+
+impl ModalityArg {
+    /// Whether this is the cloud model; `points` says on stderr that it is
+    /// now called `cloud`.
+    pub fn is_cloud(self) -> bool {
+        if self == ModalityArg::Points {
+            eprintln!("note: --modality points is now called --modality cloud");
+        }
+        self != ModalityArg::Rgbd
+    }
 }
 
 #[derive(clap::Args)]
@@ -424,7 +438,9 @@ pub struct DemoArgs {
     /// Where to write the data and the pictures.
     #[arg(long, default_value = "psg4d-demo")]
     pub out: PathBuf,
-    /// The model folder (default: the shipped models/demo).
+    /// The model folder (default: the shipped `demo` model, looked up in
+    /// $PSG4D_MODELS, then a models/ folder beside the executable or above
+    /// it, then one in the working directory or above it).
     #[arg(long)]
     pub model: Option<PathBuf>,
 }
@@ -497,10 +513,10 @@ pub struct TableArgs {
     #[arg(long)]
     pub data: PathBuf,
     /// Stage-1 model: RGB-D for rows #4, #5, #7, or a point-cloud model
-    /// (`train seg --modality points`) for rows #1–#3.
+    /// (`train seg --modality cloud`) for rows #1–#3.
     #[arg(long)]
     pub seg: PathBuf,
-    /// rgbd (rows #4–#7) or points (rows #1–#3); must match --seg.
+    /// rgbd (rows #4–#7) or cloud (rows #1–#3); must match --seg.
     #[arg(long, value_enum, default_value = "rgbd")]
     pub modality: ModalityArg,
     /// Stage-1 model without depth (/d) for row #6 (without it, row #6 is left out).
@@ -537,9 +553,9 @@ pub struct SegArgs {
     /// full (RGB-D) or no-depth (the /d variant).
     #[arg(long, value_enum, default_value = "full")]
     pub variant: VariantArg,
-    /// rgbd (dual ResNet + Mask2Former) or points (the DKNet-style sparse
+    /// rgbd (dual ResNet + Mask2Former) or cloud (the DKNet-style sparse
     /// U-Net on clouds back-projected from the dataset's RGB-D; its config
-    /// file's "model" is a PointSegConfig, "train" a PointTrainConfig).
+    /// file's "model" is a CloudConfig, "train" a CloudTrainConfig).
     #[arg(long, value_enum, default_value = "rgbd")]
     pub modality: ModalityArg,
     /// Epochs (overrides the config).

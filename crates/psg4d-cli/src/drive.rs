@@ -57,7 +57,7 @@ pub fn drive(
     if let Some(d) = s.graphs {
         std::fs::create_dir_all(d).with_context(|| format!("{}", d.display()))?;
     }
-    let mut online = Online::new(p, s.window_frames, video.id());
+    let mut online = Online::new(p, s.window_frames, video.id())?;
     let mut session = Session::new();
     // Only the window count: actions go to the sink as they are chosen,
     // and the bridge tallies who chose them.

@@ -19,4 +19,4 @@ pub use recall::{
     Partial, Protocol, Report,
 };
 pub use run::{run, shard_ids, GraphStore, RunError, RunOptions};
-pub use stage1::{stage1_video, Stage1Summary, VideoStage1};
+pub use stage1::{stage1_video, Levels, Quality, Stage1Summary, VideoStage1};

@@ -456,7 +456,32 @@ fn pct(x: f64) -> f64 {
 }
 
 /// Means of PQ/SQ/RQ (percent) over the non-empty categories of a group.
-fn group(counts: &[&PqCounts]) -> Value {
+/// Mean panoptic quality over the categories of a group that have any
+/// segment (percent).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Quality {
+    pub pq: f64,
+    pub sq: f64,
+    pub rq: f64,
+    /// Categories the means are over.
+    pub categories: usize,
+}
+
+impl Quality {
+    fn to_json(self) -> Value {
+        json!({"PQ": self.pq, "SQ": self.sq, "RQ": self.rq, "categories": self.categories})
+    }
+}
+
+/// [`Quality`] of all categories, of the thing and of the stuff ones.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Levels {
+    pub all: Quality,
+    pub things: Quality,
+    pub stuff: Quality,
+}
+
+fn group(counts: &[&PqCounts]) -> Quality {
     let live: Vec<(f64, f64, f64)> = counts
         .iter()
         .filter(|c| !c.is_empty())
@@ -470,7 +495,12 @@ fn group(counts: &[&PqCounts]) -> Value {
             pct(live.iter().map(f).sum::<f64>() / n as f64)
         }
     };
-    json!({"PQ": mean(|q| q.0), "SQ": mean(|q| q.1), "RQ": mean(|q| q.2), "categories": n})
+    Quality {
+        pq: mean(|q| q.0),
+        sq: mean(|q| q.1),
+        rq: mean(|q| q.2),
+        categories: n,
+    }
 }
 
 /// `TP / (TP + FN)` as a fraction (0 without ground truth).
@@ -481,6 +511,10 @@ fn recall(c: &PqCounts) -> f64 {
     } else {
         c.tp as f64 / n as f64
     }
+}
+
+fn levels_json(l: Levels) -> Value {
+    json!({"all": l.all.to_json(), "things": l.things.to_json(), "stuff": l.stuff.to_json()})
 }
 
 fn size_json(b: &[PqCounts; 3]) -> Value {
@@ -528,21 +562,31 @@ impl Stage1Summary {
         s
     }
 
-    fn level(&self, pick: fn(&CategoryCounts) -> &PqCounts) -> Value {
-        let all: Vec<&PqCounts> = self.categories.values().map(pick).collect();
-        let things: Vec<&PqCounts> = self
-            .categories
-            .values()
-            .filter(|c| c.thing)
-            .map(pick)
-            .collect();
-        let stuff: Vec<&PqCounts> = self
-            .categories
-            .values()
-            .filter(|c| !c.thing)
-            .map(pick)
-            .collect();
-        json!({"all": group(&all), "things": group(&things), "stuff": group(&stuff)})
+    fn level(&self, pick: fn(&CategoryCounts) -> &PqCounts) -> Levels {
+        let of = |keep: fn(&CategoryCounts) -> bool| {
+            let counts: Vec<&PqCounts> = self
+                .categories
+                .values()
+                .filter(|c| keep(c))
+                .map(pick)
+                .collect();
+            group(&counts)
+        };
+        Levels {
+            all: of(|_| true),
+            things: of(|c| c.thing),
+            stuff: of(|c| !c.thing),
+        }
+    }
+
+    /// Frame-level panoptic quality (PQ, SQ, RQ).
+    pub fn pq(&self) -> Levels {
+        self.level(|c| &c.frame)
+    }
+
+    /// Tube-level panoptic quality (VPQ, VSQ, VRQ).
+    pub fn vpq(&self) -> Levels {
+        self.level(|c| &c.tube)
     }
 
     /// Thing segments of all categories together, by size bucket.
@@ -615,8 +659,8 @@ impl Stage1Summary {
         let (idf1, idp, idr, mota) = self.identity();
         let t = &self.tracks;
         json!({
-            "pq": self.level(|c| &c.frame),
-            "vpq": self.level(|c| &c.tube),
+            "pq": levels_json(self.pq()),
+            "vpq": levels_json(self.vpq()),
             "tracks": {
                 "IDF1": idf1, "IDP": idp, "IDR": idr, "MOTA": mota,
                 "id_switches": t.id_switches,

@@ -53,7 +53,7 @@ fn main() {
         let (g, tracks) = p.stage1.track(&v, &p.vocab, &mut |_| {}).unwrap();
         let s1 = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let tb = psg4d_model::relation::data::tubes(&g, &tracks, &p.rel_cfg);
+        let tb = psg4d_model::relation::tokens::tubes(&g, &tracks, &p.rel_cfg);
         let rels = psg4d_model::relation::infer::relations(
             &p.rel,
             &p.rel_cfg,
@@ -84,7 +84,7 @@ fn main() {
             frames,
         );
         let base = common::reset_peak();
-        let mut online = Online::new(&p, 75, v.id());
+        let mut online = Online::new(&p, 75, v.id()).unwrap();
         let t0 = Instant::now();
         let mut held = 0;
         for t in 0..v.num_frames() {

@@ -10,11 +10,12 @@
 use crate::engine::Event;
 use crate::engine::{RunFolder, RunKind};
 use crate::error::{ModelError, Result};
-use crate::relation::samples::{load_stage1, samples, stage1_ceiling, TubeSource};
+use crate::pipeline::FrontEnd;
+use crate::relation::samples::{samples, stage1_ceiling, TubeSource};
 use crate::relation::train::{
-    evaluate_rel, load_rel, mean_recall, recall, resolve_configs, train_rel, RelVal,
+    evaluate_rel, mean_recall, recall, resolve_configs, train_rel, RelVal,
 };
-use crate::relation::RelVariant;
+use crate::relation::{load_rel, RelVariant};
 use psg4d_data::Dataset;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -103,7 +104,7 @@ pub fn table(
     }
     // Samples of another dataset's videos are cached apart (ids may repeat).
     let test_tag = opts.test.map(|(dir, _)| test_tag(dir));
-    let points = RunFolder::open(opts.seg)?.kind == RunKind::Points;
+    let points = RunFolder::open(opts.seg)?.kind == RunKind::Cloud;
     if points && opts.seg_no_depth.is_some() {
         return Err(ModelError::Mismatch(
             "a point-cloud stage 1 has no /d row: leave out the model without depth".into(),
@@ -142,9 +143,9 @@ pub fn table(
     let mut results = Vec::new();
     let mut table = HEADER.to_string();
     for row in &rows {
-        let stage1 = load_stage1(&row.seg)?;
+        let stage1 = FrontEnd::load(&row.seg)?;
         let (cfg, mut tcfg) = resolve_configs(
-            stage1.as_ref(),
+            &stage1,
             ds.vocabulary(),
             opts.config,
             row.variant,
@@ -190,15 +191,9 @@ pub fn table(
                 what,
                 total: ids.len(),
             });
-            let s = samples(
-                stage1.as_ref(),
-                ds,
-                ids,
-                row.tubes,
-                &cfg,
-                cache,
-                &mut |id| report(TableEvent::Sample(id)),
-            );
+            let s = samples(&stage1, ds, ids, row.tubes, &cfg, cache, &mut |id| {
+                report(TableEvent::Sample(id))
+            });
             report(TableEvent::SamplesDone);
             s
         };
@@ -259,7 +254,7 @@ pub fn table(
         results.push(json!({
             "row": num, "method": row.name, "stage1": row.seg.display().to_string(),
             "variant": row.variant, "tubes": row.tubes, "report": scored.to_json(),
-            "stage1_ceiling_R": ceiling, "train_seconds": train_s, "epochs": tcfg.epochs,
+            "stage1_ceiling_R": ceiling, "train_seconds": train_s, "epochs": tcfg.optim.epochs,
         }));
     }
     let json = json!({

@@ -16,6 +16,7 @@
 
 pub mod backbone;
 pub mod bench;
+pub mod cloud;
 pub mod config_file;
 pub mod engine;
 pub mod error;
@@ -24,12 +25,12 @@ pub mod kernels;
 pub mod mask2former;
 pub mod nn;
 pub mod pipeline;
-pub mod points;
 pub mod relation;
 pub mod sa_gate;
 pub mod sparse;
 pub mod stage1;
 pub mod tracker;
+pub mod tubes;
 
 pub use error::{ModelError, Result};
 pub use tracker::{tracks_graph, Segment, TrackOut, Tracker, TrackerConfig};

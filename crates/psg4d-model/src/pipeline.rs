@@ -3,36 +3,100 @@
 //! from depth), then the relation model — over a whole video, or online
 //! window by window.
 
+use crate::cloud::CloudStage1;
+use crate::engine::{RunFolder, RunKind};
 use crate::error::{ModelError, Result};
-use crate::relation::data::tubes;
 use crate::relation::infer::{relations, with_relations, RelInferConfig};
-use crate::relation::train::load_rel;
-use crate::relation::{RelConfig, RelNet};
+use crate::relation::tokens::tubes;
+use crate::relation::{load_rel, RelConfig, RelNet};
 use crate::stage1::segment::{frame_segments, Stage1};
 use crate::stage1::{SegConfig, SegModel, TrainConfig};
+use crate::tracker::TrackOut;
+use crate::tubes::TubeMaker;
 use candle_core::{DType, Device};
 use psg4d_core::{SceneGraph4D, Vocabulary};
 use serde_json::Value;
 use std::path::Path;
 
-/// Stage 1 (`S`) and the relation model, loaded from one model folder:
-/// the relation run's `config.json` (with "vocabulary") and
-/// `model.safetensors`, and the stage-1 model in `seg/`.
-pub struct PipelineWith<S> {
-    pub stage1: S,
+/// Either stage 1, as a run or model folder's `format` names it: the
+/// RGB-D model (pixel masks) or the cloud model (point masks).
+pub enum FrontEnd {
+    Rgbd(Stage1),
+    Cloud(CloudStage1),
+}
+
+impl FrontEnd {
+    /// The stage 1 of a run or model folder, by its kind.
+    pub fn load(dir: &Path) -> Result<Self> {
+        match RunFolder::open(dir)?.kind {
+            RunKind::Cloud => Ok(FrontEnd::Cloud(CloudStage1::load(dir)?)),
+            _ => Ok(FrontEnd::Rgbd(Stage1::load(dir)?)),
+        }
+    }
+
+    fn tubes(&self) -> &dyn TubeMaker {
+        match self {
+            FrontEnd::Rgbd(s) => s,
+            FrontEnd::Cloud(s) => s,
+        }
+    }
+
+    /// The RGB-D model's `[height, width]` input; `None` for the cloud
+    /// model, which takes every point.
+    pub fn input_size(&self) -> Option<[usize; 2]> {
+        match self {
+            FrontEnd::Rgbd(s) => Some(s.model.cfg.input_size),
+            FrontEnd::Cloud(_) => None,
+        }
+    }
+}
+
+impl TubeMaker for FrontEnd {
+    fn num_classes(&self) -> usize {
+        self.tubes().num_classes()
+    }
+
+    fn embed_dim(&self) -> usize {
+        self.tubes().embed_dim()
+    }
+
+    fn depth_scale(&self) -> f64 {
+        self.tubes().depth_scale()
+    }
+
+    fn track(
+        &self,
+        video: &dyn psg4d_data::Video,
+        vocab: &Vocabulary,
+        each: &mut dyn FnMut(u32),
+    ) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
+        self.tubes().track(video, vocab, each)
+    }
+
+    fn gt_tracks(
+        &self,
+        video: &dyn psg4d_data::Video,
+        gt: &mut SceneGraph4D,
+    ) -> Result<Vec<TrackOut>> {
+        self.tubes().gt_tracks(video, gt)
+    }
+
+    fn ground_truth(&self, ds: &dyn psg4d_data::Dataset, id: &str) -> Result<SceneGraph4D> {
+        self.tubes().ground_truth(ds, id)
+    }
+}
+
+/// Stage 1 (either front end) and the relation model, loaded from one
+/// model folder: the relation run's `config.json` (with "vocabulary") and
+/// `model.safetensors`, and the stage-1 model in `seg/`. With the cloud
+/// model the graphs have point masks.
+pub struct Pipeline {
+    pub stage1: FrontEnd,
     pub rel: RelNet,
     pub rel_cfg: RelConfig,
     pub infer: RelInferConfig,
     pub vocab: Vocabulary,
 }
-
-/// The RGB-D pipeline.
-pub type Pipeline = PipelineWith<Stage1>;
-
-/// The point-cloud pipeline: the point model in `seg/` (a
-/// `psg4d-points-run`) and the relation model trained on its tubes; its
-/// graphs have point masks.
-pub type PointPipeline = PipelineWith<crate::points::PointStage1>;
 
 /// The relation run of a model folder: the network, its config, its
 /// inference settings and the vocabulary it was trained on.
@@ -53,30 +117,41 @@ fn load_relation_parts(dir: &Path) -> Result<(RelNet, RelConfig, RelInferConfig,
     Ok((rel, rel_cfg, infer, vocab))
 }
 
-/// Tubes to relations to the graph, for either stage 1.
-fn relate(
-    rel: &RelNet,
+/// That a stage 1, a relation model and a vocabulary fit together.
+fn check_fit(
+    dir: &Path,
+    stage1: &dyn TubeMaker,
     rel_cfg: &RelConfig,
-    infer: &RelInferConfig,
     vocab: &Vocabulary,
-    graph: SceneGraph4D,
-    tracks: &[crate::tracker::TrackOut],
-) -> Result<SceneGraph4D> {
-    let tb = tubes(&graph, tracks, rel_cfg);
-    let rels = relations(rel, rel_cfg, infer, &tb, vocab.predicates())
-        .map_err(ModelError::tensor("relation model"))?;
-    Ok(with_relations(graph, rels))
+) -> Result<()> {
+    if stage1.embed_dim() != rel_cfg.embed_dim
+        || stage1.num_classes() != rel_cfg.num_classes
+        || vocab.num_categories() != rel_cfg.num_classes
+        || vocab.predicates().len() != rel_cfg.num_predicates
+    {
+        return Err(ModelError::invalid(dir, format!(
+            "the stage-1 model ({} categories, {}-d features), the relation model ({} categories, {}-d, {} predicates) and the vocabulary ({} categories, {} predicates) do not fit together",
+            stage1.num_classes(),
+            stage1.embed_dim(),
+            rel_cfg.num_classes,
+            rel_cfg.embed_dim,
+            rel_cfg.num_predicates,
+            vocab.num_categories(),
+            vocab.predicates().len()
+        )));
+    }
+    Ok(())
 }
 
-impl<S: crate::relation::samples::TubeMaker> PipelineWith<S> {
-    /// The relation run in `dir`, then its stage 1 from `dir/seg` by
-    /// `load` (in that order, so a folder that is no relation run says so
+impl Pipeline {
+    /// The relation run in `dir`, then its stage 1 from `dir/seg`, either
+    /// kind (in that order, so a folder that is no relation run says so
     /// first).
-    fn load_with(dir: &Path, load: impl FnOnce(&Path) -> Result<S>) -> Result<Self> {
+    pub fn load(dir: &Path) -> Result<Self> {
         let (rel, rel_cfg, infer, vocab) = load_relation_parts(dir)?;
-        let stage1 = load(&dir.join("seg"))?;
-        crate::relation::samples::check_fit(dir, &stage1, &rel_cfg, &vocab)?;
-        Ok(PipelineWith {
+        let stage1 = FrontEnd::load(&dir.join("seg"))?;
+        check_fit(dir, &stage1, &rel_cfg, &vocab)?;
+        Ok(Pipeline {
             stage1,
             rel,
             rel_cfg,
@@ -85,34 +160,24 @@ impl<S: crate::relation::samples::TubeMaker> PipelineWith<S> {
         })
     }
 
-    /// The 4D panoptic scene graph of a video (point masks with a point
-    /// stage 1).
+    /// The 4D panoptic scene graph of a video (point masks with the cloud
+    /// model).
     pub fn infer(
         &self,
         video: &dyn psg4d_data::Video,
         each: &mut dyn FnMut(u32),
     ) -> Result<SceneGraph4D> {
         let (graph, tracks) = self.stage1.track(video, &self.vocab, each)?;
-        relate(
+        let tb = tubes(&graph, &tracks, &self.rel_cfg);
+        let rels = relations(
             &self.rel,
             &self.rel_cfg,
             &self.infer,
-            &self.vocab,
-            graph,
-            &tracks,
+            &tb,
+            self.vocab.predicates(),
         )
-    }
-}
-
-impl Pipeline {
-    pub fn load(dir: &Path) -> Result<Self> {
-        Self::load_with(dir, Stage1::load)
-    }
-}
-
-impl PointPipeline {
-    pub fn load(dir: &Path) -> Result<Self> {
-        Self::load_with(dir, crate::points::PointStage1::load)
+        .map_err(ModelError::tensor("relation model"))?;
+        Ok(with_relations(graph, rels))
     }
 }
 
@@ -148,7 +213,7 @@ pub fn write_untrained(
         &sd.join("config.json"),
         &serde_json::json!({"format": "psg4d-seg-run", "version": 1, "model": seg, "train": settings}),
     )?;
-    let (_, vm) = crate::relation::train::build(rel_cfg, seed)?;
+    let (_, vm) = crate::relation::build(rel_cfg, seed)?;
     let wp = dir.join("model.safetensors");
     vm.save(&wp)
         .map_err(ModelError::tensor(wp.display().to_string()))?;
@@ -163,6 +228,7 @@ pub fn write_untrained(
 /// Memory is bounded: the tracker forgets frames before the current window.
 pub struct Online<'a> {
     p: &'a Pipeline,
+    stage1: &'a Stage1,
     tracker: crate::tracker::Tracker,
     window: u32,
     start: u32,
@@ -178,24 +244,32 @@ pub struct WindowGraph {
 }
 
 impl<'a> Online<'a> {
-    pub fn new(p: &'a Pipeline, window: u32, video_id: &str) -> Self {
-        Online {
+    /// The stream of a pipeline with the RGB-D stage 1 (the cloud model
+    /// runs over whole videos only, [`Pipeline::infer`]).
+    pub fn new(p: &'a Pipeline, window: u32, video_id: &str) -> Result<Self> {
+        let FrontEnd::Rgbd(stage1) = &p.stage1 else {
+            return Err(ModelError::Mismatch(
+                "the online pipeline needs an RGB-D stage 1; the cloud model runs on whole videos (psg4d infer)".into(),
+            ));
+        };
+        Ok(Online {
             p,
-            tracker: crate::tracker::Tracker::new(p.stage1.settings.tracker.clone()),
+            stage1,
+            tracker: crate::tracker::Tracker::new(stage1.settings.tracker.clone()),
             window: window.max(1),
             start: 0,
             video_id: video_id.to_string(),
-        }
+        })
     }
 
     /// Adds frame `t` (frames in order from 0); returns the window it closes.
     pub fn frame(&mut self, video: &dyn psg4d_data::Video, t: u32) -> Result<Option<WindowGraph>> {
         let segs = frame_segments(
-            &self.p.stage1.model,
+            &self.stage1.model,
             video,
             t,
             &self.p.vocab,
-            &self.p.stage1.settings.panoptic,
+            &self.stage1.settings.panoptic,
         )?;
         self.tracker.step(t, segs);
         if t + 1 >= self.start + self.window {

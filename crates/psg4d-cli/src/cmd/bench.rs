@@ -1,7 +1,7 @@
 //! `psg4d bench table`: the paper's Table 2 (`psg4d_model::bench`), with
 //! progress bars.
 
-use crate::args::{ModalityArg, TableArgs};
+use crate::args::TableArgs;
 use crate::progress::say;
 use anyhow::Result;
 use indicatif::ProgressBar;
@@ -13,19 +13,14 @@ use std::process::ExitCode;
 pub fn table(a: TableArgs) -> Result<ExitCode> {
     use psg4d_model::engine::{RunFolder, RunKind};
     let kind = RunFolder::open(&a.seg)?.kind;
-    let want = match a.modality {
-        ModalityArg::Rgbd => RunKind::Seg,
-        ModalityArg::Points => RunKind::Points,
-    };
+    let cloud = a.modality.is_cloud();
+    let want = if cloud { RunKind::Cloud } else { RunKind::Seg };
     if kind != want {
         anyhow::bail!(
             "--seg {}: a {} model, but --modality {} needs a {} model",
             a.seg.display(),
             kind.format(),
-            match a.modality {
-                ModalityArg::Rgbd => "rgbd",
-                ModalityArg::Points => "points",
-            },
+            if cloud { "cloud" } else { "rgbd" },
             want.format()
         );
     }

@@ -10,7 +10,7 @@ use std::process::ExitCode;
 
 pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
     use psg4d_model::engine::{RunFolder, RunKind};
-    if RunFolder::open(&a.model)?.kind == RunKind::Points {
+    if RunFolder::open(&a.model)?.kind == RunKind::Cloud {
         return score_points(&a);
     }
     let grid = Grid {
@@ -21,7 +21,7 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
     let stage1 = Stage1::load(&a.model)?;
     let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
     super::check_categories(
-        &stage1 as &dyn psg4d_model::relation::samples::TubeMaker,
+        &stage1 as &dyn psg4d_model::tubes::TubeMaker,
         &a.model,
         ds.as_ref(),
         &a.data,
@@ -135,11 +135,11 @@ fn score_points(a: &CalibrateArgs) -> Result<ExitCode> {
     if a.write {
         bail!("--write: a point-cloud model has no panoptic thresholds to store");
     }
-    let stage1 = psg4d_model::points::PointStage1::load(&a.model)?;
+    let stage1 = psg4d_model::cloud::CloudStage1::load(&a.model)?;
     let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
     super::check_categories(&stage1, &a.model, ds.as_ref(), &a.data)?;
     let ids = split_ids(a, ds.as_ref())?;
-    let (s, miou) = psg4d_model::points::evaluate_points(
+    let (s, miou) = psg4d_model::cloud::evaluate_cloud(
         &stage1.model,
         ds.as_ref(),
         &ids,

@@ -10,19 +10,85 @@ pub fn run(a: DemoArgs) -> Result<ExitCode> {
     demo(&a.out, a.model.as_deref())
 }
 
-/// The shipped demo model: `models/demo` under the working directory, else
-/// the one in the source tree this binary was built from.
-fn default_demo_model() -> PathBuf {
-    let here = PathBuf::from("models/demo");
-    if here.join("config.json").is_file() {
-        return here;
+/// Where a shipped model was found (see [`find_model`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Found {
+    /// Given with `--model`.
+    Given,
+    /// Under the folder the `PSG4D_MODELS` variable names.
+    Variable,
+    /// In a `models/` folder beside the executable or above it (a
+    /// checkout's `target/release/psg4d` finds the checkout's `models/`).
+    Executable,
+    /// In `models/` under the working directory or above it.
+    WorkingDirectory,
+}
+
+/// A shipped model `name` (a folder of `models/`), looked up at run time
+/// in this order: `--model` (`given`), `$PSG4D_MODELS/<name>`, a `models/`
+/// folder beside the executable or in a folder above it, then one in the
+/// working directory or above it. A folder counts when it holds
+/// `config.json`. The error lists every place looked at and how to fix it.
+pub fn find_model(name: &str, given: Option<&Path>) -> Result<(PathBuf, Found)> {
+    if let Some(p) = given {
+        return Ok((p.to_path_buf(), Found::Given));
     }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/demo")
+    let holds = |dir: &Path| dir.join("config.json").is_file();
+    let mut looked = Vec::new();
+    if let Some(root) = std::env::var_os("PSG4D_MODELS").filter(|v| !v.is_empty()) {
+        let dir = PathBuf::from(root).join(name);
+        if holds(&dir) {
+            return Ok((dir, Found::Variable));
+        }
+        anyhow::bail!(
+            "PSG4D_MODELS is set, but {} holds no model (no config.json): point PSG4D_MODELS at the folder that holds {name}/ (a checkout's models/), or pass --model DIR",
+            dir.display()
+        );
+    }
+    let up = |start: PathBuf, found: Found, looked: &mut Vec<PathBuf>| {
+        for dir in start.ancestors().take(4) {
+            let cand = dir.join("models").join(name);
+            if holds(&cand) {
+                return Some((cand, found.clone()));
+            }
+            looked.push(cand);
+        }
+        None
+    };
+    let exe_dir = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.canonicalize().ok())
+        .and_then(|e| e.parent().map(Path::to_path_buf));
+    let cwd = std::env::current_dir().ok();
+    let hit = exe_dir
+        .and_then(|d| up(d, Found::Executable, &mut looked))
+        .or_else(|| {
+            cwd.clone()
+                .and_then(|d| up(d, Found::WorkingDirectory, &mut looked))
+        });
+    if let Some((dir, found)) = hit {
+        // Relative to the working directory when it is inside it, as the
+        // user would type it.
+        let dir = cwd
+            .and_then(|c| c.canonicalize().ok())
+            .and_then(|c| dir.strip_prefix(c).ok().map(Path::to_path_buf))
+            .unwrap_or(dir);
+        return Ok((dir, found));
+    }
+    let list: Vec<String> = looked
+        .iter()
+        .map(|p| format!("  {}", p.display()))
+        .collect();
+    anyhow::bail!(
+        "the shipped model {name:?} was not found; looked in\n{}\nPass --model DIR, set PSG4D_MODELS to the folder that holds {name}/ (a checkout's models/), or copy that models/ folder beside the psg4d executable",
+        list.join("\n")
+    )
 }
 
 fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
     use psg4d_data::Video;
     use psg4d_sim::{write::OutLayout, Preset, Scene, SimConfig};
+    let (model_dir, found) = find_model("demo", model)?;
     let t0 = std::time::Instant::now();
     let data = out.join("data");
     let cfg = SimConfig {
@@ -42,11 +108,14 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
     psg4d_sim::simulate(&cfg, OutLayout::Native, &data, &psg4d_data::Silent)?;
     let video = data.join("gta_demo_0000");
     let gt = psg4d_core::read_scene_graph(&video.join("scene_graph.json"))?;
-    let model_dir = model
-        .map(Path::to_path_buf)
-        .unwrap_or_else(default_demo_model);
+    let how = match found {
+        Found::Given => "",
+        Found::Variable => ", found through PSG4D_MODELS",
+        Found::Executable => ", found beside the executable",
+        Found::WorkingDirectory => ", found under the working directory",
+    };
     println!(
-        "2. running the shipped PSG4DFormer ({}) on the RGB-D frames: stage 1 (dual ResNet + SA-Gate + Mask2Former), tracking, relation model",
+        "2. running the shipped PSG4DFormer ({}{how}) on the RGB-D frames: stage 1 (dual ResNet + SA-Gate + Mask2Former), tracking, relation model",
         model_dir.display()
     );
     let p = psg4d_model::pipeline::Pipeline::load(&model_dir)?;

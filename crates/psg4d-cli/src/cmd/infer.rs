@@ -25,48 +25,34 @@ fn infer(
     rerun: Option<&Path>,
 ) -> Result<ExitCode> {
     crate::rrd::check(rerun)?;
-    use psg4d_model::engine::{RunFolder, RunKind};
-    if RunFolder::open(&model.join("seg")).map(|r| r.kind).ok() == Some(RunKind::Points) {
-        if rerun.is_some() {
-            bail!("--rerun: recordings of point-modality graphs are not supported yet");
-        }
-        return infer_points(model, video, id, out);
-    }
     let p = psg4d_model::pipeline::Pipeline::load(model)?;
+    let input = p.stage1.input_size();
+    if input.is_none() && rerun.is_some() {
+        bail!("--rerun: recordings of point-modality graphs are not supported yet");
+    }
     let (vid, _gt) = open_video(video, id)?;
     let (h, w) = vid.size();
     if vid.num_frames() == 0 {
         bail!("{}: the video has no frames", video.display());
     }
-    let [ih, iw] = p.stage1.model.cfg.input_size;
-    if (h as usize, w as usize) != (ih, iw) {
-        eprintln!(
-            "note: the video is {w}x{h}; frames are resized to the model's {iw}x{ih} input and masks come back at {w}x{h}"
-        );
-    }
-    let g = run_and_write(vid.as_ref(), out, "entities", &mut |v, each| {
-        p.infer(v, each)
-    })?;
-    if g.entities.is_empty() {
+    let entities = match input {
+        Some([ih, iw]) => {
+            if (h as usize, w as usize) != (ih, iw) {
+                eprintln!(
+                    "note: the video is {w}x{h}; frames are resized to the model's {iw}x{ih} input and masks come back at {w}x{h}"
+                );
+            }
+            "entities"
+        }
+        None => "point entities",
+    };
+    let g = run_and_write(vid.as_ref(), out, entities, &mut |v, each| p.infer(v, each))?;
+    if input.is_some() && g.entities.is_empty() {
         println!("no entity was detected: the graph is empty");
     }
     if let Some(path) = rerun {
         crate::rrd::write(path, vid.as_ref(), &g, 1)?;
     }
-    Ok(ExitCode::SUCCESS)
-}
-
-/// `psg4d infer` on a model whose stage 1 is a point-cloud model: a
-/// point-modality graph.
-fn infer_points(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
-    let p = psg4d_model::pipeline::PointPipeline::load(model)?;
-    let (vid, _gt) = open_video(video, id)?;
-    if vid.num_frames() == 0 {
-        bail!("{}: the video has no frames", video.display());
-    }
-    run_and_write(vid.as_ref(), out, "point entities", &mut |v, each| {
-        p.infer(v, each)
-    })?;
     Ok(ExitCode::SUCCESS)
 }
 

@@ -87,7 +87,7 @@ fn model_info(dir: &Path) -> Result<ExitCode> {
             }
         }
         RunKind::Seg => describe(dir, "stage-1 model")?,
-        RunKind::Points => describe(dir, "point-cloud stage-1 model")?,
+        RunKind::Cloud => describe(dir, "point-cloud stage-1 model")?,
     }
     let card = dir.join("README.md");
     match std::fs::read_to_string(&card) {

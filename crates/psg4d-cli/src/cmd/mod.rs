@@ -72,7 +72,7 @@ pub fn open_video(
 /// Refuses a stage-1 model (from `model`) whose categories differ from the
 /// dataset's (at `data`).
 pub fn check_categories(
-    stage1: &dyn psg4d_model::relation::samples::TubeMaker,
+    stage1: &dyn psg4d_model::tubes::TubeMaker,
     model: &Path,
     ds: &dyn psg4d_data::Dataset,
     data: &Path,

@@ -5,6 +5,7 @@ use crate::args::SegmentArgs;
 use crate::progress::Bar;
 use anyhow::{bail, Context, Result};
 use psg4d_data::Progress;
+use psg4d_model::tubes::TubeMaker;
 use std::path::Path;
 use std::process::ExitCode;
 
@@ -16,14 +17,14 @@ pub fn run(a: SegmentArgs) -> Result<ExitCode> {
 /// model's tubes index each frame's cloud (as `psg4d points --max-depth`
 /// with the model's depth limit makes it).
 fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
-    let stage1 = psg4d_model::relation::samples::load_stage1(model)?;
+    let stage1 = psg4d_model::pipeline::FrontEnd::load(model)?;
     let (vid, vocab) = video_and_vocabulary(video, id, stage1.num_classes(), out)?;
     let bar = Bar::new(vid.num_frames() as u64, "segment");
     let t0 = std::time::Instant::now();
     let (g, tracks) = stage1.track(vid.as_ref(), &vocab, &mut |_| bar.frame())?;
     bar.0.finish_and_clear();
     psg4d_core::write_scene_graph(&out.join("scene_graph.json"), &g)?;
-    psg4d_model::stage1::segment::save_features(&out.join("features.safetensors"), &tracks)?;
+    psg4d_model::tubes::save_features(&out.join("features.safetensors"), &tracks)?;
     let what = if g.modality == psg4d_core::Modality::Points {
         format!("point tracks (max depth {} m)", stage1.depth_scale())
     } else {

@@ -1,26 +1,26 @@
 //! `psg4d train seg`, `train rel` and `train pipeline`.
 
 use crate::args::{
-    AssociationArg, ModalityArg, PipelineArgs, RelArgs, RelVariantArg, SegArgs, TubesArg,
-    VariantArg,
+    AssociationArg, PipelineArgs, RelArgs, RelVariantArg, SegArgs, TubesArg, VariantArg,
 };
 use crate::datasets;
 use crate::progress::say;
 use anyhow::{bail, Result};
 use psg4d_data::Dataset;
 use psg4d_model::engine::Event;
-use psg4d_model::relation::samples::{load_stage1, TubeMaker};
+use psg4d_model::pipeline::FrontEnd;
 use psg4d_model::relation::samples::{RelSample, TubeSource};
 use psg4d_model::relation::{RelConfig, RelVariant};
+use psg4d_model::tubes::TubeMaker;
 use std::path::Path;
 use std::process::ExitCode;
 
 pub fn seg(a: SegArgs) -> Result<ExitCode> {
-    if a.modality == ModalityArg::Points {
+    if a.modality.is_cloud() {
         if a.variant != VariantArg::Full || a.pretrained.is_some() || a.init.is_some() {
-            bail!("--modality points: --variant, --pretrained and --init are for the RGB-D model");
+            bail!("--modality cloud: --variant, --pretrained and --init are for the RGB-D model");
         }
-        return train_points(&a);
+        return train_cloud(&a);
     }
     train_seg(
         &a.data,
@@ -95,7 +95,7 @@ fn train_seg(
         mcfg = mcfg.without_depth();
     }
     if let Some(e) = epochs {
-        tcfg.epochs = e;
+        tcfg.optim.epochs = e;
     }
     let bar = crate::progress::steps("train");
     let run = SegRun {
@@ -185,10 +185,10 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
     let _claim = psg4d_core::io::claim_output(&a.out)?;
     let ds = crate::datasets::open_data(&a.data, None, &a.data_opts)?;
     let (train_ids, val_ids) = psg4d_data::splits::train_and_val(ds.as_ref(), &a.data)?;
-    let stage1 = load_stage1(&a.seg)?;
-    super::check_categories(stage1.as_ref(), &a.seg, ds.as_ref(), &a.data)?;
+    let stage1 = FrontEnd::load(&a.seg)?;
+    super::check_categories(&stage1, &a.seg, ds.as_ref(), &a.data)?;
     let (cfg, mut tcfg) = psg4d_model::relation::train::resolve_configs(
-        stage1.as_ref(),
+        &stage1,
         ds.vocabulary(),
         a.config.as_deref(),
         a.variant.into(),
@@ -196,8 +196,8 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
     )?;
     if let Some(assoc) = a.association {
         tcfg.association = match assoc {
-            AssociationArg::Video => psg4d_model::relation::train::Association::Video,
-            AssociationArg::Span => psg4d_model::relation::train::Association::Span,
+            AssociationArg::Video => psg4d_model::relation::targets::Association::Video,
+            AssociationArg::Span => psg4d_model::relation::targets::Association::Span,
         };
     }
     let source: TubeSource = a.tubes.into();
@@ -213,7 +213,7 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
     let cache = cache_for(source);
     let t0 = std::time::Instant::now();
     let mut train = samples(
-        stage1.as_ref(),
+        &stage1,
         ds.as_ref(),
         &train_ids,
         source,
@@ -223,7 +223,7 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
     )?;
     if a.tubes == TubesArg::Both {
         train.extend(samples(
-            stage1.as_ref(),
+            &stage1,
             ds.as_ref(),
             &train_ids,
             TubeSource::GroundTruth,
@@ -233,7 +233,7 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
         )?);
     }
     let val = samples(
-        stage1.as_ref(),
+        &stage1,
         ds.as_ref(),
         &val_ids,
         source,
@@ -303,8 +303,8 @@ fn check_classes(model: usize, data: usize) -> Result<()> {
 }
 
 /// `train seg --modality points`: the DKNet-style point model.
-fn train_points(a: &SegArgs) -> Result<ExitCode> {
-    use psg4d_model::points::{PointSegConfig, PointTrainConfig};
+fn train_cloud(a: &SegArgs) -> Result<ExitCode> {
+    use psg4d_model::cloud::{CloudConfig, CloudTrainConfig};
     let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
     let (train_ids, val_ids) = psg4d_data::splits::train_and_val(ds.as_ref(), &a.data)?;
     let vocab = ds.vocabulary();
@@ -314,15 +314,15 @@ fn train_points(a: &SegArgs) -> Result<ExitCode> {
         .collect();
     let (mcfg, mut tcfg) = psg4d_model::config_file::model_and_train(
         a.config.as_deref(),
-        PointSegConfig::cpu_small(classes, things),
-        PointTrainConfig::default(),
+        CloudConfig::cpu_small(classes, things),
+        CloudTrainConfig::default(),
     )?;
     check_classes(mcfg.num_classes, classes)?;
     if let Some(e) = a.epochs {
-        tcfg.epochs = e;
+        tcfg.optim.epochs = e;
     }
     let bar = crate::progress::steps("train");
-    let last = psg4d_model::points::train_points(
+    let last = psg4d_model::cloud::train_cloud(
         ds.as_ref(),
         &mcfg,
         &tcfg,

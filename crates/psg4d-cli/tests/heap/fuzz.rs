@@ -258,7 +258,7 @@ fn targets(root: &Path) -> Vec<Target<'static>> {
         seed: st,
         read: Box::new(move |b| {
             write(&f, b);
-            let _ = psg4d_model::relation::samples::load_features(&f, &graph);
+            let _ = psg4d_model::tubes::load_features(&f, &graph);
             true
         }),
     });

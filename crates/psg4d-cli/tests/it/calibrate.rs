@@ -8,7 +8,7 @@ use std::path::Path;
 fn model() -> &'static Path {
     Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../models/hoi_cpu_small"
+        "/../../models/hoi_rgbd_160"
     ))
 }
 

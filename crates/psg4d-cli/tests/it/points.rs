@@ -269,7 +269,7 @@ fn point_models_segment_and_bad_point_options_are_clear_errors() {
     let (code, text, err) = psg4d(&[
         "segment",
         "--model",
-        s(&models.join("hoi_points_dknet")),
+        s(&models.join("hoi_cloud_160")),
         "--video",
         s(&data.join("hoi_train_0000")),
         "--out",
@@ -287,7 +287,7 @@ fn point_models_segment_and_bad_point_options_are_clear_errors() {
         "train",
         "seg",
         "--modality",
-        "points",
+        "cloud",
         "--data",
         s(&data),
         "--out",
@@ -301,10 +301,11 @@ fn point_models_segment_and_bad_point_options_are_clear_errors() {
         "{err}"
     );
     // A model of the wrong modality for the table.
-    let rgbd = models.join("hoi_cpu_small");
+    let rgbd = models.join("hoi_rgbd_160");
     let (code, _, err) = psg4d(&[
         "bench",
         "table",
+        // The cloud model's name before: accepted, with a note.
         "--modality",
         "points",
         "--data",
@@ -316,8 +317,12 @@ fn point_models_segment_and_bad_point_options_are_clear_errors() {
     ]);
     assert_ne!(code, 0);
     assert!(
+        err.starts_with("note: --modality points is now called --modality cloud\n"),
+        "{err}"
+    );
+    assert!(
         err.contains(&format!(
-            "--seg {}: a psg4d-seg-run model, but --modality points needs a psg4d-points-run model",
+            "--seg {}: a psg4d-seg-run model, but --modality cloud needs a psg4d-cloud-run model",
             rgbd.display()
         )),
         "{err}"

@@ -500,6 +500,7 @@ fn point_supervised_training_runs_and_resumes_exactly() {
     let data = d.path().join("hoi");
     simulate_hoi(&data, 3, 6, 2);
     let mut cfg = tiny_seg_config(2);
+    // The name before "sampled": still read, written as "sampled".
     cfg["train"]["mask_targets"] = "points".into();
     // Streamed frames with repeat-factor sampling and scale-jitter crops,
     // each batch as two parts on two threads.
@@ -518,7 +519,7 @@ fn point_supervised_training_runs_and_resumes_exactly() {
     assert!(out.contains("\nepoch 1: loss "), "{out}");
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(full.join("config.json")).unwrap()).unwrap();
-    assert_eq!(saved["train"]["mask_targets"], "points");
+    assert_eq!(saved["train"]["mask_targets"], "sampled");
     assert_eq!(saved["train"]["crop_scale"], serde_json::json!([0.5, 2.0]));
     assert_eq!(saved["train"]["batch_splits"], 2);
     let sampling: serde_json::Value =

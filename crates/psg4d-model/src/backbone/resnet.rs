@@ -4,9 +4,9 @@
 //! weights map by name.
 
 use crate::nn::ConvBn;
-use crate::stage1::config::{ResNetDepth, SegConfig};
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
+use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone)]
 struct Block {
@@ -139,6 +139,60 @@ pub(crate) fn max_pool_3x3_s2_reference(x: &Tensor) -> Result<Tensor> {
     m.index_select(&rows, 2)?.index_select(&cols, 3)
 }
 
+/// Which ResNet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ResNetDepth {
+    R18,
+    R34,
+    R50,
+    R101,
+}
+
+impl ResNetDepth {
+    /// Blocks per stage.
+    pub fn blocks(self) -> [usize; 4] {
+        match self {
+            ResNetDepth::R18 => [2, 2, 2, 2],
+            ResNetDepth::R34 | ResNetDepth::R50 => [3, 4, 6, 3],
+            ResNetDepth::R101 => [3, 4, 23, 3],
+        }
+    }
+    /// Bottleneck blocks (expansion 4) or basic blocks.
+    pub fn bottleneck(self) -> bool {
+        matches!(self, ResNetDepth::R50 | ResNetDepth::R101)
+    }
+}
+
+/// A ResNet's shape: its depth and a channel multiplier (1.0 =
+/// torchvision's widths).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ResNetConfig {
+    pub depth: ResNetDepth,
+    pub width: f64,
+}
+
+impl ResNetConfig {
+    /// Output channels of each block of stage `stage` (0..4).
+    pub fn stage_channels(&self, stage: usize) -> usize {
+        let c = self.planes(stage);
+        if self.depth.bottleneck() {
+            c * 4
+        } else {
+            c
+        }
+    }
+
+    /// Stem channels.
+    pub fn stem_channels(&self) -> usize {
+        ((64.0 * self.width).round() as usize).max(8)
+    }
+
+    /// Inner width of the blocks of stage `stage`.
+    fn planes(&self, stage: usize) -> usize {
+        ((([64, 128, 256, 512][stage]) as f64 * self.width).round() as usize).max(8)
+    }
+}
+
 /// A ResNet trunk: the stem, then four stages returned separately so
 /// fusion can happen between them.
 #[derive(Debug, Clone)]
@@ -149,7 +203,7 @@ pub struct ResNet {
 
 impl ResNet {
     /// `in_channels`: 3 for RGB, 1 for depth.
-    pub fn new(cfg: &SegConfig, in_channels: usize, vb: VarBuilder) -> Result<Self> {
+    pub fn new(cfg: &ResNetConfig, in_channels: usize, vb: VarBuilder) -> Result<Self> {
         let stem_c = cfg.stem_channels();
         let stem = ConvBn::new(
             in_channels,
@@ -164,7 +218,7 @@ impl ResNet {
         let mut cin = stem_c;
         let mut stages = Vec::new();
         for (s, &n) in depth.blocks().iter().enumerate() {
-            let planes = ((([64, 128, 256, 512][s]) as f64 * cfg.width).round() as usize).max(8);
+            let planes = cfg.planes(s);
             let mut blocks = Vec::new();
             for b in 0..n {
                 let stride = if b == 0 && s > 0 { 2 } else { 1 };

@@ -8,7 +8,7 @@
 //! whatever the dataset's size.
 
 use super::checkpoint::Checkpoint;
-use super::optim::{learning_rate, AdamW};
+use super::optim::{learning_rate, AdamW, OptimConfig};
 use super::Rng;
 use crate::error::{ModelError, Result};
 use candle_core::backprop::GradStore;
@@ -148,19 +148,6 @@ pub trait Step {
     fn validate(&mut self) -> Result<Self::Val>;
 }
 
-/// The optimisation settings [`fit`] reads.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Schedule {
-    pub epochs: usize,
-    pub batch_size: usize,
-    pub lr: f64,
-    pub weight_decay: f64,
-    pub warmup_steps: u64,
-    pub clip: f64,
-    /// Seed of the per-epoch shuffle streams.
-    pub shuffle_seed: u64,
-}
-
 /// One line of a run's `metrics.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpochMetrics<V> {
@@ -233,6 +220,8 @@ pub struct Run<'a> {
     /// End this invocation after that many epochs (the schedule still spans
     /// all of them).
     pub stop_after: Option<usize>,
+    /// Seed of the per-epoch shuffle streams.
+    pub shuffle_seed: u64,
 }
 
 /// Trains the variables of `vm` into `run.out`. `prepare` builds the step
@@ -241,18 +230,19 @@ pub struct Run<'a> {
 /// no epoch was left to run).
 pub fn fit<S: Step>(
     vm: &mut VarMap,
-    schedule: &Schedule,
+    optim: &OptimConfig,
     run: &Run,
     prepare: impl FnOnce() -> Result<S>,
     report: &mut dyn FnMut(Event<S::Val>),
 ) -> Result<Option<EpochMetrics<S::Val>>> {
-    let mut opt = AdamW::new(named_vars(vm), schedule.weight_decay);
+    let mut opt = AdamW::new(named_vars(vm), optim.weight_decay);
+    let batch_size = optim.batch_size.unwrap_or(1);
     let ck = Checkpoint::open(run.out)?;
     let first_epoch = ck.start(run.config, run.resume, vm, &mut opt)?;
     let mut step = prepare()?;
     let n = step.samples();
-    let per_epoch = n.div_ceil(schedule.batch_size) as u64;
-    let total = per_epoch * schedule.epochs as u64;
+    let per_epoch = n.div_ceil(batch_size) as u64;
+    let total = per_epoch * optim.epochs as u64;
     report(Event::Loaded {
         train: n,
         val: step.val_items(),
@@ -261,14 +251,14 @@ pub fn fit<S: Step>(
     let mut last = None;
     let last_epoch = run
         .stop_after
-        .map_or(schedule.epochs, |k| (first_epoch + k).min(schedule.epochs));
+        .map_or(optim.epochs, |k| (first_epoch + k).min(optim.epochs));
     for epoch in first_epoch..last_epoch {
         let t0 = std::time::Instant::now();
         // An order (and whatever the step draws) per epoch: a resumed run
         // replays it exactly.
-        let mut rng = Rng::derive(schedule.shuffle_seed, epoch as u64);
+        let mut rng = Rng::derive(run.shuffle_seed, epoch as u64);
         let order = step.order(&mut rng);
-        let batches: Vec<&[usize]> = order.chunks(schedule.batch_size).collect();
+        let batches: Vec<&[usize]> = order.chunks(batch_size).collect();
         let (mut sum, mut steps) = (0f64, 0u64);
         prefetch(step.loader(), epoch, &batches, |bi, loaded| {
             let batch = batches[bi];
@@ -283,8 +273,8 @@ pub fn fit<S: Step>(
                     loss: lv,
                 });
             }
-            let lr = learning_rate(schedule.lr, opt.step, schedule.warmup_steps, total);
-            opt.step_parts(&g.parts, lr, schedule.clip)
+            let lr = learning_rate(optim.lr, opt.step, optim.warmup_steps, total);
+            opt.step_parts(&g.parts, lr, optim.clip)
                 .map_err(ModelError::tensor("optimiser"))?;
             sum += lv as f64;
             steps += 1;

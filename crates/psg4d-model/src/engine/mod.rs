@@ -12,9 +12,9 @@ pub mod split;
 pub use checkpoint::{check_safetensors, Checkpoint, TensorsInfo};
 pub use fit::{
     fit, named_vars, prefetch, shuffled, value_and_grads, EpochMetrics, Event, Gradients, InMemory,
-    Load, Run, Schedule, Step, PREFETCH,
+    Load, Run, Step, PREFETCH,
 };
-pub use optim::{learning_rate, AdamW};
+pub use optim::{learning_rate, AdamW, OptimConfig};
 pub use run_folder::{RunFolder, RunKind};
 pub use split::BatchSplit;
 

@@ -12,8 +12,51 @@ use crate::kernels::norm::Real;
 use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, DType, InplaceOp1, Layout, Result, Storage, Tensor, Var};
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use std::cell::RefCell;
 use std::collections::HashMap;
+
+/// The optimisation settings every trainer has, written flat in a
+/// config's "train" section (`"epochs"`, `"lr"`, … beside the trainer's
+/// own fields). The relation model takes one video per step and has no
+/// `batch_size`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OptimConfig {
+    pub epochs: usize,
+    /// Samples per optimiser step (stage 1: frames; the relation model:
+    /// unset, one video).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub batch_size: Option<usize>,
+    /// Peak learning rate (linear warm-up, then cosine decay).
+    pub lr: f64,
+    /// AdamW's decoupled weight decay.
+    pub weight_decay: f64,
+    pub warmup_steps: u64,
+    /// Global gradient-norm clip.
+    pub clip: f64,
+    /// Seed of initialisation, shuffles and draws.
+    pub seed: u64,
+}
+
+impl OptimConfig {
+    /// Refuses settings that cannot train, naming the field: with
+    /// `batched`, `batch_size` must be at least 1; without, absent.
+    pub fn check(&self, batched: bool) -> crate::error::Result<()> {
+        use crate::error::ModelError;
+        match (batched, self.batch_size) {
+            (true, None) => Err(ModelError::Input(
+                "train.batch_size: missing (samples per optimiser step)".into(),
+            )),
+            (true, Some(0)) => Err(ModelError::Input(
+                "train.batch_size: expected at least 1, got 0".into(),
+            )),
+            (false, Some(n)) => Err(ModelError::Input(format!(
+                "train.batch_size: the relation model takes one video per step; remove it (got {n})"
+            ))),
+            _ => Ok(()),
+        }
+    }
+}
 
 pub struct AdamW {
     vars: Vec<(String, Var)>,

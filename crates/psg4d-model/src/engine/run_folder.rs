@@ -13,8 +13,9 @@ pub enum RunKind {
     Seg,
     /// The relation model, with stage 1 in `seg/` (`"psg4d-rel-run"`).
     Rel,
-    /// The point-cloud stage 1 (`"psg4d-points-run"`).
-    Points,
+    /// The cloud stage 1 (`"psg4d-cloud-run"`; folders written before the
+    /// rename say `"psg4d-points-run"`, which still reads).
+    Cloud,
 }
 
 impl RunKind {
@@ -23,7 +24,7 @@ impl RunKind {
         match self {
             RunKind::Seg => "psg4d-seg-run",
             RunKind::Rel => "psg4d-rel-run",
-            RunKind::Points => "psg4d-points-run",
+            RunKind::Cloud => "psg4d-cloud-run",
         }
     }
 }
@@ -48,12 +49,12 @@ impl RunFolder {
         let kind = match config["format"].as_str() {
             Some("psg4d-seg-run") => RunKind::Seg,
             Some("psg4d-rel-run") => RunKind::Rel,
-            Some("psg4d-points-run") => RunKind::Points,
+            Some("psg4d-cloud-run" | "psg4d-points-run") => RunKind::Cloud,
             _ => {
                 return Err(ModelError::invalid(
                     &path,
                     format!(
-                        "format: expected \"psg4d-seg-run\", \"psg4d-rel-run\" or \"psg4d-points-run\", found {}",
+                        "format: expected \"psg4d-seg-run\", \"psg4d-rel-run\" or \"psg4d-cloud-run\", found {}",
                         config["format"]
                     ),
                 ))
@@ -82,9 +83,9 @@ impl RunFolder {
             return Err(ModelError::invalid(
                 &run.config_path(),
                 format!(
-                    "format: expected {:?}, found {:?} (a {} model where a {} model is needed)",
+                    "format: expected {:?}, found {} (a {} model where a {} model is needed)",
                     kind.format(),
-                    run.kind.format(),
+                    run.config["format"],
                     run.kind.stage(),
                     kind.stage()
                 ),
@@ -122,7 +123,7 @@ impl RunKind {
         match self {
             RunKind::Seg => "stage-1",
             RunKind::Rel => "relation",
-            RunKind::Points => "point-cloud stage-1",
+            RunKind::Cloud => "point-cloud stage-1",
         }
     }
 }
@@ -151,6 +152,8 @@ mod tests {
             RunFolder::expect(d.path(), RunKind::Seg).unwrap_err().to_string(),
             format!("{}: format: expected \"psg4d-seg-run\", found \"psg4d-points-run\" (a point-cloud stage-1 model where a stage-1 model is needed)", p.display())
         );
+        // The cloud model's format before the rename still reads.
+        assert_eq!(RunFolder::open(d.path()).unwrap().kind, RunKind::Cloud);
         let (d, p) = folder(r#"{"format": "psg4d-rel-run", "version": 2}"#);
         assert_eq!(
             RunFolder::open(d.path()).unwrap_err().to_string(),
@@ -163,7 +166,7 @@ mod tests {
         assert_eq!(
             RunFolder::open(d.path()).unwrap_err().to_string(),
             format!(
-                "{}: format: expected \"psg4d-seg-run\", \"psg4d-rel-run\" or \"psg4d-points-run\", found null",
+                "{}: format: expected \"psg4d-seg-run\", \"psg4d-rel-run\" or \"psg4d-cloud-run\", found null",
                 p.display()
             )
         );

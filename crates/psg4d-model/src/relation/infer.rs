@@ -8,7 +8,7 @@
 //! its pair's score times the mean probability over its spans' frames.
 //! The `top` best triplets of a video are kept.
 
-use super::data::{co_occurring, object_tensors, pair_tensors, Tubes};
+use super::tokens::{co_occurring, object_tensors, pair_tensors, Tubes};
 use super::{RelConfig, RelNet};
 use candle_core::{Device, Result};
 use psg4d_core::{Relation, SceneGraph4D, Span};

@@ -6,20 +6,29 @@
 //! a temporal one along each object's tube (`spatial_temporal`); ordered
 //! pairs that co-occur are scored and a light classifier gives multi-label
 //! per-frame predicate logits (`heads`). Training pairs come from volume-IoU
-//! association of predicted and ground-truth tubes (`data`); inference turns
-//! per-frame probabilities into spans and ranked triplets (`infer`).
+//! association of predicted and ground-truth tubes (`targets`); both
+//! training and inference build their input tensors with `tokens`, and
+//! inference turns per-frame probabilities into spans and ranked triplets
+//! (`infer`). [`load_rel`] reads a trained model without the trainer.
 //! `/t` drops the temporal encoder; the 3DSGG baseline is `sgg3d`.
 //! Training samples are built and cached by `samples`.
 
-pub mod data;
 pub mod heads;
 pub mod infer;
 pub mod samples;
 pub mod sgg3d;
 pub mod spatial_temporal;
+pub mod targets;
+pub mod tokens;
 pub mod train;
 
+use crate::engine;
+use crate::error::{ModelError, Result};
+use candle_core::{DType, Device};
+use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::path::Path;
 
 /// Which relation model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -80,7 +89,7 @@ impl RelConfig {
 
     /// Width of one object token before the input projection.
     pub fn input_dim(&self) -> usize {
-        self.embed_dim + self.num_classes + data::GEOM
+        self.embed_dim + self.num_classes + tokens::GEOM
     }
 }
 
@@ -120,4 +129,26 @@ impl RelNet {
             RelNet::Sgg3d(m) => m.forward(x, present, pairs, pair_geom),
         }
     }
+}
+
+/// Builds a relation model and its variables (seeded).
+pub fn build(cfg: &RelConfig, seed: u64) -> Result<(RelNet, VarMap)> {
+    let vm = VarMap::new();
+    let net = RelNet::new(cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))
+        .map_err(ModelError::tensor("building the relation model"))?;
+    crate::init::seeded_init(&vm, seed).map_err(ModelError::tensor("initialising"))?;
+    Ok((net, vm))
+}
+
+/// A relation model from a run or model folder (`config.json` with
+/// "model", `model.safetensors`).
+pub fn load_rel(dir: &Path) -> Result<(RelNet, RelConfig, Value)> {
+    let run = engine::RunFolder::expect(dir, engine::RunKind::Rel)?;
+    let cfg: RelConfig = run.section("model")?;
+    let (net, mut vm) = build(&cfg, 0)?;
+    let wp = run.weights();
+    engine::check_safetensors(&wp)?;
+    vm.load(&wp)
+        .map_err(|e| ModelError::invalid(&wp, format!("weights do not match config.json ({e})")))?;
+    Ok((net, cfg, run.config))
 }

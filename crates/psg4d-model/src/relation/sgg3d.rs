@@ -9,7 +9,7 @@
 //! over a node's edges, so a sampled training graph would not match).
 
 use crate::nn::{LayerNorm, Mlp};
-use crate::relation::data::PAIR_GEOM;
+use crate::relation::tokens::PAIR_GEOM;
 use crate::relation::{RelConfig, RelOutput};
 use candle_core::{Module, Result, Tensor, D};
 use candle_nn::{Linear, VarBuilder};

@@ -97,7 +97,7 @@ impl Psg4dFormerRel {
             spatial: layers(cfg.spatial_layers, "spatial_encoder")?,
             temporal,
             geom_embed: Mlp::new(
-                &[super::data::PAIR_GEOM, d, d],
+                &[super::tokens::PAIR_GEOM, d, d],
                 vb.pp("pair_geometry_embed"),
             )?,
             pair: PairHead::new(cfg, vb.pp("pair_head"))?,
@@ -134,7 +134,7 @@ impl Psg4dFormerRel {
         pair_geom: &Tensor,
     ) -> Result<RelOutput> {
         let h = self.encode(x, present)?;
-        let co = pair_geom.narrow(D::Minus1, super::data::PAIR_GEOM - 1, 1)?;
+        let co = pair_geom.narrow(D::Minus1, super::tokens::PAIR_GEOM - 1, 1)?;
         let g = self.geom_embed.forward(pair_geom)?.broadcast_mul(&co)?;
         let f = pair_features(&h, pairs, &g)?;
         Ok(RelOutput {

@@ -6,14 +6,14 @@
 //! resume, validation R@K (paper protocol) each epoch, and the resolved
 //! config and metrics in the run folder.
 
-use super::data::{object_tensors, pair_tensors, targets};
 use super::infer::{relations, with_relations, RelInferConfig};
 use super::samples::RelSample;
-use super::{RelConfig, RelNet};
-use crate::engine::{self, EpochMetrics, Event, Rng};
+use super::targets::{targets, Association};
+use super::tokens::{object_tensors, pair_tensors};
+use super::{build, RelConfig, RelNet};
+use crate::engine::{self, EpochMetrics, Event, OptimConfig, Rng};
 use crate::error::{ModelError, Result};
-use candle_core::{DType, Device, Tensor};
-use candle_nn::{VarBuilder, VarMap};
+use candle_core::{Device, Tensor};
 use psg4d_core::SceneGraph4D;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
@@ -22,12 +22,10 @@ use std::path::Path;
 /// Optimisation settings of the relation model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RelTrainConfig {
-    pub epochs: usize,
-    pub lr: f64,
-    pub weight_decay: f64,
-    pub warmup_steps: u64,
-    pub clip: f64,
-    pub seed: u64,
+    /// Epochs, learning rate, weight decay, warm-up, clip, seed (one video
+    /// per step: no batch size).
+    #[serde(flatten)]
+    pub optim: OptimConfig,
     /// Negative pairs drawn per video and step.
     pub negatives: usize,
     /// Focusing parameter of the focal loss (0: plain BCE).
@@ -41,37 +39,18 @@ pub struct RelTrainConfig {
     pub infer: RelInferConfig,
 }
 
-/// How a predicted tube pair is given a ground-truth relation for training.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Association {
-    /// One-to-one with ground-truth entities by volume IoU ≥ 0.5 over the
-    /// whole video (the paper's matching rule), then every relation of the
-    /// matched pair.
-    #[default]
-    Video,
-    /// Per relation span: a pair inherits a relation over a span when each
-    /// tube's IoU with its ground-truth entity, summed over that span's
-    /// frames, is ≥ 0.5 (as PSG4D's `metric.py` scores). A tube found only
-    /// in part of the video still learns the relations of that part.
-    Span,
-}
-
-impl Association {
-    pub fn is_video(&self) -> bool {
-        *self == Association::Video
-    }
-}
-
 impl Default for RelTrainConfig {
     fn default() -> Self {
         RelTrainConfig {
-            epochs: 30,
-            lr: 1e-3,
-            weight_decay: 0.01,
-            warmup_steps: 50,
-            clip: 1.0,
-            seed: 0,
+            optim: OptimConfig {
+                epochs: 30,
+                batch_size: None,
+                lr: 1e-3,
+                weight_decay: 0.01,
+                warmup_steps: 50,
+                clip: 1.0,
+                seed: 0,
+            },
             negatives: 48,
             focal_gamma: 2.0,
             pair_weight: 1.0,
@@ -205,15 +184,6 @@ pub struct RelVal {
 /// A metrics line of a relation run.
 pub type RelMetrics = EpochMetrics<RelVal>;
 
-/// Builds a relation model and its variables (seeded).
-pub fn build(cfg: &RelConfig, seed: u64) -> Result<(RelNet, VarMap)> {
-    let vm = VarMap::new();
-    let net = RelNet::new(cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))
-        .map_err(ModelError::tensor("building the relation model"))?;
-    crate::init::seeded_init(&vm, seed).map_err(ModelError::tensor("initialising"))?;
-    Ok((net, vm))
-}
-
 /// One optimisation step of the relation model: one video.
 struct RelStep<'a> {
     net: RelNet,
@@ -287,25 +257,18 @@ pub fn train_rel(
     stop_after: Option<usize>,
     report: &mut dyn FnMut(Event<RelVal>),
 ) -> Result<Option<RelMetrics>> {
+    tcfg.optim.check(false)?;
     let mut config = json!({"format": "psg4d-rel-run", "version": 1, "model": cfg, "train": tcfg});
     if let (Some(c), Value::Object(e)) = (config.as_object_mut(), extra) {
         c.extend(e);
     }
-    let (net, mut vm) = build(cfg, tcfg.seed)?;
-    let schedule = engine::Schedule {
-        epochs: tcfg.epochs,
-        batch_size: 1,
-        lr: tcfg.lr,
-        weight_decay: tcfg.weight_decay,
-        warmup_steps: tcfg.warmup_steps,
-        clip: tcfg.clip,
-        shuffle_seed: tcfg.seed ^ 0x5e1,
-    };
+    let (net, mut vm) = build(cfg, tcfg.optim.seed)?;
     let run = engine::Run {
         out,
         config: &config,
         resume,
         stop_after,
+        shuffle_seed: tcfg.optim.seed ^ 0x5e1,
     };
     let step = || {
         Ok(RelStep {
@@ -316,20 +279,7 @@ pub fn train_rel(
             val,
         })
     };
-    engine::fit(&mut vm, &schedule, &run, step, report)
-}
-
-/// A relation model from a run or model folder (`config.json` with
-/// "model", `model.safetensors`).
-pub fn load_rel(dir: &Path) -> Result<(RelNet, RelConfig, Value)> {
-    let run = engine::RunFolder::expect(dir, engine::RunKind::Rel)?;
-    let cfg: RelConfig = run.section("model")?;
-    let (net, mut vm) = build(&cfg, 0)?;
-    let wp = run.weights();
-    engine::check_safetensors(&wp)?;
-    vm.load(&wp)
-        .map_err(|e| ModelError::invalid(&wp, format!("weights do not match config.json ({e})")))?;
-    Ok((net, cfg, run.config))
+    engine::fit(&mut vm, &tcfg.optim, &run, step, report)
 }
 
 /// The relation model's shape and training settings for a stage-1 model
@@ -337,7 +287,7 @@ pub fn load_rel(dir: &Path) -> Result<(RelNet, RelConfig, Value)> {
 /// and "train" sections over them (see [`crate::config_file`]), then
 /// `variant` and `epochs`. The model's sizes must fit the data and stage 1.
 pub fn resolve_configs(
-    seg: &dyn super::samples::TubeMaker,
+    seg: &dyn crate::tubes::TubeMaker,
     vocab: &psg4d_core::Vocabulary,
     config: Option<&Path>,
     variant: super::RelVariant,
@@ -373,7 +323,7 @@ pub fn resolve_configs(
         }
     }
     if let Some(e) = epochs {
-        tcfg.epochs = e;
+        tcfg.optim.epochs = e;
     }
     Ok((cfg, tcfg))
 }

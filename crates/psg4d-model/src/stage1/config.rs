@@ -3,29 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Which ResNet.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum ResNetDepth {
-    R18,
-    R34,
-    R50,
-    R101,
-}
-
-impl ResNetDepth {
-    /// Blocks per stage.
-    pub fn blocks(self) -> [usize; 4] {
-        match self {
-            ResNetDepth::R18 => [2, 2, 2, 2],
-            ResNetDepth::R34 | ResNetDepth::R50 => [3, 4, 6, 3],
-            ResNetDepth::R101 => [3, 4, 23, 3],
-        }
-    }
-    /// Bottleneck blocks (expansion 4) or basic blocks.
-    pub fn bottleneck(self) -> bool {
-        matches!(self, ResNetDepth::R50 | ResNetDepth::R101)
-    }
-}
+pub use crate::backbone::resnet::{ResNetConfig, ResNetDepth};
 
 /// The pixel decoder.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -122,17 +100,19 @@ impl SegConfig {
 
     /// Channels of a backbone stage (0–3) output.
     pub fn stage_channels(&self, stage: usize) -> usize {
-        let base = [64, 128, 256, 512][stage];
-        let c = ((base as f64 * self.width).round() as usize).max(8);
-        if self.depth.bottleneck() {
-            c * 4
-        } else {
-            c
-        }
+        self.resnet().stage_channels(stage)
     }
 
     /// Stem channels.
     pub fn stem_channels(&self) -> usize {
-        ((64.0 * self.width).round() as usize).max(8)
+        self.resnet().stem_channels()
+    }
+
+    /// The shape of each ResNet branch.
+    pub fn resnet(&self) -> ResNetConfig {
+        ResNetConfig {
+            depth: self.depth,
+            width: self.width,
+        }
     }
 }

@@ -5,7 +5,7 @@
 
 use crate::stage1::config::SegConfig;
 use candle_core::{Device, Result as CResult, Tensor};
-use psg4d_data::{Dataset, Video};
+use psg4d_data::Video;
 use std::collections::HashMap;
 
 /// ImageNet mean and standard deviation (torchvision's normalisation).
@@ -150,16 +150,7 @@ impl Crop {
     }
 }
 
-/// Entity id → class index of a video's ground truth.
-pub fn class_map(ds: &dyn Dataset, id: &str) -> psg4d_data::Result<HashMap<u32, usize>> {
-    let vocab = ds.vocabulary();
-    Ok(ds
-        .scene_graph(id, false)?
-        .entities
-        .iter()
-        .filter_map(|e| vocab.category_index(&e.category).map(|c| (e.id, c)))
-        .collect())
-}
+pub use crate::tubes::class_map;
 
 /// Frame `t` of a video with its targets: at mask resolution, each
 /// segment covering at least 2 cells; or, with `full`, at the input's

@@ -52,9 +52,9 @@ impl SegModel {
                 cfg.input_size
             );
         }
-        let rgb = ResNet::new(cfg, 3, vb.pp("backbone_rgb"))?;
+        let rgb = ResNet::new(&cfg.resnet(), 3, vb.pp("backbone_rgb"))?;
         let depth = if cfg.use_depth {
-            let d = ResNet::new(cfg, 2, vb.pp("backbone_depth"))?;
+            let d = ResNet::new(&cfg.resnet(), 2, vb.pp("backbone_depth"))?;
             let gates = (0..4)
                 .map(|s| SaGate::new(cfg.stage_channels(s), vb.pp(format!("sa_gate.{s}"))))
                 .collect::<Result<_>>()?;

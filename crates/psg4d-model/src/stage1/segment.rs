@@ -6,8 +6,7 @@ use super::config::SegConfig;
 use super::data::{inputs, resize_nearest};
 use super::model::{SegModel, SegOutput};
 use super::panoptic::{panoptic, PanopticConfig, PanopticSegment};
-use super::train::TrainConfig;
-use crate::engine::checkpoint::{check_safetensors, save_tensors};
+use crate::engine::checkpoint::check_safetensors;
 use crate::engine::{RunFolder, RunKind};
 use crate::error::{ModelError, Result};
 use crate::tracker::{tracks_graph, Segment, TrackOut, Tracker, TrackerConfig};
@@ -220,35 +219,28 @@ pub fn segment_centroids(
     })
 }
 
-/// Writes feature tubes as safetensors: `track_<id>.features` (`T×d`) and
-/// `track_<id>.present` (`T`, 0/1).
-pub fn save_features(path: &Path, tracks: &[TrackOut]) -> Result<()> {
-    let dev = Device::Cpu;
-    let mut feats = std::collections::HashMap::new();
-    for t in tracks {
-        let n = t.present.len();
-        feats.insert(
-            format!("track_{}.features", t.entity.id),
-            Tensor::from_vec(t.features.clone(), (n, t.dim), &dev)
-                .map_err(ModelError::tensor("features"))?,
-        );
-        feats.insert(
-            format!("track_{}.present", t.entity.id),
-            Tensor::from_vec(
-                t.present.iter().map(|&p| p as u8).collect::<Vec<_>>(),
-                n,
-                &dev,
-            )
-            .map_err(ModelError::tensor("features"))?,
-        );
+/// Stage 1's settings at inference: post-processing and tracking. Run
+/// folders keep them in their `"train"` section, beside the settings
+/// training used (so a model folder holds one copy of each number).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Stage1Settings {
+    pub panoptic: PanopticConfig,
+    pub tracker: TrackerConfig,
+}
+
+impl Default for Stage1Settings {
+    fn default() -> Self {
+        Stage1Settings {
+            panoptic: PanopticConfig::default(),
+            tracker: TrackerConfig::default(),
+        }
     }
-    save_tensors(path, &feats)
 }
 
 /// A stage-1 model with its post-processing and tracker settings.
 pub struct Stage1 {
     pub model: SegModel,
-    pub settings: TrainConfig,
+    pub settings: Stage1Settings,
 }
 
 impl Stage1 {
@@ -267,7 +259,7 @@ impl Stage1 {
         vocab: &Vocabulary,
         each: &mut dyn FnMut(u32),
     ) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
-        crate::relation::samples::check_vocabulary("stage-1", self.model.cfg.num_classes, vocab)?;
+        crate::tubes::check_vocabulary("stage-1", self.model.cfg.num_classes, vocab)?;
         segment_video(
             &self.model,
             video,
@@ -353,7 +345,7 @@ impl Stage1 {
     }
 }
 
-impl crate::relation::samples::TubeMaker for Stage1 {
+impl crate::tubes::TubeMaker for Stage1 {
     fn num_classes(&self) -> usize {
         self.model.cfg.num_classes
     }

@@ -9,7 +9,7 @@ use super::model::SegModel;
 use super::panoptic::PanopticConfig;
 use super::segment::segment_video;
 use super::stream::{FrameIndex, FrameLoader};
-use crate::engine::{self, EpochMetrics, Event, Rng};
+use crate::engine::{self, EpochMetrics, Event, OptimConfig, Rng};
 use crate::error::{ModelError, Result};
 use crate::mask2former::criterion::{batch_loss_from, LossWeights, Target};
 use crate::tracker::TrackerConfig;
@@ -24,13 +24,9 @@ use std::sync::Arc;
 /// Optimisation settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
-    pub epochs: usize,
-    pub batch_size: usize,
-    pub lr: f64,
-    pub weight_decay: f64,
-    pub warmup_steps: u64,
-    pub clip: f64,
-    pub seed: u64,
+    /// Epochs, batch size, learning rate, weight decay, warm-up, clip, seed.
+    #[serde(flatten)]
+    pub optim: OptimConfig,
     /// Train on every k-th frame of each training video.
     pub frame_stride: u32,
     /// Validation videos evaluated each epoch (all frames).
@@ -70,8 +66,10 @@ pub enum MaskTargets {
     Cells,
     /// Mask2Former's: targets at the input's resolution (every segment with
     /// a pixel), uniform points for the matcher and importance-sampled ones
-    /// (oversample 3, importance 0.75) for the losses.
-    Points,
+    /// (oversample 3, importance 0.75) for the losses. Written `"sampled"`;
+    /// `"points"`, its name before, still reads (older run folders).
+    #[serde(alias = "points")]
+    Sampled,
 }
 
 impl MaskTargets {
@@ -83,13 +81,15 @@ impl MaskTargets {
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
-            epochs: 8,
-            batch_size: 4,
-            lr: 1e-3,
-            weight_decay: 0.05,
-            warmup_steps: 50,
-            clip: 1.0,
-            seed: 0,
+            optim: OptimConfig {
+                epochs: 8,
+                batch_size: Some(4),
+                lr: 1e-3,
+                weight_decay: 0.05,
+                warmup_steps: 50,
+                clip: 1.0,
+                seed: 0,
+            },
             frame_stride: 4,
             val_videos: 3,
             panoptic: PanopticConfig::default(),
@@ -104,18 +104,19 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// Frames per optimiser step ([`TrainConfig::check`] makes sure it is set).
+    pub fn batch_size(&self) -> usize {
+        self.optim.batch_size.unwrap_or(1)
+    }
+
     /// Refuses settings that cannot train, naming the field.
     pub fn check(&self) -> Result<()> {
-        if self.batch_size == 0 {
-            return Err(ModelError::Input(
-                "train.batch_size: expected at least 1, got 0".into(),
-            ));
-        }
+        self.optim.check(true)?;
+        let batch_size = self.batch_size();
         if let Some(n) = self.batch_splits {
-            if n == 0 || n > self.batch_size {
+            if n == 0 || n > batch_size {
                 return Err(ModelError::Input(format!(
-                    "train.batch_splits: expected 1 to batch_size ({}) parts, got {n}",
-                    self.batch_size
+                    "train.batch_splits: expected 1 to batch_size ({batch_size}) parts, got {n}"
                 )));
             }
         }
@@ -189,14 +190,13 @@ pub fn evaluate(
 
 /// The validation numbers of a summary, as written per epoch.
 pub fn seg_val(summary: &psg4d_eval::Stage1Summary) -> SegVal {
-    let j = summary.to_json();
-    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    let (pq, vpq) = (summary.pq(), summary.vpq());
     SegVal {
-        val_pq: f(&j["pq"]["all"]["PQ"]),
-        val_pq_things: f(&j["pq"]["things"]["PQ"]),
-        val_pq_stuff: f(&j["pq"]["stuff"]["PQ"]),
-        val_vpq: f(&j["vpq"]["all"]["PQ"]),
-        val_idf1: f(&j["tracks"]["IDF1"]),
+        val_pq: pq.all.pq,
+        val_pq_things: pq.things.pq,
+        val_pq_stuff: pq.stuff.pq,
+        val_vpq: vpq.all.pq,
+        val_idf1: summary.identity().0,
     }
 }
 
@@ -241,7 +241,7 @@ impl SegStep<'_> {
             &outp.predictions,
             &targets,
             &self.weights,
-            self.tcfg.seed ^ step,
+            self.tcfg.optim.seed ^ step,
             range.start,
         )
         .map_err(ModelError::tensor("loss"))?;
@@ -278,10 +278,10 @@ impl<'a> engine::Step for SegStep<'a> {
             ds: self.ds,
             index: self.index.clone(),
             cfg: self.cfg,
-            full: self.tcfg.mask_targets == MaskTargets::Points,
+            full: self.tcfg.mask_targets == MaskTargets::Sampled,
             crop_scale: self.tcfg.crop_scale,
             crop_prob: self.tcfg.crop_prob,
-            seed: self.tcfg.seed,
+            seed: self.tcfg.optim.seed,
         }
     }
 
@@ -420,7 +420,7 @@ pub fn train_seg(
     let mut vm = VarMap::new();
     let model = SegModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))
         .map_err(ModelError::tensor("building the model"))?;
-    crate::init::seeded_init(&vm, tcfg.seed).map_err(ModelError::tensor("initialising"))?;
+    crate::init::seeded_init(&vm, tcfg.optim.seed).map_err(ModelError::tensor("initialising"))?;
     let import = match run.pretrained {
         Some(p) => Some(crate::backbone::import::load_torchvision(&vm, p)?),
         None => None,
@@ -428,20 +428,12 @@ pub fn train_seg(
     if let Some(dir) = run.init {
         init_from(&mut vm, mcfg, dir)?;
     }
-    let schedule = engine::Schedule {
-        epochs: tcfg.epochs,
-        batch_size: tcfg.batch_size,
-        lr: tcfg.lr,
-        weight_decay: tcfg.weight_decay,
-        warmup_steps: tcfg.warmup_steps,
-        clip: tcfg.clip,
-        shuffle_seed: tcfg.seed,
-    };
     let engine_run = engine::Run {
         out: run.out,
         config: &config,
         resume: run.resume,
         stop_after: run.stop_after,
+        shuffle_seed: tcfg.optim.seed,
     };
     let prepare = || {
         let index = FrameIndex::build(ds, run.train_ids, tcfg.frame_stride, tcfg.repeat_threshold)?;
@@ -463,7 +455,7 @@ pub fn train_seg(
             index: Arc::new(index),
             val: run.val_ids.iter().take(tcfg.val_videos).cloned().collect(),
             weights: LossWeights {
-                point_sampling: (tcfg.mask_targets == MaskTargets::Points).then_some((3.0, 0.75)),
+                point_sampling: (tcfg.mask_targets == MaskTargets::Sampled).then_some((3.0, 0.75)),
                 ..LossWeights::default()
             },
             split: match tcfg.batch_splits {
@@ -472,6 +464,6 @@ pub fn train_seg(
             },
         })
     };
-    let last = engine::fit(&mut vm, &schedule, &engine_run, prepare, report)?;
+    let last = engine::fit(&mut vm, &tcfg.optim, &engine_run, prepare, report)?;
     Ok(SegTrained { last, import })
 }

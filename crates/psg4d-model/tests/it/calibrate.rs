@@ -12,7 +12,7 @@ use std::path::Path;
 fn committed_model() -> Stage1 {
     Stage1::load(Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../models/hoi_cpu_small"
+        "/../../models/hoi_rgbd_160"
     )))
     .unwrap()
 }

@@ -1,7 +1,9 @@
-//! The hand-written config files (`configs/stage1/*.json`, a base plus
-//! small overrides) resolve to exactly the settings the committed models
-//! were trained with, as their run folders recorded them.
+//! The hand-written config files (`configs/<model>.json`, one per shipped
+//! model, with a `"base"` where it helps) resolve to exactly the settings
+//! the committed models were trained with, as their run folders recorded
+//! them, and every model's recorded name is its folder's name.
 
+use psg4d_model::cloud::{CloudConfig, CloudTrainConfig};
 use psg4d_model::config_file;
 use psg4d_model::engine::{RunFolder, RunKind};
 use psg4d_model::stage1::{SegConfig, TrainConfig};
@@ -13,99 +15,82 @@ fn root() -> &'static Path {
 
 #[test]
 fn stage1_configs_reproduce_the_committed_models() {
-    // (config file, model folder, categories of its data, --epochs given)
-    for (file, model, classes, epochs) in [
-        (
-            "configs/stage1/hoi.json",
-            "models/hoi_cpu_small",
-            20,
-            Some(16),
-        ),
-        (
-            "configs/stage1/hoi_320.json",
-            "models/hoi_cpu_small_320",
-            20,
-            None,
-        ),
-        (
-            "configs/stage1/hoi_320_points.json",
-            "models/hoi_points_320",
-            20,
-            None,
-        ),
-        (
-            "configs/stage1/hoi_320_ft.json",
-            "models/hoi_points_320_ft",
-            20,
-            Some(4),
-        ),
-        (
-            "configs/stage1/demo_points.json",
-            "models/demo/seg",
-            31,
-            Some(8),
-        ),
-        (
-            "configs/stage1/gta_320_ft3.json",
-            "models/gta_rgbd_320",
-            31,
-            Some(3),
-        ),
+    // (model, categories of its data; the demo's stage 1 is in `seg/`)
+    for (model, classes) in [
+        ("hoi_rgbd_160", 20),
+        ("hoi_rgbd_320", 20),
+        ("demo", 31),
+        ("gta_rgbd_320", 31),
     ] {
-        let path = root().join(file);
+        let path = root().join(format!("configs/{model}.json"));
         let f = config_file::read(&path).unwrap();
         let mcfg: SegConfig =
             config_file::section(&path, &f, "model", &SegConfig::cpu_small(classes)).unwrap();
-        let mut tcfg: TrainConfig =
+        let tcfg: TrainConfig =
             config_file::section(&path, &f, "train", &TrainConfig::default()).unwrap();
-        if let Some(e) = epochs {
-            tcfg.epochs = e;
-        }
-        let run = RunFolder::expect(&root().join(model), RunKind::Seg).unwrap();
-        assert_eq!(mcfg, run.section::<SegConfig>("model").unwrap(), "{file}");
-        assert_eq!(tcfg, run.section::<TrainConfig>("train").unwrap(), "{file}");
+        let folder = match model {
+            "demo" => root().join("models/demo/seg"),
+            _ => root().join("models").join(model),
+        };
+        let run = RunFolder::expect(&folder, RunKind::Seg).unwrap();
+        assert_eq!(mcfg, run.section::<SegConfig>("model").unwrap(), "{model}");
+        assert_eq!(
+            tcfg,
+            run.section::<TrainConfig>("train").unwrap(),
+            "{model}"
+        );
+        assert_eq!(mcfg.name, model);
     }
 }
 
 #[test]
-fn every_config_file_resolves() {
-    let dir = root().join("configs/stage1");
-    let mut n = 0;
-    for e in std::fs::read_dir(&dir).unwrap() {
-        let path = e.unwrap().path();
-        let f = config_file::read(&path).unwrap();
-        let m: SegConfig =
-            config_file::section(&path, &f, "model", &SegConfig::cpu_small(20)).unwrap();
-        let _: TrainConfig =
-            config_file::section(&path, &f, "train", &TrainConfig::default()).unwrap();
-        assert!(!m.name.is_empty());
-        n += 1;
-    }
-    assert_eq!(n, 12);
-}
-
-#[test]
-fn the_point_configs_reproduce_the_committed_point_models() {
-    use psg4d_model::points::{PointSegConfig, PointTrainConfig};
-    // (config file, model folder, thing classes, stuff classes)
-    for (file, model, things, stuff) in [
-        ("configs/points/hoi.json", "models/hoi_points_dknet", 17, 3),
-        ("configs/points/gta.json", "models/gta_points_dknet", 22, 9),
-    ] {
-        let path = root().join(file);
+fn the_cloud_configs_reproduce_the_committed_cloud_models() {
+    // (model, thing classes, stuff classes)
+    for (model, things, stuff) in [("hoi_cloud_160", 17, 3), ("gta_cloud_160", 22, 9)] {
+        let path = root().join(format!("configs/{model}.json"));
         let flags = (0..things + stuff).map(|c| c < things).collect();
         let (m, t) = config_file::model_and_train(
             Some(&path),
-            PointSegConfig::cpu_small(things + stuff, flags),
-            PointTrainConfig::default(),
+            CloudConfig::cpu_small(things + stuff, flags),
+            CloudTrainConfig::default(),
         )
         .unwrap();
-        let run = RunFolder::expect(&root().join(model), RunKind::Points).unwrap();
-        assert_eq!(m, run.section::<PointSegConfig>("model").unwrap(), "{file}");
+        let run = RunFolder::expect(&root().join("models").join(model), RunKind::Cloud).unwrap();
+        assert_eq!(m, run.section::<CloudConfig>("model").unwrap(), "{model}");
         assert_eq!(
             t,
-            run.section::<PointTrainConfig>("train").unwrap(),
-            "{file}"
+            run.section::<CloudTrainConfig>("train").unwrap(),
+            "{model}"
         );
+        assert_eq!(m.name, model);
     }
+}
+
+#[test]
+fn every_shipped_model_has_exactly_one_config_file() {
+    let mut models: Vec<String> = std::fs::read_dir(root().join("models"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| root().join("models").join(n).is_dir())
+        .collect();
+    models.sort();
+    let mut configs: Vec<String> = std::fs::read_dir(root().join("configs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_file())
+        .map(|p| p.file_stem().unwrap().to_str().unwrap().to_string())
+        .collect();
+    configs.sort();
+    assert_eq!(models, configs);
+    assert_eq!(
+        models,
+        [
+            "demo",
+            "gta_cloud_160",
+            "gta_rgbd_320",
+            "hoi_cloud_160",
+            "hoi_rgbd_160",
+            "hoi_rgbd_320"
+        ]
+    );
 }

@@ -2,9 +2,9 @@
 //! model, the tracker on simulated scenes.
 
 mod calibrate;
+mod cloud;
 mod configs;
 mod parity;
-mod points;
 mod relation;
 mod stream;
 mod tracker_sim;

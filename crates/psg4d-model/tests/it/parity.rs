@@ -68,14 +68,19 @@ fn resnet_backbone_matches_pytorch() {
     let mut cfg = SegConfig::cpu_small(4);
     cfg.width = 0.25;
     let vm = VarMap::new();
-    let net = ResNet::new(&cfg, 3, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+    let net = ResNet::new(
+        &cfg.resnet(),
+        3,
+        VarBuilder::from_varmap(&vm, DType::F32, &dev),
+    )
+    .unwrap();
     let n = set_all(&vm, &fx, "rgb.", "");
     assert_eq!(
         n,
         vm.all_vars().len(),
         "every backbone variable comes from the fixture"
     );
-    let frozen = ResNet::new(&cfg, 3, plain(&vm)).unwrap();
+    let frozen = ResNet::new(&cfg.resnet(), 3, plain(&vm)).unwrap();
     for (what, net) in [("variables", &net), ("plain tensors", &frozen)] {
         let mut x = net.stem(&fx["input.rgb"], false).unwrap();
         assert!(

@@ -1,0 +1,246 @@
+//! The point-cloud stage 1 on simulated `hoi` videos: targets follow the
+//! ground truth, training is deterministic and lowers the loss, inference
+//! writes point-modality graphs whose masks index the frame's cloud, and
+//! bad input is an error that says what is wrong.
+
+use psg4d_data::Dataset;
+use psg4d_model::cloud::data::sample;
+use psg4d_model::cloud::{
+    load_cloud_model, segment_cloud_video, train_cloud, CloudConfig, CloudTrainConfig,
+};
+use psg4d_model::engine::Event;
+use psg4d_model::sparse::NONE;
+use psg4d_sim::{write::OutLayout, Preset, SimConfig};
+use std::collections::HashMap;
+
+fn dataset(dir: &std::path::Path, videos: usize, frames: u32) -> Box<dyn Dataset> {
+    let cfg = SimConfig {
+        preset: Preset::Hoi,
+        videos,
+        frames,
+        width: 80,
+        height: 60,
+        fps: 15.0,
+        seed: 8,
+        splits: vec![("train".into(), 0.75), ("val".into(), 0.25)],
+        scene: None,
+        scene_every: None,
+        sensor: None,
+    };
+    psg4d_sim::simulate(&cfg, OutLayout::Native, dir, &psg4d_data::Silent).unwrap();
+    psg4d_data::open_dataset(dir, None).unwrap()
+}
+
+fn config(ds: &dyn Dataset) -> CloudConfig {
+    let v = ds.vocabulary();
+    let things = (0..v.num_categories())
+        .map(|c| v.is_thing(v.category_name(c).unwrap()))
+        .collect();
+    CloudConfig::cpu_small(v.num_categories(), things)
+}
+
+#[test]
+fn targets_point_every_thing_site_at_its_instance_centroid() {
+    let d = tempfile::tempdir().unwrap();
+    let ds = dataset(d.path(), 1, 2);
+    let id = &ds.video_ids()[0];
+    let video = ds.video(id).unwrap();
+    let g = ds.scene_graph(id, false).unwrap();
+    let vocab = ds.vocabulary();
+    let class_of: HashMap<u32, usize> = g
+        .entities
+        .iter()
+        .map(|e| (e.id, vocab.category_index(&e.category).unwrap()))
+        .collect();
+    let cfg = config(ds.as_ref());
+    let s = sample(video.as_ref(), 0, &cfg, &class_of).unwrap();
+    let n = s.voxels.sites.len();
+    assert!(n > 100 && !s.instances.is_empty(), "{n} sites");
+    assert_eq!(s.voxels.point_site.len(), s.point_entity.len());
+    for (k, inst) in s.instances.iter().enumerate() {
+        assert!(cfg.things[inst.class], "instances are things");
+        let mut c = [0f64; 3];
+        for &site in &inst.sites {
+            assert_eq!(s.instance[site as usize], k as u32);
+            assert_eq!(s.class[site as usize], inst.class as u32);
+            let p = s.position(site as usize);
+            let o = s.offset_target(site as usize);
+            for a in 0..3 {
+                assert!((p[a] + o[a] - inst.centroid[a]).abs() < 1e-5);
+                c[a] += p[a] as f64 / inst.sites.len() as f64;
+            }
+            let h = s.heat_target(site as usize);
+            assert!(h > 0.0 && h <= 1.0);
+        }
+        for (ca, &ia) in c.iter().zip(&inst.centroid) {
+            assert!((ca - ia as f64).abs() < 1e-5, "the centroid is the mean");
+        }
+    }
+    // Stuff and void sites have no instance, no offset and no heat.
+    for i in 0..n {
+        if s.instance[i] == NONE {
+            assert_eq!(s.offset_target(i), [0.0; 3]);
+            assert_eq!(s.heat_target(i), 0.0);
+            assert!(s.class[i] == NONE || !cfg.things[s.class[i] as usize]);
+        }
+    }
+}
+
+#[test]
+fn training_is_deterministic_lowers_the_loss_and_writes_point_graphs() {
+    let d = tempfile::tempdir().unwrap();
+    let ds = dataset(&d.path().join("data"), 4, 6);
+    let (train, val) =
+        psg4d_data::splits::train_and_val(ds.as_ref(), &d.path().join("data")).unwrap();
+    let cfg = config(ds.as_ref());
+    let tcfg = CloudTrainConfig {
+        epochs: 3,
+        frame_stride: 1,
+        val_videos: 1,
+        warmup_steps: 2,
+        ..CloudTrainConfig::default()
+    };
+    let run = |out: &std::path::Path| {
+        let mut losses = Vec::new();
+        train_cloud(
+            ds.as_ref(),
+            &cfg,
+            &tcfg,
+            &train,
+            &val,
+            out,
+            false,
+            None,
+            &mut |e| {
+                if let Event::Epoch(m) = e {
+                    losses.push(m.loss);
+                }
+            },
+        )
+        .unwrap();
+        losses
+    };
+    let (a, b) = (d.path().join("a"), d.path().join("b"));
+    let la = run(&a);
+    assert_eq!(la.len(), 3);
+    assert!(la[2] < la[0], "loss {la:?}");
+    run(&b);
+    let bytes = |p: &std::path::Path| std::fs::read(p.join("model.safetensors")).unwrap();
+    assert_eq!(bytes(&a), bytes(&b), "same seed, same weights");
+
+    let (model, t) = load_cloud_model(&a).unwrap();
+    let video = ds.video(&val[0]).unwrap();
+    let (g, tracks) = segment_cloud_video(
+        &model,
+        video.as_ref(),
+        ds.vocabulary(),
+        &t.tracker,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(g.modality, psg4d_core::Modality::Points);
+    assert_eq!(tracks.len(), g.entities.len());
+    // Masks index the frame's cloud, and no point is in two entities.
+    for f in 0..g.num_frames {
+        let cloud = psg4d_model::cloud::data::frame_points(video.as_ref(), f, &model.cfg).unwrap();
+        let mut seen = vec![false; cloud.len()];
+        for e in &g.entities {
+            if let Some(psg4d_core::Mask::Points(m)) = e.tube.get(f) {
+                for &i in m.indices() {
+                    assert!(!seen[i as usize], "point {i} of frame {f} twice");
+                    seen[i as usize] = true;
+                }
+            }
+        }
+    }
+    // A point model where an RGB-D one is needed, and the reverse.
+    let e = psg4d_model::stage1::segment::load_model(&a)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.ends_with("format: expected \"psg4d-seg-run\", found \"psg4d-cloud-run\" (a point-cloud stage-1 model where a stage-1 model is needed)"), "{e}");
+}
+
+#[test]
+fn bad_input_is_an_error_that_names_the_problem() {
+    let d = tempfile::tempdir().unwrap();
+    let ds = dataset(d.path(), 1, 2);
+    let mut cfg = config(ds.as_ref());
+    let (train, val) = (ds.video_ids(), ds.video_ids());
+    let tcfg = CloudTrainConfig::default();
+    let out = d.path().join("run");
+    cfg.voxel_size = 0.0;
+    let e = train_cloud(
+        ds.as_ref(),
+        &cfg,
+        &tcfg,
+        &train,
+        &val,
+        &out,
+        false,
+        None,
+        &mut |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert_eq!(
+        e,
+        "point model config: voxel_size: expected a positive number of metres, got 0"
+    );
+    cfg.voxel_size = 0.04;
+    // A depth limit below every depth: the frame has no usable point.
+    cfg.max_depth = 0.01;
+    let video = ds.video(&train[0]).unwrap();
+    let e = sample(video.as_ref(), 0, &cfg, &HashMap::new())
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        format!("video {}, frame 0: no point has a depth in (0, 0.01 m) (max_depth); the frame has no depth the point model can use", train[0])
+    );
+    cfg.max_depth = 4.0;
+    cfg.max_voxels = 10;
+    let e = sample(video.as_ref(), 0, &cfg, &HashMap::new())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("exceed max_voxels 10 (raise max_voxels or voxel_size)"),
+        "{e}"
+    );
+    // An RGB-D model where a point model is needed.
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(
+        out.join("config.json"),
+        r#"{"format": "psg4d-seg-run", "version": 1}"#,
+    )
+    .unwrap();
+    let e = load_cloud_model(&out).err().unwrap().to_string();
+    assert!(e.ends_with("format: expected \"psg4d-cloud-run\", found \"psg4d-seg-run\" (a stage-1 model where a point-cloud stage-1 model is needed)"), "{e}");
+}
+
+#[test]
+fn inverse_sqrt_class_weights_favour_rare_classes() {
+    use psg4d_model::cloud::ClassWeights;
+    use psg4d_model::sparse::{Sites, Voxels};
+    let s = psg4d_model::cloud::data::CloudSample {
+        voxels: Voxels {
+            sites: Sites::new(vec![]).unwrap(),
+            features: vec![],
+            point_site: vec![],
+            label: vec![],
+            origin: [0.0; 3],
+            voxel_size: 0.04,
+        },
+        // Four sites of class 0, one of class 1, one void, none of class 2.
+        class: vec![0, 0, 0, 0, 1, NONE],
+        instance: vec![NONE; 6],
+        instances: vec![],
+        point_entity: vec![],
+    };
+    let w = ClassWeights::InverseSqrt.weights(std::slice::from_ref(&s), 3);
+    // √(5/4) : √5 = 1 : 2, scaled to a mean of 1 over the two present.
+    for (a, b) in w.iter().zip([2.0 / 3.0, 4.0 / 3.0, 0.0]) {
+        assert!((a - b).abs() < 1e-6, "{w:?}");
+    }
+    assert_eq!(ClassWeights::None.weights(&[s], 3), vec![1.0; 3]);
+}
