@@ -138,6 +138,7 @@ fn untrained_model(dir: &Path, vocab: &psg4d_core::Vocabulary, o: &Opts) {
         &RelInferConfig::default(),
         vocab,
         0,
+        &psg4d_model::Device::Cpu,
     )
     .unwrap();
 }
@@ -363,7 +364,7 @@ fn main() {
         }
         d
     });
-    let p = Pipeline::load(&model).unwrap();
+    let p = Pipeline::load(&model, &psg4d_model::Device::Cpu).unwrap();
     let src = StreamVideo::open(&data.join("gta_demo_0000"), Duration::from_secs(1)).unwrap();
     println!(
         "psg4d run loop, {}x{} frames looped from {}, {} s windows at {FPS} fps, model {}, {} threads; heap with the model loaded {:.1} MiB",

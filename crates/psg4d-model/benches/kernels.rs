@@ -30,10 +30,10 @@
 
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
+use psg4d_kernels::conv::{conv2d, ConvParams};
+use psg4d_kernels::{with_kernels, Kernels};
 use psg4d_model::engine::optim::AdamW;
 use psg4d_model::engine::split::BatchSplit;
-use psg4d_model::kernels::conv::{conv2d, use_candle_convolution, ConvParams};
-use psg4d_model::kernels::fused::use_separate_layers;
 use psg4d_model::mask2former::criterion::{batch_loss, batch_loss_from, LossWeights, Target};
 use psg4d_model::stage1::config::SegConfig;
 use psg4d_model::stage1::model::SegModel;
@@ -104,17 +104,22 @@ fn conv_table(ceiling: f64) {
         let x = Var::from_tensor(&rand(&xd)).unwrap();
         let k = Var::from_tensor(&rand(&kd)).unwrap();
         let run = |candle: bool, backward: bool| -> Option<f64> {
-            use_candle_convolution(candle);
             let mut ok = true;
-            let s = median(reps(), || {
-                let y = conv2d(x.as_tensor(), k.as_tensor(), p).unwrap();
-                if backward {
-                    ok &= y.sum_all().unwrap().backward().is_ok();
-                } else {
-                    let _ = y.sum_all().unwrap().to_scalar::<f32>();
-                }
+            let k_path = if candle {
+                Kernels::CANDLE
+            } else {
+                Kernels::FAST
+            };
+            let s = with_kernels(k_path, || {
+                median(reps(), || {
+                    let y = conv2d(x.as_tensor(), k.as_tensor(), p).unwrap();
+                    if backward {
+                        ok &= y.sum_all().unwrap().backward().is_ok();
+                    } else {
+                        let _ = y.sum_all().unwrap().to_scalar::<f32>();
+                    }
+                })
             });
-            use_candle_convolution(false);
             ok.then_some(s * 1e3)
         };
         let (of, cf, ob, cb) = (
@@ -209,9 +214,13 @@ enum Mode {
 }
 
 impl Mode {
-    fn set(self) {
-        use_candle_convolution(self == Mode::Candle);
-        use_separate_layers(matches!(self, Mode::Separate | Mode::Candle));
+    /// The kernels its ops take.
+    fn kernels(self) -> Kernels {
+        match self {
+            Mode::Fused | Mode::Split => Kernels::FAST,
+            Mode::Separate => Kernels::SEPARATE,
+            Mode::Candle => Kernels::CANDLE,
+        }
     }
 }
 
@@ -261,37 +270,36 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], Busy)>> {
             if failed[m] {
                 continue;
             }
-            mode.set();
             let c0 = cpu_seconds();
             let h0 = host_ticks();
             let t0 = Instant::now();
             // Forward and loss end times (not separable for the halves,
-            // which run both at once), then the gradients.
-            let (marks, grads) = if mode == Mode::Split {
-                (None, split_grads(s, i as u64))
-            } else {
-                let out = s.model.forward_t(&s.rgb, &s.depth, true).unwrap();
-                let t1 = Instant::now();
-                let loss = batch_loss(
-                    &out.predictions,
-                    &s.targets,
-                    &LossWeights::default(),
-                    i as u64,
-                )
-                .unwrap();
-                let _ = loss.to_scalar::<f32>().unwrap();
-                let t2 = Instant::now();
-                match loss.backward() {
-                    Ok(g) => (Some((t1, t2)), vec![g]),
-                    Err(_) => {
-                        failed[m] = true;
-                        continue;
-                    }
-                }
+            // which run both at once), then the gradients and the update.
+            let timed = with_kernels(mode.kernels(), || {
+                let (marks, grads) = if mode == Mode::Split {
+                    (None, split_grads(s, i as u64))
+                } else {
+                    let out = s.model.forward_t(&s.rgb, &s.depth, true).unwrap();
+                    let t1 = Instant::now();
+                    let loss = batch_loss(
+                        &out.predictions,
+                        &s.targets,
+                        &LossWeights::default(),
+                        i as u64,
+                    )
+                    .unwrap();
+                    let _ = loss.to_scalar::<f32>().unwrap();
+                    let t2 = Instant::now();
+                    (Some((t1, t2)), vec![loss.backward().ok()?])
+                };
+                let t3 = Instant::now();
+                s.opt.step_parts(&grads, 1e-4, 1.0).unwrap();
+                Some((marks, t3, Instant::now()))
+            });
+            let Some((marks, t3, t4)) = timed else {
+                failed[m] = true;
+                continue;
             };
-            let t3 = Instant::now();
-            s.opt.step_parts(&grads, 1e-4, 1.0).unwrap();
-            let t4 = Instant::now();
             if i > 0 {
                 let d = |a: Instant, b: Instant| (b - a).as_secs_f64();
                 parts[m].push(match marks {
@@ -306,7 +314,6 @@ fn time_steps(s: &mut Step, modes: &[Mode]) -> Vec<Option<([f64; 5], Busy)>> {
             }
         }
     }
-    Mode::Fused.set();
     (0..modes.len())
         .map(|m| {
             if failed[m] {
@@ -448,8 +455,12 @@ fn inference_table() {
         ([240, 320], true),
     ] {
         let s = step_setup(size, 1);
-        use_candle_convolution(candle);
-        let t = frame_seconds(&s);
+        let k_path = if candle {
+            Kernels::CANDLE
+        } else {
+            Kernels::FAST
+        };
+        let t = with_kernels(k_path, || frame_seconds(&s));
         println!(
             "| {}×{}, {} | {:.1} | {:.1} |",
             size[0],
@@ -481,7 +492,6 @@ fn inference_table() {
             );
         }
     }
-    use_candle_convolution(false);
 }
 
 /// `PSG4D_BENCH_CONV=b,cin,h,w,cout,k,stride,pad`: our inference

@@ -10,6 +10,7 @@
 
 use psg4d_data::Video;
 use psg4d_model::pipeline::{Online, Pipeline};
+use psg4d_model::tubes::TubeMaker;
 use psg4d_sim::{self as sim, write::OutLayout, Preset, Scene, SimConfig};
 use std::path::Path;
 use std::time::Instant;
@@ -40,7 +41,7 @@ fn video(dir: &Path, w: u32, h: u32, frames: u32) -> psg4d_data::native::NativeV
 fn main() {
     psg4d_model::kernels::retain_freed_memory();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/demo");
-    let p = Pipeline::load(&root).unwrap();
+    let p = Pipeline::load(&root, &candle_core::Device::Cpu).unwrap();
     let tmp = tempfile::tempdir().unwrap();
     println!(
         "models/demo, {} threads",

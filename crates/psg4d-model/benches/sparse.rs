@@ -30,7 +30,8 @@
 mod timing;
 
 use candle_core::{Device, Tensor};
-use psg4d_model::sparse::{set_simd, sparse_conv, sparse_conv_grads, Coord, Rulebook, Sites};
+use psg4d_kernels::sparse::{sparse_conv, sparse_conv_grads, Coord, Rulebook, Sites};
+use psg4d_kernels::{with_kernels, Kernels};
 use std::sync::Arc;
 use std::time::Instant;
 use timing::{gemm_ceiling, gemm_seconds, median, reps};
@@ -157,10 +158,14 @@ fn main() {
         // The GEMM per offset, then (where this CPU has AVX-512) the
         // register kernels of `sparse::simd`, which the op uses by default
         // for 16 and 32 output channels.
-        set_simd(false);
-        layer(name, rules, cin, cout, ceiling, "GEMM per offset");
+        let gemm = Kernels {
+            simd: false,
+            ..Kernels::FAST
+        };
+        with_kernels(gemm, || {
+            layer(name, rules, cin, cout, ceiling, "GEMM per offset")
+        });
         if simd && cout <= 32 {
-            set_simd(true);
             layer(name, rules, cin, cout, ceiling, "AVX-512 rows");
         }
     }

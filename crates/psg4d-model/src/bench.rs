@@ -35,6 +35,8 @@ pub struct TableOptions<'a> {
     pub rows: &'a [String],
     /// One run per row, the stage-1 cache, `table.md` and `table.json`.
     pub out: &'a Path,
+    /// Where the models train and run.
+    pub device: &'a crate::Device,
     /// Score on this dataset's test split (its folder and the dataset)
     /// instead of the training dataset's; the rows still train on `data`.
     /// The tables are then `table.<folder name>.md` and `.json`.
@@ -143,7 +145,7 @@ pub fn table(
     let mut results = Vec::new();
     let mut table = HEADER.to_string();
     for row in &rows {
-        let stage1 = FrontEnd::load(&row.seg)?;
+        let stage1 = FrontEnd::load(&row.seg, opts.device)?;
         let (cfg, mut tcfg) = resolve_configs(
             &stage1,
             ds.vocabulary(),
@@ -218,11 +220,12 @@ pub fn table(
             &run,
             true,
             None,
+            opts.device,
             &mut |ev| report(TableEvent::Train(ev)),
         )?;
         let train_s = train_seconds(&run.join("metrics.jsonl"));
         crate::pipeline::copy_stage1(&row.seg, &run.join("seg"))?;
-        let (net, cfg, _) = load_rel(&run)?;
+        let (net, cfg, _) = load_rel(&run, opts.device)?;
         let scored = evaluate_rel(&net, &cfg, &tcfg.infer, &test)?;
         let ceiling = stage1_ceiling(&test);
         let r = |k| recall(&scored, k);

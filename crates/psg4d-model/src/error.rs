@@ -124,3 +124,9 @@ pub(crate) fn field<T: serde::de::DeserializeOwned + Default>(
         None => Ok(T::default()),
     }
 }
+
+impl From<psg4d_kernels::sparse::SparseError> for ModelError {
+    fn from(e: psg4d_kernels::sparse::SparseError) -> Self {
+        ModelError::Input(e.0)
+    }
+}

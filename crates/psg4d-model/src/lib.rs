@@ -21,7 +21,6 @@ pub mod config_file;
 pub mod engine;
 pub mod error;
 pub mod init;
-pub mod kernels;
 pub mod mask2former;
 pub mod nn;
 pub mod pipeline;
@@ -32,5 +31,14 @@ pub mod stage1;
 pub mod tracker;
 pub mod tubes;
 
+/// The CPU kernels the layers are built from (the `psg4d-kernels` crate).
+pub use psg4d_kernels as kernels;
+
+/// The device models load onto and run on (candle's; CPU runs our
+/// kernels, any other device candle's ops).
+pub use candle_core::Device;
 pub use error::{ModelError, Result};
 pub use tracker::{tracks_graph, Segment, TrackOut, Tracker, TrackerConfig};
+
+#[cfg(test)]
+mod layer_tests;

@@ -19,7 +19,9 @@ use serde_json::Value;
 use std::path::Path;
 
 /// Either stage 1, as a run or model folder's `format` names it: the
-/// RGB-D model (pixel masks) or the cloud model (point masks).
+/// RGB-D model (pixel masks) or the cloud model (point masks). One per
+/// loaded pipeline, so the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum FrontEnd {
     Rgbd(Stage1),
     Cloud(CloudStage1),
@@ -27,10 +29,10 @@ pub enum FrontEnd {
 
 impl FrontEnd {
     /// The stage 1 of a run or model folder, by its kind.
-    pub fn load(dir: &Path) -> Result<Self> {
+    pub fn load(dir: &Path, dev: &Device) -> Result<Self> {
         match RunFolder::open(dir)?.kind {
-            RunKind::Cloud => Ok(FrontEnd::Cloud(CloudStage1::load(dir)?)),
-            _ => Ok(FrontEnd::Rgbd(Stage1::load(dir)?)),
+            RunKind::Cloud => Ok(FrontEnd::Cloud(CloudStage1::load(dir, dev)?)),
+            _ => Ok(FrontEnd::Rgbd(Stage1::load(dir, dev)?)),
         }
     }
 
@@ -100,8 +102,11 @@ pub struct Pipeline {
 
 /// The relation run of a model folder: the network, its config, its
 /// inference settings and the vocabulary it was trained on.
-fn load_relation_parts(dir: &Path) -> Result<(RelNet, RelConfig, RelInferConfig, Vocabulary)> {
-    let (rel, rel_cfg, v) = load_rel(dir)?;
+fn load_relation_parts(
+    dir: &Path,
+    dev: &Device,
+) -> Result<(RelNet, RelConfig, RelInferConfig, Vocabulary)> {
+    let (rel, rel_cfg, v) = load_rel(dir, dev)?;
     let cp = dir.join("config.json");
     let vocab: Vocabulary =
         serde_json::from_value(v.get("vocabulary").cloned().ok_or_else(|| {
@@ -146,10 +151,10 @@ fn check_fit(
 impl Pipeline {
     /// The relation run in `dir`, then its stage 1 from `dir/seg`, either
     /// kind (in that order, so a folder that is no relation run says so
-    /// first).
-    pub fn load(dir: &Path) -> Result<Self> {
-        let (rel, rel_cfg, infer, vocab) = load_relation_parts(dir)?;
-        let stage1 = FrontEnd::load(&dir.join("seg"))?;
+    /// first), both on `dev`.
+    pub fn load(dir: &Path, dev: &Device) -> Result<Self> {
+        let (rel, rel_cfg, infer, vocab) = load_relation_parts(dir, dev)?;
+        let stage1 = FrontEnd::load(&dir.join("seg"), dev)?;
         check_fit(dir, &stage1, &rel_cfg, &vocab)?;
         Ok(Pipeline {
             stage1,
@@ -186,6 +191,7 @@ impl Pipeline {
 /// relation model, and `seg/` with the stage-1 model and its
 /// post-processing and tracker settings. For tests and benchmarks of
 /// memory and speed, where the weights do not matter.
+#[allow(clippy::too_many_arguments)]
 pub fn write_untrained(
     dir: &Path,
     seg: &SegConfig,
@@ -194,6 +200,7 @@ pub fn write_untrained(
     infer: &RelInferConfig,
     vocab: &Vocabulary,
     seed: u64,
+    dev: &Device,
 ) -> Result<()> {
     use candle_nn::{VarBuilder, VarMap};
     let write = |path: &Path, v: &Value| {
@@ -203,7 +210,7 @@ pub fn write_untrained(
     let sd = dir.join("seg");
     std::fs::create_dir_all(&sd).map_err(ModelError::io(&sd))?;
     let vm = VarMap::new();
-    SegModel::new(seg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))
+    SegModel::new(seg, VarBuilder::from_varmap(&vm, DType::F32, dev))
         .map_err(ModelError::tensor("building the stage-1 model"))?;
     crate::init::seeded_init(&vm, seed).map_err(ModelError::tensor("initialising"))?;
     let wp = sd.join("model.safetensors");
@@ -213,7 +220,7 @@ pub fn write_untrained(
         &sd.join("config.json"),
         &serde_json::json!({"format": "psg4d-seg-run", "version": 1, "model": seg, "train": settings}),
     )?;
-    let (_, vm) = crate::relation::build(rel_cfg, seed)?;
+    let (_, vm) = crate::relation::build(rel_cfg, seed, dev)?;
     let wp = dir.join("model.safetensors");
     vm.save(&wp)
         .map_err(ModelError::tensor(wp.display().to_string()))?;

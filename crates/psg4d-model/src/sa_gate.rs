@@ -48,28 +48,7 @@ impl SaGate {
         let a_d = candle_nn::ops::sigmoid(&self.fc_depth.forward(&ctx)?)?
             .unsqueeze(2)?
             .unsqueeze(3)?;
-        // Inference (nothing needs a gradient) on our CPU kernels: the
-        // per-pixel parts as two passes, with the same values.
-        if crate::kernels::inference(&[r, d, &a_r, &a_d, self.gate.weight()]) {
-            let (b, c) = (r.dim(0)?, r.dim(1)?);
-            let mixed = crate::kernels::gate::cross_mix(
-                r,
-                d,
-                &a_r.reshape((b, c))?,
-                &a_d.reshape((b, c))?,
-            )?;
-            let logits = self.gate.forward(&mixed)?;
-            let (fused, rn, dn) = crate::kernels::gate::gate_fuse(r, d, &mixed, &logits)?;
-            return Ok((rn, dn, fused));
-        }
-        let r2 = (r + d.broadcast_mul(&a_d)?)?;
-        let d2 = (d + r.broadcast_mul(&a_r)?)?;
-        let logits = self.gate.forward(&Tensor::cat(&[&r2, &d2], 1)?)?;
-        let g = candle_nn::ops::softmax(&logits, 1)?;
-        let fused =
-            (r2.broadcast_mul(&g.narrow(1, 0, 1)?)? + d2.broadcast_mul(&g.narrow(1, 1, 1)?)?)?;
-        let rn = ((r + &fused)? * 0.5)?;
-        let dn = ((d + &fused)? * 0.5)?;
+        let (fused, rn, dn) = crate::kernels::gate::sa_gate_mix(r, d, &a_r, &a_d, &self.gate)?;
         Ok((rn, dn, fused))
     }
 }

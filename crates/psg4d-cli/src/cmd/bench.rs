@@ -29,7 +29,9 @@ pub fn table(a: TableArgs) -> Result<ExitCode> {
         Some(p) => Some(open_dataset(p, None)?),
         None => None,
     };
+    let device = super::device();
     let opts = TableOptions {
+        device: &device,
         data: &a.data,
         seg: &a.seg,
         seg_no_depth: a.seg_no_depth.as_deref(),

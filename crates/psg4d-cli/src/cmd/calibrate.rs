@@ -18,7 +18,7 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
         overlaps: a.overlaps.clone(),
     };
     grid.check()?;
-    let stage1 = Stage1::load(&a.model)?;
+    let stage1 = Stage1::load(&a.model, &super::device())?;
     let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
     super::check_categories(
         &stage1 as &dyn psg4d_model::tubes::TubeMaker,
@@ -135,7 +135,7 @@ fn score_points(a: &CalibrateArgs) -> Result<ExitCode> {
     if a.write {
         bail!("--write: a point-cloud model has no panoptic thresholds to store");
     }
-    let stage1 = psg4d_model::cloud::CloudStage1::load(&a.model)?;
+    let stage1 = psg4d_model::cloud::CloudStage1::load(&a.model, &super::device())?;
     let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
     super::check_categories(&stage1, &a.model, ds.as_ref(), &a.data)?;
     let ids = split_ids(a, ds.as_ref())?;

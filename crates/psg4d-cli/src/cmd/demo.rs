@@ -118,7 +118,7 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         "2. running the shipped PSG4DFormer ({}{how}) on the RGB-D frames: stage 1 (dual ResNet + SA-Gate + Mask2Former), tracking, relation model",
         model_dir.display()
     );
-    let p = psg4d_model::pipeline::Pipeline::load(&model_dir)?;
+    let p = psg4d_model::pipeline::Pipeline::load(&model_dir, &super::device())?;
     let vid = psg4d_data::native::NativeVideo::open(&video, "gta_demo_0000")?;
     let bar = Bar::new(vid.num_frames() as u64, "infer");
     let t1 = std::time::Instant::now();

@@ -25,7 +25,7 @@ fn infer(
     rerun: Option<&Path>,
 ) -> Result<ExitCode> {
     crate::rrd::check(rerun)?;
-    let p = psg4d_model::pipeline::Pipeline::load(model)?;
+    let p = psg4d_model::pipeline::Pipeline::load(model, &super::device())?;
     let input = p.stage1.input_size();
     if input.is_none() && rerun.is_some() {
         bail!("--rerun: recordings of point-modality graphs are not supported yet");

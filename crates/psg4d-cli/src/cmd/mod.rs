@@ -69,6 +69,12 @@ pub fn open_video(
     }
 }
 
+/// The device every command loads its models onto and runs them on: the
+/// CPU (our kernels). The one place the CLI chooses it.
+pub fn device() -> psg4d_model::Device {
+    psg4d_model::Device::Cpu
+}
+
 /// Refuses a stage-1 model (from `model`) whose categories differ from the
 /// dataset's (at `data`).
 pub fn check_categories(

@@ -14,7 +14,7 @@ use std::time::Duration;
 pub fn run(a: RunArgs) -> Result<ExitCode> {
     let window_s = parse_seconds(&a.window, "--window")?;
     let idle = Duration::from_secs_f64(parse_seconds(&a.idle, "--idle")?);
-    let p = psg4d_model::pipeline::Pipeline::load(&a.model)?;
+    let p = psg4d_model::pipeline::Pipeline::load(&a.model, &super::device())?;
     let video = StreamVideo::open(&a.source, idle)?;
     let fps = match a.fps.or(video.fps()) {
         Some(f) if f.is_finite() && f > 0.0 => f,

@@ -17,7 +17,7 @@ pub fn run(a: SegmentArgs) -> Result<ExitCode> {
 /// model's tubes index each frame's cloud (as `psg4d points --max-depth`
 /// with the model's depth limit makes it).
 fn segment(model: &Path, video: &Path, id: Option<&str>, out: &Path) -> Result<ExitCode> {
-    let stage1 = psg4d_model::pipeline::FrontEnd::load(model)?;
+    let stage1 = psg4d_model::pipeline::FrontEnd::load(model, &super::device())?;
     let (vid, vocab) = video_and_vocabulary(video, id, stage1.num_classes(), out)?;
     let bar = Bar::new(vid.num_frames() as u64, "segment");
     let t0 = std::time::Instant::now();

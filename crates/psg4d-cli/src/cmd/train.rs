@@ -98,7 +98,9 @@ fn train_seg(
         tcfg.optim.epochs = e;
     }
     let bar = crate::progress::steps("train");
+    let device = super::device();
     let run = SegRun {
+        device: &device,
         train_ids: &train_ids,
         val_ids: &val_ids,
         out,
@@ -185,7 +187,7 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
     let _claim = psg4d_core::io::claim_output(&a.out)?;
     let ds = crate::datasets::open_data(&a.data, None, &a.data_opts)?;
     let (train_ids, val_ids) = psg4d_data::splits::train_and_val(ds.as_ref(), &a.data)?;
-    let stage1 = FrontEnd::load(&a.seg)?;
+    let stage1 = FrontEnd::load(&a.seg, &super::device())?;
     super::check_categories(&stage1, &a.seg, ds.as_ref(), &a.data)?;
     let (cfg, mut tcfg) = psg4d_model::relation::train::resolve_configs(
         &stage1,
@@ -265,6 +267,7 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
         &a.out,
         a.resume,
         a.stop_after,
+        &super::device(),
         &mut |ev| match ev {
             Event::Loaded { train, val, steps } => {
                 bar.set_length(steps);
@@ -331,6 +334,7 @@ fn train_cloud(a: &SegArgs) -> Result<ExitCode> {
         &a.out,
         a.resume,
         a.stop_after,
+        &super::device(),
         &mut |ev| {
             match ev {
             Event::Loaded { train, val, steps } => {

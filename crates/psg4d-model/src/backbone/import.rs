@@ -70,7 +70,7 @@ pub fn load_torchvision(vm: &VarMap, path: &Path) -> Result<ImportReport> {
             let value = if branch == "backbone_depth" && key == "conv1.weight" {
                 let at = format!("{what}: {key}");
                 let (o, _, kh, kw) = t.dims4().map_err(ModelError::tensor(at.clone()))?;
-                let zeros = Tensor::zeros((o, 1, kh, kw), candle_core::DType::F32, &Device::Cpu);
+                let zeros = Tensor::zeros((o, 1, kh, kw), candle_core::DType::F32, t.device());
                 t.mean_keepdim(1)
                     .and_then(|mean| Tensor::cat(&[mean, zeros?], 1))
                     .map_err(ModelError::tensor(at))?
@@ -87,7 +87,9 @@ pub fn load_torchvision(vm: &VarMap, path: &Path) -> Result<ImportReport> {
                     ),
                 ));
             }
-            var.set(&value)
+            value
+                .to_device(var.device())
+                .and_then(|v| var.set(&v))
                 .map_err(ModelError::tensor(format!("{what}: {key}")))?;
             report.loaded += 1;
         }

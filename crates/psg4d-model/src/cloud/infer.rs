@@ -11,7 +11,7 @@ use crate::sparse::Voxels;
 use crate::sparse::NONE;
 use crate::tracker::{Segment, TrackOut, Tracker, TrackerConfig};
 use crate::{ModelError, Result};
-use candle_core::{Device, Tensor};
+use candle_core::Tensor;
 use psg4d_core::{Entity, Mask, MaskTube, Modality, PointMask, Rle, SceneGraph4D, Vocabulary};
 use psg4d_data::Video;
 
@@ -43,7 +43,7 @@ pub(crate) fn run_cloud(
     at: &str,
 ) -> Result<(Voxels, Batch, CloudOut)> {
     let vox = voxels_of(cloud, &model.cfg, at)?;
-    let batch = Batch::new(&[(vox.sites.coords(), &vox.features)], &Device::Cpu)?;
+    let batch = Batch::new(&[(vox.sites.coords(), &vox.features)], model.device())?;
     let out = model.forward_t(&batch, false)?;
     Ok((vox, batch, out))
 }

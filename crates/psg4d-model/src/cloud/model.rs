@@ -93,9 +93,16 @@ pub struct CloudModel {
     heat: (Linear, Linear),
     kfeat: Linear,
     kgen: Linear,
+    /// Where its variables live.
+    device: Device,
 }
 
 impl CloudModel {
+    /// The device of its variables.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
     pub fn new(cfg: &CloudConfig, vb: VarBuilder) -> Result<CloudModel> {
         cfg.validate().map_err(candle_core::Error::msg)?;
         let w = &cfg.widths;
@@ -118,6 +125,7 @@ impl CloudModel {
         let c0 = w[0];
         let h = vb.pp("heads");
         Ok(CloudModel {
+            device: vb.device().clone(),
             cfg: cfg.clone(),
             stem,
             enc,

@@ -32,15 +32,15 @@ pub struct CloudStage1 {
 
 impl CloudStage1 {
     /// From a cloud run or model folder.
-    pub fn load(dir: &Path) -> Result<Self> {
-        let (model, settings) = load_cloud_model(dir)?;
+    pub fn load(dir: &Path, dev: &Device) -> Result<Self> {
+        let (model, settings) = load_cloud_model(dir, dev)?;
         Ok(CloudStage1 { model, settings })
     }
 }
 
 /// The cloud model of a run or model folder (`"format":
 /// "psg4d-cloud-run"`), with its settings at inference.
-pub fn load_cloud_model(dir: &Path) -> Result<(CloudModel, CloudSettings)> {
+pub fn load_cloud_model(dir: &Path, dev: &Device) -> Result<(CloudModel, CloudSettings)> {
     let run = RunFolder::expect(dir, RunKind::Cloud)?;
     let cfg: CloudConfig = run.section("model")?;
     cfg.validate()
@@ -49,7 +49,7 @@ pub fn load_cloud_model(dir: &Path) -> Result<(CloudModel, CloudSettings)> {
     let wp = run.weights();
     crate::engine::checkpoint::check_safetensors(&wp)?;
     let bytes = std::fs::read(&wp).map_err(ModelError::io(&wp))?;
-    let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, &Device::Cpu)
+    let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, dev)
         .map_err(ModelError::tensor(wp.display().to_string()))?;
     let model = CloudModel::new(&cfg, vb)
         .map_err(|e| ModelError::invalid(&wp, format!("weights do not match config.json ({e})")))?;

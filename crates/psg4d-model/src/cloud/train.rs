@@ -371,7 +371,7 @@ impl engine::Step for CloudStep<'_> {
             .iter()
             .map(|s| (s.voxels.sites.coords(), s.voxels.features.as_slice()))
             .collect();
-        let batch = Batch::new(&frames, &Device::Cpu)?;
+        let batch = Batch::new(&frames, self.model.device())?;
         let out = self.model.forward_t(&batch, true)?;
         let refs: Vec<&CloudSample> = aug.iter().collect();
         let l = losses(&self.model, &batch, &refs, &out, &self.class_weights)
@@ -419,15 +419,15 @@ pub fn train_cloud(
     out: &Path,
     resume: bool,
     stop_after: Option<usize>,
+    dev: &Device,
     report: &mut dyn FnMut(Event<CloudVal>),
 ) -> Result<Option<CloudMetrics>> {
-    let dev = Device::Cpu;
     mcfg.validate()
         .map_err(|m| ModelError::Input(format!("point model config: {m}")))?;
     tcfg.optim.check(true)?;
     let config = json!({"format": "psg4d-cloud-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": train_ids, "val_videos": val_ids});
     let mut vm = VarMap::new();
-    let model = CloudModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))
+    let model = CloudModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, dev))
         .map_err(ModelError::tensor("building the point model"))?;
     crate::init::seeded_init(&vm, tcfg.optim.seed).map_err(ModelError::tensor("initialising"))?;
     let run = engine::Run {

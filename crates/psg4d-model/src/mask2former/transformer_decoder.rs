@@ -6,7 +6,7 @@
 //! supervision).
 
 use crate::nn::{sine_position, Attention, LayerNorm, Mlp};
-use candle_core::{DType, Module, Result, Tensor};
+use candle_core::{Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder};
 
 #[derive(Debug, Clone)]
@@ -81,69 +81,6 @@ impl TransformerDecoder {
             emb.matmul(&mask_feat.reshape((b, c, h * w))?)?
                 .reshape((b, emb.dim(1)?, h, w))?;
         Ok((class, masks))
-    }
-
-    /// Additive attention mask from mask logits resized to `h×w`: −1e4
-    /// where the previous mask is below 0.5, none for queries masked
-    /// everywhere. `valid`: where the level's cells hold the image rather
-    /// than padding (`1×1×h·w`, 1 or 0); padding is never attended to.
-    fn attention_mask(
-        masks: &Tensor,
-        h: usize,
-        w: usize,
-        valid: Option<&Tensor>,
-    ) -> Result<Tensor> {
-        let m = masks.detach();
-        let (_, _, mh, mw) = m.dims4()?;
-        // On our CPU kernels, when the masks pool evenly: one pass with
-        // exactly these values (no gradient flows here in any case).
-        if mh % h == 0 && mw % w == 0 && crate::kernels::conv::ours(&m) {
-            let flags = match valid {
-                Some(v) => Some(
-                    v.flatten_all()?
-                        .to_dtype(DType::F32)?
-                        .to_vec1::<f32>()?
-                        .iter()
-                        .map(|&x| x > 0.0)
-                        .collect(),
-                ),
-                None => None,
-            };
-            return crate::kernels::attention::pooled_attention_mask(&m, h, w, flags);
-        }
-        Self::attention_mask_from_ops(&m, h, w, valid)
-    }
-
-    /// [`TransformerDecoder::attention_mask`] from candle's ops.
-    fn attention_mask_from_ops(
-        m: &Tensor,
-        h: usize,
-        w: usize,
-        valid: Option<&Tensor>,
-    ) -> Result<Tensor> {
-        let (b, q, mh, mw) = m.dims4()?;
-        let small = if mh % h == 0 && mw % w == 0 {
-            m.avg_pool2d((mh / h, mw / w))?
-        } else {
-            m.interpolate2d(h, w)?
-        };
-        let keep = small
-            .ge(0.0)?
-            .to_dtype(DType::F32)?
-            .reshape((b, q, h * w))?;
-        let keep = match valid {
-            Some(v) => keep.broadcast_mul(v)?,
-            None => keep,
-        };
-        let any = keep.sum_keepdim(2)?.gt(0.0)?.to_dtype(DType::F32)?;
-        // Where nothing is kept, keep everything (that is not padding).
-        let keep = match valid {
-            None => keep.broadcast_mul(&any)?.broadcast_add(&(1.0 - any)?)?,
-            Some(v) => keep
-                .broadcast_mul(&any)?
-                .broadcast_add(&(1.0 - any)?.broadcast_mul(v)?)?,
-        };
-        ((keep - 1.0)? * 1e4)?.unsqueeze(1)
     }
 
     /// Decoder layer `i`: masked cross-attention to `src` (with positions
@@ -226,8 +163,12 @@ impl TransformerDecoder {
         let mut preds = vec![self.predict(&q, mask_feat)?];
         for i in 0..self.layers.len() {
             let (src, pos, h, w, valid) = &srcs[i % srcs.len()];
-            let am =
-                Self::attention_mask(&preds.last().expect("initial").1, *h, *w, valid.as_ref())?;
+            let am = crate::kernels::attention::attention_mask(
+                &preds.last().expect("initial").1,
+                *h,
+                *w,
+                valid.as_ref(),
+            )?;
             q = self.layer_forward(i, &q, &qpos, src, pos, &am)?;
             preds.push(self.predict(&q, mask_feat)?);
         }
@@ -257,8 +198,8 @@ mod tests {
             let flags: Vec<f32> = (0..h * w).map(|i| ((i % w) + 1 < w) as u8 as f32).collect();
             let valid = Tensor::from_vec(flags, (1, 1, h * w), &dev).unwrap();
             for v in [None, Some(&valid)] {
-                let fast = TransformerDecoder::attention_mask(&m, h, w, v).unwrap();
-                let ops = TransformerDecoder::attention_mask_from_ops(&m, h, w, v).unwrap();
+                let fast = crate::kernels::attention::attention_mask(&m, h, w, v).unwrap();
+                let ops = crate::kernels::attention::attention_mask_candle(&m, h, w, v).unwrap();
                 assert_eq!(fast.dims(), ops.dims());
                 let a: Vec<f32> = fast.flatten_all().unwrap().to_vec1().unwrap();
                 let b: Vec<f32> = ops.flatten_all().unwrap().to_vec1().unwrap();
@@ -286,10 +227,10 @@ mod tests {
         .unwrap();
         // The right column of cells is padding.
         let valid = Tensor::new(&[[[1f32, 0., 1., 0.]]], &dev).unwrap();
-        let am = TransformerDecoder::attention_mask(&m, 2, 2, Some(&valid)).unwrap();
+        let am = crate::kernels::attention::attention_mask(&m, 2, 2, Some(&valid)).unwrap();
         let v: Vec<f32> = am.flatten_all().unwrap().to_vec1().unwrap();
         assert_eq!(v, vec![0., -1e4, -1e4, -1e4, 0., -1e4, 0., -1e4]);
-        let plain = TransformerDecoder::attention_mask(&m, 2, 2, None).unwrap();
+        let plain = crate::kernels::attention::attention_mask(&m, 2, 2, None).unwrap();
         let v: Vec<f32> = plain.flatten_all().unwrap().to_vec1().unwrap();
         assert_eq!(v, vec![0., -1e4, -1e4, 0., 0., 0., 0., 0.]);
     }

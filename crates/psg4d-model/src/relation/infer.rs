@@ -10,7 +10,7 @@
 
 use super::tokens::{co_occurring, object_tensors, pair_tensors, Tubes};
 use super::{RelConfig, RelNet};
-use candle_core::{Device, Result};
+use candle_core::Result;
 use psg4d_core::{Relation, SceneGraph4D, Span};
 use serde::{Deserialize, Serialize};
 
@@ -167,7 +167,7 @@ pub fn relations(
     tubes: &Tubes,
     predicates: &[String],
 ) -> Result<Vec<Relation>> {
-    let dev = &Device::Cpu;
+    let dev = net.device();
     let mut pairs = co_occurring(tubes);
     if pairs.is_empty() {
         return Ok(Vec::new());

@@ -108,6 +108,14 @@ pub struct RelOutput {
 }
 
 impl RelNet {
+    /// The device of its variables (its inputs go there).
+    pub fn device(&self) -> &Device {
+        match self {
+            RelNet::Former(m) => m.device(),
+            RelNet::Sgg3d(m) => m.device(),
+        }
+    }
+
     pub fn new(cfg: &RelConfig, vb: candle_nn::VarBuilder) -> candle_core::Result<Self> {
         Ok(match cfg.variant {
             RelVariant::Sgg3d => RelNet::Sgg3d(sgg3d::Sgg3d::new(cfg, vb)?),
@@ -132,9 +140,9 @@ impl RelNet {
 }
 
 /// Builds a relation model and its variables (seeded).
-pub fn build(cfg: &RelConfig, seed: u64) -> Result<(RelNet, VarMap)> {
+pub fn build(cfg: &RelConfig, seed: u64, dev: &Device) -> Result<(RelNet, VarMap)> {
     let vm = VarMap::new();
-    let net = RelNet::new(cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))
+    let net = RelNet::new(cfg, VarBuilder::from_varmap(&vm, DType::F32, dev))
         .map_err(ModelError::tensor("building the relation model"))?;
     crate::init::seeded_init(&vm, seed).map_err(ModelError::tensor("initialising"))?;
     Ok((net, vm))
@@ -142,10 +150,10 @@ pub fn build(cfg: &RelConfig, seed: u64) -> Result<(RelNet, VarMap)> {
 
 /// A relation model from a run or model folder (`config.json` with
 /// "model", `model.safetensors`).
-pub fn load_rel(dir: &Path) -> Result<(RelNet, RelConfig, Value)> {
+pub fn load_rel(dir: &Path, dev: &Device) -> Result<(RelNet, RelConfig, Value)> {
     let run = engine::RunFolder::expect(dir, engine::RunKind::Rel)?;
     let cfg: RelConfig = run.section("model")?;
-    let (net, mut vm) = build(&cfg, 0)?;
+    let (net, mut vm) = build(&cfg, 0, dev)?;
     let wp = run.weights();
     engine::check_safetensors(&wp)?;
     vm.load(&wp)

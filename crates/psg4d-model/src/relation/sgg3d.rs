@@ -28,6 +28,11 @@ pub struct Sgg3d {
 }
 
 impl Sgg3d {
+    /// The device of its variables.
+    pub fn device(&self) -> &candle_core::Device {
+        self.input.weight().device()
+    }
+
     pub fn new(cfg: &RelConfig, vb: VarBuilder) -> Result<Self> {
         let d = cfg.hidden;
         Ok(Sgg3d {

@@ -72,6 +72,11 @@ pub struct Psg4dFormerRel {
 }
 
 impl Psg4dFormerRel {
+    /// The device of its variables.
+    pub fn device(&self) -> &candle_core::Device {
+        self.input.weight().device()
+    }
+
     pub fn new(cfg: &RelConfig, vb: VarBuilder) -> Result<Self> {
         let d = cfg.hidden;
         let layers = |n: usize, name: &str| {

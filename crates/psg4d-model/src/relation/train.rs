@@ -68,7 +68,7 @@ pub fn sample_loss(
     s: &RelSample,
     pick: &mut dyn FnMut(usize) -> usize,
 ) -> candle_core::Result<Option<Tensor>> {
-    let dev = &Device::Cpu;
+    let dev = net.device();
     // The baseline passes messages over its whole graph, so it trains on
     // every co-occurring pair, as it runs; the others on sampled negatives.
     let negatives = match cfg.variant {
@@ -255,6 +255,7 @@ pub fn train_rel(
     out: &Path,
     resume: bool,
     stop_after: Option<usize>,
+    dev: &Device,
     report: &mut dyn FnMut(Event<RelVal>),
 ) -> Result<Option<RelMetrics>> {
     tcfg.optim.check(false)?;
@@ -262,7 +263,7 @@ pub fn train_rel(
     if let (Some(c), Value::Object(e)) = (config.as_object_mut(), extra) {
         c.extend(e);
     }
-    let (net, mut vm) = build(cfg, tcfg.optim.seed)?;
+    let (net, mut vm) = build(cfg, tcfg.optim.seed, dev)?;
     let run = engine::Run {
         out,
         config: &config,

@@ -10,15 +10,13 @@
 //! ([`Sites::downsample`]), and inverse convolutions come back up over the
 //! transposed rules ([`Rulebook::transposed`]).
 
-pub mod conv;
-pub mod coords;
 pub mod nn;
-pub mod simd;
 pub mod voxelize;
 
-pub use conv::{set_simd, sparse_conv, sparse_conv_grads};
-pub use coords::{Coord, Rulebook, Sites, NONE};
 pub use nn::{ConvBnRelu, SparseBatchNorm, SparseConv3d};
+/// The kernels, from `psg4d-kernels`.
+pub use psg4d_kernels::sparse::{conv, coords, simd};
+pub use psg4d_kernels::sparse::{sparse_conv, sparse_conv_grads, Coord, Rulebook, Sites, NONE};
 pub use voxelize::{voxelize, Voxels};
 
 #[cfg(test)]

@@ -35,6 +35,8 @@ pub struct SegModel {
     depth: Option<(ResNet, Vec<SaGate>)>,
     pixel: PixelDecoder,
     decoder: TransformerDecoder,
+    /// Where its variables live (every input it makes goes there).
+    device: candle_core::Device,
 }
 
 /// Every layer's `(class logits, mask logits at 1/4)` and the final query
@@ -45,6 +47,11 @@ pub struct SegOutput {
 }
 
 impl SegModel {
+    /// The device of its variables.
+    pub fn device(&self) -> &candle_core::Device {
+        &self.device
+    }
+
     pub fn new(cfg: &SegConfig, vb: VarBuilder) -> Result<Self> {
         if cfg.input_size.contains(&0) {
             bail!(
@@ -64,6 +71,7 @@ impl SegModel {
         };
         let ch = [0, 1, 2, 3].map(|s| cfg.stage_channels(s));
         Ok(SegModel {
+            device: vb.device().clone(),
             cfg: cfg.clone(),
             rgb,
             depth,

@@ -18,13 +18,12 @@ use std::path::Path;
 /// A model and its weights in a run or model folder (`config.json`,
 /// `model.safetensors`), for inference: the weights are plain tensors, so
 /// no autograd graph is built as frames run through it.
-pub fn load_model(dir: &Path) -> Result<(SegModel, SegConfig)> {
-    load_run(&RunFolder::expect(dir, RunKind::Seg)?)
+pub fn load_model(dir: &Path, dev: &Device) -> Result<(SegModel, SegConfig)> {
+    load_run(&RunFolder::expect(dir, RunKind::Seg)?, dev)
 }
 
 /// The model of a checked stage-1 run folder.
-fn load_run(run: &RunFolder) -> Result<(SegModel, SegConfig)> {
-    let dev = &Device::Cpu;
+fn load_run(run: &RunFolder, dev: &Device) -> Result<(SegModel, SegConfig)> {
     let cfg: SegConfig = run.section("model")?;
     let wp = run.weights();
     check_safetensors(&wp)?;
@@ -80,7 +79,7 @@ impl FramePool {
 
 /// The network on frame `t` of a video (resized to the model's input).
 pub fn forward_frame(model: &SegModel, video: &dyn psg4d_data::Video, t: u32) -> Result<SegOutput> {
-    let dev = &Device::Cpu;
+    let dev = model.device();
     let (rgb, depth) = inputs(video, t, &model.cfg)?;
     let [ih, iw] = model.cfg.input_size;
     let r = Tensor::from_vec(rgb, (1, 3, ih, iw), dev).map_err(ModelError::tensor("input"))?;
@@ -222,19 +221,10 @@ pub fn segment_centroids(
 /// Stage 1's settings at inference: post-processing and tracking. Run
 /// folders keep them in their `"train"` section, beside the settings
 /// training used (so a model folder holds one copy of each number).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Stage1Settings {
     pub panoptic: PanopticConfig,
     pub tracker: TrackerConfig,
-}
-
-impl Default for Stage1Settings {
-    fn default() -> Self {
-        Stage1Settings {
-            panoptic: PanopticConfig::default(),
-            tracker: TrackerConfig::default(),
-        }
-    }
 }
 
 /// A stage-1 model with its post-processing and tracker settings.
@@ -245,9 +235,9 @@ pub struct Stage1 {
 
 impl Stage1 {
     /// From a stage-1 run or model folder.
-    pub fn load(dir: &Path) -> Result<Self> {
+    pub fn load(dir: &Path, dev: &Device) -> Result<Self> {
         let run = RunFolder::expect(dir, RunKind::Seg)?;
-        let (model, _cfg) = load_run(&run)?;
+        let (model, _cfg) = load_run(&run, dev)?;
         let settings = run.section_or_default("train")?;
         Ok(Stage1 { model, settings })
     }

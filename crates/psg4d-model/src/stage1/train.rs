@@ -218,7 +218,7 @@ impl SegStep<'_> {
         range: std::ops::Range<usize>,
         step: u64,
     ) -> Result<Tensor> {
-        let dev = &Device::Cpu;
+        let dev = self.model.device();
         let part = &aug[range.clone()];
         let refs: Vec<&Sample> = part.iter().collect();
         let (r, d) = batch(&refs, self.cfg, dev).map_err(ModelError::tensor("batch"))?;
@@ -391,6 +391,8 @@ pub struct SegRun<'a> {
     /// A stage-1 model or run folder of the same architecture whose
     /// weights replace the initialisation (fine-tuning).
     pub init: Option<&'a Path>,
+    /// Where the model trains.
+    pub device: &'a Device,
 }
 
 /// What a stage-1 training invocation did.
@@ -412,7 +414,7 @@ pub fn train_seg(
     report: &mut dyn FnMut(Event<SegVal>),
 ) -> Result<SegTrained> {
     tcfg.check()?;
-    let dev = Device::Cpu;
+    let dev = run.device.clone();
     let mut config = json!({"format": "psg4d-seg-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": run.train_ids, "val_videos": run.val_ids});
     if let Some(p) = run.init {
         config["init"] = json!(p.display().to_string());

@@ -10,10 +10,13 @@ use psg4d_sim::{write::OutLayout, Preset, SimConfig};
 use std::path::Path;
 
 fn committed_model() -> Stage1 {
-    Stage1::load(Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../models/hoi_rgbd_160"
-    )))
+    Stage1::load(
+        Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../models/hoi_rgbd_160"
+        )),
+        &candle_core::Device::Cpu,
+    )
     .unwrap()
 }
 

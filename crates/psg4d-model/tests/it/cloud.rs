@@ -9,6 +9,7 @@ use psg4d_model::cloud::{
     load_cloud_model, segment_cloud_video, train_cloud, CloudConfig, CloudTrainConfig,
 };
 use psg4d_model::engine::Event;
+use psg4d_model::engine::OptimConfig;
 use psg4d_model::sparse::NONE;
 use psg4d_sim::{write::OutLayout, Preset, SimConfig};
 use std::collections::HashMap;
@@ -94,10 +95,13 @@ fn training_is_deterministic_lowers_the_loss_and_writes_point_graphs() {
         psg4d_data::splits::train_and_val(ds.as_ref(), &d.path().join("data")).unwrap();
     let cfg = config(ds.as_ref());
     let tcfg = CloudTrainConfig {
-        epochs: 3,
+        optim: OptimConfig {
+            epochs: 3,
+            warmup_steps: 2,
+            ..CloudTrainConfig::default().optim
+        },
         frame_stride: 1,
         val_videos: 1,
-        warmup_steps: 2,
         ..CloudTrainConfig::default()
     };
     let run = |out: &std::path::Path| {
@@ -111,6 +115,7 @@ fn training_is_deterministic_lowers_the_loss_and_writes_point_graphs() {
             out,
             false,
             None,
+            &candle_core::Device::Cpu,
             &mut |e| {
                 if let Event::Epoch(m) = e {
                     losses.push(m.loss);
@@ -128,7 +133,7 @@ fn training_is_deterministic_lowers_the_loss_and_writes_point_graphs() {
     let bytes = |p: &std::path::Path| std::fs::read(p.join("model.safetensors")).unwrap();
     assert_eq!(bytes(&a), bytes(&b), "same seed, same weights");
 
-    let (model, t) = load_cloud_model(&a).unwrap();
+    let (model, t) = load_cloud_model(&a, &candle_core::Device::Cpu).unwrap();
     let video = ds.video(&val[0]).unwrap();
     let (g, tracks) = segment_cloud_video(
         &model,
@@ -154,7 +159,7 @@ fn training_is_deterministic_lowers_the_loss_and_writes_point_graphs() {
         }
     }
     // A point model where an RGB-D one is needed, and the reverse.
-    let e = psg4d_model::stage1::segment::load_model(&a)
+    let e = psg4d_model::stage1::segment::load_model(&a, &candle_core::Device::Cpu)
         .err()
         .unwrap()
         .to_string();
@@ -179,6 +184,7 @@ fn bad_input_is_an_error_that_names_the_problem() {
         &out,
         false,
         None,
+        &candle_core::Device::Cpu,
         &mut |_| {},
     )
     .unwrap_err()
@@ -214,7 +220,10 @@ fn bad_input_is_an_error_that_names_the_problem() {
         r#"{"format": "psg4d-seg-run", "version": 1}"#,
     )
     .unwrap();
-    let e = load_cloud_model(&out).err().unwrap().to_string();
+    let e = load_cloud_model(&out, &candle_core::Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.ends_with("format: expected \"psg4d-cloud-run\", found \"psg4d-seg-run\" (a stage-1 model where a point-cloud stage-1 model is needed)"), "{e}");
 }
 

@@ -9,6 +9,7 @@ use candle_nn::{VarBuilder, VarMap};
 use psg4d_core::Rng;
 use psg4d_core::SceneGraph4D;
 use psg4d_model::engine::Event;
+use psg4d_model::engine::OptimConfig;
 use psg4d_model::relation::load_rel;
 use psg4d_model::relation::samples::RelSample;
 use psg4d_model::relation::targets::{span_iou, targets, Association};
@@ -92,9 +93,12 @@ fn losses(variant: RelVariant) -> Vec<f64> {
     let mut rng = Rng::new(1);
     let s: Vec<RelSample> = gts.iter().map(|g| sample(g, &cfg, &mut rng)).collect();
     let tcfg = RelTrainConfig {
-        epochs: 12,
-        warmup_steps: 3,
-        lr: 3e-3,
+        optim: OptimConfig {
+            epochs: 12,
+            warmup_steps: 3,
+            lr: 3e-3,
+            ..RelTrainConfig::default().optim
+        },
         ..Default::default()
     };
     let dir = tempfile::tempdir().unwrap();
@@ -108,6 +112,7 @@ fn losses(variant: RelVariant) -> Vec<f64> {
         dir.path(),
         false,
         None,
+        &candle_core::Device::Cpu,
         &mut |e| {
             if let Event::Step { loss, .. } = e {
                 steps.push(loss as f64)
@@ -127,10 +132,10 @@ fn losses(variant: RelVariant) -> Vec<f64> {
     assert_eq!(per_epoch.len(), 12);
     assert_eq!(steps.len(), 36);
     // Reload: identical outputs to the trained weights' evaluation.
-    let (net, cfg2, _) = load_rel(dir.path()).unwrap();
+    let (net, cfg2, _) = load_rel(dir.path(), &candle_core::Device::Cpu).unwrap();
     assert_eq!(cfg2, cfg);
     let a = psg4d_model::relation::train::predict(&net, &cfg, &tcfg.infer, &s[0]).unwrap();
-    let (net_b, _, _) = load_rel(dir.path()).unwrap();
+    let (net_b, _, _) = load_rel(dir.path(), &candle_core::Device::Cpu).unwrap();
     let b = psg4d_model::relation::train::predict(&net_b, &cfg, &tcfg.infer, &s[0]).unwrap();
     assert_eq!(a, b);
     per_epoch
@@ -341,8 +346,11 @@ fn a_resumed_run_ends_with_the_same_weights_as_a_straight_one() {
     let mut rng = Rng::new(1);
     let s: Vec<RelSample> = gts.iter().map(|g| sample(g, &cfg, &mut rng)).collect();
     let tcfg = RelTrainConfig {
-        epochs: 4,
-        warmup_steps: 2,
+        optim: OptimConfig {
+            epochs: 4,
+            warmup_steps: 2,
+            ..RelTrainConfig::default().optim
+        },
         ..Default::default()
     };
     let extra = serde_json::json!({"vocabulary": gts[0].vocabulary});
@@ -357,6 +365,7 @@ fn a_resumed_run_ends_with_the_same_weights_as_a_straight_one() {
             dir,
             resume,
             stop,
+            &candle_core::Device::Cpu,
             &mut |_| {},
         )
         .unwrap()
@@ -386,7 +395,10 @@ fn a_resumed_run_ends_with_the_same_weights_as_a_straight_one() {
     assert_eq!((lines(a.path()), lines(b.path())), (4, 4));
     // Other options refuse to resume.
     let other = RelTrainConfig {
-        lr: 5e-4,
+        optim: OptimConfig {
+            lr: 5e-4,
+            ..tcfg.optim.clone()
+        },
         ..tcfg.clone()
     };
     let err = train_rel(
@@ -398,6 +410,7 @@ fn a_resumed_run_ends_with_the_same_weights_as_a_straight_one() {
         b.path(),
         true,
         None,
+        &candle_core::Device::Cpu,
         &mut |_| {},
     )
     .unwrap_err()

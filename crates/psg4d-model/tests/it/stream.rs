@@ -2,6 +2,7 @@
 //! jitter, repeat factors counted from the panoptic maps, and a frame that
 //! cannot be read during training named in the error.
 
+use psg4d_model::engine::OptimConfig;
 use psg4d_model::engine::Rng;
 use psg4d_model::stage1::data::{class_map, frame_sample, Crop};
 use psg4d_model::stage1::stream::{FrameIndex, FrameLoader};
@@ -194,7 +195,10 @@ fn crop_prob_mixes_whole_frames_and_crops() {
 fn batch_splits_must_be_between_one_and_the_batch_size() {
     for (n, ok) in [(0, false), (1, true), (4, true), (5, false)] {
         let c = TrainConfig {
-            batch_size: 4,
+            optim: OptimConfig {
+                batch_size: Some(4),
+                ..TrainConfig::default().optim
+            },
             batch_splits: Some(n),
             ..TrainConfig::default()
         };
@@ -267,8 +271,11 @@ fn a_frame_that_cannot_be_read_during_training_is_named() {
     std::fs::remove_file(&lost).unwrap();
     let cfg = tiny(ds.vocabulary().num_categories());
     let tcfg = TrainConfig {
-        epochs: 1,
-        batch_size: 2,
+        optim: OptimConfig {
+            epochs: 1,
+            batch_size: Some(2),
+            ..TrainConfig::default().optim
+        },
         frame_stride: 2,
         val_videos: 0,
         crop_scale: Some([0.5, 1.5]),
@@ -276,6 +283,7 @@ fn a_frame_that_cannot_be_read_during_training_is_named() {
     };
     let out = d.path().join("run");
     let run = SegRun {
+        device: &candle_core::Device::Cpu,
         train_ids: &ids,
         val_ids: &[],
         out: &out,

@@ -7,7 +7,7 @@
 //! which with its backward took about a fifth of a `cpu_small` training
 //! step.
 
-use super::norm::Real;
+use crate::scalar::Float;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
@@ -31,7 +31,7 @@ impl Pool {
     }
 
     /// Flat index (in the plane) of the window's first maximum.
-    fn argmax<T: Real>(&self, plane: &[T], (h, w): (usize, usize), oy: usize, ox: usize) -> usize {
+    fn argmax<T: Float>(&self, plane: &[T], (h, w): (usize, usize), oy: usize, ox: usize) -> usize {
         let (y0, x0) = (
             (oy * self.stride) as isize - self.pad as isize,
             (ox * self.stride) as isize - self.pad as isize,
@@ -73,7 +73,7 @@ fn window(p: Pool, o: usize, n: usize) -> (usize, usize) {
 
 /// Whether `v` holds a NaN: a pass without an early exit, which
 /// vectorises (an `any` stops at the first NaN but compares one by one).
-fn has_nan<T: Real>(v: &[T]) -> bool {
+fn has_nan<T: Float>(v: &[T]) -> bool {
     #[allow(clippy::eq_op)]
     v.chunks(64)
         .any(|c| c.iter().fold(false, |a, &x| a | (x != x)))
@@ -81,7 +81,7 @@ fn has_nan<T: Real>(v: &[T]) -> bool {
 
 /// `v` replaces the running maximum `b`: larger, or the first NaN.
 #[inline]
-fn better<T: Real>(v: T, b: T) -> bool {
+fn better<T: Float>(v: T, b: T) -> bool {
     #[allow(clippy::eq_op)]
     let (v_nan, b_nan) = (v != v, b != b);
     !b_nan && (v > b || v_nan)
@@ -93,11 +93,11 @@ fn better<T: Real>(v: T, b: T) -> bool {
 /// the same value, as scanning each window; a strict `>` keeps the first
 /// of equal values, −0 before +0 included). A plane with a NaN scans each
 /// window as the backward pass does (the first NaN wins).
-fn forward<T: Real>(x: &[T], p: Pool, (h, w): (usize, usize), (oh, ow): (usize, usize)) -> Vec<T> {
+fn forward<T: Float>(x: &[T], p: Pool, (h, w): (usize, usize), (oh, ow): (usize, usize)) -> Vec<T> {
     let mut y = vec![T::default(); x.len() / (h * w) * oh * ow];
     let xs: Vec<(usize, usize)> = (0..ow).map(|o| window(p, o, w)).collect();
     #[inline(always)]
-    fn keep_first_max<T: Real>(b: T, e: T) -> T {
+    fn keep_first_max<T: Float>(b: T, e: T) -> T {
         if e > b {
             e
         } else {
@@ -169,7 +169,7 @@ fn forward<T: Real>(x: &[T], p: Pool, (h, w): (usize, usize), (oh, ow): (usize, 
     y
 }
 
-fn backward<T: Real>(
+fn backward<T: Float>(
     x: &[T],
     dy: &[T],
     p: Pool,
@@ -283,44 +283,6 @@ pub fn max_pool2d(x: &Tensor, k: usize, stride: usize, pad: usize) -> Result<Ten
 mod tests {
     use super::*;
     use candle_core::{Device, Var};
-
-    fn rand(dims: &[usize], seed: u64) -> Tensor {
-        crate::kernels::testing::rand(dims, seed, -1.0, 1.0)
-    }
-
-    #[test]
-    fn equals_the_nine_view_pool_and_its_gradient_is_exact() {
-        for dims in [[2, 3, 8, 10], [1, 2, 7, 9], [1, 1, 15, 20]] {
-            let x = Var::from_tensor(&rand(&dims, 1)).unwrap();
-            let ours = max_pool2d(x.as_tensor(), 3, 2, 1).unwrap();
-            let old = crate::backbone::resnet::max_pool_3x3_s2_reference(x.as_tensor()).unwrap();
-            assert_eq!(ours.dims(), old.dims());
-            let (a, b): (Vec<f64>, Vec<f64>) = (
-                ours.flatten_all().unwrap().to_vec1().unwrap(),
-                old.flatten_all().unwrap().to_vec1().unwrap(),
-            );
-            assert_eq!(a, b, "{dims:?}");
-            // Random inputs have no ties: both gradients agree exactly.
-            let r = rand(ours.dims(), 2);
-            let ga = (ours * &r).unwrap().sum_all().unwrap().backward().unwrap();
-            let gb = (old * &r).unwrap().sum_all().unwrap().backward().unwrap();
-            let (ga, gb): (Vec<f64>, Vec<f64>) = (
-                ga.get(&x)
-                    .unwrap()
-                    .flatten_all()
-                    .unwrap()
-                    .to_vec1()
-                    .unwrap(),
-                gb.get(&x)
-                    .unwrap()
-                    .flatten_all()
-                    .unwrap()
-                    .to_vec1()
-                    .unwrap(),
-            );
-            assert_eq!(ga, gb, "{dims:?}");
-        }
-    }
 
     /// The two-pass forward picks the element the backward's window scan
     /// picks, bit for bit, on inputs full of ties (−0 against +0) and NaNs,

@@ -16,7 +16,7 @@
 
 use super::coords::{Rulebook, NONE};
 use super::simd;
-use crate::kernels::conv::{dispatch, matmul, Float, Mat};
+use crate::conv::{dispatch, matmul, Float, Mat};
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -119,17 +119,9 @@ fn gather_gemm<T: Float>(
     )
 }
 
-static SIMD: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
-
-/// Turns the single-precision kernels of [`simd`] off (or back on) for the
-/// whole process, so a benchmark can time the GEMM path beside them.
-pub fn set_simd(enabled: bool) {
-    SIMD.store(enabled, std::sync::atomic::Ordering::Relaxed);
-}
-
 /// Whether the kernels of [`simd`] run for `cout` output channels.
 fn use_simd(cout: usize) -> bool {
-    SIMD.load(std::sync::atomic::Ordering::Relaxed) && simd::available(cout)
+    crate::kernels().simd && simd::available(cout)
 }
 
 /// Whether the forward pass (or input gradient) runs [`simd::pair_rows`]

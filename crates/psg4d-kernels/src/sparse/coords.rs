@@ -2,10 +2,23 @@
 //! from a site to its row in the feature matrix, and the rule books that
 //! say, for every output site and kernel offset, which input row feeds it.
 
-use crate::{ModelError, Result};
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 use std::sync::Arc;
+
+/// Sites or a rule book that cannot be built, with the reason.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SparseError(pub String);
+
+impl std::fmt::Display for SparseError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for SparseError {}
+
+type Result<T> = std::result::Result<T, SparseError>;
 
 /// One active site: `[batch, x, y, z]`, in voxels of the tensor's stride.
 pub type Coord = [i32; 4];
@@ -31,7 +44,7 @@ fn key(c: Coord) -> u64 {
 /// SplitMix64's finaliser over the packed key: the keys of neighbouring
 /// sites differ in few bits, so the default SipHash is slower for nothing.
 #[derive(Default)]
-pub(crate) struct KeyHasher(u64);
+pub struct KeyHasher(u64);
 
 impl Hasher for KeyHasher {
     fn finish(&self) -> u64 {
@@ -65,7 +78,7 @@ impl Sites {
     /// `0..=MAX_COORD`, and on more than `u32::MAX - 1` sites.
     pub fn new(coords: Vec<Coord>) -> Result<Sites> {
         if coords.len() >= NONE as usize {
-            return Err(ModelError::Input(format!(
+            return Err(SparseError(format!(
                 "sparse sites: at most {} sites, got {}",
                 NONE - 1,
                 coords.len()
@@ -74,12 +87,12 @@ impl Sites {
         let mut map = Map::with_capacity_and_hasher(coords.len(), Default::default());
         for (row, &c) in coords.iter().enumerate() {
             if !in_range(c) {
-                return Err(ModelError::Input(format!(
+                return Err(SparseError(format!(
                     "sparse sites: site {row} is {c:?}; expected a batch index in 0..={MAX_COORD} and x, y, z within ±{MAX_COORD} (use a larger voxel size)"
                 )));
             }
             if let Some(first) = map.insert(key(c), row as u32) {
-                return Err(ModelError::Input(format!(
+                return Err(SparseError(format!(
                     "sparse sites: site {row} repeats site {first}, {c:?}"
                 )));
             }
@@ -112,7 +125,7 @@ impl Sites {
     /// `dilation`, x slowest and z fastest.
     pub fn submanifold(&self, kernel: usize, dilation: usize) -> Result<Rulebook> {
         if kernel.is_multiple_of(2) || dilation == 0 {
-            return Err(ModelError::Input(format!(
+            return Err(SparseError(format!(
                 "submanifold convolution: expected an odd kernel and a positive dilation, got kernel {kernel}, dilation {dilation}"
             )));
         }
@@ -142,7 +155,7 @@ impl Sites {
     /// in order of their first input.
     pub fn downsample(&self, s: usize) -> Result<(Sites, Rulebook)> {
         if s < 2 {
-            return Err(ModelError::Input(format!(
+            return Err(SparseError(format!(
                 "strided sparse convolution: expected a stride of at least 2, got {s}"
             )));
         }
@@ -275,25 +288,25 @@ impl Rulebook {
         self.pairs.iter().map(Vec::len).sum()
     }
 
-    pub(crate) fn out_nbr(&self) -> &[u32] {
+    pub fn out_nbr(&self) -> &[u32] {
         &self.out_nbr
     }
 
-    pub(crate) fn in_nbr(&self) -> &[u32] {
+    pub fn in_nbr(&self) -> &[u32] {
         &self.in_nbr
     }
 
-    pub(crate) fn pairs(&self, t: usize) -> &[(u32, u32)] {
+    pub fn pairs(&self, t: usize) -> &[(u32, u32)] {
         &self.pairs[t]
     }
 
     /// Per offset, the `(input, output)` pairs by input row.
-    pub(crate) fn rev_pairs(&self) -> &[Vec<(u32, u32)>] {
+    pub fn rev_pairs(&self) -> &[Vec<(u32, u32)>] {
         &self.rev_pairs
     }
 
     /// Per offset, the `(output, input)` pairs by output row.
-    pub(crate) fn all_pairs(&self) -> &[Vec<(u32, u32)>] {
+    pub fn all_pairs(&self) -> &[Vec<(u32, u32)>] {
         &self.pairs
     }
 

@@ -13,8 +13,8 @@
 //!   previous layer's mask logits in one pass, with exactly the ops'
 //!   values.
 
-use super::norm::Real;
-use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+use crate::scalar::Float;
+use candle_core::{CpuStorage, CustomOp3, DType, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 /// `(q, k, v)` → attention output, `heads` heads, with an optional
@@ -37,7 +37,7 @@ fn dims3(l: &Layout, what: &str) -> Result<[usize; 3]> {
 /// heads), each row's softmax, and `P·V_h` as a second GEMM written into
 /// the head's columns of the output. The image-heads run over the threads,
 /// each GEMM on one.
-fn run<T: Real>(
+fn run<T: Float>(
     q: &[T],
     k: &[T],
     v: &[T],
@@ -116,7 +116,7 @@ const LANES: usize = 8;
 
 /// `s ← e^(s − max s)` and `1 / Σ s`: a row's unnormalised softmax
 /// weights and their normaliser.
-fn softmax_weights<T: Real>(s: &mut [T]) -> T {
+fn softmax_weights<T: Float>(s: &mut [T]) -> T {
     let mut max = [T::NEG_INFINITY; LANES];
     let mut chunks = s.chunks_exact(LANES);
     for c in &mut chunks {
@@ -258,7 +258,7 @@ impl CustomOp3 for LinearOp {
         }
         let m: usize = lead.iter().product();
         let relu = self.relu;
-        fn run<T: Real>(
+        fn run<T: Float>(
             x: &[T],
             w: &[T],
             b: &[T],
@@ -351,7 +351,7 @@ impl CustomOp3 for LayerNormOp {
         /// Per row, candle's `mean_keepdim` (a sum in order, times `1/d`
         /// as an affine map), the centred row, its mean square the same
         /// way, `√(var·1 + ε)`, the quotient, `·γ`, `+β`.
-        fn run<T: Real>(x: &[T], g: &[T], b: &[T], d: usize) -> Vec<T> {
+        fn run<T: Float>(x: &[T], g: &[T], b: &[T], d: usize) -> Vec<T> {
             let z = T::default();
             let inv = T::of_f64(1.0 / d as f64);
             let eps = T::of_f64(1e-5);
@@ -427,7 +427,7 @@ impl candle_core::CustomOp1 for MaskPoolOp {
         }
         let (kh, kw) = (mh / h, mw / w);
         let valid = self.valid.as_deref();
-        fn run<T: Real>(
+        fn run<T: Float>(
             x: &[T],
             (mh, mw, h, w, kh, kw): (usize, usize, usize, usize, usize, usize),
             valid: Option<&[bool]>,
@@ -470,6 +470,70 @@ impl candle_core::CustomOp1 for MaskPoolOp {
         )?;
         Ok((out, Shape::from((b, 1, q, h * w))))
     }
+}
+
+/// Additive attention mask from mask logits resized to `h×w`: −1e4
+/// where the previous mask is below 0.5, none for queries masked
+/// everywhere. `valid`: where the level's cells hold the image rather
+/// than padding (`1×1×h·w`, 1 or 0); padding is never attended to.
+pub fn attention_mask(
+    masks: &Tensor,
+    h: usize,
+    w: usize,
+    valid: Option<&Tensor>,
+) -> Result<Tensor> {
+    let m = masks.detach();
+    let (_, _, mh, mw) = m.dims4()?;
+    // On our CPU kernels, when the masks pool evenly: one pass with
+    // exactly these values (no gradient flows here in any case).
+    if mh % h == 0 && mw % w == 0 && crate::conv::ours(&m) {
+        let flags = match valid {
+            Some(v) => Some(
+                v.flatten_all()?
+                    .to_dtype(DType::F32)?
+                    .to_vec1::<f32>()?
+                    .iter()
+                    .map(|&x| x > 0.0)
+                    .collect(),
+            ),
+            None => None,
+        };
+        return pooled_attention_mask(&m, h, w, flags);
+    }
+    attention_mask_candle(&m, h, w, valid)
+}
+
+/// [`attention_mask`] from candle's ops (any device; the values of the
+/// pooled kernel, test in psg4d-model).
+pub fn attention_mask_candle(
+    m: &Tensor,
+    h: usize,
+    w: usize,
+    valid: Option<&Tensor>,
+) -> Result<Tensor> {
+    let (b, q, mh, mw) = m.dims4()?;
+    let small = if mh % h == 0 && mw % w == 0 {
+        m.avg_pool2d((mh / h, mw / w))?
+    } else {
+        m.interpolate2d(h, w)?
+    };
+    let keep = small
+        .ge(0.0)?
+        .to_dtype(DType::F32)?
+        .reshape((b, q, h * w))?;
+    let keep = match valid {
+        Some(v) => keep.broadcast_mul(v)?,
+        None => keep,
+    };
+    let any = keep.sum_keepdim(2)?.gt(0.0)?.to_dtype(DType::F32)?;
+    // Where nothing is kept, keep everything (that is not padding).
+    let keep = match valid {
+        None => keep.broadcast_mul(&any)?.broadcast_add(&(1.0 - any)?)?,
+        Some(v) => keep
+            .broadcast_mul(&any)?
+            .broadcast_add(&(1.0 - any)?.broadcast_mul(v)?)?,
+    };
+    ((keep - 1.0)? * 1e4)?.unsqueeze(1)
 }
 
 /// The attention mask of [`MaskPoolOp`] for logits `B×Q×MH×MW` whose size

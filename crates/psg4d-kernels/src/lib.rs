@@ -1,15 +1,101 @@
-//! Our CPU ops with forward and backward, where candle's are slow or wrong
-//! for this model (measured in `benches/kernels.rs`).
+//! psg4d's CPU kernels on candle, in the spirit of candle-core under
+//! candle-nn: the ops where candle's are slow or wrong for psg4d's models
+//! (measured in psg4d-model's `benches/kernels.rs` and `benches/sparse.rs`),
+//! each with forward and backward.
+//!
+//! - dense: convolution (`conv`: im2col, tiling, the op, the layer),
+//!   batch norm (`norm`), convolution + batch norm (+ residual, ReLU) as
+//!   one op (`fused`), max pooling (`pool`), nearest resize (`resize`),
+//!   the SA-Gate's mixing (`gate`), attention, layer norm and linear
+//!   layers for inference (`attention`);
+//! - sparse 3-D convolution over rule books (`sparse`);
+//! - the optimiser's in-place AdamW update (`optim`);
+//! - what they share: one scalar trait (`scalar`), the GEMM dispatch
+//!   (`gemm`), the allocator tuning ([`retain_freed_memory`]).
+//!
+//! **The device seam.** Every op runs our kernel on a CPU tensor of f32 or
+//! f64 and candle's own ops on any other tensor (a CUDA or Metal device,
+//! another dtype), so a model built on these ops runs wherever candle
+//! does. Each op's candle path is public (`*_candle`, or a [`Kernels`]
+//! choice) and tested on CPU against the fast path.
 
 pub mod attention;
 pub mod conv;
 pub mod fused;
 pub mod gate;
+pub mod gemm;
 pub mod norm;
+pub mod optim;
+
 pub mod pool;
 pub mod resize;
+pub mod scalar;
+pub mod sparse;
 
 pub use conv::{conv2d, Conv2d, ConvParams};
+pub use scalar::Float;
+
+/// Which implementation the ops of this crate run, for the ops called on
+/// the current thread (see [`with_kernels`]). Our kernels only ever run on
+/// CPU tensors of f32 or f64; everything else takes candle's ops whatever
+/// the choice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Kernels {
+    /// Our kernels where they apply; `false`: candle's own ops everywhere
+    /// (the path a non-CPU device takes).
+    pub ours: bool,
+    /// Convolution + batch norm (+ residual, ReLU) as one op in training;
+    /// `false`: the layers compose the separate ops.
+    pub fused: bool,
+    /// The single-precision register kernels of sparse convolution;
+    /// `false`: its GEMM path.
+    pub simd: bool,
+}
+
+impl Kernels {
+    /// Every fast path (the default).
+    pub const FAST: Kernels = Kernels {
+        ours: true,
+        fused: true,
+        simd: true,
+    };
+    /// Our kernels, each layer from separate ops.
+    pub const SEPARATE: Kernels = Kernels {
+        ours: true,
+        fused: false,
+        simd: true,
+    };
+    /// candle's ops only, as on a device our kernels do not cover.
+    pub const CANDLE: Kernels = Kernels {
+        ours: false,
+        fused: false,
+        simd: false,
+    };
+}
+
+thread_local! {
+    static CHOSEN: std::cell::Cell<Kernels> = const { std::cell::Cell::new(Kernels::FAST) };
+}
+
+/// Runs `f` with the ops it calls on this thread taking `k`'s paths, then
+/// restores the previous choice (also when `f` panics). For benchmarks and
+/// tests that time or compare a path against another in one process;
+/// other threads (and the default everywhere) keep [`Kernels::FAST`].
+pub fn with_kernels<R>(k: Kernels, f: impl FnOnce() -> R) -> R {
+    struct Restore(Kernels);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            CHOSEN.with(|c| c.set(self.0));
+        }
+    }
+    let _restore = Restore(CHOSEN.with(|c| c.replace(k)));
+    f()
+}
+
+/// The choice in force on this thread.
+pub fn kernels() -> Kernels {
+    CHOSEN.with(|c| c.get())
+}
 
 /// Tells the C allocator to keep freed memory for the next allocation
 /// instead of handing it back to the kernel (glibc on Linux; elsewhere
@@ -41,13 +127,13 @@ pub fn retain_freed_memory() {
 /// them needs a gradient (plain weights, as a model loaded from a file
 /// has, and inputs computed from such), and the first is one our CPU
 /// kernels take.
-pub(crate) fn inference(ts: &[&candle_core::Tensor]) -> bool {
+pub fn inference(ts: &[&candle_core::Tensor]) -> bool {
     ts.iter().all(|t| !t.track_op()) && ts.first().is_some_and(|t| conv::ours(t))
 }
 
 /// The elements of a contiguous operand (our ops make their inputs
 /// contiguous before they run).
-pub(crate) fn contiguous<'a, T>(
+pub fn contiguous<'a, T>(
     v: &'a [T],
     l: &candle_core::Layout,
     op: &str,
@@ -59,7 +145,7 @@ pub(crate) fn contiguous<'a, T>(
 }
 
 /// The `B×C×H×W` sizes of an operand of `op`.
-pub(crate) fn dims4(l: &candle_core::Layout, op: &str) -> candle_core::Result<[usize; 4]> {
+pub fn dims4(l: &candle_core::Layout, op: &str) -> candle_core::Result<[usize; 4]> {
     match *l.dims() {
         [b, c, h, w] => Ok([b, c, h, w]),
         ref d => candle_core::bail!("{op}: expected B×C×H×W, got {d:?}"),
@@ -67,7 +153,7 @@ pub(crate) fn dims4(l: &candle_core::Layout, op: &str) -> candle_core::Result<[u
 }
 
 /// Runs `f` on one contiguous operand, f32 or f64.
-pub(crate) fn dispatch1(
+pub fn dispatch1(
     op: &str,
     (s, l): (&candle_core::CpuStorage, &candle_core::Layout),
     f32f: impl FnOnce(&[f32]) -> Vec<f32>,
@@ -83,7 +169,7 @@ pub(crate) fn dispatch1(
 
 /// The values of a tensor an op carries besides its operands, in the
 /// element type of the operand `like` (the other vector stays empty).
-pub(crate) fn carried(
+pub fn carried(
     t: &candle_core::Tensor,
     like: &candle_core::CpuStorage,
 ) -> candle_core::Result<(Vec<f32>, Vec<f64>)> {
@@ -96,7 +182,7 @@ pub(crate) fn carried(
 }
 
 /// Runs `f` on three contiguous operands of one type, f32 or f64.
-pub(crate) fn dispatch3(
+pub fn dispatch3(
     op: &str,
     (s1, l1): (&candle_core::CpuStorage, &candle_core::Layout),
     (s2, l2): (&candle_core::CpuStorage, &candle_core::Layout),
@@ -125,9 +211,10 @@ pub(crate) fn dispatch3(
     }
 }
 
-/// Helpers of the model's gradient tests.
-#[cfg(test)]
-pub(crate) mod testing {
+/// Helpers of gradient and comparison tests (this crate's, and with the
+/// `testing` feature its dependents').
+#[cfg(any(test, feature = "testing"))]
+pub mod testing {
     use candle_core::{Device, Tensor};
 
     /// Seeded uniform values in `[lo, hi)` as an f64 tensor.
@@ -202,5 +289,21 @@ pub(crate) mod testing {
             .zip(b)
             .map(|(x, y)| (x - y).abs())
             .fold(0.0, f64::max)
+    }
+
+    /// Sites of an `[X, Y, Z]` grid, each occupied with probability `p`.
+    pub fn random_sites(dims: [usize; 3], p: f64, seed: u64) -> Vec<crate::sparse::Coord> {
+        let mut rng = psg4d_core::Rng::new(seed);
+        let mut out = Vec::new();
+        for x in 0..dims[0] {
+            for y in 0..dims[1] {
+                for z in 0..dims[2] {
+                    if rng.range(0.0, 1.0) < p {
+                        out.push([0, x as i32, y as i32, z as i32]);
+                    }
+                }
+            }
+        }
+        out
     }
 }

@@ -7,91 +7,11 @@
 //! `x̂ = (x − μ)/σ`: `dβ = Σ dy`, `dγ = Σ dy·x̂`,
 //! `dx = γ/(σN) · (N·dy − dβ − x̂·dγ)`.
 
-use super::conv::Float;
+use crate::scalar::Float;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-/// Conversions the statistics need (accumulated in f64).
-pub trait Real:
-    Float
-    + std::ops::Mul<Output = Self>
-    + std::ops::Sub<Output = Self>
-    + std::ops::Div<Output = Self>
-    + std::ops::Add<Output = Self>
-{
-    const HALF: Self;
-    const NEG_INFINITY: Self;
-    fn to_f64(self) -> f64;
-    fn exp(self) -> Self;
-    fn sqrt(self) -> Self;
-    /// `eˣ` in straight-line arithmetic the compiler vectorises (f32:
-    /// [`exp_f32`]; f64: the library's `exp`). Not bit-equal to `exp`.
-    fn exp_vectorisable(self) -> Self;
-}
-
-/// `eˣ` for f32 without branches or calls, so loops over slices
-/// vectorise: `x = n·ln 2 + r` with `n` rounded to nearest and `|r| ≤
-/// ln 2 / 2`, Cephes' degree-6 polynomial for `eʳ`, and `2ⁿ` built in
-/// the exponent bits. Relative error below 2e-7 (measured 8.0e-8) against
-/// f64's `exp` where the result is a normal number (test); 0 below `x = −87.34`
-/// (where `eˣ` falls under f32's smallest normal, 1.2e-38), `e^88.38`
-/// (not ∞) above `x = 88.38`, NaN for NaN. The attention's softmax
-/// takes it at `x ≤ 0`.
-#[inline(always)]
-pub fn exp_f32(x: f32) -> f32 {
-    const LO: f32 = -87.336_54;
-    const HI: f32 = 88.376_26;
-    let xc = x.clamp(LO, HI);
-    let n = (xc * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
-    let r = xc - n * 0.693_359_4 - n * -2.121_944_4e-4;
-    let p = ((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-        + 1.666_666_5e-1)
-        * r
-        + 0.5;
-    let y = p * (r * r) + r + 1.0;
-    let e = y * f32::from_bits(((n as i32 + 127) as u32) << 23);
-    if x < LO {
-        0.0
-    } else {
-        e
-    }
-}
-
-impl Real for f32 {
-    const HALF: f32 = 0.5;
-    const NEG_INFINITY: f32 = f32::NEG_INFINITY;
-    fn to_f64(self) -> f64 {
-        self as f64
-    }
-    fn exp(self) -> f32 {
-        f32::exp(self)
-    }
-    fn sqrt(self) -> f32 {
-        f32::sqrt(self)
-    }
-    fn exp_vectorisable(self) -> f32 {
-        exp_f32(self)
-    }
-}
-
-impl Real for f64 {
-    const HALF: f64 = 0.5;
-    const NEG_INFINITY: f64 = f64::NEG_INFINITY;
-    fn to_f64(self) -> f64 {
-        self
-    }
-    fn exp(self) -> f64 {
-        f64::exp(self)
-    }
-    fn sqrt(self) -> f64 {
-        f64::sqrt(self)
-    }
-    fn exp_vectorisable(self) -> f64 {
-        f64::exp(self)
-    }
-}
-
-pub(crate) fn stats<T: Real>(x: &[T], b: usize, c: usize, hw: usize) -> Vec<(f64, f64)> {
+pub fn stats<T: Float>(x: &[T], b: usize, c: usize, hw: usize) -> Vec<(f64, f64)> {
     (0..c)
         .into_par_iter()
         .map(|ch| {
@@ -128,7 +48,7 @@ struct BatchNormOp {
 
 /// `[y (len x), mean (C), biased variance (C)]`: the statistics come out
 /// too, so the running ones need no second pass.
-fn bn_forward<T: Real>(
+fn bn_forward<T: Float>(
     x: &[T],
     g: &[T],
     bt: &[T],
@@ -155,7 +75,7 @@ fn bn_forward<T: Real>(
 }
 
 /// `[dx (len x), dγ (C), dβ (C)]`.
-fn bn_backward<T: Real>(
+fn bn_backward<T: Float>(
     x: &[T],
     g: &[T],
     dy: &[T],
@@ -167,7 +87,7 @@ fn bn_backward<T: Real>(
 
 /// [`bn_backward`] with the forward pass's statistics `st` of `x` (no
 /// pass to compute them again).
-pub(crate) fn bn_backward_with<T: Real>(
+pub fn bn_backward_with<T: Float>(
     st: &[(f64, f64)],
     x: &[T],
     g: &[T],
@@ -378,7 +298,7 @@ impl BatchNorm2d {
     }
 
     /// `(γ, β, ε)` for an op that applies this batch norm itself.
-    pub(crate) fn affine(&self) -> (&Tensor, &Tensor, f64) {
+    pub fn affine(&self) -> (&Tensor, &Tensor, f64) {
         (&self.weight, &self.bias, self.eps)
     }
 
@@ -386,7 +306,7 @@ impl BatchNorm2d {
     /// variance per channel over `n` values; no gradient), as PyTorch does:
     /// the variance enters unbiased.
     /// Inside [`deferring_running_stats`] the update is recorded instead.
-    pub(crate) fn update_running(&self, mean: &Tensor, var: &Tensor, n: usize) -> Result<()> {
+    pub fn update_running(&self, mean: &Tensor, var: &Tensor, n: usize) -> Result<()> {
         let u = RunningUpdate {
             running_mean: self.running_mean.clone(),
             running_var: self.running_var.clone(),
@@ -502,6 +422,7 @@ pub fn apply_merged(parts: &[Vec<RunningUpdate>]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scalar::exp_f32;
 
     /// The vectorisable `exp` within 2e-7 of f64's over its normal range,
     /// 0 below it, NaN for NaN.
@@ -523,12 +444,12 @@ mod tests {
         assert!(exp_f32(f32::NAN).is_nan());
         assert_eq!(exp_f32(0.0), 1.0);
     }
-    use crate::kernels::testing::{check_gradient, max_diff, vec};
-    use candle_core::{DType, Device, Module, ModuleT, Var};
+    use crate::testing::{check_gradient, max_diff, vec};
+    use candle_core::{DType, Device, ModuleT, Var};
     use candle_nn::{VarBuilder, VarMap};
 
     fn rand(dims: &[usize], seed: u64) -> Tensor {
-        crate::kernels::testing::rand(dims, seed, -1.0, 2.0)
+        crate::testing::rand(dims, seed, -1.0, 2.0)
     }
 
     /// Ours and candle's batch norm on the same variables: outputs, input
@@ -623,42 +544,5 @@ mod tests {
         check_gradient("input", &vec(x.as_tensor()), &g, (1e-6, 1e-6, 1), |v| {
             f(&Tensor::from_vec(v, x.dims(), &dev).unwrap())
         });
-    }
-
-    /// The folded convolution + batch norm of evaluation mode equals the
-    /// two applied one after the other.
-    #[test]
-    fn folded_evaluation_equals_convolution_then_batch_norm() {
-        let dev = Device::Cpu;
-        let vm = VarMap::new();
-        let vb = VarBuilder::from_varmap(&vm, DType::F64, &dev);
-        let cb = crate::nn::ConvBn::new(3, 4, 3, 2, false, vb.pp("conv"), vb.pp("bn")).unwrap();
-        {
-            let d = vm.data().lock().unwrap();
-            d["conv.weight"].set(&rand(&[4, 3, 3, 3], 9)).unwrap();
-            d["bn.running_mean"]
-                .set(&Tensor::new(&[0.1f64, -0.2, 0.3, 0.0], &dev).unwrap())
-                .unwrap();
-            d["bn.running_var"]
-                .set(&Tensor::new(&[0.5f64, 2.0, 1.0, 0.25], &dev).unwrap())
-                .unwrap();
-            d["bn.weight"]
-                .set(&Tensor::new(&[1.5f64, -0.5, 1.0, 2.0], &dev).unwrap())
-                .unwrap();
-        }
-        let x = rand(&[2, 3, 7, 6], 10);
-        let got = cb.forward_t(&x, false).unwrap();
-        let conv = crate::kernels::Conv2d::new(
-            vm.data().lock().unwrap()["conv.weight"].as_tensor().clone(),
-            None,
-            crate::kernels::ConvParams {
-                stride: 2,
-                padding: 1,
-                dilation: 1,
-            },
-        );
-        let bn = BatchNorm2d::new(4, vb.pp("bn")).unwrap();
-        let want = bn.forward_t(&conv.forward(&x).unwrap(), false).unwrap();
-        assert!(max_diff(&vec(&got), &vec(&want)) < 1e-12);
     }
 }

@@ -6,7 +6,7 @@
 //! - [`gate_fuse`]: the two-way softmax of the gate logits, the fused map
 //!   and both branches' next inputs.
 
-use super::norm::Real;
+use crate::scalar::Float;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
@@ -39,7 +39,7 @@ impl CustomOp3 for CrossMix {
         let [b, c, h, w] = super::dims4(l1, name)?;
         same(l2, &[b, c, h, w], "depth map", name)?;
         same(l3, &[2 * b, c], "gates", name)?;
-        fn run<T: Real>(r: &[T], d: &[T], gates: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
+        fn run<T: Float>(r: &[T], d: &[T], gates: &[T], [b, c, h, w]: [usize; 4]) -> Vec<T> {
             let (hw, chw) = (h * w, c * h * w);
             let mut out = vec![T::default(); b * 2 * chw];
             // Output image i: [r_i + d_i·a_d ; d_i + r_i·a_r], channel by channel.
@@ -109,7 +109,7 @@ impl CustomOp3 for GateFuse {
                 [b, 2, h, w]
             );
         }
-        fn run<T: Real>(
+        fn run<T: Float>(
             r: &[T],
             d: &[T],
             mixed: &[T],
@@ -188,4 +188,47 @@ pub fn gate_fuse(
         .contiguous()?
         .apply_op3_no_bwd(&d.contiguous()?, &mixed.contiguous()?, &op)?;
     Ok((out.get(0)?, out.get(1)?, out.get(2)?))
+}
+
+/// The SA-Gate's per-pixel part, `(fused, r_next, d_next)`: each map
+/// recalibrated by the other through its channel gate (`r' = r + a_d·d`,
+/// `d' = d + a_r·r`; gates `B×C×1×1`), per-pixel gate logits from `gate`
+/// (a 1×1 convolution over `[r'; d']`) soft-maxed into
+/// `fused = g_r·r' + g_d·d'`, and `r_next = (r + fused)/2`,
+/// `d_next = (d + fused)/2`. When nothing needs a gradient, on our CPU
+/// kernels: two passes ([`cross_mix`], [`gate_fuse`]) with the same values;
+/// otherwise candle's ops ([`sa_gate_mix_candle`]).
+pub fn sa_gate_mix(
+    r: &Tensor,
+    d: &Tensor,
+    a_r: &Tensor,
+    a_d: &Tensor,
+    gate: &crate::Conv2d,
+) -> Result<(Tensor, Tensor, Tensor)> {
+    if !crate::inference(&[r, d, a_r, a_d, gate.weight()]) {
+        return sa_gate_mix_candle(r, d, a_r, a_d, gate);
+    }
+    let (b, c) = (r.dim(0)?, r.dim(1)?);
+    let mixed = cross_mix(r, d, &a_r.reshape((b, c))?, &a_d.reshape((b, c))?)?;
+    let logits = candle_core::Module::forward(gate, &mixed)?;
+    gate_fuse(r, d, &mixed, &logits)
+}
+
+/// [`sa_gate_mix`] from candle's ops (differentiable, any device).
+pub fn sa_gate_mix_candle(
+    r: &Tensor,
+    d: &Tensor,
+    a_r: &Tensor,
+    a_d: &Tensor,
+    gate: &crate::Conv2d,
+) -> Result<(Tensor, Tensor, Tensor)> {
+    let r2 = (r + d.broadcast_mul(a_d)?)?;
+    let d2 = (d + r.broadcast_mul(a_r)?)?;
+    let logits = candle_core::Module::forward(gate, &Tensor::cat(&[&r2, &d2], 1)?)?;
+    let g = candle_nn::ops::softmax(&logits, 1)?;
+    let fused =
+        (r2.broadcast_mul(&g.narrow(1, 0, 1)?)? + d2.broadcast_mul(&g.narrow(1, 1, 1)?)?)?;
+    let rn = ((r + &fused)? * 0.5)?;
+    let dn = ((d + &fused)? * 0.5)?;
+    Ok((fused, rn, dn))
 }
