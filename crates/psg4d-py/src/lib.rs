@@ -2,7 +2,8 @@
 //! Python package in `python/psg4d/`.
 //!
 //! - `psg4d.mask`: pycocotools' `mask` API (same signatures, same bytes and
-//!   numbers), on the run lengths (`mask.rs`, a port of `maskApi.c`);
+//!   numbers), on the run lengths (`mask.rs`, over the `maskApi.c` port
+//!   `psg4d_core::rle::coco`);
 //! - `psg4d.eval`: the evaluation engine that `psg4d eval` runs, returning
 //!   its JSON report as Python objects (`eval.rs`);
 //! - `psg4d.Dataset` / `psg4d.Video`: every supported layout, frames as numpy

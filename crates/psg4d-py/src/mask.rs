@@ -3,10 +3,11 @@
 //! `frPyObjects` — for compressed RLE dicts `{'size': [h, w], 'counts': b'...'}`
 //! and Fortran-ordered `uint8` arrays.
 //!
-//! The arithmetic is a line-by-line port of pycocotools 2.0.11's
-//! `maskApi.c` (32-bit unsigned counters, its bounding-box rule, the
-//! bounding-box pre-filter of `rleIou`, the polygon rasteriser), so strings,
-//! areas, boxes and IoUs are bit-identical. Strings are parsed by
+//! This file only converts Python and numpy objects; the arithmetic, a port
+//! of pycocotools 2.0.11's `maskApi.c` (32-bit unsigned counters, its
+//! bounding-box rule, the bounding-box pre-filter of `rleIou`, the polygon
+//! rasteriser), is `psg4d_core::rle::coco`, so strings, areas, boxes and
+//! IoUs are bit-identical. Strings are parsed by
 //! `psg4d_core::Rle::from_coco_string`, which refuses what pycocotools
 //! would read as garbage (characters outside the code, run lengths that do
 //! not cover `h × w`): those raise `psg4d.Psg4dValueError`.
@@ -17,6 +18,7 @@ use numpy::{
     PyArray1, PyArray2, PyArray3, PyArrayDescrMethods, PyArrayMethods, PyUntypedArray,
     PyUntypedArrayMethods,
 };
+use psg4d_core::rle::coco::{self, PreparedRle};
 use psg4d_core::Rle;
 use pyo3::exceptions::{PyAssertionError, PyException, PyTypeError};
 use pyo3::prelude::*;
@@ -24,403 +26,7 @@ use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyBytes, PyDict, PyList, PyString};
 use rayon::prelude::*;
 
-// ---------------------------------------------------------------------------
-// The port of maskApi.c (no Python types below this line until `bindings`).
-// ---------------------------------------------------------------------------
-
-/// `rleEncode` for one mask: runs of equal bytes, zeros first. Like the C
-/// code it starts a new run whenever the byte value changes, so only 0/1
-/// (or 0/255) masks give meaningful RLEs.
-fn encode_counts(t: &[u8]) -> Vec<u32> {
-    let mut cnts = Vec::new();
-    let (mut p, mut start, mut i) = (0u8, 0usize, 0usize);
-    let n = t.len();
-    while i < n {
-        // Skip the bytes equal to the current value, 8 at a time first.
-        let word = u64::from_ne_bytes([p; 8]);
-        while i + 8 <= n && u64::from_ne_bytes(t[i..i + 8].try_into().expect("8 bytes")) == word {
-            i += 8;
-        }
-        while i < n && t[i] == p {
-            i += 1;
-        }
-        if i < n {
-            cnts.push((i - start) as u32);
-            start = i;
-            p = t[i];
-        }
-    }
-    cnts.push((n - start) as u32);
-    cnts
-}
-
-/// `rleToString`: pycocotools' 6-bit code with the delta rule.
-fn to_string(cnts: &[u32]) -> Vec<u8> {
-    let mut s = Vec::with_capacity(cnts.len() * 2);
-    for i in 0..cnts.len() {
-        let mut x = cnts[i] as i64;
-        if i > 2 {
-            x -= cnts[i - 2] as i64;
-        }
-        loop {
-            let mut c = (x & 0x1f) as u8;
-            x >>= 5;
-            let more = if c & 0x10 != 0 { x != -1 } else { x != 0 };
-            if more {
-                c |= 0x20;
-            }
-            s.push(c + 48);
-            if !more {
-                break;
-            }
-        }
-    }
-    s
-}
-
-/// `rleArea` (a 32-bit unsigned sum, as in C).
-fn area(cnts: &[u32]) -> u32 {
-    cnts.iter()
-        .skip(1)
-        .step_by(2)
-        .fold(0u32, |a, &c| a.wrapping_add(c))
-}
-
-/// `rleToBbox` of pycocotools 2.0.11: `[x, y, w, h]`.
-fn bbox(h: u32, w: u32, cnts: &[u32]) -> [f64; 4] {
-    let m = cnts.len() / 2 * 2;
-    if m == 0 {
-        return [0.0; 4];
-    }
-    let (mut xs, mut ys, mut xe, mut ye) = (w, h, 0u32, 0u32);
-    let mut cc = 0u32;
-    for (j, &run) in cnts.iter().enumerate().take(m) {
-        let start = cc;
-        cc = cc.wrapping_add(run);
-        if j % 2 == 0 || run == 0 || h == 0 {
-            continue;
-        }
-        let y_start = start % h;
-        let x_start = (start - y_start) / h;
-        let last = cc.wrapping_sub(1);
-        let y_end = last % h;
-        let x_end = (last - y_end) / h;
-        xs = xs.min(x_start);
-        xe = xe.max(x_end);
-        if x_start < x_end {
-            ys = 0;
-            ye = h - 1;
-        } else {
-            ys = ys.min(y_start);
-            ye = ye.max(y_end);
-        }
-    }
-    [
-        xs as f64,
-        ys as f64,
-        xe.wrapping_sub(xs).wrapping_add(1) as f64,
-        ye.wrapping_sub(ys).wrapping_add(1) as f64,
-    ]
-}
-
-/// `bbIou` for the column of ground truth `g` (`o[d]` for every detection).
-fn bb_iou_column(dt: &[[f64; 4]], gt: [f64; 4], crowd: bool, o: &mut [f64]) {
-    let ga = gt[2] * gt[3];
-    for (d, out) in dt.iter().zip(o.iter_mut()) {
-        let da = d[2] * d[3];
-        *out = 0.0;
-        let w = (d[2] + d[0]).min(gt[2] + gt[0]) - d[0].max(gt[0]);
-        if w <= 0.0 {
-            continue;
-        }
-        let h = (d[3] + d[1]).min(gt[3] + gt[1]) - d[1].max(gt[1]);
-        if h <= 0.0 {
-            continue;
-        }
-        let i = w * h;
-        let u = if crowd { da } else { da + ga - i };
-        *out = i / u;
-    }
-}
-
-/// A mask ready for many IoUs: its runs of ones as half-open column-major
-/// pixel ranges, its area and its box.
-struct Prepared<'a> {
-    rle: &'a Rle,
-    ones: Vec<(u64, u64)>,
-    area: u32,
-    bbox: [f64; 4],
-}
-
-impl<'a> Prepared<'a> {
-    fn new(rle: &'a Rle) -> Self {
-        Prepared {
-            rle,
-            ones: rle.ones().collect(),
-            area: area(rle.counts()),
-            bbox: bbox(rle.height(), rle.width(), rle.counts()),
-        }
-    }
-}
-
-/// Pixels set in both masks: the overlap of two sorted lists of ranges,
-/// starting where both have begun and stopping where either has ended.
-/// `rleIou`'s walk counts the same pixels (its union is `|a| + |b| - |a ∩ b|`).
-fn intersection(a: &[(u64, u64)], b: &[(u64, u64)]) -> u64 {
-    let (Some(a_last), Some(b_last)) = (a.last(), b.last()) else {
-        return 0;
-    };
-    let (a_end, b_end) = (a_last.1, b_last.1);
-    let mut i = a.partition_point(|r| r.1 <= b[0].0);
-    let mut j = b.partition_point(|r| r.1 <= a[0].0);
-    let mut total = 0u64;
-    while i < a.len() && j < b.len() {
-        let (sa, ea) = a[i];
-        let (sb, eb) = b[j];
-        if sa >= b_end || sb >= a_end {
-            break;
-        }
-        let (lo, hi) = (sa.max(sb), ea.min(eb));
-        if hi > lo {
-            total += hi - lo;
-        }
-        if ea <= eb {
-            i += 1;
-        } else {
-            j += 1;
-        }
-    }
-    total
-}
-
-/// `rleIou` for the column of ground truth `g`: the box pre-filter, -1 for
-/// masks of different sizes whose boxes overlap, crowd = intersection over
-/// the detection's area. Counters are 32-bit unsigned, as in C.
-fn rle_iou_column(
-    dt: &[Prepared],
-    dt_boxes: &[[f64; 4]],
-    gt: &Prepared,
-    crowd: bool,
-    o: &mut [f64],
-) {
-    bb_iou_column(dt_boxes, gt.bbox, crowd, o);
-    for (d, out) in dt.iter().zip(o.iter_mut()) {
-        if out.is_nan() || *out <= 0.0 {
-            continue;
-        }
-        if d.rle.size() != gt.rle.size() {
-            *out = -1.0;
-            continue;
-        }
-        let i = intersection(&d.ones, &gt.ones) as u32;
-        let u = if i == 0 {
-            1
-        } else if crowd {
-            d.area
-        } else {
-            d.area.wrapping_add(gt.area).wrapping_sub(i)
-        };
-        *out = i as f64 / u as f64;
-    }
-}
-
-/// `rleMerge`: union (or intersection) of all masks, `(h, w, counts)`; the
-/// empty `0 × 0` RLE for no masks or masks of different sizes, as the C code.
-fn merge_counts(rs: &[Rle], intersect: bool) -> (u32, u32, Vec<u32>) {
-    let Some(first) = rs.first() else {
-        return (0, 0, Vec::new());
-    };
-    let (h, w) = (first.height(), first.width());
-    let mut cnts = first.counts().to_vec();
-    for b in &rs[1..] {
-        if b.size() != first.size() {
-            return (0, 0, Vec::new());
-        }
-        let b = b.counts();
-        let cap = cnts.len() + b.len() + 1;
-        let a = std::mem::replace(&mut cnts, Vec::with_capacity(cap));
-        let mut ca = a.first().copied().unwrap_or(0);
-        let mut cb = b.first().copied().unwrap_or(0);
-        let (mut v, mut va, mut vb) = (false, false, false);
-        let (mut ia, mut ib) = (1usize, 1usize);
-        let mut cc = 0u32;
-        let mut ct = 1u64;
-        let mut steps = a.len() + b.len() + 2;
-        while ct > 0 && steps > 0 {
-            steps -= 1;
-            let c = ca.min(cb);
-            cc = cc.wrapping_add(c);
-            ca -= c;
-            if ca == 0 && ia < a.len() {
-                ca = a[ia];
-                ia += 1;
-                va = !va;
-            }
-            cb -= c;
-            if cb == 0 && ib < b.len() {
-                cb = b[ib];
-                ib += 1;
-                vb = !vb;
-            }
-            ct = ca as u64 + cb as u64;
-            let vp = v;
-            v = if intersect { va && vb } else { va || vb };
-            if v != vp || ct == 0 {
-                cnts.push(cc);
-                cc = 0;
-            }
-        }
-    }
-    (h, w, cnts)
-}
-
-/// C's `(int)x` on x86-64 (`cvttsd2si`): truncation, and `INT_MIN` for NaN
-/// and values out of range.
-fn c_int(x: f64) -> i32 {
-    if x.is_nan() || x >= 2147483648.0 || x <= -2147483649.0 {
-        i32::MIN
-    } else {
-        // SAFETY: x is finite and truncates into the i32 range (checked above).
-        unsafe { x.to_int_unchecked::<i32>() }
-    }
-}
-
-/// Polygons whose upsampled boundary would need more points than this are
-/// refused (the C code would try to allocate them).
-const MAX_POLY_POINTS: u64 = 1 << 27;
-
-/// `rleFrPoly`: the polygon `xy` (x0, y0, x1, y1, ...) rasterised into an
-/// `h × w` RLE exactly as pycocotools does (5× upsampled boundary, points on
-/// the y-boundary, downsampled).
-fn poly_counts(xy: &[f64], h: u32, w: u32) -> Result<Vec<u32>, String> {
-    let k = xy.len() / 2;
-    let hw = (h as u64 * w as u64) as u32;
-    if k == 0 {
-        return Ok(vec![hw]);
-    }
-    let scale = 5.0f64;
-    let mut x: Vec<i32> = (0..k).map(|j| c_int(scale * xy[j * 2] + 0.5)).collect();
-    let mut y: Vec<i32> = (0..k).map(|j| c_int(scale * xy[j * 2 + 1] + 0.5)).collect();
-    x.push(x[0]);
-    y.push(y[0]);
-    let mut m = 0u64;
-    for j in 0..k {
-        let dx = x[j].wrapping_sub(x[j + 1]).wrapping_abs() as u32;
-        let dy = y[j].wrapping_sub(y[j + 1]).wrapping_abs() as u32;
-        m += dx.max(dy).wrapping_add(1) as u64;
-    }
-    if m > MAX_POLY_POINTS {
-        return Err(format!(
-            "frPyObjects: polygon boundary needs {m} points at 5x upsampling, more than {MAX_POLY_POINTS}"
-        ));
-    }
-    let mut u: Vec<i32> = vec![0; m as usize];
-    let mut v: Vec<i32> = vec![0; m as usize];
-    let mut at = 0usize;
-    for j in 0..k {
-        let (mut xs, mut xe, mut ys, mut ye) = (x[j], x[j + 1], y[j], y[j + 1]);
-        let dx = xe.wrapping_sub(xs).wrapping_abs();
-        let dy = ys.wrapping_sub(ye).wrapping_abs();
-        let flip = (dx >= dy && xs > xe) || (dx < dy && ys > ye);
-        if flip {
-            std::mem::swap(&mut xs, &mut xe);
-            std::mem::swap(&mut ys, &mut ye);
-        }
-        let s = if dx >= dy {
-            ye.wrapping_sub(ys) as f64 / dx as f64
-        } else {
-            xe.wrapping_sub(xs) as f64 / dy as f64
-        };
-        // Steps d = 0..=len with t = d, or t = len - d when flipped; the
-        // major axis advances by t, the minor one by round(s * t).
-        let len = if dx >= dy { dx } else { dy };
-        let count = (len as i64 + 1).max(0) as usize;
-        let (major, minor) = if dx >= dy {
-            (&mut u[at..at + count], &mut v[at..at + count])
-        } else {
-            (&mut v[at..at + count], &mut u[at..at + count])
-        };
-        let (m0, n0) = if dx >= dy { (xs, ys) } else { (ys, xs) };
-        for (d, (a, b)) in major.iter_mut().zip(minor.iter_mut()).enumerate() {
-            let d = d as i32;
-            let t = if flip { len - d } else { d };
-            *a = t.wrapping_add(m0);
-            *b = c_int(n0 as f64 + s * t as f64 + 0.5);
-        }
-        at += count;
-    }
-    u.truncate(at);
-    v.truncate(at);
-    // Points along the y-boundary, downsampled.
-    let mut bx: Vec<i32> = Vec::new();
-    let mut by: Vec<i32> = Vec::new();
-    let w_last = (w as u64).wrapping_sub(1) as f64;
-    for j in 1..u.len() {
-        if u[j] == u[j - 1] {
-            continue;
-        }
-        let mut xd = (if u[j] < u[j - 1] {
-            u[j]
-        } else {
-            u[j].wrapping_sub(1)
-        }) as f64;
-        xd = (xd + 0.5) / scale - 0.5;
-        if xd.floor() != xd || xd < 0.0 || xd > w_last {
-            continue;
-        }
-        let mut yd = (if v[j] < v[j - 1] { v[j] } else { v[j - 1] }) as f64;
-        yd = (yd + 0.5) / scale - 0.5;
-        if yd < 0.0 {
-            yd = 0.0;
-        } else if yd > h as f64 {
-            yd = h as f64;
-        }
-        yd = yd.ceil();
-        bx.push(c_int(xd));
-        by.push(c_int(yd));
-    }
-    // RLE from the boundary points.
-    let mut a: Vec<u32> = bx
-        .iter()
-        .zip(&by)
-        .map(|(&x, &y)| x.wrapping_mul(h as i32).wrapping_add(y) as u32)
-        .collect();
-    a.push(hw);
-    a.sort_unstable();
-    let mut p = 0u32;
-    for aj in a.iter_mut() {
-        let t = *aj;
-        *aj = aj.wrapping_sub(p);
-        p = t;
-    }
-    let mut b = vec![a[0]];
-    let mut j = 1;
-    while j < a.len() {
-        if a[j] > 0 {
-            b.push(a[j]);
-            j += 1;
-        } else {
-            j += 1;
-            if j < a.len() {
-                let l = b.len() - 1;
-                b[l] = b[l].wrapping_add(a[j]);
-                j += 1;
-            }
-        }
-    }
-    Ok(b)
-}
-
-/// `rleFrBbox` for one box `[x, y, w, h]`.
-fn bbox_counts(bb: [f64; 4], h: u32, w: u32) -> Result<Vec<u32>, String> {
-    let (xs, ys) = (bb[0], bb[1]);
-    let (xe, ye) = (xs + bb[2], ys + bb[3]);
-    poly_counts(&[xs, ys, xs, ye, xe, ye, xe, ys], h, w)
-}
-
-// ---------------------------------------------------------------------------
-// Bindings: the Python-level behaviour of pycocotools' mask.py and _mask.pyx.
-// ---------------------------------------------------------------------------
+// The Python-level behaviour of pycocotools' mask.py and _mask.pyx.
 
 static NUMPY: PyOnceLock<Py<PyModule>> = PyOnceLock::new();
 
@@ -487,7 +93,7 @@ fn parse_list(objs: &Bound<'_, PyAny>) -> PyResult<Vec<Rle>> {
 fn rle_dict<'py>(py: Python<'py>, h: u32, w: u32, cnts: &[u32]) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("size", PyList::new(py, [h, w])?)?;
-    d.set_item("counts", PyBytes::new(py, &to_string(cnts)))?;
+    d.set_item("counts", PyBytes::new(py, &coco::counts_string(cnts)))?;
     Ok(d)
 }
 
@@ -534,7 +140,7 @@ fn encode3<'py>(py: Python<'py>, mask: &Bound<'py, PyAny>) -> PyResult<Bound<'py
     let a = h * w;
     let all: Vec<Vec<u32>> = (0..n)
         .into_par_iter()
-        .map(|i| encode_counts(&data[a * i..a * (i + 1)]))
+        .map(|i| coco::encode_counts(&data[a * i..a * (i + 1)]))
         .collect();
     let out = PyList::empty(py);
     for cnts in &all {
@@ -559,19 +165,6 @@ fn encode<'py>(py: Python<'py>, bimask: &Bound<'py, PyAny>) -> PyResult<Bound<'p
             encode3(py, &three)?.get_item(0)
         }
         _ => Ok(py.None().into_bound(py)),
-    }
-}
-
-/// Column-major bytes of `rles` (all of one size) into `out`.
-fn fill_decoded(rles: &[Rle], out: &mut [u8]) {
-    let a = rles
-        .first()
-        .map(|r| r.height() as usize * r.width() as usize)
-        .unwrap_or(0);
-    for (r, chunk) in rles.iter().zip(out.chunks_mut(a.max(1))) {
-        for (s, e) in r.ones() {
-            chunk[s as usize..e as usize].fill(1);
-        }
     }
 }
 
@@ -602,7 +195,7 @@ fn decode<'py>(py: Python<'py>, rleObjs: &Bound<'py, PyAny>) -> PyResult<Bound<'
             let out = rw
                 .as_slice_mut()
                 .map_err(|e| value_error(format!("decode: {e}")))?;
-            fill_decoded(&rles, out);
+            coco::decode_into(&rles, out);
         }
         Ok(arr.into_any())
     } else {
@@ -613,7 +206,7 @@ fn decode<'py>(py: Python<'py>, rleObjs: &Bound<'py, PyAny>) -> PyResult<Bound<'
             let out = rw
                 .as_slice_mut()
                 .map_err(|e| value_error(format!("decode: {e}")))?;
-            fill_decoded(std::slice::from_ref(&r), out);
+            coco::decode_into(std::slice::from_ref(&r), out);
         }
         Ok(arr.into_any())
     }
@@ -627,11 +220,11 @@ fn area_py<'py>(py: Python<'py>, rleObjs: &Bound<'py, PyAny>) -> PyResult<Bound<
     if rleObjs.is_exact_instance_of::<PyList>() {
         let a: Vec<u32> = parse_list(rleObjs)?
             .iter()
-            .map(|r| area(r.counts()))
+            .map(|r| coco::area(r.counts()))
             .collect();
         Ok(PyArray1::from_vec(py, a).into_any())
     } else {
-        let a = area(parse_rle(rleObjs)?.counts());
+        let a = coco::area(parse_rle(rleObjs)?.counts());
         PyArray1::from_vec(py, vec![a]).get_item(0)
     }
 }
@@ -645,14 +238,15 @@ fn to_bbox<'py>(py: Python<'py>, rleObjs: &Bound<'py, PyAny>) -> PyResult<Bound<
         let rles = parse_list(rleObjs)?;
         let flat: Vec<f64> = rles
             .iter()
-            .flat_map(|r| bbox(r.height(), r.width(), r.counts()))
+            .flat_map(|r| coco::bbox(r.height(), r.width(), r.counts()))
             .collect();
         Ok(PyArray1::from_vec(py, flat)
             .reshape([rles.len(), 4])?
             .into_any())
     } else {
         let r = parse_rle(rleObjs)?;
-        Ok(PyArray1::from_vec(py, bbox(r.height(), r.width(), r.counts()).to_vec()).into_any())
+        let bb = coco::bbox(r.height(), r.width(), r.counts());
+        Ok(PyArray1::from_vec(py, bb.to_vec()).into_any())
     }
 }
 
@@ -672,7 +266,7 @@ fn merge<'py>(
         None => false,
     };
     let rles = parse_list(rleObjs)?;
-    let (h, w, cnts) = py.detach(|| merge_counts(&rles, intersect));
+    let (h, w, cnts) = py.detach(|| coco::merge(&rles, intersect));
     rle_dict(py, h, w, &cnts)
 }
 
@@ -798,12 +392,12 @@ fn iou<'py>(
     let mut o = vec![0.0f64; m * n];
     match (&dt, &gt) {
         (IouInput::Rles(d), IouInput::Rles(g)) => py.detach(|| {
-            let d: Vec<Prepared> = d.iter().map(Prepared::new).collect();
-            let g: Vec<Prepared> = g.iter().map(Prepared::new).collect();
-            let db: Vec<[f64; 4]> = d.iter().map(|p| p.bbox).collect();
+            let d: Vec<PreparedRle> = d.iter().map(PreparedRle::new).collect();
+            let g: Vec<PreparedRle> = g.iter().map(PreparedRle::new).collect();
+            let db: Vec<[f64; 4]> = d.iter().map(PreparedRle::bbox).collect();
             let column = |(j, col): (usize, &mut [f64])| {
                 let c = crowd.get(j).is_some_and(|&c| c != 0);
-                rle_iou_column(&d, &db, &g[j], c, col);
+                coco::rle_iou_column(&d, &db, &g[j], c, col);
             };
             if m * n >= PARALLEL_PAIRS {
                 o.par_chunks_mut(m).enumerate().for_each(column);
@@ -813,7 +407,7 @@ fn iou<'py>(
         }),
         (IouInput::Boxes(d), IouInput::Boxes(g)) => {
             for (j, col) in o.chunks_mut(m).enumerate() {
-                bb_iou_column(d, g[j], crowd.get(j).is_some_and(|&c| c != 0), col);
+                coco::box_iou_column(d, g[j], crowd.get(j).is_some_and(|&c| c != 0), col);
             }
         }
         _ => {
@@ -825,6 +419,11 @@ fn iou<'py>(
     Ok(PyArray1::from_vec(py, o)
         .reshape_with_order([m, n], NPY_ORDER::NPY_FORTRANORDER)?
         .into_any())
+}
+
+/// A polygon or box too large to rasterise, as `frPyObjects` reports it.
+fn fr_error(e: coco::PolygonTooLarge) -> PyErr {
+    value_error(format!("frPyObjects: {e}"))
 }
 
 /// One RLE dict per row of an `n × 4` box array.
@@ -843,7 +442,7 @@ fn fr_bbox<'py>(
     let rows = boxes_from(py, &arr)?;
     let out = PyList::empty(py);
     for b in rows {
-        let cnts = bbox_counts(b, h, w).map_err(value_error)?;
+        let cnts = coco::box_counts(b, h, w).map_err(fr_error)?;
         out.append(rle_dict(py, h, w, &cnts)?)?;
     }
     Ok(out)
@@ -868,7 +467,7 @@ fn fr_poly<'py>(
         }
         let ro = arr.readonly();
         let xy = ro.as_slice().map_err(|e| value_error(format!("{e}")))?;
-        let cnts = poly_counts(xy, h, w).map_err(value_error)?;
+        let cnts = coco::polygon_counts(xy, h, w).map_err(fr_error)?;
         out.append(rle_dict(py, h, w, &cnts)?)?;
     }
     Ok(out)

@@ -9,8 +9,14 @@
 //!
 //! Measures (`area`, `intersection_area`, `iou`) and set operations run on the
 //! run lengths directly, without expanding the mask.
+//!
+//! [`coco`] holds the pycocotools-exact arithmetic (32-bit counters, its
+//! bounding boxes, IoU matrices, merges and polygon rasterisation) that the
+//! Python bindings' `psg4d.mask` is built on.
 
 use crate::error::RleError;
+
+pub mod coco;
 
 /// A binary mask as COCO run lengths (column-major, zeros first).
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
