@@ -274,14 +274,86 @@ impl CustomOp2 for MaxPoolGrad {
 }
 
 /// `k×k` max pooling of `x: B×C×H×W` with `stride` and `pad` (−∞ padding).
+/// Our kernel on CPU tensors of f32 or f64 ([`crate::conv::ours`]), else
+/// [`max_pool2d_candle`].
 pub fn max_pool2d(x: &Tensor, k: usize, stride: usize, pad: usize) -> Result<Tensor> {
+    if !crate::conv::ours(x) {
+        return max_pool2d_candle(x, k, stride, pad);
+    }
     x.contiguous()?
         .apply_op1(MaxPoolOp(Pool { k, stride, pad }))
+}
+
+/// [`max_pool2d`] from candle's ops (any device, differentiable): −∞
+/// borders, the maximum of the `k×k` shifted views, every `stride`-th row
+/// and column of it. The same values and, without ties, the same gradient.
+pub fn max_pool2d_candle(x: &Tensor, k: usize, stride: usize, pad: usize) -> Result<Tensor> {
+    let mut x = x.clone();
+    if pad > 0 {
+        for dim in [2, 3] {
+            let mut dims = x.dims().to_vec();
+            dims[dim] = pad;
+            let border = (Tensor::ones(dims, x.dtype(), x.device())? * f64::NEG_INFINITY)?;
+            x = Tensor::cat(&[&border, &x, &border], dim)?;
+        }
+    }
+    let (_, _, h, w) = x.dims4()?;
+    if h < k || w < k || stride == 0 {
+        candle_core::bail!("max pool: a {h}×{w} padded map is smaller than the {k}×{k} window");
+    }
+    let (oh, ow) = ((h - k) / stride + 1, (w - k) / stride + 1);
+    let (sh, sw) = ((oh - 1) * stride + 1, (ow - 1) * stride + 1);
+    let mut m: Option<Tensor> = None;
+    for dy in 0..k {
+        for dx in 0..k {
+            let v = x.narrow(2, dy, sh)?.narrow(3, dx, sw)?;
+            m = Some(match m {
+                None => v,
+                Some(a) => a.maximum(&v)?,
+            });
+        }
+    }
+    let m = m.expect("a window of at least one element");
+    let every = |n: usize| {
+        Tensor::from_vec(
+            (0..n as u32).map(|i| i * stride as u32).collect::<Vec<_>>(),
+            n,
+            x.device(),
+        )
+    };
+    m.index_select(&every(oh)?, 2)?.index_select(&every(ow)?, 3)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The candle path (any device) gives our kernel's values and, on
+    /// inputs without ties, its gradient.
+    #[test]
+    fn the_candle_path_equals_the_kernel() {
+        for (dims, k, s, pad) in [
+            ([2, 3, 8, 10], 3, 2, 1),
+            ([1, 2, 7, 9], 3, 2, 1),
+            ([1, 1, 6, 6], 2, 2, 0),
+        ] {
+            let x =
+                candle_core::Var::from_tensor(&crate::testing::rand(&dims, 5, -1.0, 1.0)).unwrap();
+            let ours = max_pool2d(x.as_tensor(), k, s, pad).unwrap();
+            let theirs = max_pool2d_candle(x.as_tensor(), k, s, pad).unwrap();
+            let v = |t: &Tensor| crate::testing::vec(t);
+            assert_eq!(v(&ours), v(&theirs), "{dims:?}");
+            let r = crate::testing::rand(ours.dims(), 6, -1.0, 1.0);
+            let ga = (&ours * &r).unwrap().sum_all().unwrap().backward().unwrap();
+            let gb = (&theirs * &r)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            assert_eq!(v(ga.get(&x).unwrap()), v(gb.get(&x).unwrap()), "{dims:?}");
+        }
+    }
     use candle_core::{Device, Var};
 
     /// The two-pass forward picks the element the backward's window scan

@@ -5,4 +5,5 @@
 mod common;
 
 mod llm;
+mod llm_server;
 mod window;

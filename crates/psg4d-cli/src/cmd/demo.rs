@@ -51,7 +51,9 @@ pub fn find_model(name: &str, given: Option<&Path>) -> Result<(PathBuf, Found)> 
             if holds(&cand) {
                 return Some((cand, found.clone()));
             }
-            looked.push(cand);
+            if !looked.contains(&cand) {
+                looked.push(cand);
+            }
         }
         None
     };

@@ -10,6 +10,7 @@ mod cli;
 mod coverage;
 mod eval;
 mod kill;
+mod models;
 mod pipeline;
 mod points;
 mod simulate;

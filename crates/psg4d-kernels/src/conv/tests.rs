@@ -1,4 +1,3 @@
-
 use super::*;
 use crate::testing::{check_gradient, max_diff, vec};
 use candle_core::{Device, Tensor, Var};

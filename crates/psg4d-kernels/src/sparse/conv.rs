@@ -421,14 +421,41 @@ impl CustomOp2 for WeightGrad {
 }
 
 /// `features (n_in × cin)`, `weight (volume × cin × cout)` → `n_out ×
-/// cout` under `rules`, differentiable in both. CPU f32 or f64.
+/// cout` under `rules`, differentiable in both. Our kernels on CPU tensors
+/// of f32 or f64 ([`crate::conv::ours`]), else [`sparse_conv_candle`].
 pub fn sparse_conv(features: &Tensor, weight: &Tensor, rules: &Arc<Rulebook>) -> Result<Tensor> {
-    if !features.device().is_cpu() {
-        candle_core::bail!("sparse convolution runs on the CPU only");
+    if !crate::conv::ours(features) {
+        return sparse_conv_candle(features, weight, rules);
     }
     features
         .contiguous()?
         .apply_op2(&weight.contiguous()?, SparseConvOp(rules.clone()))
+}
+
+/// [`sparse_conv`] from candle's ops (any device, differentiable): per
+/// kernel offset, the input rows of its pairs times the offset's weight,
+/// added into the output rows. The same values up to the order of the
+/// additions (test).
+pub fn sparse_conv_candle(
+    features: &Tensor,
+    weight: &Tensor,
+    rules: &Arc<Rulebook>,
+) -> Result<Tensor> {
+    let (dev, cout) = (features.device(), weight.dim(2)?);
+    let mut out = Tensor::zeros((rules.n_out(), cout), features.dtype(), dev)?;
+    for t in 0..rules.volume() {
+        let pairs = rules.pairs(t);
+        if pairs.is_empty() {
+            continue;
+        }
+        let rows = |f: fn(&(u32, u32)) -> u32| {
+            Tensor::from_vec(pairs.iter().map(f).collect::<Vec<u32>>(), pairs.len(), dev)
+        };
+        let (to, from) = (rows(|p| p.0)?, rows(|p| p.1)?);
+        let y = features.index_select(&from, 0)?.matmul(&weight.get(t)?)?;
+        out = out.index_add(&to, &y, 0)?;
+    }
+    Ok(out)
 }
 
 /// The gradients `(d features, d weight)` of [`sparse_conv`] for the

@@ -7,7 +7,7 @@ pub mod conv;
 pub mod coords;
 pub mod simd;
 
-pub use conv::{sparse_conv, sparse_conv_grads};
+pub use conv::{sparse_conv, sparse_conv_candle, sparse_conv_grads};
 pub use coords::{Coord, Rulebook, Sites, SparseError, NONE};
 
 #[cfg(test)]

@@ -403,3 +403,29 @@ fn narrow_kernels_case(rules: &[(&str, &Arc<Rulebook>)], seed: &mut u64) {
         }
     }
 }
+
+/// The candle path (any device) against our kernels, values and both
+/// gradients, on sub-manifold, strided and inverse rules.
+#[test]
+fn the_candle_path_equals_the_kernels() {
+    let s = Sites::new(random_sites([5, 6, 4], 0.5, 31)).unwrap();
+    let sub = s.submanifold(3, 1).unwrap().shared();
+    let (_, down) = s.downsample(2).unwrap();
+    let down = down.shared();
+    let up = down.transposed().shared();
+    for (name, rules) in [("sub-manifold", &sub), ("strided", &down), ("inverse", &up)] {
+        let (cin, cout) = (3, 4);
+        let x = Var::from_tensor(&rand(&[rules.n_in(), cin], 1, -1.0, 1.0)).unwrap();
+        let w = Var::from_tensor(&rand(&[rules.volume(), cin, cout], 2, -1.0, 1.0)).unwrap();
+        let a = sparse_conv(x.as_tensor(), w.as_tensor(), rules).unwrap();
+        let b = sparse_conv_candle(x.as_tensor(), w.as_tensor(), rules).unwrap();
+        assert!(max_diff(&vec(&a), &vec(&b)) < 1e-12, "{name}: output");
+        let r = rand(a.dims(), 3, -1.0, 1.0);
+        let ga = (&a * &r).unwrap().sum_all().unwrap().backward().unwrap();
+        let gb = (&b * &r).unwrap().sum_all().unwrap().backward().unwrap();
+        for (what, v) in [("features", &x), ("weight", &w)] {
+            let d = max_diff(&vec(ga.get(v).unwrap()), &vec(gb.get(v).unwrap()));
+            assert!(d < 1e-12, "{name}: d {what} differs by {d}");
+        }
+    }
+}
