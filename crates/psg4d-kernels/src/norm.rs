@@ -266,7 +266,7 @@ impl BatchNorm2d {
         }
         let x = x.contiguous()?;
         let (b, _, h, w) = x.dims4()?;
-        let (y, mean, var) = if x.device().is_cpu() {
+        let (y, mean, var) = if crate::conv::ours(&x) {
             let out = x.apply_op3_arc(
                 &self.weight,
                 &self.bias,
@@ -454,8 +454,16 @@ mod tests {
 
     /// Ours and candle's batch norm on the same variables: outputs, input
     /// and parameter gradients, running statistics, and evaluation mode.
+    /// Our op and the candle path (what another device runs) both match
+    /// candle-nn's batch norm: output, gradients and running statistics.
     #[test]
     fn matches_candles_batch_norm_in_training_and_evaluation() {
+        for k in [crate::Kernels::FAST, crate::Kernels::CANDLE] {
+            crate::with_kernels(k, matches_candle_nn);
+        }
+    }
+
+    fn matches_candle_nn() {
         let dev = Device::Cpu;
         let (vm_a, vm_b) = (VarMap::new(), VarMap::new());
         let ours = BatchNorm2d::new(3, VarBuilder::from_varmap(&vm_a, DType::F64, &dev)).unwrap();

@@ -206,18 +206,18 @@ fn gradients_match_finite_differences() {
     );
 }
 
-fn rand11(dims: &[usize], seed: u64) -> Tensor {
+fn rand_in_unit(dims: &[usize], seed: u64) -> Tensor {
     psg4d_kernels::testing::rand(dims, seed, -1.0, 1.0)
 }
 
-fn rand12(dims: &[usize], seed: u64) -> Tensor {
+fn rand_in_wide(dims: &[usize], seed: u64) -> Tensor {
     psg4d_kernels::testing::rand(dims, seed, -1.0, 2.0)
 }
 
 #[test]
 fn equals_the_nine_view_pool_and_its_gradient_is_exact() {
     for dims in [[2, 3, 8, 10], [1, 2, 7, 9], [1, 1, 15, 20]] {
-        let x = candle_core::Var::from_tensor(&rand11(&dims, 1)).unwrap();
+        let x = candle_core::Var::from_tensor(&rand_in_unit(&dims, 1)).unwrap();
         let ours = psg4d_kernels::pool::max_pool2d(x.as_tensor(), 3, 2, 1).unwrap();
         let old = crate::backbone::resnet::max_pool_3x3_s2_reference(x.as_tensor()).unwrap();
         assert_eq!(ours.dims(), old.dims());
@@ -227,7 +227,7 @@ fn equals_the_nine_view_pool_and_its_gradient_is_exact() {
         );
         assert_eq!(a, b, "{dims:?}");
         // Random inputs have no ties: both gradients agree exactly.
-        let r = rand11(ours.dims(), 2);
+        let r = rand_in_unit(ours.dims(), 2);
         let ga = (ours * &r).unwrap().sum_all().unwrap().backward().unwrap();
         let gb = (old * &r).unwrap().sum_all().unwrap().backward().unwrap();
         let (ga, gb): (Vec<f64>, Vec<f64>) = (
@@ -258,7 +258,9 @@ fn folded_evaluation_equals_convolution_then_batch_norm() {
     let cb = crate::nn::ConvBn::new(3, 4, 3, 2, false, vb.pp("conv"), vb.pp("bn")).unwrap();
     {
         let d = vm.data().lock().unwrap();
-        d["conv.weight"].set(&rand12(&[4, 3, 3, 3], 9)).unwrap();
+        d["conv.weight"]
+            .set(&rand_in_wide(&[4, 3, 3, 3], 9))
+            .unwrap();
         d["bn.running_mean"]
             .set(&Tensor::new(&[0.1f64, -0.2, 0.3, 0.0], &dev).unwrap())
             .unwrap();
@@ -269,7 +271,7 @@ fn folded_evaluation_equals_convolution_then_batch_norm() {
             .set(&Tensor::new(&[1.5f64, -0.5, 1.0, 2.0], &dev).unwrap())
             .unwrap();
     }
-    let x = rand12(&[2, 3, 7, 6], 10);
+    let x = rand_in_wide(&[2, 3, 7, 6], 10);
     let got = cb.forward_t(&x, false).unwrap();
     let conv = psg4d_kernels::Conv2d::new(
         vm.data().lock().unwrap()["conv.weight"].as_tensor().clone(),
