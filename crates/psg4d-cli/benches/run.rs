@@ -348,6 +348,7 @@ fn main() {
         scene: Some(Scene::DrinkDrop),
         scene_every: None,
         sensor: None,
+        scenes: Default::default(),
     };
     let data = tmp.path().join("sim");
     sim::simulate(&cfg, OutLayout::Native, &data, &psg4d_data::Silent).unwrap();

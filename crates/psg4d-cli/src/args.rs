@@ -142,6 +142,9 @@ pub struct SimArgs {
     /// Simulate depth-sensor noise, quantisation and missing values in the written depth.
     #[arg(long)]
     pub sensor_noise: bool,
+    /// Which scene generator draws the videos' content.
+    #[arg(long, value_enum, default_value_t = ScenesArg::V1)]
+    pub scenes: ScenesArg,
     /// Destination folder (created).
     #[arg(long)]
     pub out: PathBuf,
@@ -280,6 +283,24 @@ pub enum OutLayoutArg {
 pub enum SceneArg {
     /// The paper's robot demo: a person drinks from a bottle, drops it and walks away (gta).
     DrinkDrop,
+}
+
+#[derive(Clone, Copy, Default, ValueEnum)]
+pub enum ScenesArg {
+    /// The first generator: objects, episodes and acts follow the video's index (existing datasets reproduce with it).
+    #[default]
+    V1,
+    /// Drawn from the seed: hoi tables of 3 to 8 objects dealt from a per-split deck, episode kinds and gta rotations from each video's own stream.
+    V2,
+}
+
+impl From<ScenesArg> for psg4d_sim::Scenes {
+    fn from(s: ScenesArg) -> Self {
+        match s {
+            ScenesArg::V1 => psg4d_sim::Scenes::V1,
+            ScenesArg::V2 => psg4d_sim::Scenes::V2,
+        }
+    }
 }
 
 #[derive(Subcommand)]

@@ -33,6 +33,7 @@ fn video(dir: &Path, w: u32, h: u32, frames: u32) -> psg4d_data::native::NativeV
         scene: Some(Scene::DrinkDrop),
         scene_every: None,
         sensor: None,
+        scenes: Default::default(),
     };
     sim::simulate(&cfg, OutLayout::Native, dir, &psg4d_data::Silent).unwrap();
     psg4d_data::native::NativeVideo::open(&dir.join("gta_demo_0000"), "gta_demo_0000").unwrap()

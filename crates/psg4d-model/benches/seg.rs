@@ -39,6 +39,7 @@ fn main() {
         scene: None,
         scene_every: None,
         sensor: None,
+        scenes: Default::default(),
     };
     psg4d_sim::simulate(
         &sim,

@@ -108,6 +108,7 @@ fn simulate<'py>(
         scene,
         scene_every,
         sensor: sensor_noise.then(|| sim::sensor::default_model(preset)),
+        scenes: Default::default(),
     };
     cfg.check().map_err(value_error)?;
     let report = py

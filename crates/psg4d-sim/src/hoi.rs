@@ -60,7 +60,8 @@ pub const PREDICATES: &[&str] = &[
 ];
 
 /// Table-top objects, in the order the per-video window walks them.
-const TABLE: &[&str] = &[
+/// The categories that stand on the `hoi` table.
+pub const TABLE: &[&str] = &[
     "bottle", "bowl", "laptop", "scissors", "kettle", "mug", "box", "toy car", "knife", "bucket",
     "stapler", "safe", "drawer", "lamp",
 ];
@@ -173,6 +174,35 @@ pub struct HoiScene {
     start_obj: Vec<Option<(V3, f64)>>,
 }
 
+/// The table objects of video `index` of a split under scenes v2: every
+/// video before it, in order, takes 3 to 8 categories from a deck of all
+/// table categories, reshuffled (from `deck`, the split's stream) each time
+/// it runs out, and never the same category twice on one table. Over a
+/// split each category is dealt as often as any other, give or take one
+/// round of the deck, in combinations the index does not fix.
+pub fn dealt_objects(deck: &mut Rng, index: usize) -> Vec<&'static str> {
+    let shuffled = |rng: &mut Rng| {
+        let mut d: Vec<&'static str> = TABLE.to_vec();
+        for i in (1..d.len()).rev() {
+            d.swap(i, rng.below(i + 1));
+        }
+        d
+    };
+    let mut cards: Vec<&'static str> = Vec::new();
+    let mut mine = Vec::new();
+    for _ in 0..=index {
+        let n = 3 + deck.below(6);
+        mine.clear();
+        while mine.len() < n {
+            match cards.iter().position(|c| !mine.contains(c)) {
+                Some(k) => mine.push(cards.remove(k)),
+                None => cards.extend(shuffled(deck)),
+            }
+        }
+    }
+    mine
+}
+
 fn free_spot(rng: &mut Rng, placed: &[(f64, f64, f64)], r: f64) -> Option<[f64; 2]> {
     for _ in 0..60 {
         let x = rng.range(TABLE_LO[0] + r + 0.03, TABLE_HI[0] - r - 0.03);
@@ -188,8 +218,18 @@ fn free_spot(rng: &mut Rng, placed: &[(f64, f64, f64)], r: f64) -> Option<[f64; 
 }
 
 impl HoiScene {
-    /// Builds video `index` of a split from its own random stream.
-    pub fn new(rng: &mut Rng, index: usize, frames: u32, width: u32, height: u32) -> Self {
+    /// Builds video `index` of a split from its own random stream; with
+    /// `dealt` (scenes v2, [`dealt_objects`]) its table objects are those
+    /// and its episode kinds are drawn, else (v1) both follow the index.
+    pub fn new(
+        rng: &mut Rng,
+        index: usize,
+        frames: u32,
+        width: u32,
+        height: u32,
+        dealt: Option<Vec<&'static str>>,
+    ) -> Self {
+        let v2 = dealt.is_some();
         let mut entities = Vec::new();
         let mut add_ent = |category: &str, thing: bool, role: Role| {
             let container = thing && role == Role::Object && objects::spec_of(category).container;
@@ -229,23 +269,31 @@ impl HoiScene {
                 sleeve: world::material("sleeve", rng),
             });
         }
-        // Five table objects: a window over the category list, so every
-        // category appears equally often across a split.
+        // v1: five table objects, a window over the category list, so every
+        // category appears equally often across a split; v2: as dealt.
         let mut objs: Vec<Obj> = Vec::new();
         let mut placed = Vec::new();
-        let start = (index * 5 + rng.below(2)) % TABLE.len();
-        let mut cats: Vec<&str> = (0..5).map(|j| TABLE[(start + j) % TABLE.len()]).collect();
-        // Every table has something to pour and something to pour or put into.
-        if !cats.iter().any(|c| objects::spec_of(c).pours) {
+        let mut cats: Vec<&str> = match dealt {
+            Some(d) => d,
+            None => {
+                let start = (index * 5 + rng.below(2)) % TABLE.len();
+                (0..5).map(|j| TABLE[(start + j) % TABLE.len()]).collect()
+            }
+        };
+        // v1: every table has something to pour and something to pour or
+        // put into (v2 leaves the deal as it is, for balanced classes; the
+        // episodes fall back to what the objects allow).
+        if !v2 && !cats.iter().any(|c| objects::spec_of(c).pours) {
             cats.push(if index.is_multiple_of(2) {
                 "bottle"
             } else {
                 "kettle"
             });
         }
-        if !cats
-            .iter()
-            .any(|c| objects::spec_of(c).container && *c != "mug")
+        if !v2
+            && !cats
+                .iter()
+                .any(|c| objects::spec_of(c).container && *c != "mug")
         {
             cats.push(if index.is_multiple_of(2) {
                 "bowl"
@@ -253,11 +301,18 @@ impl HoiScene {
                 "bucket"
             });
         }
-        // Largest first, so the table fits them all.
+        // Largest first, so the table fits them all: by area in v1, by
+        // the footprint's radius in v2 (what placement needs room for, so
+        // long thin objects such as the knife are not crowded out of full
+        // tables).
         cats.sort_by(|a, b| {
             let f = |c: &str| {
                 let s = objects::spec_of(c).size;
-                s[0] * s[1]
+                if v2 {
+                    s[0].max(s[1])
+                } else {
+                    s[0] * s[1]
+                }
             };
             f(b).total_cmp(&f(a))
         });
@@ -318,7 +373,11 @@ impl HoiScene {
         };
         for e in 0..n_ep {
             let hand = if hands.len() == 2 { rng.below(2) } else { 0 };
-            let first = (index * 2 + e) % kinds;
+            let first = if v2 {
+                rng.below(kinds)
+            } else {
+                (index * 2 + e) % kinds
+            };
             let mut chosen = None;
             for k in 0..kinds {
                 let want = (first + k) % kinds;

@@ -81,6 +81,30 @@ pub enum Scene {
     DrinkDrop,
 }
 
+/// Which scene generator draws each video's content.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Scenes {
+    /// The first generator: `hoi` table objects are a window over the
+    /// category list chosen by the video's index, episode kinds and `gta`
+    /// acts and dressing rotate with the index. Existing datasets and the
+    /// numbers measured on them reproduce with it.
+    #[default]
+    V1,
+    /// Drawn from the seed: `hoi` tables hold 3 to 8 objects dealt from a
+    /// per-split shuffled deck of the categories (every category as often
+    /// as the others over a split, in combinations no index fixes), episode
+    /// kinds from the video's own stream; `gta` acts and dressing start at
+    /// a phase drawn from the video's stream.
+    V2,
+}
+
+impl Scenes {
+    pub fn is_v1(&self) -> bool {
+        *self == Scenes::V1
+    }
+}
+
 /// Depth sensor model applied to the written depth (masks stay exact).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SensorModel {
@@ -127,6 +151,10 @@ pub struct SimConfig {
     pub scene_every: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensor: Option<SensorModel>,
+    /// The scene generator (v1 unless set; absent from the run files of
+    /// v1 datasets, which therefore read and resume as before).
+    #[serde(default, skip_serializing_if = "Scenes::is_v1")]
+    pub scenes: Scenes,
 }
 
 impl SimConfig {
@@ -216,6 +244,15 @@ impl SimConfig {
         Rng::derive(self.seed ^ h, index as u64 + 1)
     }
 
+    /// The split-level stream that deals `hoi` table objects with
+    /// [`Scenes::V2`] (disjoint from every video's stream).
+    pub fn deck_rng(&self, split: &str) -> Rng {
+        let h = split.bytes().fold(0xcbf2_9ce4_8422_2325u64, |a, b| {
+            (a ^ b as u64).wrapping_mul(0x100_0000_01b3)
+        });
+        Rng::derive(self.seed ^ h ^ 0xdec4_0bec_5eed_0001, 0)
+    }
+
     fn rules(&self) -> Rules {
         Rules {
             fps: self.fps,
@@ -245,12 +282,26 @@ impl Scenario {
             .scene
             .filter(|_| cfg.scene_every.is_none_or(|n| index.is_multiple_of(n)));
         match cfg.preset {
-            Preset::Hoi => Scenario::Hoi(Box::new(hoi::HoiScene::new(
-                &mut rng, index, cfg.frames, cfg.width, cfg.height,
-            ))),
-            Preset::Gta => Scenario::Gta(Box::new(gta::GtaScene::new(
-                &mut rng, index, cfg.frames, cfg.width, cfg.height, cfg.fps, scene,
-            ))),
+            Preset::Hoi => {
+                let dealt = match cfg.scenes {
+                    Scenes::V1 => None,
+                    Scenes::V2 => Some(hoi::dealt_objects(&mut cfg.deck_rng(split), index)),
+                };
+                Scenario::Hoi(Box::new(hoi::HoiScene::new(
+                    &mut rng, index, cfg.frames, cfg.width, cfg.height, dealt,
+                )))
+            }
+            Preset::Gta => {
+                // v2: the index-driven rotations start at a phase of the
+                // video's own drawing.
+                let phase = match cfg.scenes {
+                    Scenes::V1 => index,
+                    Scenes::V2 => rng.below(1 << 20),
+                };
+                Scenario::Gta(Box::new(gta::GtaScene::new(
+                    &mut rng, phase, cfg.frames, cfg.width, cfg.height, cfg.fps, scene,
+                )))
+            }
         }
     }
 
@@ -478,6 +529,7 @@ mod tests {
             scene: None,
             scene_every: None,
             sensor: None,
+            scenes: Default::default(),
         }
     }
 

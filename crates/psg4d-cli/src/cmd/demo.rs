@@ -105,6 +105,7 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         scene: Some(Scene::DrinkDrop),
         scene_every: None,
         sensor: None,
+        scenes: Default::default(),
     };
     println!("1. simulating the robot-demo scene (a person drinks from a bottle, drops it, walks away): 150 frames of 320x240 RGB-D");
     psg4d_sim::simulate(&cfg, OutLayout::Native, &data, &psg4d_data::Silent)?;

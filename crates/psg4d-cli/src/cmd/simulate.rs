@@ -45,6 +45,7 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         sensor: a
             .sensor_noise
             .then(|| psg4d_sim::sensor::default_model(preset)),
+        scenes: a.scenes.into(),
     };
     if let Err(e) = cfg.check() {
         bail!("{e}");

@@ -34,6 +34,7 @@ fn videos(n: usize) -> Vec<SceneGraph4D> {
         scene: None,
         scene_every: None,
         sensor: None,
+        scenes: Default::default(),
     };
     (0..n)
         .map(|i| run_video(&cfg, "train", i, &format!("v{i}"), &mut |_| Ok(())).unwrap())

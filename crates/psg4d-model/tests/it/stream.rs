@@ -23,6 +23,7 @@ fn simulate(dir: &std::path::Path) -> Box<dyn psg4d_data::Dataset> {
         scene: None,
         scene_every: None,
         sensor: None,
+        scenes: Default::default(),
     };
     psg4d_sim::simulate(&cfg, OutLayout::Native, dir, &psg4d_data::Silent).unwrap();
     psg4d_data::open_dataset(dir, None).unwrap()

@@ -1,3 +1,4 @@
 //! The simulator tests, one binary.
 
 mod raster;
+mod scenes;
