@@ -139,9 +139,12 @@ pub struct SimArgs {
     /// With --scene: only every N-th video of each split plays it, the others are ordinary random scenes.
     #[arg(long)]
     pub scene_every: Option<usize>,
-    /// Simulate depth-sensor noise, quantisation and missing values in the written depth.
-    #[arg(long)]
+    /// Simulate depth-sensor noise, quantisation and missing values in the written depth (the preset's default sensor).
+    #[arg(long, conflicts_with = "sensor")]
     pub sensor_noise: bool,
+    /// A depth-sensor model for the written depth: ideal (exact), structured-light, stereo or tof (docs/formats.md, "Sensor models").
+    #[arg(long, value_enum)]
+    pub sensor: Option<SensorArg>,
     /// Which scene generator draws the videos' content.
     #[arg(long, value_enum, default_value_t = ScenesArg::V1)]
     pub scenes: ScenesArg,
@@ -283,6 +286,30 @@ pub enum OutLayoutArg {
 pub enum SceneArg {
     /// The paper's robot demo: a person drinks from a bottle, drops it and walks away (gta).
     DrinkDrop,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum SensorArg {
+    /// Exact depth.
+    Ideal,
+    /// A projected-pattern camera (Kinect v1 / PrimeSense class).
+    StructuredLight,
+    /// An active stereo pair (RealSense D435 class).
+    Stereo,
+    /// Time of flight (Kinect v2 / Azure Kinect class).
+    Tof,
+}
+
+impl From<SensorArg> for psg4d_sim::sensor::SensorKind {
+    fn from(s: SensorArg) -> Self {
+        use psg4d_sim::sensor::SensorKind as K;
+        match s {
+            SensorArg::Ideal => K::Ideal,
+            SensorArg::StructuredLight => K::StructuredLight,
+            SensorArg::Stereo => K::Stereo,
+            SensorArg::Tof => K::Tof,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Default, ValueEnum)]

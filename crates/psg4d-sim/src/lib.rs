@@ -106,6 +106,9 @@ impl Scenes {
 }
 
 /// Depth sensor model applied to the written depth (masks stay exact).
+/// The fields after `disparity_step` are 0 (off) unless set, and are left
+/// out of run files when they are, so datasets written before they
+/// existed read and resume unchanged.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SensorModel {
     /// Noise standard deviation at 1 m (grows with depth squared), metres.
@@ -116,6 +119,27 @@ pub struct SensorModel {
     pub edge_jump: f64,
     /// Quantisation step of the disparity (1/z), 1/metres.
     pub disparity_step: f64,
+    /// Depth below which the sensor returns nothing, metres.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub min_range: f64,
+    /// Baseline between the camera and the emitter (structured light) or
+    /// the second camera (stereo) along the camera's +x, metres: a surface
+    /// point the emitter cannot see (behind a nearer surface, as seen from
+    /// there) has no depth.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub shadow_baseline: f64,
+    /// At a depth edge, the chance that a pixel reports a depth between the
+    /// two surfaces (a time-of-flight camera's mixed pixels) instead of none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub flying_pixels: f64,
+    /// The chance that a black pixel reports no depth (too little returned
+    /// light), falling linearly to 0 at 15 % luminance.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub dark_dropout: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// The split fractions of `psg4d simulate`: every video in `split` when
@@ -374,9 +398,13 @@ pub fn run_video(
         let depth = match &cfg.sensor {
             Some(m) => sensor::apply(
                 m,
-                &frame.depth,
-                cfg.width,
-                cfg.height,
+                &sensor::Capture {
+                    depth: &frame.depth,
+                    rgb: &frame.rgb,
+                    width: cfg.width,
+                    height: cfg.height,
+                    fx: wf.view.intrinsics.fx,
+                },
                 cfg.seed ^ (index as u64) << 20,
                 t,
             ),

@@ -42,9 +42,12 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         splits,
         scene: a.scene.map(|SceneArg::DrinkDrop| Scene::DrinkDrop),
         scene_every: a.scene_every,
-        sensor: a
-            .sensor_noise
-            .then(|| psg4d_sim::sensor::default_model(preset)),
+        sensor: match a.sensor {
+            Some(kind) => psg4d_sim::sensor::model_of(kind.into()),
+            None => a
+                .sensor_noise
+                .then(|| psg4d_sim::sensor::default_model(preset)),
+        },
         scenes: a.scenes.into(),
     };
     if let Err(e) = cfg.check() {
