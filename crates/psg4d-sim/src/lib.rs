@@ -136,6 +136,29 @@ pub struct SensorModel {
     /// light), falling linearly to 0 at 15 % luminance.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub dark_dropout: f64,
+    /// The colour camera's noise and processing (none unless set).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub colour: Option<ColourModel>,
+}
+
+/// The colour camera of a sensor: what the written RGB goes through. The
+/// depth model sees the clean image (its dark-surface dropout is about
+/// reflectance, not noise).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ColourModel {
+    /// Read noise, standard deviation in 8-bit levels.
+    pub read_noise: f64,
+    /// Shot noise: the variance in levels² per level of signal.
+    pub shot_noise: f64,
+    /// White balance: standard deviation of each channel's gain, drawn once
+    /// per video.
+    pub white_balance: f64,
+    /// Exposure: standard deviation of the log of the frame's gain, drawn
+    /// per frame.
+    pub exposure: f64,
+    /// JPEG quality the frame is compressed with before it is written (as
+    /// a PNG of the decompressed image); 0 = no compression.
+    pub jpeg_quality: u8,
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -410,6 +433,17 @@ pub fn run_video(
             ),
             None => frame.depth.clone(),
         };
+        if let Some(c) = cfg.sensor.as_ref().and_then(|m| m.colour.as_ref()) {
+            sensor::colour(
+                c,
+                &mut frame.rgb,
+                cfg.width,
+                cfg.height,
+                cfg.seed ^ (index as u64) << 20,
+                t,
+            )
+            .map_err(|e| DataError::Sim(e.to_string()))?;
+        }
         let masks = Rle::encode_labels(cfg.height, cfg.width, &frame.ids)
             .map_err(|e| DataError::Sim(e.to_string()))?;
         let mut fs = vec![Seen::default(); entities.len()];

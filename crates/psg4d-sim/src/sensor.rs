@@ -6,7 +6,7 @@
 //! are in `docs/formats.md` ("Sensor models").
 
 use super::math::hash01;
-use super::SensorModel;
+use super::{ColourModel, SensorModel};
 
 /// Presets' default sensor (`--sensor-noise`): a structured-light camera
 /// (HOI) or a stereo rig (GTA), depth noise, quantisation and edges only.
@@ -39,6 +39,17 @@ const IDEAL_EXTRAS: SensorModel = SensorModel {
     shadow_baseline: 0.0,
     flying_pixels: 0.0,
     dark_dropout: 0.0,
+    colour: None,
+};
+
+/// The colour camera every `--sensor` kind has: a small consumer RGB
+/// sensor behind an 8-bit JPEG pipeline.
+pub const CONSUMER_COLOUR: ColourModel = ColourModel {
+    read_noise: 2.0,
+    shot_noise: 0.25,
+    white_balance: 0.04,
+    exposure: 0.08,
+    jpeg_quality: 85,
 };
 
 /// The kinds of `psg4d simulate --sensor`.
@@ -74,6 +85,7 @@ pub fn model_of(kind: SensorKind) -> Option<SensorModel> {
             shadow_baseline: 0.075,
             flying_pixels: 0.0,
             dark_dropout: 0.8,
+            colour: Some(CONSUMER_COLOUR),
         },
         SensorKind::Stereo => SensorModel {
             noise_at_1m: 0.08 / (383.0 * 0.05),
@@ -84,6 +96,7 @@ pub fn model_of(kind: SensorKind) -> Option<SensorModel> {
             shadow_baseline: 0.05,
             flying_pixels: 0.0,
             dark_dropout: 0.2,
+            colour: Some(CONSUMER_COLOUR),
         },
         SensorKind::Tof => SensorModel {
             noise_at_1m: 0.0015,
@@ -94,6 +107,7 @@ pub fn model_of(kind: SensorKind) -> Option<SensorModel> {
             shadow_baseline: 0.0,
             flying_pixels: 0.5,
             dark_dropout: 0.6,
+            colour: Some(CONSUMER_COLOUR),
         },
     };
     Some(m)
@@ -150,6 +164,49 @@ fn shadowed(c: &Capture, baseline: f64) -> Vec<bool> {
         }
     }
     out
+}
+
+/// A standard normal draw from two uniform hashes.
+fn gauss(key: u64, i: u64, c: u64) -> f64 {
+    let u1 = hash01(key, i, c).max(1e-12);
+    let u2 = hash01(key, i, c + 1);
+    (-2.0 * libm::log(u1)).sqrt() * libm::cos(std::f64::consts::TAU * u2)
+}
+
+/// The colour image `rgb` (RGB bytes, row-major) as the colour camera `c`
+/// writes it: per-video white balance and per-frame exposure gains, shot
+/// and read noise, then JPEG compression. Deterministic per (seed, frame,
+/// pixel).
+pub fn colour(
+    c: &ColourModel,
+    rgb: &mut [u8],
+    width: u32,
+    height: u32,
+    seed: u64,
+    t: u32,
+) -> image::ImageResult<()> {
+    let key = seed ^ ((t as u64) << 40);
+    let wb: [f64; 3] =
+        std::array::from_fn(|ch| 1.0 + c.white_balance * gauss(seed, 7, 20 + 2 * ch as u64));
+    let exposure = libm::exp(c.exposure * gauss(key, 7, 30));
+    for (i, v) in rgb.iter_mut().enumerate() {
+        let signal = *v as f64 * wb[i % 3] * exposure;
+        let sd = (c.read_noise * c.read_noise + c.shot_noise * signal.max(0.0)).sqrt();
+        let noisy = signal + sd * gauss(key, i as u64, 40);
+        *v = noisy.round().clamp(0.0, 255.0) as u8;
+    }
+    if c.jpeg_quality > 0 {
+        let mut bytes = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, c.jpeg_quality).encode(
+            rgb,
+            width,
+            height,
+            image::ExtendedColorType::Rgb8,
+        )?;
+        let back = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)?.to_rgb8();
+        rgb.copy_from_slice(back.as_raw());
+    }
+    Ok(())
 }
 
 /// The depth a sensor would report for the capture `c`.
@@ -382,5 +439,76 @@ mod kinds {
                 "{kind:?}: {dropped}"
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod colour_tests {
+    use super::*;
+
+    /// Noise on a flat grey image has σ = √(read² + shot·signal) to within
+    /// 10 %; white balance holds for a whole video and exposure changes by
+    /// frame; JPEG changes the image a little; everything is repeatable.
+    #[test]
+    fn colour_noise_gains_and_jpeg() {
+        let (w, h) = (64u32, 64u32);
+        let grey = vec![128u8; (w * h * 3) as usize];
+        let plain = ColourModel {
+            white_balance: 0.0,
+            exposure: 0.0,
+            jpeg_quality: 0,
+            ..CONSUMER_COLOUR
+        };
+        let mut a = grey.clone();
+        colour(&plain, &mut a, w, h, 3, 1).unwrap();
+        let sd =
+            (a.iter().map(|&v| (v as f64 - 128.0).powi(2)).sum::<f64>() / a.len() as f64).sqrt();
+        let want = (plain.read_noise.powi(2) + plain.shot_noise * 128.0).sqrt();
+        assert!((sd / want - 1.0).abs() < 0.10, "σ {sd:.3} vs {want:.3}");
+        // Gains only: one video's channel ratios stay, its frames' levels move.
+        let gains = ColourModel {
+            read_noise: 0.0,
+            shot_noise: 0.0,
+            jpeg_quality: 0,
+            ..CONSUMER_COLOUR
+        };
+        let frame = |seed: u64, t: u32| {
+            let mut v = grey.clone();
+            colour(&gains, &mut v, w, h, seed, t).unwrap();
+            [v[0], v[1], v[2]]
+        };
+        let (f0, f1) = (frame(5, 0), frame(5, 1));
+        assert_ne!(f0, f1, "exposure moves between frames");
+        assert_ne!(f0, frame(6, 0), "another video, other gains");
+        // One video's channel ratios stay (white balance), to rounding.
+        let ratio = |f: [u8; 3]| f[0] as f64 / f[2] as f64;
+        assert!((ratio(f0) - ratio(f1)).abs() < 0.02, "{f0:?} {f1:?}");
+        // JPEG at quality 85 smooths part of the noise away: it changes the
+        // noisy image by less than the noise itself, and never leaves it as
+        // it was.
+        let mut jpeg = a.clone();
+        let only_jpeg = ColourModel {
+            read_noise: 0.0,
+            shot_noise: 0.0,
+            white_balance: 0.0,
+            exposure: 0.0,
+            jpeg_quality: 85,
+        };
+        colour(&only_jpeg, &mut jpeg, w, h, 3, 1).unwrap();
+        let mae = jpeg
+            .iter()
+            .zip(&a)
+            .map(|(x, y)| (*x as f64 - *y as f64).abs())
+            .sum::<f64>()
+            / a.len() as f64;
+        assert!(
+            mae > 0.5 && mae < sd,
+            "JPEG mean absolute change {mae} (noise σ {sd})"
+        );
+        let mut again = grey.clone();
+        colour(&CONSUMER_COLOUR, &mut again, w, h, 3, 1).unwrap();
+        let mut twice = grey.clone();
+        colour(&CONSUMER_COLOUR, &mut twice, w, h, 3, 1).unwrap();
+        assert_eq!(again, twice);
     }
 }
