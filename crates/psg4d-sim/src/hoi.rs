@@ -169,6 +169,10 @@ pub struct HoiScene {
     stuff_mat: [Material; 3],
     eye_phase: f64,
     look: V3,
+    /// Where the head-mounted camera sways around.
+    eye_base: V3,
+    light: crate::raster::Light,
+    background: [u8; 3],
     /// Episode-start snapshots: grasp point of the hand and object position.
     start_hand: Vec<Option<V3>>,
     start_obj: Vec<Option<(V3, f64)>>,
@@ -501,18 +505,64 @@ impl HoiScene {
             world::material("table", rng),
         ];
         let n_ep = episodes.len();
+        let eye_phase = rng.range(0.0, std::f64::consts::TAU);
+        // v2: the camera (field of view 61–80°, height, distance, so pitch),
+        // the light (direction, ambient share, warm or cool colour) and the
+        // room's darkness drawn from the video's stream; v1: fixed.
+        let (f_rel, eye_base, light, background) = if v2 {
+            let f_rel = rng.range(0.6, 0.85);
+            let eye = [
+                rng.range(-0.05, 0.05),
+                rng.range(-0.55, -0.32),
+                rng.range(1.32, 1.55),
+            ];
+            let (az, el) = (rng.range(0.0, std::f64::consts::TAU), rng.range(0.5, 1.4));
+            let towards = [
+                super::math::cos(el) * super::math::cos(az),
+                super::math::cos(el) * super::math::sin(az),
+                super::math::sin(el),
+            ];
+            let warmth = rng.range(-1.0, 1.0) as f32;
+            let light = crate::raster::Light {
+                towards,
+                ambient: rng.range(0.25, 0.5) as f32,
+                colour: [1.0 + 0.12 * warmth, 1.0, 1.0 - 0.12 * warmth],
+            };
+            let g = rng.range(8.0, 60.0) as u8;
+            (f_rel, eye, light, [g, g, g.saturating_add(4)])
+        } else {
+            (
+                0.72,
+                [0.0, -0.42, 1.42],
+                world::light([0.3, -0.6, 1.0]),
+                [20, 20, 24],
+            )
+        };
         HoiScene {
             entities,
             objs,
             hands,
             episodes,
-            intr: world::intrinsics(width, height, 0.72),
+            intr: world::intrinsics(width, height, f_rel),
             stuff_mat,
-            eye_phase: rng.range(0.0, std::f64::consts::TAU),
+            eye_phase,
             look: [0.0, 0.4, TABLE_Z],
+            eye_base,
+            light,
+            background,
             start_hand: vec![None; n_ep],
             start_obj: vec![None; n_ep],
         }
+    }
+
+    /// The scene's light.
+    pub fn light(&self) -> crate::raster::Light {
+        self.light
+    }
+
+    /// The colour where nothing is drawn.
+    pub fn background(&self) -> [u8; 3] {
+        self.background
     }
 
     /// Advances to frame `t` (call with t = 0, 1, 2, … in order).
@@ -874,10 +924,11 @@ impl HoiScene {
         };
         self.look = lerp(self.look, goal, 0.15);
         let ph = self.eye_phase + t as f64 * 0.05;
+        let b = self.eye_base;
         let eye = [
-            0.04 * super::math::sin(ph),
-            -0.42 + 0.02 * super::math::cos(ph * 0.7),
-            1.42 + 0.015 * super::math::sin(ph * 1.3),
+            b[0] + 0.04 * super::math::sin(ph),
+            b[1] + 0.02 * super::math::cos(ph * 0.7),
+            b[2] + 0.015 * super::math::sin(ph * 1.3),
         ];
         let (c2w, w2c) = world::look_at(eye, self.look);
         WorldFrame {

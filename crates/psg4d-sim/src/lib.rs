@@ -368,14 +368,14 @@ impl Scenario {
 
     pub fn light(&self) -> raster::Light {
         match self {
-            Scenario::Hoi(_) => world::light([0.3, -0.6, 1.0]),
+            Scenario::Hoi(s) => s.light(),
             Scenario::Gta(s) => s.light(),
         }
     }
 
     pub fn background(&self) -> [u8; 3] {
         match self {
-            Scenario::Hoi(_) => [20, 20, 24],
+            Scenario::Hoi(s) => s.background(),
             Scenario::Gta(_) => [150, 190, 230],
         }
     }

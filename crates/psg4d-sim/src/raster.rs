@@ -252,6 +252,8 @@ pub struct View {
 pub struct Light {
     pub towards: V3,
     pub ambient: f32,
+    /// The light's colour, a gain per channel (white: 1, 1, 1).
+    pub colour: [f32; 3],
 }
 
 /// One rendered frame. `depth` is camera Z in metres (0 where nothing was
@@ -394,8 +396,12 @@ pub fn render(shapes: &[Shape], view: &View, light: &Light, frame: &mut Frame) {
         let shape = &shapes[s as usize];
         let a = shape.material.albedo(frame.local[i]);
         let sh = frame.shade[i];
-        for (out, ch) in frame.rgb[3 * i..3 * i + 3].iter_mut().zip(a) {
-            *out = (ch * sh * 255.0).round().clamp(0.0, 255.0) as u8;
+        for ((out, ch), tint) in frame.rgb[3 * i..3 * i + 3]
+            .iter_mut()
+            .zip(a)
+            .zip(light.colour)
+        {
+            *out = (ch * sh * tint * 255.0).round().clamp(0.0, 255.0) as u8;
         }
         frame.depth[i] = frame.zbuf[i];
         frame.ids[i] = shape.id;

@@ -151,6 +151,7 @@ pub fn light(towards: V3) -> Light {
     Light {
         towards,
         ambient: 0.38,
+        colour: [1.0; 3],
     }
 }
 

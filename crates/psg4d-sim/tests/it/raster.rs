@@ -28,6 +28,7 @@ fn light() -> Light {
     Light {
         towards: [0.0, 0.0, -1.0],
         ambient: 0.25,
+        colour: [1.0; 3],
     }
 }
 
@@ -118,4 +119,27 @@ fn depth_is_the_analytic_ray_plane_distance() {
     render(&[behind], &view(), &light(), &mut f);
     assert!(f.ids.iter().all(|&i| i == 0));
     assert!(f.depth.iter().all(|&d| d == 0.0));
+}
+
+/// A coloured light scales each channel of what it lights by its gain:
+/// the same white box under white light and under a (1, 0.5, 0.25) light.
+#[test]
+fn a_light_colour_scales_each_channel() {
+    let bx = cuboid([0.0, 0.0, 3.0], [1.0, 1.0, 0.2], [0.8, 0.8, 0.8], 1);
+    let centre = 3 * (24 * W + 32) as usize;
+    let lit = |colour: [f32; 3]| {
+        let mut f = Frame::new(W, H);
+        render(&[bx], &view(), &Light { colour, ..light() }, &mut f);
+        [f.rgb[centre], f.rgb[centre + 1], f.rgb[centre + 2]]
+    };
+    let white = lit([1.0; 3]);
+    let tinted = lit([1.0, 0.5, 0.25]);
+    assert_eq!(tinted[0], white[0]);
+    for (c, gain) in [(1, 0.5f32), (2, 0.25)] {
+        let want = (white[c] as f32 * gain).round();
+        assert!(
+            (tinted[c] as f32 - want).abs() <= 1.0,
+            "channel {c}: {tinted:?} vs {white:?}"
+        );
+    }
 }

@@ -106,3 +106,45 @@ fn v1_test_tables_repeat_training_tables() {
         "{novel} of {tests} v1 test tables are new"
     );
 }
+
+/// v2 draws each `hoi` video's camera (field of view within 61–80°) and
+/// light (direction, ambient share, colour); v1 keeps them fixed.
+#[test]
+fn v2_cameras_and_lights_vary_within_their_ranges() {
+    let look = |scenes: Scenes| {
+        let c = cfg(scenes, 20, 3);
+        c.plan()
+            .into_iter()
+            .map(|(split, i)| {
+                let mut s = Scenario::new(&c, &split, i);
+                let k = s.frame(0).view.intrinsics;
+                let fov = 2.0 * (0.5 * k.width as f64 / k.fx).atan().to_degrees();
+                let l = s.light();
+                (fov, l.ambient, l.colour, l.towards)
+            })
+            .collect::<Vec<_>>()
+    };
+    let v2 = look(Scenes::V2);
+    assert!(v2.iter().all(|v| (61.0..=80.0).contains(&v.0)), "{v2:?}");
+    assert!(v2.iter().all(|v| (0.25..=0.5).contains(&v.1)), "{v2:?}");
+    let distinct = |f: &dyn Fn(&(f64, f32, [f32; 3], [f64; 3])) -> String| {
+        v2.iter().map(f).collect::<BTreeSet<_>>().len()
+    };
+    assert_eq!(
+        distinct(&|v| format!("{:.6}", v.0)),
+        20,
+        "every camera its own"
+    );
+    assert_eq!(
+        distinct(&|v| format!("{:?}", v.3)),
+        20,
+        "every light its own"
+    );
+    let v1 = look(Scenes::V1);
+    assert!(v1.iter().all(|v| v == &v1[0]), "v1: one camera and light");
+    assert!(
+        (v1[0].0 - 69.6).abs() < 0.1,
+        "v1's field of view {}",
+        v1[0].0
+    );
+}
