@@ -107,6 +107,10 @@ fn v1_test_tables_repeat_training_tables() {
     );
 }
 
+/// A video's field of view (degrees), ambient share, light colour and
+/// light direction.
+type Look = (f64, f32, [f32; 3], [f64; 3]);
+
 /// v2 draws each `hoi` video's camera (field of view within 61–80°) and
 /// light (direction, ambient share, colour); v1 keeps them fixed.
 #[test]
@@ -127,7 +131,7 @@ fn v2_cameras_and_lights_vary_within_their_ranges() {
     let v2 = look(Scenes::V2);
     assert!(v2.iter().all(|v| (61.0..=80.0).contains(&v.0)), "{v2:?}");
     assert!(v2.iter().all(|v| (0.25..=0.5).contains(&v.1)), "{v2:?}");
-    let distinct = |f: &dyn Fn(&(f64, f32, [f32; 3], [f64; 3])) -> String| {
+    let distinct = |f: &dyn Fn(&Look) -> String| {
         v2.iter().map(f).collect::<BTreeSet<_>>().len()
     };
     assert_eq!(
