@@ -92,7 +92,8 @@ struct Episode {
 #[derive(Debug, Clone)]
 struct Obj {
     ent: usize,
-    spec: &'static Spec,
+    /// Its category's spec, its sizes varied per video under scenes v2.
+    spec: Spec,
     pos: V3,
     yaw: f64,
     tilt: f64,
@@ -327,7 +328,14 @@ impl HoiScene {
             cats.push("chair");
         }
         for cat in cats {
-            let spec = objects::spec_of(cat);
+            let mut spec = *objects::spec_of(cat);
+            if v2 {
+                // This instance's proportions: footprint and height each
+                // within ±15 % of the category's (a wider or taller mug, a
+                // longer knife).
+                let (s_xy, s_z) = (rng.range(0.85, 1.15), rng.range(0.85, 1.15));
+                spec.size = [spec.size[0] * s_xy, spec.size[1] * s_xy, spec.size[2] * s_z];
+            }
             let r = spec.size[0].max(spec.size[1]) / 2.0;
             let (pos, support_floor) = match cat {
                 "trash can" => ([0.72, rng.range(0.1, 0.5), 0.0], true),
@@ -886,7 +894,7 @@ impl HoiScene {
         for o in &self.objs {
             let id = self.entities[o.ent].id;
             push(&mut shapes, &mut states, o.ent, &mut |s| {
-                objects::shapes(o.spec, o.pose(), o.hinge, o.main, o.accent, id, s)
+                objects::shapes(&o.spec, o.pose(), o.hinge, o.main, o.accent, id, s)
             });
             let st = &mut states[o.ent];
             st.held_by = o.held;

@@ -131,9 +131,7 @@ fn v2_cameras_and_lights_vary_within_their_ranges() {
     let v2 = look(Scenes::V2);
     assert!(v2.iter().all(|v| (61.0..=80.0).contains(&v.0)), "{v2:?}");
     assert!(v2.iter().all(|v| (0.25..=0.5).contains(&v.1)), "{v2:?}");
-    let distinct = |f: &dyn Fn(&Look) -> String| {
-        v2.iter().map(f).collect::<BTreeSet<_>>().len()
-    };
+    let distinct = |f: &dyn Fn(&Look) -> String| v2.iter().map(f).collect::<BTreeSet<_>>().len();
     assert_eq!(
         distinct(&|v| format!("{:.6}", v.0)),
         20,
