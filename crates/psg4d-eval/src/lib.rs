@@ -10,6 +10,7 @@
 //! caller's job (`psg4d-data`), never this crate's.
 
 pub mod error;
+pub mod hota;
 pub mod recall;
 pub mod run;
 pub mod stage1;

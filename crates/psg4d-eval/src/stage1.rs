@@ -142,6 +142,10 @@ pub struct VideoStage1 {
     pub video: String,
     pub categories: BTreeMap<String, CategoryCounts>,
     pub tracks: TrackCounts,
+    /// HOTA's counts of the thing tracks (absent in shard files written
+    /// before HOTA existed; a summary with such a video has no HOTA).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hota: Option<crate::hota::Counts>,
 }
 
 /// Greedy one-to-one matching of candidate pairs `(iou, pred, gt)` above 0.5
@@ -448,6 +452,16 @@ pub fn stage1_video(
             .map(|(r, &c)| (-cost[r][c]) as u64)
             .sum();
     }
+    let empty = SceneGraph4D::new(
+        &gt.video_id,
+        gt.num_frames,
+        gt.height,
+        gt.width,
+        gt.modality,
+        gt.vocabulary.clone(),
+    );
+    let (frames, n_gt, n_pred) = crate::hota::graph_frames(gt, pred.unwrap_or(&empty));
+    out.hota = Some(crate::hota::sequence(&frames, n_gt, n_pred));
     Ok(out)
 }
 
@@ -535,14 +549,22 @@ pub struct Stage1Summary {
     pub categories: BTreeMap<String, CategoryCounts>,
     pub tracks: TrackCounts,
     pub videos: usize,
+    /// HOTA of the thing tracks over the videos (`None` when a video's
+    /// counts lack it).
+    pub hota: Option<crate::hota::Scores>,
 }
 
 impl Stage1Summary {
     /// Adds up per-video counts.
     pub fn from_videos<'a>(videos: impl IntoIterator<Item = &'a VideoStage1>) -> Self {
         let mut s = Stage1Summary::default();
+        let mut hota = Some(Vec::new());
         for v in videos {
             s.videos += 1;
+            match (&mut hota, &v.hota) {
+                (Some(all), Some(c)) => all.push(c.clone()),
+                _ => hota = None,
+            }
             for (cat, c) in &v.categories {
                 let e = s
                     .categories
@@ -559,6 +581,7 @@ impl Stage1Summary {
             }
             s.tracks.add(&v.tracks);
         }
+        s.hota = hota.map(|all| crate::hota::combine(&all));
         s
     }
 
@@ -658,16 +681,27 @@ impl Stage1Summary {
         let sizes = self.things_by_size();
         let (idf1, idp, idr, mota) = self.identity();
         let t = &self.tracks;
+        let mut tracks = json!({
+            "IDF1": idf1, "IDP": idp, "IDR": idr, "MOTA": mota,
+            "id_switches": t.id_switches,
+            "gt_tracks": t.gt_tracks, "pred_tracks": t.pred_tracks,
+            "gt_detections": t.gt_detections, "pred_detections": t.pred_detections,
+            "idtp": t.idtp, "matches": t.matches,
+        });
+        if let Some(h) = &self.hota {
+            for (k, v) in [
+                ("HOTA", h.hota),
+                ("DetA", h.det_a),
+                ("AssA", h.ass_a),
+                ("LocA", h.loc_a),
+            ] {
+                tracks[k] = json!(pct(v));
+            }
+        }
         json!({
             "pq": levels_json(self.pq()),
             "vpq": levels_json(self.vpq()),
-            "tracks": {
-                "IDF1": idf1, "IDP": idp, "IDR": idr, "MOTA": mota,
-                "id_switches": t.id_switches,
-                "gt_tracks": t.gt_tracks, "pred_tracks": t.pred_tracks,
-                "gt_detections": t.gt_detections, "pred_detections": t.pred_detections,
-                "idtp": t.idtp, "matches": t.matches,
-            },
+            "tracks": tracks,
             "per_category": per,
             "things_by_size": size_json(&sizes),
         })
@@ -701,9 +735,20 @@ impl Stage1Summary {
             );
         }
         let (idf1, _, _, mota) = self.identity();
+        let hota = self
+            .hota
+            .map(|h| {
+                format!(
+                    "HOTA {:.2} (DetA {:.2}, AssA {:.2})  ",
+                    pct(h.hota),
+                    pct(h.det_a),
+                    pct(h.ass_a)
+                )
+            })
+            .unwrap_or_default();
         let _ = writeln!(
             s,
-            "  tracks: IDF1 {:.2}  MOTA {:.2}  ID switches {}  ({} ground-truth / {} predicted thing tracks)",
+            "  tracks: {hota}IDF1 {:.2}  MOTA {:.2}  ID switches {}  ({} ground-truth / {} predicted thing tracks)",
             idf1, mota, self.tracks.id_switches, self.tracks.gt_tracks, self.tracks.pred_tracks
         );
         s.push_str(&self.category_table());

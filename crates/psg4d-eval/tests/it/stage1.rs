@@ -257,3 +257,36 @@ fn recall_and_size_buckets_by_hand() {
         "  thing recall by size: small 100.00 % of 1, medium 0.00 % of 1, large 100.00 % of 1"
     );
 }
+
+/// HOTA in the stage-1 summary: one person tracked exactly, but by two
+/// ids, each for two of its four frames (DetA 100, AssA 50, HOTA √0.5),
+/// and nothing predicted (HOTA 0).
+#[test]
+fn hota_of_an_identity_switch() {
+    let gt = graph(vec![(
+        1,
+        "person",
+        tube(&[(0, 0..4), (1, 0..4), (2, 0..4), (3, 0..4)]),
+    )]);
+    let pred = graph(vec![
+        (7, "person", tube(&[(0, 0..4), (1, 0..4)])),
+        (8, "person", tube(&[(2, 0..4), (3, 0..4)])),
+    ]);
+    let t = &summary(&gt, Some(&pred))["tracks"];
+    assert_eq!(
+        (t["DetA"].as_f64(), t["LocA"].as_f64()),
+        (Some(100.0), Some(100.0))
+    );
+    assert!((t["AssA"].as_f64().unwrap() - 50.0).abs() < 1e-9, "{t}");
+    assert!(
+        (t["HOTA"].as_f64().unwrap() - 100.0 * 0.5f64.sqrt()).abs() < 1e-9,
+        "{t}"
+    );
+    assert_eq!(summary(&gt, None)["tracks"]["HOTA"].as_f64(), Some(0.0));
+    // A video counted before HOTA existed leaves it out of the summary.
+    let mut old = stage1_video(&gt, Some(&pred)).unwrap();
+    old.hota = None;
+    assert!(Stage1Summary::from_videos([&old]).to_json()["tracks"]
+        .get("HOTA")
+        .is_none());
+}
