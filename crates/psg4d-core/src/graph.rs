@@ -129,6 +129,19 @@ impl SceneGraph4D {
         }
     }
 
+    /// A graph of the same video, shape, modality and vocabulary with no
+    /// entities or relations (an empty prediction for this ground truth).
+    pub fn empty_like(&self) -> Self {
+        SceneGraph4D::new(
+            &self.video_id,
+            self.num_frames,
+            self.height,
+            self.width,
+            self.modality,
+            self.vocabulary.clone(),
+        )
+    }
+
     /// The entity with `id`, if any.
     pub fn entity(&self, id: u32) -> Option<&Entity> {
         self.entities.iter().find(|e| e.id == id)

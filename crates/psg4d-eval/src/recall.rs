@@ -156,14 +156,7 @@ pub fn evaluate_video(
         message,
     };
     let mut warnings = Vec::new();
-    let empty = SceneGraph4D::new(
-        &gt.video_id,
-        gt.num_frames,
-        gt.height,
-        gt.width,
-        gt.modality,
-        gt.vocabulary.clone(),
-    );
+    let empty = gt.empty_like();
     let pred = match pred {
         Some(p) => {
             check_pair(gt, p).map_err(err)?;

@@ -452,14 +452,7 @@ pub fn stage1_video(
             .map(|(r, &c)| (-cost[r][c]) as u64)
             .sum();
     }
-    let empty = SceneGraph4D::new(
-        &gt.video_id,
-        gt.num_frames,
-        gt.height,
-        gt.width,
-        gt.modality,
-        gt.vocabulary.clone(),
-    );
+    let empty = gt.empty_like();
     let (frames, n_gt, n_pred) = crate::hota::graph_frames(gt, pred.unwrap_or(&empty));
     out.hota = Some(crate::hota::sequence(&frames, n_gt, n_pred));
     Ok(out)
