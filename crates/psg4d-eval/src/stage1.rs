@@ -122,6 +122,11 @@ pub struct TrackCounts {
     /// Per-frame CLEAR MOT matches.
     pub matches: u64,
     pub id_switches: u64,
+    /// CLEAR MOT fragmentations: times a ground-truth track goes from
+    /// tracked to untracked and is tracked again later (absent in shard
+    /// files written before they were counted: 0).
+    #[serde(default)]
+    pub fragmentations: u64,
 }
 
 impl TrackCounts {
@@ -133,6 +138,7 @@ impl TrackCounts {
         self.idtp += o.idtp;
         self.matches += o.matches;
         self.id_switches += o.id_switches;
+        self.fragmentations += o.fragmentations;
     }
 }
 
@@ -230,6 +236,9 @@ pub fn stage1_video(
     let mut idtp_pair: HashMap<(usize, usize), u64> = HashMap::new();
     let mut last_partner: Vec<Option<usize>> = vec![None; ng];
     let mut prev_match: Vec<Option<usize>> = vec![None; ng];
+    // Per ground-truth track: tracked at some frame so far, and missed
+    // since it was last tracked (a fragmentation if it is tracked again).
+    let (mut was_tracked, mut missed_since) = (vec![false; ng], vec![false; ng]);
     let tracks = &mut out.tracks;
     tracks.gt_tracks = gents
         .iter()
@@ -383,6 +392,20 @@ pub fn stage1_video(
                     tracks.id_switches += 1;
                 }
                 last_partner[gi] = Some(p);
+            }
+        }
+        for &(gi, _, _) in &gm {
+            if !gthing[gi] {
+                continue;
+            }
+            if now[gi].is_some() {
+                if missed_since[gi] {
+                    tracks.fragmentations += 1;
+                    missed_since[gi] = false;
+                }
+                was_tracked[gi] = true;
+            } else if was_tracked[gi] {
+                missed_since[gi] = true;
             }
         }
         prev_match = now;
@@ -676,7 +699,7 @@ impl Stage1Summary {
         let t = &self.tracks;
         let mut tracks = json!({
             "IDF1": idf1, "IDP": idp, "IDR": idr, "MOTA": mota,
-            "id_switches": t.id_switches,
+            "id_switches": t.id_switches, "fragmentations": t.fragmentations,
             "gt_tracks": t.gt_tracks, "pred_tracks": t.pred_tracks,
             "gt_detections": t.gt_detections, "pred_detections": t.pred_detections,
             "idtp": t.idtp, "matches": t.matches,
@@ -741,8 +764,13 @@ impl Stage1Summary {
             .unwrap_or_default();
         let _ = writeln!(
             s,
-            "  tracks: {hota}IDF1 {:.2}  MOTA {:.2}  ID switches {}  ({} ground-truth / {} predicted thing tracks)",
-            idf1, mota, self.tracks.id_switches, self.tracks.gt_tracks, self.tracks.pred_tracks
+            "  tracks: {hota}IDF1 {:.2}  MOTA {:.2}  ID switches {}  fragmentations {}  ({} ground-truth / {} predicted thing tracks)",
+            idf1,
+            mota,
+            self.tracks.id_switches,
+            self.tracks.fragmentations,
+            self.tracks.gt_tracks,
+            self.tracks.pred_tracks
         );
         s.push_str(&self.category_table());
         s

@@ -290,3 +290,24 @@ fn hota_of_an_identity_switch() {
         .get("HOTA")
         .is_none());
 }
+
+/// Fragmentations (CLEAR MOT): a person tracked on frames 0 and 3 but not
+/// on 1 and 2 is one fragmentation; untracked at the end is none.
+#[test]
+fn fragmentations_count_resumed_tracks() {
+    let gt = graph(vec![
+        (
+            1,
+            "person",
+            tube(&[(0, 0..4), (1, 0..4), (2, 0..4), (3, 0..4)]),
+        ),
+        (2, "bottle", tube(&[(0, 6..9), (1, 6..9), (2, 6..9)])),
+    ]);
+    let pred = graph(vec![
+        (7, "person", tube(&[(0, 0..4), (3, 0..4)])),
+        (8, "bottle", tube(&[(0, 6..9)])),
+    ]);
+    let t = &summary(&gt, Some(&pred))["tracks"];
+    assert_eq!(t["fragmentations"], 1, "{t}");
+    assert_eq!(t["id_switches"], 0, "{t}");
+}
