@@ -51,6 +51,40 @@ pub struct ActionOut {
     /// The planner rule, or why the planner was used instead of the model.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
+    /// What the planner's rule matched: the relations, their spans in the
+    /// window (seconds) and their scores (empty when no rule fired or the
+    /// model chose).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub evidence: Vec<Evidence>,
+}
+
+/// One relation an action rests on.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct Evidence {
+    /// `subject-id predicate object-id`, with the entities' names.
+    pub relation: String,
+    pub start_s: f64,
+    pub end_s: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub score: Option<f64>,
+}
+
+/// The planner's evidence as entity names and spans.
+fn evidence_of(g: &SceneGraph4D, events: &[crate::window::Event]) -> Vec<Evidence> {
+    let name = |id: u32| {
+        g.entity(id)
+            .map(entity_name)
+            .unwrap_or_else(|| format!("?-{id}"))
+    };
+    events
+        .iter()
+        .map(|e| Evidence {
+            relation: format!("{} {} {}", name(e.subject), e.predicate, name(e.object)),
+            start_s: e.start,
+            end_s: e.end,
+            score: e.score,
+        })
+        .collect()
 }
 
 /// Entities seen in a window (a tube frame inside it) or named by its events.
@@ -112,6 +146,7 @@ fn out_of(
         position,
         source: source.into(),
         note,
+        evidence: Vec::new(),
     }
 }
 
@@ -159,7 +194,13 @@ impl Session {
                 .map(entity_name),
         };
         let plan_note = decision.rule.clone().map(|r| format!("rule: {r}"));
-        let out = match llm {
+        let with_evidence = |mut o: ActionOut| {
+            if o.source == "planner" {
+                o.evidence = evidence_of(g, &decision.evidence);
+            }
+            o
+        };
+        let out = with_evidence(match llm {
             None => out_of(g, fps, &w, plan_choice, "planner", plan_note),
             Some(client) => {
                 let mut conv = vec![Message::new("user", cfg.opening.clone())];
@@ -205,7 +246,7 @@ impl Session {
                     }
                 }
             }
-        };
+        });
         log(
             json!({"window": w.index, "step": "emit", "action": &out, "millis": t0.elapsed().as_millis() as u64}),
         );

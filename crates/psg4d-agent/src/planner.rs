@@ -56,6 +56,9 @@ pub struct Decision {
     pub target_id: Option<u32>,
     /// The rule that fired (`None`: the `otherwise` action).
     pub rule: Option<String>,
+    /// The window's relations that matched the rule's patterns, one per
+    /// pattern in the rule's order (empty for `otherwise`).
+    pub evidence: Vec<Event>,
 }
 
 impl Planner {
@@ -128,11 +131,13 @@ impl Planner {
         let cat = |id: u32| g.entity(id).map(|e| e.category.as_str()).unwrap_or("");
         for rule in &self.rules {
             let mut binding = BTreeMap::new();
-            if matches(&rule.when, events, &cat, &mut binding) {
+            let mut used = Vec::new();
+            if matches(&rule.when, events, &cat, &mut binding, &mut used) {
                 return Decision {
                     action: rule.action.clone(),
                     target_id: rule.target.as_ref().and_then(|v| binding.get(v).copied()),
                     rule: Some(rule.name.clone()),
+                    evidence: used.into_iter().map(|k| events[k].clone()).collect(),
                 };
             }
         }
@@ -140,15 +145,19 @@ impl Planner {
             action: self.otherwise.clone(),
             target_id: None,
             rule: None,
+            evidence: Vec::new(),
         }
     }
 }
 
+/// Whether `pats` all match events (binding variables); `used` gets the
+/// index of the event each pattern matched, in pattern order.
 fn matches<'a>(
     pats: &[Pattern],
     events: &[Event],
     cat: &dyn Fn(u32) -> &'a str,
     binding: &mut BTreeMap<String, u32>,
+    used: &mut Vec<usize>,
 ) -> bool {
     let Some((p, rest)) = pats.split_first() else {
         return true;
@@ -156,7 +165,7 @@ fn matches<'a>(
     let ok_in = |list: &Option<Vec<String>>, id: u32| {
         list.as_ref().is_none_or(|l| l.iter().any(|c| c == cat(id)))
     };
-    for e in events {
+    for (k, e) in events.iter().enumerate() {
         if !p.predicate_in.contains(&e.predicate)
             || !ok_in(&p.subject_in, e.subject)
             || !ok_in(&p.object_in, e.object)
@@ -170,11 +179,13 @@ fn matches<'a>(
                 Some(v) => *b.entry(v.clone()).or_insert(id) == id,
             }
         };
+        let mut u = vec![k];
         if bind(&p.subject, e.subject)
             && bind(&p.object, e.object)
-            && matches(rest, events, cat, &mut b)
+            && matches(rest, events, cat, &mut b, &mut u)
         {
             *binding = b;
+            used.extend(u);
             return true;
         }
     }

@@ -28,6 +28,8 @@ pub struct Event {
     pub subject: u32,
     pub predicate: String,
     pub object: u32,
+    /// The relation's score, when the graph gives one.
+    pub score: Option<f64>,
 }
 
 /// The windows covering a graph of `num_frames` at `fps`.
@@ -76,6 +78,7 @@ pub fn events(g: &SceneGraph4D, fps: f64, w: &Window) -> Vec<Event> {
                 subject: r.subject,
                 predicate: r.predicate.clone(),
                 object: r.object,
+                score: r.score,
             });
         }
     }

@@ -255,6 +255,17 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
                 .map(|n| format!(", {n}"))
                 .unwrap_or_default()
         );
+        for e in &o.evidence {
+            println!(
+                "      because: {} ({:.1}–{:.1} s{})",
+                e.relation,
+                e.start_s,
+                e.end_s,
+                e.score
+                    .map(|s| format!(", score {s:.2}"))
+                    .unwrap_or_default()
+            );
+        }
     }
     // The same robot on the simulator's ground truth: what a perfect stage 1 would give it.
     let perfect = replay(

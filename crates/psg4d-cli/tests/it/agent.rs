@@ -42,6 +42,21 @@ fn the_robot_demo_scene_ends_with_picking_up_the_bottle() {
     assert_eq!(acts[1]["note"], "rule: litter on the floor");
     let target = acts[1]["target"].as_str().unwrap();
     assert!(target.starts_with("bottle-"), "{target}");
+    // The action carries the relations its rule matched: someone dropping
+    // the bottle, then the bottle on the floor, inside the window.
+    let ev = acts[1]["evidence"].as_array().unwrap();
+    assert_eq!(ev.len(), 2, "{ev:?}");
+    let rel = |k: usize| ev[k]["relation"].as_str().unwrap().to_string();
+    assert!(rel(0).ends_with(&format!(" dropping {target}")), "{ev:?}");
+    assert!(rel(1).starts_with(&format!("{target} on ")), "{ev:?}");
+    for e in ev {
+        let (a, b) = (e["start_s"].as_f64().unwrap(), e["end_s"].as_f64().unwrap());
+        assert!((5.0..=10.0).contains(&a) && a < b && b <= 10.0, "{e}");
+    }
+    assert!(
+        acts[0].get("evidence").is_none(),
+        "no rule fired, no evidence"
+    );
     assert!(
         acts[1]["position"][0].as_f64().unwrap() > 1.0,
         "the bottle is ahead of the camera"
