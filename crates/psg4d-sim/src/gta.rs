@@ -209,6 +209,9 @@ pub struct GtaScene {
     target: V3,
     pan: f64,
     sun: V3,
+    /// The ambient share and colour of the light (0.38 and white in v1).
+    ambient: f32,
+    tint: [f32; 3],
 }
 
 /// The rotation of slot acts across videos: every kind comes up equally often.
@@ -385,6 +388,8 @@ impl GtaScene {
             target: [0.0, 0.0, 0.5],
             pan: rng.range(0.0, std::f64::consts::TAU),
             sun: normalize([rng.range(-0.6, 0.6), rng.range(-0.8, -0.2), 1.0]),
+            ambient: 0.38,
+            tint: [1.0; 3],
         };
         s.build_stuff(rng, outdoor);
         if scene == Some(Scene::DrinkDrop) {
@@ -764,7 +769,30 @@ impl GtaScene {
     }
 
     pub fn light(&self) -> Light {
-        world::light(self.sun)
+        Light {
+            ambient: self.ambient,
+            colour: self.tint,
+            ..world::light(self.sun)
+        }
+    }
+
+    /// Scenes v2: this video's camera and light drawn from `rng` — focal
+    /// length within ±12 % (the field of view with it), the camera 0.4 m
+    /// lower to 0.8 m higher, the sun anywhere above the horizon in front,
+    /// the ambient share 0.25–0.5, and a warm to cool light colour.
+    pub fn vary_appearance(&mut self, rng: &mut Rng) {
+        let f = rng.range(0.88, 1.12);
+        self.intr.fx *= f;
+        self.intr.fy *= f;
+        self.eye[2] += rng.range(-0.4, 0.8);
+        self.sun = normalize([
+            rng.range(-0.9, 0.9),
+            rng.range(-0.9, 0.1),
+            rng.range(0.3, 1.2),
+        ]);
+        self.ambient = rng.range(0.25, 0.5) as f32;
+        let warmth = rng.range(-1.0, 1.0) as f32;
+        self.tint = [1.0 + 0.12 * warmth, 1.0, 1.0 - 0.12 * warmth];
     }
 
     pub fn frame(&mut self, t: u32) -> WorldFrame {

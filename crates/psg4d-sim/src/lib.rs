@@ -345,9 +345,13 @@ impl Scenario {
                     Scenes::V1 => index,
                     Scenes::V2 => rng.below(1 << 20),
                 };
-                Scenario::Gta(Box::new(gta::GtaScene::new(
+                let mut s = gta::GtaScene::new(
                     &mut rng, phase, cfg.frames, cfg.width, cfg.height, cfg.fps, scene,
-                )))
+                );
+                if cfg.scenes == Scenes::V2 {
+                    s.vary_appearance(&mut rng);
+                }
+                Scenario::Gta(Box::new(s))
             }
         }
     }

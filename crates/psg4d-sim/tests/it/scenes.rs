@@ -150,3 +150,35 @@ fn v2_cameras_and_lights_vary_within_their_ranges() {
         v1[0].0
     );
 }
+
+/// v2 `gta` videos each get their own focal length and light; v1's come
+/// in two fixed cameras (outdoor, indoor) and one ambient share.
+#[test]
+fn v2_gta_cameras_and_lights_vary() {
+    let looks = |scenes: Scenes| {
+        let c = SimConfig {
+            preset: Preset::Gta,
+            ..cfg(scenes, 12, 5)
+        };
+        c.plan()
+            .into_iter()
+            .map(|(split, i)| {
+                let mut s = Scenario::new(&c, &split, i);
+                let fx = s.frame(0).view.intrinsics.fx;
+                let l = s.light();
+                (format!("{fx:.6}"), format!("{:?}{:?}", l.ambient, l.colour))
+            })
+            .collect::<Vec<_>>()
+    };
+    let count = |v: &[(String, String)], f: fn(&(String, String)) -> &String| {
+        v.iter().map(f).collect::<BTreeSet<_>>().len()
+    };
+    let v2 = looks(Scenes::V2);
+    assert_eq!(count(&v2, |x| &x.0), 12, "{v2:?}");
+    assert_eq!(count(&v2, |x| &x.1), 12, "{v2:?}");
+    let v1 = looks(Scenes::V1);
+    assert!(
+        count(&v1, |x| &x.0) <= 2 && count(&v1, |x| &x.1) == 1,
+        "{v1:?}"
+    );
+}
