@@ -35,16 +35,20 @@ fn size_arg(size: &Bound<'_, PyAny>) -> PyResult<(u32, u32)> {
 
 /// `simulate(preset, videos=8, frames=96, size="320x240", seed=0, out=None,
 /// layout="native", *, fps=15.0, split=None, scene=None, scene_every=None,
-/// sensor_noise=False)`: writes a synthetic RGB-D dataset into `out`
-/// exactly as `psg4d simulate` with the same options (resumable; the same
-/// options give byte-identical files). `preset`: "hoi" or "gta"; `layout`:
-/// "native", "gta" or "hoi"; `size`: "WxH" or (w, h); `split`: put every
-/// video in this split instead of 70/15/15 train/val/test; `scene`:
-/// "drink-drop". Returns `{"generated", "skipped", "out", "run_file"}`.
+/// sensor_noise=False, sensor=None, scenes="v1")`: writes a synthetic RGB-D
+/// dataset into `out` exactly as `psg4d simulate` with the same options
+/// (resumable; the same options give byte-identical files). `preset`:
+/// "hoi" or "gta"; `layout`: "native", "gta" or "hoi"; `size`: "WxH" or
+/// (w, h); `split`: put every video in this split instead of 70/15/15
+/// train/val/test; `scene`: "drink-drop"; `sensor`: "ideal",
+/// "structured-light", "stereo" or "tof" (not with `sensor_noise`);
+/// `scenes`: "v1" or "v2". Returns `{"generated", "skipped", "out",
+/// "run_file"}`.
 #[pyfunction]
 #[pyo3(signature = (
     preset, videos = 8, frames = 96, size = None, seed = 0, out = None, layout = "native",
-    *, fps = 15.0, split = None, scene = None, scene_every = None, sensor_noise = false
+    *, fps = 15.0, split = None, scene = None, scene_every = None, sensor_noise = false,
+    sensor = None, scenes = "v1"
 ))]
 #[allow(clippy::too_many_arguments)]
 fn simulate<'py>(
@@ -61,6 +65,8 @@ fn simulate<'py>(
     scene: Option<&str>,
     scene_every: Option<usize>,
     sensor_noise: bool,
+    sensor: Option<&str>,
+    scenes: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     let out = out.ok_or_else(|| value_error("out: the destination folder is required"))?;
     let preset = match preset {
@@ -91,6 +97,38 @@ fn simulate<'py>(
             )))
         }
     };
+    let scenes = match scenes {
+        "v1" => sim::Scenes::V1,
+        "v2" => sim::Scenes::V2,
+        _ => {
+            return Err(value_error(format!(
+                "scenes: expected \"v1\" or \"v2\", got {scenes:?}"
+            )))
+        }
+    };
+    use sim::sensor::SensorKind as K;
+    let sensor = match (sensor, sensor_noise) {
+        (Some(_), true) => {
+            return Err(value_error(
+                "sensor: give either sensor or sensor_noise, not both",
+            ))
+        }
+        (None, noise) => noise.then(|| sim::sensor::default_model(preset)),
+        (Some(kind), false) => {
+            let kind = match kind {
+                "ideal" => K::Ideal,
+                "structured-light" => K::StructuredLight,
+                "stereo" => K::Stereo,
+                "tof" => K::Tof,
+                _ => {
+                    return Err(value_error(format!(
+                        "sensor: expected \"ideal\", \"structured-light\", \"stereo\" or \"tof\", got {kind:?}"
+                    )))
+                }
+            };
+            sim::sensor::model_of(kind)
+        }
+    };
     let (width, height) = match size {
         Some(s) => size_arg(s)?,
         None => parse_size("320x240")?,
@@ -107,8 +145,8 @@ fn simulate<'py>(
         splits,
         scene,
         scene_every,
-        sensor: sensor_noise.then(|| sim::sensor::default_model(preset)),
-        scenes: Default::default(),
+        sensor,
+        scenes,
     };
     cfg.check().map_err(value_error)?;
     let report = py

@@ -58,3 +58,20 @@ def test_bad_options_carry_the_cli_messages(cli, tmp_path):
         psg4d.simulate("hoi", out=str(tmp_path / "y"), layout="coco")
     with pytest.raises(ValueError, match="out"):
         psg4d.simulate("hoi")
+
+
+@pytest.mark.parametrize("preset,sensor", [("hoi", "structured-light"), ("gta", "tof")])
+def test_v2_scenes_and_sensor_kinds_byte_identical_to_the_cli(cli, tmp_path, preset, sensor):
+    ours, theirs = tmp_path / "py", tmp_path / "cli"
+    psg4d.simulate(preset, 3, 6, "64x48", 7, str(ours), scenes="v2", sensor=sensor)
+    cli("simulate", "--preset", preset, "--videos", 3, "--frames", 6, "--size", "64x48",
+        "--seed", 7, "--scenes", "v2", "--sensor", sensor, "--out", theirs)
+    a, b = tree(ours), tree(theirs)
+    assert a.keys() == b.keys() and len(a) > 10
+    assert [k for k in a if a[k] != b[k]] == []
+    cfg = json.loads((ours / "simulate.json").read_text())["config"]
+    assert cfg["scenes"] == "v2" and cfg["sensor"]["colour"]["jpeg_quality"] == 85
+    with pytest.raises(psg4d.Psg4dValueError, match="not both"):
+        psg4d.simulate(preset, out=str(tmp_path / "z"), sensor="tof", sensor_noise=True)
+    with pytest.raises(psg4d.Psg4dValueError, match="scenes"):
+        psg4d.simulate(preset, out=str(tmp_path / "z"), scenes="v3")
