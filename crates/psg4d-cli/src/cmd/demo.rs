@@ -17,11 +17,12 @@ pub enum Found {
     Given,
     /// Under the folder the `PSG4D_MODELS` variable names.
     Variable,
-    /// In a `models/` folder beside the executable or above it (a
-    /// checkout's `target/release/psg4d` finds the checkout's `models/`).
-    Executable,
-    /// In `models/` under the working directory or above it.
-    WorkingDirectory,
+    /// In a `models/` folder beside the executable (`above`: in a folder
+    /// above it; a checkout's `target/release/psg4d` finds the checkout's
+    /// `models/` so).
+    Executable { above: bool },
+    /// In `models/` in the working directory (`above`: in a folder above it).
+    WorkingDirectory { above: bool },
 }
 
 /// A shipped model `name` (a folder of `models/`), looked up at run time
@@ -45,11 +46,11 @@ pub fn find_model(name: &str, given: Option<&Path>) -> Result<(PathBuf, Found)> 
             dir.display()
         );
     }
-    let up = |start: PathBuf, found: Found, looked: &mut Vec<PathBuf>| {
-        for dir in start.ancestors().take(4) {
+    let up = |start: PathBuf, found: fn(bool) -> Found, looked: &mut Vec<PathBuf>| {
+        for (k, dir) in start.ancestors().take(4).enumerate() {
             let cand = dir.join("models").join(name);
             if holds(&cand) {
-                return Some((cand, found.clone()));
+                return Some((cand, found(k > 0)));
             }
             if !looked.contains(&cand) {
                 looked.push(cand);
@@ -63,10 +64,10 @@ pub fn find_model(name: &str, given: Option<&Path>) -> Result<(PathBuf, Found)> 
         .and_then(|e| e.parent().map(Path::to_path_buf));
     let cwd = std::env::current_dir().ok();
     let hit = exe_dir
-        .and_then(|d| up(d, Found::Executable, &mut looked))
+        .and_then(|d| up(d, |above| Found::Executable { above }, &mut looked))
         .or_else(|| {
             cwd.clone()
-                .and_then(|d| up(d, Found::WorkingDirectory, &mut looked))
+                .and_then(|d| up(d, |above| Found::WorkingDirectory { above }, &mut looked))
         });
     if let Some((dir, found)) = hit {
         // Relative to the working directory when it is inside it, as the
@@ -114,8 +115,12 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
     let how = match found {
         Found::Given => "",
         Found::Variable => ", found through PSG4D_MODELS",
-        Found::Executable => ", found beside the executable",
-        Found::WorkingDirectory => ", found under the working directory",
+        Found::Executable { above: false } => ", found beside the executable",
+        Found::Executable { above: true } => ", found in a folder above the executable",
+        Found::WorkingDirectory { above: false } => ", found in the working directory",
+        Found::WorkingDirectory { above: true } => {
+            ", found in a folder above the working directory"
+        }
     };
     println!(
         "2. running the shipped PSG4DFormer ({}{how}) on the RGB-D frames: stage 1 (dual ResNet + SA-Gate + Mask2Former), tracking, relation model",

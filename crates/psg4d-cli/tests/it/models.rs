@@ -84,13 +84,25 @@ fn the_demo_finds_its_model_at_run_time_or_says_where_it_looked() {
     assert_eq!(code, 2, "{stderr}");
     assert!(
         stdout.contains(
-            "2. running the shipped PSG4DFormer (models/demo, found under the working directory)"
+            "2. running the shipped PSG4DFormer (models/demo, found in the working directory)"
         ),
         "{stdout}"
     );
     assert!(
         stderr.starts_with("error: models/demo/config.json: format:"),
         "{stderr}"
+    );
+
+    // A folder above the working directory counts too.
+    let deeper = elsewhere.join("a/b");
+    std::fs::create_dir_all(&deeper).unwrap();
+    let (_, stdout, _) = demo(&exe, &deeper, None, &out);
+    assert!(
+        stdout.contains(&format!(
+            "2. running the shipped PSG4DFormer ({}, found in a folder above the working directory)",
+            elsewhere.join("models/demo").display()
+        )),
+        "{stdout}"
     );
 
     // Beside the executable wins over the working directory.
