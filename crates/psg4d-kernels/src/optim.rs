@@ -450,14 +450,7 @@ fn update_candle(
     k: &Coefficients,
 ) -> Result<()> {
     let g = (summed_candle(gs)? * k.scale)?;
-    let (m0, v0) = match mo.take() {
-        Some(Moments::Tensors(m, v)) => (Some(m), Some(v)),
-        Some(cpu) => {
-            let (m, v) = cpu.tensors(var.dims());
-            (Some(m), Some(v))
-        }
-        None => (None, None),
-    };
+    let (m0, v0) = mo.take().map(|x| x.tensors(var.dims())).unzip();
     let m = match m0 {
         Some(m) => ((m * k.b1)? + (&g * k.one_minus_b1)?)?,
         None => (&g * k.one_minus_b1)?,

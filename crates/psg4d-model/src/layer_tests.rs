@@ -1,7 +1,7 @@
-//! The layers of [`crate::nn`] and [`crate::backbone`] against the
-//! kernels they are built from: the fused convolution + batch norm against
-//! the separate ops, the folded evaluation layer, our max pool against the
-//! nine-view reference.
+//! The layers of [`crate::nn`] against the kernels they are built from:
+//! the fused convolution + batch norm against the separate ops, and the
+//! folded evaluation layer. (Our max pool is tested against its candle
+//! path in psg4d-kernels.)
 
 use crate::nn::ConvBn;
 use candle_core::{DType, Device, Module, Tensor, Var};
@@ -206,46 +206,8 @@ fn gradients_match_finite_differences() {
     );
 }
 
-fn rand_in_unit(dims: &[usize], seed: u64) -> Tensor {
-    psg4d_kernels::testing::rand(dims, seed, -1.0, 1.0)
-}
-
 fn rand_in_wide(dims: &[usize], seed: u64) -> Tensor {
     psg4d_kernels::testing::rand(dims, seed, -1.0, 2.0)
-}
-
-#[test]
-fn equals_the_nine_view_pool_and_its_gradient_is_exact() {
-    for dims in [[2, 3, 8, 10], [1, 2, 7, 9], [1, 1, 15, 20]] {
-        let x = candle_core::Var::from_tensor(&rand_in_unit(&dims, 1)).unwrap();
-        let ours = psg4d_kernels::pool::max_pool2d(x.as_tensor(), 3, 2, 1).unwrap();
-        let old = crate::backbone::resnet::max_pool_3x3_s2_reference(x.as_tensor()).unwrap();
-        assert_eq!(ours.dims(), old.dims());
-        let (a, b): (Vec<f64>, Vec<f64>) = (
-            ours.flatten_all().unwrap().to_vec1().unwrap(),
-            old.flatten_all().unwrap().to_vec1().unwrap(),
-        );
-        assert_eq!(a, b, "{dims:?}");
-        // Random inputs have no ties: both gradients agree exactly.
-        let r = rand_in_unit(ours.dims(), 2);
-        let ga = (ours * &r).unwrap().sum_all().unwrap().backward().unwrap();
-        let gb = (old * &r).unwrap().sum_all().unwrap().backward().unwrap();
-        let (ga, gb): (Vec<f64>, Vec<f64>) = (
-            ga.get(&x)
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap(),
-            gb.get(&x)
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap(),
-        );
-        assert_eq!(ga, gb, "{dims:?}");
-    }
 }
 
 /// The folded convolution + batch norm of evaluation mode equals the

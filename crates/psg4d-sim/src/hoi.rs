@@ -223,9 +223,11 @@ fn free_spot(rng: &mut Rng, placed: &[(f64, f64, f64)], r: f64) -> Option<[f64; 
 }
 
 impl HoiScene {
-    /// Builds video `index` of a split from its own random stream; with
-    /// `dealt` (scenes v2, [`dealt_objects`]) its table objects are those
-    /// and its episode kinds are drawn, else (v1) both follow the index.
+    /// Builds video `index` of a split from its own random stream. With
+    /// `dealt` (scenes v2, [`dealt_objects`]) its table objects are those,
+    /// and its episode kinds, camera, light and object proportions are
+    /// drawn; without (v1) objects and episodes follow the index and the
+    /// camera and light are fixed.
     pub fn new(
         rng: &mut Rng,
         index: usize,

@@ -285,19 +285,13 @@ impl SimConfig {
 
     /// The random stream of one video: splits get disjoint streams.
     pub fn rng(&self, split: &str, index: usize) -> Rng {
-        let h = split.bytes().fold(0xcbf2_9ce4_8422_2325u64, |a, b| {
-            (a ^ b as u64).wrapping_mul(0x100_0000_01b3)
-        });
-        Rng::derive(self.seed ^ h, index as u64 + 1)
+        Rng::derive(self.seed ^ split_hash(split), index as u64 + 1)
     }
 
     /// The split-level stream that deals `hoi` table objects with
     /// [`Scenes::V2`] (disjoint from every video's stream).
     pub fn deck_rng(&self, split: &str) -> Rng {
-        let h = split.bytes().fold(0xcbf2_9ce4_8422_2325u64, |a, b| {
-            (a ^ b as u64).wrapping_mul(0x100_0000_01b3)
-        });
-        Rng::derive(self.seed ^ h ^ 0xdec4_0bec_5eed_0001, 0)
+        Rng::derive(self.seed ^ split_hash(split) ^ 0xdec4_0bec_5eed_0001, 0)
     }
 
     fn rules(&self) -> Rules {
@@ -314,6 +308,13 @@ impl SimConfig {
             min_pixels: ((self.width * self.height) / 16000).max(3),
         }
     }
+}
+
+/// FNV-1a of a split's name: what makes the splits' streams disjoint.
+fn split_hash(split: &str) -> u64 {
+    split.bytes().fold(0xcbf2_9ce4_8422_2325u64, |a, b| {
+        (a ^ b as u64).wrapping_mul(0x100_0000_01b3)
+    })
 }
 
 /// A scenario being played.

@@ -249,10 +249,7 @@ pub fn apply(m: &SensorModel, c: &Capture, seed: u64, t: u32) -> Vec<f32> {
                 }
                 Some(_) => continue,
             };
-            let u1 = hash01(key, i as u64, 1).max(1e-12);
-            let u2 = hash01(key, i as u64, 2);
-            let n = (-2.0 * libm::log(u1)).sqrt() * libm::cos(std::f64::consts::TAU * u2);
-            let noisy = z + m.noise_at_1m * z * z * n;
+            let noisy = z + m.noise_at_1m * z * z * gauss(key, i as u64, 1);
             let d = 1.0 / noisy.max(1e-3);
             let dq = if m.disparity_step > 0.0 {
                 (d / m.disparity_step).round() * m.disparity_step

@@ -107,38 +107,6 @@ pub fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
     crate::kernels::pool::max_pool2d(x, 3, 2, 1)
 }
 
-/// The same pool from differentiable candle ops (the maximum of nine
-/// shifted views, then every other row and column; edge replication equals
-/// −∞ padding for a maximum): the reference the kernel is tested against.
-#[cfg(test)]
-pub(crate) fn max_pool_3x3_s2_reference(x: &Tensor) -> Result<Tensor> {
-    let (_, _, h, w) = x.dims4()?;
-    let p = x.pad_with_same(2, 1, 1)?.pad_with_same(3, 1, 1)?;
-    let mut m: Option<Tensor> = None;
-    for dy in 0..3 {
-        for dx in 0..3 {
-            let v = p.narrow(2, dy, h)?.narrow(3, dx, w)?;
-            m = Some(match m {
-                None => v,
-                Some(a) => a.maximum(&v)?,
-            });
-        }
-    }
-    let m = m.expect("nine views");
-    let dev = x.device();
-    let rows = Tensor::from_vec(
-        (0..h.div_ceil(2) as u32).map(|i| 2 * i).collect::<Vec<_>>(),
-        h.div_ceil(2),
-        dev,
-    )?;
-    let cols = Tensor::from_vec(
-        (0..w.div_ceil(2) as u32).map(|i| 2 * i).collect::<Vec<_>>(),
-        w.div_ceil(2),
-        dev,
-    )?;
-    m.index_select(&rows, 2)?.index_select(&cols, 3)
-}
-
 /// Which ResNet.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ResNetDepth {
