@@ -87,6 +87,40 @@ fn evidence_of(g: &SceneGraph4D, events: &[crate::window::Event]) -> Vec<Evidenc
         .collect()
 }
 
+/// For the model: what the offline rules would choose and the relations,
+/// spans and scores they rest on, in the window text's own notation;
+/// `None` when no rule fired.
+pub fn evidence_text(g: &SceneGraph4D, decision: &crate::planner::Decision) -> Option<String> {
+    let rule = decision.rule.as_ref()?;
+    if decision.evidence.is_empty() {
+        return None;
+    }
+    let target = decision
+        .target_id
+        .and_then(|id| g.entity(id))
+        .map(|e| format!(" {}", entity_name(e)))
+        .unwrap_or_default();
+    let parts: Vec<String> = evidence_of(g, &decision.evidence)
+        .iter()
+        .map(|e| {
+            format!(
+                "<from {:.1}s to {:.1}s, {}{}>",
+                e.start_s,
+                e.end_s,
+                e.relation,
+                e.score
+                    .map(|s| format!(", score {s:.2}"))
+                    .unwrap_or_default()
+            )
+        })
+        .collect();
+    Some(format!(
+        "The offline rule \"{rule}\" would choose {}{target}, because of: {}.",
+        decision.action,
+        parts.join(", ")
+    ))
+}
+
 /// Entities seen in a window (a tube frame inside it) or named by its events.
 fn present(g: &SceneGraph4D, fps: f64, w: &Window) -> Vec<u32> {
     let mut ids: Vec<u32> = g
@@ -194,27 +228,42 @@ impl Session {
                 .map(entity_name),
         };
         let plan_note = decision.rule.clone().map(|r| format!("rule: {r}"));
+        // The planner's evidence goes with its own choices, and with the
+        // model's when the model chose the same action for the same target.
         let with_evidence = |mut o: ActionOut| {
-            if o.source == "planner" {
+            if o.source == "planner"
+                || (o.action == decision.action && o.target_id == decision.target_id)
+            {
                 o.evidence = evidence_of(g, &decision.evidence);
             }
             o
+        };
+        // The model reads the same evidence after the window's text.
+        let update_for_model = match evidence_text(g, &decision) {
+            Some(e) => format!("{update} {e}"),
+            None => update.clone(),
         };
         let out = with_evidence(match llm {
             None => out_of(g, fps, &w, plan_choice, "planner", plan_note),
             Some(client) => {
                 let mut conv = vec![Message::new("user", cfg.opening.clone())];
                 conv.extend(memory.iter().cloned());
-                conv.push(Message::new("user", update.clone()));
+                conv.push(Message::new("user", update_for_model.clone()));
                 let (advice, attempts) = client.chat(&conv);
-                log(record(w.index, "advice", &update, &advice, &attempts));
+                log(record(
+                    w.index,
+                    "advice",
+                    &update_for_model,
+                    &advice,
+                    &attempts,
+                ));
                 match advice {
                     Err(e) => {
                         let note = format!("model unavailable ({e}); offline planner chose");
                         out_of(g, fps, &w, plan_choice, "planner", Some(note))
                     }
                     Ok(advice) => {
-                        memory.push(Message::new("user", update.clone()));
+                        memory.push(Message::new("user", update_for_model.clone()));
                         memory.push(Message::new("assistant", advice.clone()));
                         while memory.len() > cfg.memory {
                             memory.remove(0);

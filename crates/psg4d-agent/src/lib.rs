@@ -14,7 +14,9 @@ pub mod planner;
 pub mod window;
 
 pub use actions::{validate, Action, ActionList, Choice, Target};
-pub use agent::{run, update_text, ActionOut, AgentConfig, Evidence, Session, OPENING};
+pub use agent::{
+    evidence_text, run, update_text, ActionOut, AgentConfig, Evidence, Session, OPENING,
+};
 pub use bridge::{Bridge, BridgeError, BridgeOptions, Collect, JsonLines, PlannerKind, Sink};
 pub use llm::{LlmClient, LlmConfig, LlmError, Message};
 pub use planner::{Decision, Planner};

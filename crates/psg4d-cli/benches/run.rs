@@ -348,6 +348,7 @@ fn main() {
         scene: Some(Scene::DrinkDrop),
         scene_every: None,
         sensor: None,
+        sensors: Vec::new(),
         scenes: Default::default(),
     };
     let data = tmp.path().join("sim");

@@ -13,6 +13,9 @@ pub struct Cli {
 }
 
 #[derive(Subcommand)]
+// Parsed once per run: the size of the largest subcommand's arguments
+// does not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum Command {
     /// Summarise a dataset (any layout) or a single scene-graph JSON file:
     /// videos, frames, resolution, entities per category, relations per
@@ -148,6 +151,9 @@ pub struct SimArgs {
     /// Which scene generator draws the videos' content.
     #[arg(long, value_enum, default_value_t = ScenesArg::V1)]
     pub scenes: ScenesArg,
+    /// Write a frozen benchmark's test sets instead (psg4d-sim-v1: docs/benchmark.md) into OUT/<set>, with OUT/benchmark.json; takes only --preset and --out.
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["videos", "frames", "size", "fps", "seed", "layout", "split", "scene", "scene_every", "sensor_noise", "sensor", "scenes"])]
+    pub benchmark: Option<String>,
     /// Destination folder (created).
     #[arg(long)]
     pub out: PathBuf,
@@ -159,6 +165,39 @@ pub enum BenchCommand {
     /// the full model; then the same four on ground-truth tubes): trains
     /// each relation model on the train split and scores the test split.
     Table(TableArgs),
+    /// Scores one model on every set of a frozen benchmark (psg4d simulate
+    /// --benchmark; docs/benchmark.md): stage-1 PQ, things, stuff, VPQ, IDF1,
+    /// HOTA and per-class recall, and with a pipeline folder R@K/mR@K under
+    /// the three protocols; one table, written as suite.md and suite.json.
+    Suite(SuiteArgs),
+    /// Reads every frame pair of a robot recording (colour and depth
+    /// decoded) and reports frame pairs per second, against reading the
+    /// file's bytes alone (what `cat BAG > /dev/null` does) in the same run.
+    Read(ReadArgs),
+}
+
+#[derive(clap::Args)]
+pub struct ReadArgs {
+    /// The recording (rosbag2 .mcap/.db3 or its folder, ROS 1 .bag).
+    pub bag: PathBuf,
+    /// Runs of each measurement (the best is reported).
+    #[arg(long, default_value_t = 3)]
+    pub repeat: usize,
+    #[command(flatten)]
+    pub opts: BagArgs,
+}
+
+#[derive(clap::Args)]
+pub struct SuiteArgs {
+    /// A stage-1 model folder, or a pipeline folder (relation model with stage 1 in seg/).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// The folder `psg4d simulate --benchmark` wrote (with benchmark.json).
+    #[arg(long)]
+    pub benchmark: PathBuf,
+    /// Where suite.md and suite.json go (default: BENCHMARK/scores/<model folder name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -298,17 +337,21 @@ pub enum SensorArg {
     Stereo,
     /// Time of flight (Kinect v2 / Azure Kinect class).
     Tof,
+    /// One of the three realistic models per video, drawn from the seed.
+    Mixed,
 }
 
-impl From<SensorArg> for psg4d_sim::sensor::SensorKind {
-    fn from(s: SensorArg) -> Self {
+impl SensorArg {
+    /// The kind of one model; `None` for `mixed`.
+    pub fn kind(self) -> Option<psg4d_sim::sensor::SensorKind> {
         use psg4d_sim::sensor::SensorKind as K;
-        match s {
+        Some(match self {
             SensorArg::Ideal => K::Ideal,
             SensorArg::StructuredLight => K::StructuredLight,
             SensorArg::Stereo => K::Stereo,
             SensorArg::Tof => K::Tof,
-        }
+            SensorArg::Mixed => return None,
+        })
     }
 }
 
@@ -317,8 +360,12 @@ pub enum ScenesArg {
     /// The first generator: objects, episodes and acts follow the video's index (existing datasets reproduce with it).
     #[default]
     V1,
-    /// Drawn from the seed: hoi tables of 3 to 8 objects dealt from a per-split deck, episode kinds and gta rotations from each video's own stream.
+    /// Drawn from the seed: hoi tables of 3 to 8 objects dealt from a per-split deck, episode kinds and gta rotations from each video's own stream; cameras, lights and proportions drawn per video.
     V2,
+    /// v2's compositions with v1's fixed camera, light and proportions.
+    V2Compositions,
+    /// v1's compositions with v2's drawn cameras, lights and proportions.
+    V2Appearance,
 }
 
 impl From<ScenesArg> for psg4d_sim::Scenes {
@@ -326,6 +373,8 @@ impl From<ScenesArg> for psg4d_sim::Scenes {
         match s {
             ScenesArg::V1 => psg4d_sim::Scenes::V1,
             ScenesArg::V2 => psg4d_sim::Scenes::V2,
+            ScenesArg::V2Compositions => psg4d_sim::Scenes::V2Compositions,
+            ScenesArg::V2Appearance => psg4d_sim::Scenes::V2Appearance,
         }
     }
 }
@@ -387,12 +436,108 @@ pub enum FromLayout {
     Gta,
     /// PSG4D-HOI (psg4d_hoi.json + HOI4D frames).
     Hoi,
+    /// A robot recording (rosbag2 MCAP or SQLite3, ROS 1 bag), written as one native video folder (`convert` only).
+    Rosbag,
 }
 
 #[derive(clap::Args)]
 pub struct InfoArgs {
-    /// A dataset folder (native, PSG4D-GTA or PSG4D-HOI) or a scene-graph .json file.
+    /// A dataset folder (native, PSG4D-GTA or PSG4D-HOI), a scene-graph .json file, a model folder, or a robot recording (rosbag2 .mcap/.db3 or its folder, ROS 1 .bag).
     pub path: PathBuf,
+    #[command(flatten)]
+    pub bag: BagArgs,
+}
+
+/// How to read a robot recording (rosbag2 MCAP or SQLite3, ROS 1 bag)
+/// where a command takes a video.
+#[derive(clap::Args, Clone)]
+pub struct BagArgs {
+    /// The colour image topic (sensor_msgs/Image or CompressedImage); chosen automatically when the recording has one colour stream.
+    #[arg(long, value_name = "TOPIC")]
+    pub rgb_topic: Option<String>,
+    /// The depth image topic (16UC1/mono16 millimetres, 32FC1 metres, or compressedDepth); chosen automatically when there is one.
+    #[arg(long, value_name = "TOPIC")]
+    pub depth_topic: Option<String>,
+    /// The colour camera's sensor_msgs/CameraInfo topic (default: the one named most like the colour topic).
+    #[arg(long, value_name = "TOPIC")]
+    pub info_topic: Option<String>,
+    /// Colour and depth whose header stamps differ by more than this many milliseconds are not a frame pair.
+    #[arg(long, value_name = "MS", default_value_t = 20.0)]
+    pub sync_tolerance: f64,
+    /// The colour camera's intrinsics, for a recording without CameraInfo.
+    #[arg(long, value_name = "FX,FY,CX,CY")]
+    pub intrinsics: Option<String>,
+    /// Metres per count of 16-bit depth images.
+    #[arg(long, value_name = "METRES", default_value_t = 0.001)]
+    pub depth_unit: f64,
+    /// With --camera-frame: camera poses from /tf and /tf_static, the camera frame's pose in this frame at each frame's stamp (without them every frame has the identity pose).
+    #[arg(long, value_name = "FRAME", requires = "camera_frame")]
+    pub world_frame: Option<String>,
+    /// The colour camera's tf frame (its optical frame: +X right, +Y down, +Z forward).
+    #[arg(long, value_name = "FRAME", requires = "world_frame")]
+    pub camera_frame: Option<String>,
+}
+
+impl Default for BagArgs {
+    /// The command line's defaults.
+    fn default() -> Self {
+        BagArgs {
+            rgb_topic: None,
+            depth_topic: None,
+            info_topic: None,
+            sync_tolerance: 20.0,
+            intrinsics: None,
+            depth_unit: 0.001,
+            world_frame: None,
+            camera_frame: None,
+        }
+    }
+}
+
+impl BagArgs {
+    /// The reader's options, with the arguments checked.
+    pub fn options(&self) -> anyhow::Result<psg4d_data::ros::video::BagOptions> {
+        let intrinsics = match &self.intrinsics {
+            None => None,
+            Some(s) => {
+                let v: Vec<f64> = s
+                    .split(',')
+                    .map(|x| x.trim().parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| {
+                        anyhow::anyhow!("--intrinsics {s:?}: expected four numbers fx,fy,cx,cy")
+                    })?;
+                match v.as_slice() {
+                    [fx, fy, cx, cy] if *fx > 0.0 && *fy > 0.0 => Some([*fx, *fy, *cx, *cy]),
+                    _ => anyhow::bail!(
+                        "--intrinsics {s:?}: expected four numbers fx,fy,cx,cy with fx, fy > 0"
+                    ),
+                }
+            }
+        };
+        if !(self.sync_tolerance.is_finite() && self.sync_tolerance >= 0.0) {
+            anyhow::bail!(
+                "--sync-tolerance: expected milliseconds >= 0, got {}",
+                self.sync_tolerance
+            );
+        }
+        if !(self.depth_unit.is_finite() && self.depth_unit > 0.0) {
+            anyhow::bail!(
+                "--depth-unit: expected metres per count > 0, got {}",
+                self.depth_unit
+            );
+        }
+        Ok(psg4d_data::ros::video::BagOptions {
+            rgb_topic: self.rgb_topic.clone(),
+            depth_topic: self.depth_topic.clone(),
+            info_topic: self.info_topic.clone(),
+            sync_tolerance: self.sync_tolerance / 1e3,
+            intrinsics,
+            depth_unit: self.depth_unit,
+            world_frame: self.world_frame.clone(),
+            camera_frame: self.camera_frame.clone(),
+        })
+    }
 }
 
 #[derive(clap::Args)]
@@ -409,22 +554,26 @@ pub struct ConvertArgs {
     /// Layout of the source.
     #[arg(long, value_enum)]
     pub from: FromLayout,
-    /// Source dataset folder.
+    /// Source dataset folder, or the recording with --from rosbag.
     pub src: PathBuf,
     /// Destination folder (created).
     #[arg(long)]
     pub out: PathBuf,
     #[command(flatten)]
     pub data: DataOpts,
+    #[command(flatten)]
+    pub bag: BagArgs,
 }
 
 #[derive(clap::Args)]
 pub struct PointsArgs {
-    /// Dataset folder (native, PSG4D-GTA or PSG4D-HOI).
+    /// Dataset folder (native, PSG4D-GTA or PSG4D-HOI), or a robot recording (rosbag2 .mcap/.db3 or its folder, ROS 1 .bag).
     pub dataset: PathBuf,
-    /// Video id.
+    /// Video id (datasets; a recording is one video).
     #[arg(long)]
-    pub video: String,
+    pub video: Option<String>,
+    #[command(flatten)]
+    pub bag: BagArgs,
     /// Frames: `a..b` (a to b−1), `a..=b`, or one index; all by default.
     #[arg(long)]
     pub frames: Option<String>,
@@ -456,9 +605,11 @@ pub enum FilterArg {
 
 #[derive(clap::Args)]
 pub struct VizArgs {
-    /// A native video folder (with camera.json and rgb/), or a dataset with --id.
+    /// A native video folder (with camera.json and rgb/), a dataset with --id, or a robot recording (then --graph is needed).
     #[arg(long)]
     pub video: PathBuf,
+    #[command(flatten)]
+    pub bag: BagArgs,
     /// Video id inside a dataset (any layout) given as --video.
     #[arg(long)]
     pub id: Option<String>,
@@ -498,11 +649,13 @@ pub struct InferArgs {
     /// A relation run or model folder (config.json, model.safetensors, seg/).
     #[arg(long)]
     pub model: PathBuf,
-    /// A native video folder, or a dataset with --id.
+    /// A native video folder, a dataset with --id, or a robot recording (rosbag2 .mcap/.db3 or its folder, ROS 1 .bag).
     #[arg(long)]
     pub video: PathBuf,
     #[arg(long)]
     pub id: Option<String>,
+    #[command(flatten)]
+    pub bag: BagArgs,
     /// The scene-graph file to write.
     #[arg(long)]
     pub out: PathBuf,
@@ -510,6 +663,9 @@ pub struct InferArgs {
     /// Needs a build with `--features rerun`.
     #[arg(long, value_name = "OUT.rrd")]
     pub rerun: Option<PathBuf>,
+    /// Also write a ROS 2 recording (MCAP, CDR) of the input frames, the panoptic ids per frame and the scene graph, for ros2 bag play and Foxglove (docs/robots.md, "Results").
+    #[arg(long, value_name = "OUT.mcap")]
+    pub mcap: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -542,8 +698,10 @@ pub struct ExampleDataArgs {
 
 #[derive(clap::Args)]
 pub struct DoctorArgs {
-    /// The dataset folder.
+    /// The dataset folder, or a robot recording (rosbag2 .mcap/.db3 or its folder, ROS 1 .bag).
     pub path: PathBuf,
+    #[command(flatten)]
+    pub bag: BagArgs,
 }
 
 #[derive(clap::Args)]
@@ -720,12 +878,17 @@ pub struct RunArgs {
     /// A model folder for `psg4d infer` (relation run with seg/).
     #[arg(long)]
     pub model: PathBuf,
-    /// The folder a camera fills: camera.json, rgb/NNNNNN.png, depth/NNNNNN.png, END at the end.
+    /// The folder a camera fills (camera.json, rgb/NNNNNN.png, depth/NNNNNN.png, END at the end), or a robot recording (rosbag2 .mcap/.db3 or its folder, ROS 1 .bag) played back.
     #[arg(long)]
     pub source: PathBuf,
-    /// Frame rate (default: camera.json's fps).
+    /// Frame rate (default: camera.json's fps, or the recording's stamps).
     #[arg(long)]
     pub fps: Option<f64>,
+    /// With a recording: play it at the rate it was recorded (by header stamps) instead of as fast as possible.
+    #[arg(long)]
+    pub realtime: bool,
+    #[command(flatten)]
+    pub bag: BagArgs,
     /// Window length, e.g. 30s.
     #[arg(long, default_value = "30s")]
     pub window: String,

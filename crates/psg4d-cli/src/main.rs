@@ -58,6 +58,12 @@ fn main() -> ExitCode {
         Command::Bench {
             what: BenchCommand::Table(a),
         } => cmd::bench::table(a),
+        Command::Bench {
+            what: BenchCommand::Suite(a),
+        } => cmd::bench::suite(a),
+        Command::Bench {
+            what: BenchCommand::Read(a),
+        } => cmd::bench::read(a),
         Command::Eval {
             merge: Some(EvalCommand::Merge { parts, json }),
             ..

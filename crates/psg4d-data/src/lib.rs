@@ -18,6 +18,7 @@ pub mod hoi;
 pub mod lenient;
 pub mod native;
 pub mod points;
+pub mod ros;
 pub mod splits;
 pub mod stats;
 pub mod stream;

@@ -294,6 +294,28 @@ pub struct WriteReport {
     pub depth_out_of_range: u64,
 }
 
+/// Metric depth as the native layout's 16-bit millimetres (0 = none), and
+/// how many pixels lay beyond 65.535 m (written as none).
+pub fn depth_to_mm(depth: &DepthMap) -> (Vec<u16>, u64) {
+    let mut out_of_range = 0;
+    let mm = depth
+        .metres
+        .iter()
+        .map(|&d| {
+            let v = (d as f64 * 1000.0).round();
+            if v.is_nan() || v <= 0.0 {
+                0
+            } else if v > 65535.0 {
+                out_of_range += 1;
+                0
+            } else {
+                v as u16
+            }
+        })
+        .collect();
+    (mm, out_of_range)
+}
+
 /// Writes one frame (RGB, depth, panoptic ids) into a native video folder.
 pub fn write_frame(
     dir: &Path,
@@ -304,21 +326,8 @@ pub fn write_frame(
 ) -> Result<WriteReport> {
     let mut report = WriteReport::default();
     write_rgb(&dir.join("rgb").join(frame_name(t, "png")), rgb)?;
-    let mm: Vec<u16> = depth
-        .metres
-        .iter()
-        .map(|&d| {
-            let v = (d as f64 * 1000.0).round();
-            if v.is_nan() || v <= 0.0 {
-                0
-            } else if v > 65535.0 {
-                report.depth_out_of_range += 1;
-                0
-            } else {
-                v as u16
-            }
-        })
-        .collect();
+    let (mm, out) = depth_to_mm(depth);
+    report.depth_out_of_range += out;
     write_png16(
         &dir.join("depth").join(frame_name(t, "png")),
         depth.width,

@@ -68,10 +68,32 @@ pub fn official_selection(depth: &[f32], world: &[[f32; 3]]) -> Option<Vec<usize
 
 /// The cloud of frame `t`; errors name the video and frame.
 pub fn frame_cloud(video: &dyn Video, t: u32, opts: &PointsOptions) -> Result<PointCloud> {
+    cloud_of(video, t, opts, true)
+}
+
+/// The cloud of frame `t` of a video without panoptic maps (a robot
+/// recording): every point's label is 0.
+pub fn frame_cloud_unlabelled(
+    video: &dyn Video,
+    t: u32,
+    opts: &PointsOptions,
+) -> Result<PointCloud> {
+    cloud_of(video, t, opts, false)
+}
+
+fn cloud_of(video: &dyn Video, t: u32, opts: &PointsOptions, labelled: bool) -> Result<PointCloud> {
     let err = |e: CloudError| DataError::Sim(format!("video {}, frame {t}: {e}", video.id()));
     let depth = video.depth(t)?;
     let rgb = video.rgb(t)?;
-    let pan = video.panoptic(t)?;
+    let pan = if labelled {
+        video.panoptic(t)?
+    } else {
+        crate::frame::PanopticMap {
+            width: depth.width,
+            height: depth.height,
+            ids: vec![0; depth.metres.len()],
+        }
+    };
     let proj = video.projection(t)?;
     let project = |to_world: Option<&psg4d_geometry::Mat4>| {
         back_project(

@@ -26,6 +26,8 @@ pub enum StreamEnd {
     Marker,
     /// No frame within the timeout.
     Timeout,
+    /// A recording played to its last frame.
+    Recording,
 }
 
 /// A growing native video folder.

@@ -31,6 +31,11 @@ pub trait Video: Send + Sync {
     fn void_ids(&self) -> crate::tubes::UnknownIds {
         crate::tubes::UnknownIds::default()
     }
+    /// The capture time of frame `t` (nanoseconds since the epoch), when
+    /// the source records one (a robot recording's header stamps).
+    fn stamp_ns(&self, _t: u32) -> Option<i64> {
+        None
+    }
     /// How frame `t`'s pixels map to camera rays: pinhole intrinsics, or a
     /// layout's own convention (the SAIL-VOS NDC rule for PSG4D-GTA).
     fn projection(&self, t: u32) -> Result<psg4d_geometry::Projection> {

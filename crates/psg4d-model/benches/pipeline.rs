@@ -33,6 +33,7 @@ fn video(dir: &Path, w: u32, h: u32, frames: u32) -> psg4d_data::native::NativeV
         scene: Some(Scene::DrinkDrop),
         scene_every: None,
         sensor: None,
+        sensors: Vec::new(),
         scenes: Default::default(),
     };
     sim::simulate(&cfg, OutLayout::Native, dir, &psg4d_data::Silent).unwrap();
@@ -75,6 +76,54 @@ fn main() {
             g.entities.len(),
             rels.len(),
             peak as f64 / 1048576.0
+        );
+    }
+    // A 30 s window closing (450 frames at 15 fps) with 400 candidate
+    // pairs: the relation model's time and peak heap, and how much of it is
+    // encoding the objects (temporal attention over 450 frames).
+    {
+        use candle_core::Tensor;
+        let dev = candle_core::Device::Cpu;
+        let (n, t, pairs_n) = (21usize, 450usize, 400usize);
+        let d = p.rel_cfg.input_dim();
+        let pg = psg4d_model::relation::tokens::PAIR_GEOM;
+        let xs: Vec<f32> = (0..n * t * d)
+            .map(|i| ((i * 53 % 97) as f32 / 48.0) - 1.0)
+            .collect();
+        let x = Tensor::from_vec(xs, (n, t, d), &dev).unwrap();
+        let present = Tensor::ones((n, t), candle_core::DType::F32, &dev).unwrap();
+        let pairs: Vec<(usize, usize)> = (0..n)
+            .flat_map(|a| (0..n).filter(move |&b| b != a).map(move |b| (a, b)))
+            .take(pairs_n)
+            .collect();
+        let gs: Vec<f32> = (0..pairs_n * t * pg)
+            .map(|i| {
+                if i % pg == pg - 1 {
+                    1.0
+                } else {
+                    ((i * 37 % 101) as f32 / 50.0) - 1.0
+                }
+            })
+            .collect();
+        let g = Tensor::from_vec(gs, (pairs_n, t, pg), &dev).unwrap();
+        if let psg4d_model::relation::RelNet::Former(m) = &p.rel {
+            let base = common::reset_peak();
+            let t0 = Instant::now();
+            let h = m.encode(&x, &present).unwrap();
+            println!(
+                "30 s window close: encoding the {n} objects alone: {:.2} s, peak heap {:.0} MiB ({:?})",
+                t0.elapsed().as_secs_f64(),
+                common::peak_since(base) as f64 / 1048576.0,
+                h.dims()
+            );
+        }
+        let base = common::reset_peak();
+        let t0 = Instant::now();
+        p.rel.forward(&x, &present, &pairs, &g).unwrap();
+        println!(
+            "30 s window close (relation model, {pairs_n} pairs x {t} frames): {:.2} s, peak heap {:.0} MiB",
+            t0.elapsed().as_secs_f64(),
+            common::peak_since(base) as f64 / 1048576.0
         );
     }
     // Online: memory over a short and a 3x longer stream.

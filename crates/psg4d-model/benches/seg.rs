@@ -39,6 +39,7 @@ fn main() {
         scene: None,
         scene_every: None,
         sensor: None,
+        sensors: Vec::new(),
         scenes: Default::default(),
     };
     psg4d_sim::simulate(

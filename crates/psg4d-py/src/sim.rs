@@ -41,8 +41,9 @@ fn size_arg(size: &Bound<'_, PyAny>) -> PyResult<(u32, u32)> {
 /// "hoi" or "gta"; `layout`: "native", "gta" or "hoi"; `size`: "WxH" or
 /// (w, h); `split`: put every video in this split instead of 70/15/15
 /// train/val/test; `scene`: "drink-drop"; `sensor`: "ideal",
-/// "structured-light", "stereo" or "tof" (not with `sensor_noise`);
-/// `scenes`: "v1" or "v2". Returns `{"generated", "skipped", "out",
+/// "structured-light", "stereo", "tof" or "mixed" (one of the three
+/// realistic models per video; not with `sensor_noise`); `scenes`: "v1",
+/// "v2", "v2-compositions" or "v2-appearance". Returns `{"generated", "skipped", "out",
 /// "run_file"}`.
 #[pyfunction]
 #[pyo3(signature = (
@@ -97,16 +98,9 @@ fn simulate<'py>(
             )))
         }
     };
-    let scenes = match scenes {
-        "v1" => sim::Scenes::V1,
-        "v2" => sim::Scenes::V2,
-        _ => {
-            return Err(value_error(format!(
-                "scenes: expected \"v1\" or \"v2\", got {scenes:?}"
-            )))
-        }
-    };
+    let scenes = sim::Scenes::from_name(scenes).map_err(value_error)?;
     use sim::sensor::SensorKind as K;
+    let mut sensors = Vec::new();
     let sensor = match (sensor, sensor_noise) {
         (Some(_), true) => {
             return Err(value_error(
@@ -114,6 +108,10 @@ fn simulate<'py>(
             ))
         }
         (None, noise) => noise.then(|| sim::sensor::default_model(preset)),
+        (Some("mixed"), false) => {
+            sensors = sim::sensor::mixed();
+            None
+        }
         (Some(kind), false) => {
             let kind = match kind {
                 "ideal" => K::Ideal,
@@ -122,7 +120,7 @@ fn simulate<'py>(
                 "tof" => K::Tof,
                 _ => {
                     return Err(value_error(format!(
-                        "sensor: expected \"ideal\", \"structured-light\", \"stereo\" or \"tof\", got {kind:?}"
+                        "sensor: expected \"ideal\", \"structured-light\", \"stereo\", \"tof\" or \"mixed\", got {kind:?}"
                     )))
                 }
             };
@@ -146,6 +144,7 @@ fn simulate<'py>(
         scene,
         scene_every,
         sensor,
+        sensors,
         scenes,
     };
     cfg.check().map_err(value_error)?;

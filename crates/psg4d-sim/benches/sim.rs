@@ -31,6 +31,7 @@ fn config(preset: Preset, videos: usize, frames: u32) -> SimConfig {
         scene: None,
         scene_every: None,
         sensor: None,
+        sensors: Vec::new(),
         scenes: Default::default(),
     }
 }

@@ -224,10 +224,10 @@ fn free_spot(rng: &mut Rng, placed: &[(f64, f64, f64)], r: f64) -> Option<[f64; 
 
 impl HoiScene {
     /// Builds video `index` of a split from its own random stream. With
-    /// `dealt` (scenes v2, [`dealt_objects`]) its table objects are those,
-    /// and its episode kinds, camera, light and object proportions are
-    /// drawn; without (v1) objects and episodes follow the index and the
-    /// camera and light are fixed.
+    /// `dealt` (scenes v2, [`dealt_objects`]) its table objects are those
+    /// and its episode kinds are drawn; without (v1) objects and episodes
+    /// follow the index. With `appearance` (v2) its camera, light and
+    /// object proportions are drawn; without (v1) they are fixed.
     pub fn new(
         rng: &mut Rng,
         index: usize,
@@ -235,6 +235,7 @@ impl HoiScene {
         width: u32,
         height: u32,
         dealt: Option<Vec<&'static str>>,
+        appearance: bool,
     ) -> Self {
         let v2 = dealt.is_some();
         let mut entities = Vec::new();
@@ -331,7 +332,7 @@ impl HoiScene {
         }
         for cat in cats {
             let mut spec = *objects::spec_of(cat);
-            if v2 {
+            if appearance {
                 // This instance's proportions: footprint and height each
                 // within ±15 % of the category's (a wider or taller mug, a
                 // longer knife).
@@ -519,7 +520,7 @@ impl HoiScene {
         // v2: the camera (field of view 61–80°, height, distance, so pitch),
         // the light (direction, ambient share, warm or cool colour) and the
         // room's darkness drawn from the video's stream; v1: fixed.
-        let (f_rel, eye_base, light, background) = if v2 {
+        let (f_rel, eye_base, light, background) = if appearance {
             let f_rel = rng.range(0.6, 0.85);
             let eye = [
                 rng.range(-0.05, 0.05),

@@ -13,6 +13,7 @@
 //! generator is `psg4d-core`'s ([`psg4d_core::Rng`]), and nothing here
 //! knows about models (`psg4d-model`) or scoring (`psg4d-eval`).
 
+pub mod benchmark;
 pub mod body;
 pub mod gta;
 pub mod hoi;
@@ -97,11 +98,49 @@ pub enum Scenes {
     /// kinds from the video's own stream; `gta` acts and dressing start at
     /// a phase drawn from the video's stream.
     V2,
+    /// v2's compositions (objects dealt, episodes and `gta` rotations
+    /// drawn) with v1's appearance (fixed camera, light and proportions):
+    /// the benchmark's *novel compositions* set.
+    #[serde(rename = "v2-compositions")]
+    V2Compositions,
+    /// v1's compositions with v2's appearance (cameras, lights and object
+    /// proportions drawn): the benchmark's *novel appearance* set.
+    #[serde(rename = "v2-appearance")]
+    V2Appearance,
 }
 
 impl Scenes {
     pub fn is_v1(&self) -> bool {
         *self == Scenes::V1
+    }
+
+    /// The generators' names, as `--scenes` and run files spell them.
+    pub const NAMES: [&'static str; 4] = ["v1", "v2", "v2-compositions", "v2-appearance"];
+
+    /// The generator called `name` (one of [`Scenes::NAMES`]).
+    pub fn from_name(name: &str) -> std::result::Result<Self, String> {
+        Ok(match name {
+            "v1" => Scenes::V1,
+            "v2" => Scenes::V2,
+            "v2-compositions" => Scenes::V2Compositions,
+            "v2-appearance" => Scenes::V2Appearance,
+            _ => {
+                return Err(format!(
+                    "scenes: expected one of {}, got {name:?}",
+                    Self::NAMES.join(", ")
+                ))
+            }
+        })
+    }
+
+    /// Whether objects, episodes and acts are drawn from the seed.
+    pub fn draws_compositions(&self) -> bool {
+        matches!(self, Scenes::V2 | Scenes::V2Compositions)
+    }
+
+    /// Whether cameras, lights and proportions are drawn per video.
+    pub fn draws_appearance(&self) -> bool {
+        matches!(self, Scenes::V2 | Scenes::V2Appearance)
     }
 }
 
@@ -198,6 +237,10 @@ pub struct SimConfig {
     pub scene_every: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensor: Option<SensorModel>,
+    /// When not empty, each video's sensor is one of these, drawn from a
+    /// stream of its own (`--sensor mixed`); `sensor` is then unset.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sensors: Vec<SensorModel>,
     /// The scene generator (v1 unless set; absent from the run files of
     /// v1 datasets, which therefore read and resume as before).
     #[serde(default, skip_serializing_if = "Scenes::is_v1")]
@@ -288,6 +331,20 @@ impl SimConfig {
         Rng::derive(self.seed ^ split_hash(split), index as u64 + 1)
     }
 
+    /// The sensor model of one video: `sensor`, or with a mix one of
+    /// `sensors` drawn from a stream disjoint from the video's own (so the
+    /// scene is the same with and without the mix).
+    pub fn sensor_for(&self, split: &str, index: usize) -> Option<&SensorModel> {
+        if self.sensors.is_empty() {
+            return self.sensor.as_ref();
+        }
+        let mut r = Rng::derive(
+            self.seed ^ split_hash(split) ^ 0x5e45_0a11_0c8e_0002,
+            index as u64,
+        );
+        Some(&self.sensors[r.below(self.sensors.len())])
+    }
+
     /// The split-level stream that deals `hoi` table objects with
     /// [`Scenes::V2`] (disjoint from every video's stream).
     pub fn deck_rng(&self, split: &str) -> Rng {
@@ -331,25 +388,32 @@ impl Scenario {
             .filter(|_| cfg.scene_every.is_none_or(|n| index.is_multiple_of(n)));
         match cfg.preset {
             Preset::Hoi => {
-                let dealt = match cfg.scenes {
-                    Scenes::V1 => None,
-                    Scenes::V2 => Some(hoi::dealt_objects(&mut cfg.deck_rng(split), index)),
-                };
+                let dealt = cfg
+                    .scenes
+                    .draws_compositions()
+                    .then(|| hoi::dealt_objects(&mut cfg.deck_rng(split), index));
                 Scenario::Hoi(Box::new(hoi::HoiScene::new(
-                    &mut rng, index, cfg.frames, cfg.width, cfg.height, dealt,
+                    &mut rng,
+                    index,
+                    cfg.frames,
+                    cfg.width,
+                    cfg.height,
+                    dealt,
+                    cfg.scenes.draws_appearance(),
                 )))
             }
             Preset::Gta => {
                 // v2: the index-driven rotations start at a phase of the
                 // video's own drawing.
-                let phase = match cfg.scenes {
-                    Scenes::V1 => index,
-                    Scenes::V2 => rng.below(1 << 20),
+                let phase = if cfg.scenes.draws_compositions() {
+                    rng.below(1 << 20)
+                } else {
+                    index
                 };
                 let mut s = gta::GtaScene::new(
                     &mut rng, phase, cfg.frames, cfg.width, cfg.height, cfg.fps, scene,
                 );
-                if cfg.scenes == Scenes::V2 {
+                if cfg.scenes.draws_appearance() {
                     s.vary_appearance(&mut rng);
                 }
                 Scenario::Gta(Box::new(s))
@@ -408,6 +472,7 @@ pub fn run_video(
     let mut scenario = Scenario::new(cfg, split, index);
     let entities = scenario.entities().to_vec();
     let light = scenario.light();
+    let sensor = cfg.sensor_for(split, index);
     let mut frame = Frame::new(cfg.width, cfg.height);
     frame.background = scenario.background();
     let mut tubes: Vec<MaskTube> = vec![MaskTube::new(); entities.len()];
@@ -423,7 +488,7 @@ pub fn run_video(
     for t in 0..cfg.frames {
         let wf = scenario.frame(t);
         raster::render(&wf.shapes, &wf.view, &light, &mut frame);
-        let depth = match &cfg.sensor {
+        let depth = match sensor {
             Some(m) => sensor::apply(
                 m,
                 &sensor::Capture {
@@ -438,7 +503,7 @@ pub fn run_video(
             ),
             None => frame.depth.clone(),
         };
-        if let Some(c) = cfg.sensor.as_ref().and_then(|m| m.colour.as_ref()) {
+        if let Some(c) = sensor.and_then(|m| m.colour.as_ref()) {
             sensor::colour(
                 c,
                 &mut frame.rgb,
@@ -596,6 +661,7 @@ mod tests {
             scene: None,
             scene_every: None,
             sensor: None,
+            sensors: Vec::new(),
             scenes: Default::default(),
         }
     }

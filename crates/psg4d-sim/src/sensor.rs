@@ -73,6 +73,19 @@ pub enum SensorKind {
 }
 
 /// The model of a kind (`None` for ideal).
+/// The realistic models (structured light, stereo, time of flight) that a
+/// `--sensor mixed` dataset draws one of per video.
+pub fn mixed() -> Vec<SensorModel> {
+    [
+        SensorKind::StructuredLight,
+        SensorKind::Stereo,
+        SensorKind::Tof,
+    ]
+    .into_iter()
+    .filter_map(model_of)
+    .collect()
+}
+
 pub fn model_of(kind: SensorKind) -> Option<SensorModel> {
     let m = match kind {
         SensorKind::Ideal => return None,

@@ -294,7 +294,12 @@ pub fn simulate(
     let want = run_json(cfg, layout);
     if run_path.exists() {
         let have: Value = native::read_json(&run_path)?;
-        if have.get("config") != want.get("config") || have.get("layout") != want.get("layout") {
+        // Compared as read back from text, the way `have` was: JSON's
+        // reading of a float need not give back the last bit written.
+        let read_back: Value = serde_json::from_str(&want.to_string()).unwrap_or(want.clone());
+        if have.get("config") != read_back.get("config")
+            || have.get("layout") != read_back.get("layout")
+        {
             return Err(DataError::invalid(
                 &run_path,
                 "holds a simulation with different options; resume with the same options or choose another --out",

@@ -37,9 +37,26 @@ fn a_good_reply_is_emitted_and_the_key_stays_out_of_the_transcript() {
     // The paper's prompts went out, the key only as a header.
     let first = &r.seen[0].1["messages"];
     assert_eq!(first[0]["content"], psg4d_agent::OPENING);
-    assert!(first[1]["content"].as_str().unwrap().starts_with(
+    let update = first[1]["content"].as_str().unwrap();
+    assert!(update.starts_with(
         "In the past 60s, what I captured is: <from 0.0s to 20.5s, person-1 holding bottle-2>"
     ));
+    // The model reads the evidence the offline rules found, and the same
+    // choice carries it.
+    assert!(
+        update.ends_with(" The offline rule \"litter on the floor\" would choose pick_up_litter bottle-2, because of: <from 24.0s to 26.5s, person-1 dropping bottle-2>, <from 26.5s to 60.0s, bottle-2 on floor-3>."),
+        "{update}"
+    );
+    assert_eq!(
+        o.evidence
+            .iter()
+            .map(|e| (e.relation.as_str(), e.start_s, e.end_s))
+            .collect::<Vec<_>>(),
+        [
+            ("person-1 dropping bottle-2", 24.0, 26.5),
+            ("bottle-2 on floor-3", 26.5, 60.0)
+        ]
+    );
     assert!(
         r.seen[0]
             .0

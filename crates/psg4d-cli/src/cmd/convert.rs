@@ -9,7 +9,47 @@ use std::path::Path;
 use std::process::ExitCode;
 
 pub fn run(a: ConvertArgs) -> Result<ExitCode> {
+    if let FromLayout::Rosbag = a.from {
+        return convert_bag(&a.src, &a.out, &a.bag);
+    }
     convert(a.from, &a.src, &a.out, &a.data)
+}
+
+/// A recording into a native video folder, resumable.
+fn convert_bag(src: &Path, out: &Path, bag: &crate::args::BagArgs) -> Result<ExitCode> {
+    if !psg4d_data::ros::is_bag(src) {
+        bail!(
+            "{}: --from rosbag expects a .mcap, .db3 or .bag file, or a rosbag2 folder with metadata.yaml",
+            src.display()
+        );
+    }
+    let v = super::open_bag_video(src, bag)?;
+    let bar = Bar::new(psg4d_data::Video::num_frames(&v) as u64, "convert");
+    let r = psg4d_data::ros::convert::convert_bag(&v, out, &bar)?;
+    bar.0.finish_and_clear();
+    if r.finished_before {
+        println!(
+            "{} already holds this recording's {} frames",
+            out.display(),
+            r.skipped
+        );
+    } else {
+        println!(
+            "wrote {} frames ({} already there) of {} into {}; topics and stamps in {}",
+            r.written,
+            r.skipped,
+            src.display(),
+            out.display(),
+            out.join("recording.json").display()
+        );
+    }
+    if r.depth_out_of_range > 0 {
+        println!(
+            "note: {} depth pixels beyond 65.535 m written as missing (16-bit millimetres)",
+            r.depth_out_of_range
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 pub fn example(a: ExampleDataArgs) -> Result<ExitCode> {
@@ -25,6 +65,7 @@ fn convert(
     let layout = match from {
         FromLayout::Gta => Layout::Gta,
         FromLayout::Hoi => Layout::Hoi,
+        FromLayout::Rosbag => bail!("--from rosbag: a recording is one video"),
     };
     if let Some(found) = psg4d_data::detect_layout(src) {
         if found != layout {
@@ -62,6 +103,9 @@ fn example_data(layout: FromLayout, out: &Path, official: bool) -> Result<ExitCo
         (FromLayout::Gta, true) => bail!("--official: only PSG4D-HOI has two trees"),
         (FromLayout::Hoi, false) => psg4d_data::fixtures::write_hoi(out)?,
         (FromLayout::Hoi, true) => psg4d_data::fixtures::write_hoi_official(out)?,
+        (FromLayout::Rosbag, _) => {
+            bail!("--layout rosbag: example data is written in the published layouts only")
+        }
     }
     println!("wrote an example dataset to {}", out.display());
     Ok(ExitCode::SUCCESS)

@@ -106,6 +106,7 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         scene: Some(Scene::DrinkDrop),
         scene_every: None,
         sensor: None,
+        sensors: Vec::new(),
         scenes: Default::default(),
     };
     println!("1. simulating the robot-demo scene (a person drinks from a bottle, drops it, walks away): 150 frames of 320x240 RGB-D");
@@ -298,7 +299,15 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         choices.join(", ")
     );
     println!("4. drawing the predicted masks, labels and relation timeline:");
-    let gif = super::viz::viz(&video, None, Some(&pred_path), 8, 2, &out.join("viz"))?;
+    let gif = super::viz::viz(
+        &video,
+        None,
+        &Default::default(),
+        Some(&pred_path),
+        8,
+        2,
+        &out.join("viz"),
+    )?;
     println!(
         "done in {:.1} s: open {} (frames in {})",
         t0.elapsed().as_secs_f64(),

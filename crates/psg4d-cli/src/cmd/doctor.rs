@@ -7,7 +7,92 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 pub fn run(a: DoctorArgs) -> Result<ExitCode> {
+    if psg4d_data::ros::is_bag(&a.path) {
+        return bag_doctor(&a.path, &a.bag);
+    }
     doctor(&a.path)
+}
+
+/// What a recording lacks for psg4d, each with the exact remedy; exit 1
+/// when something is missing.
+fn bag_doctor(path: &Path, args: &crate::args::BagArgs) -> Result<ExitCode> {
+    use psg4d_data::ros::{images, open_bag, video};
+    println!("psg4d doctor: {}", path.display());
+    let mut missing = 0usize;
+    let ok = |what: &str| println!("  ok       {what}");
+    let bag = match open_bag(path) {
+        Ok(b) => b,
+        Err(e) => {
+            println!("  missing  a readable recording: {e}");
+            return Ok(ExitCode::from(1));
+        }
+    };
+    ok(&format!(
+        "{} with {} topics and {} messages",
+        bag.format(),
+        bag.connections().len(),
+        bag.messages().len()
+    ));
+    for n in bag.notes() {
+        println!("  note     {n}");
+    }
+    let streams = video::image_streams(bag.as_ref())?;
+    for s in streams
+        .iter()
+        .filter(|s| s.kind == images::Kind::Unsupported)
+    {
+        println!(
+            "  note     {} ({}) has encoding {:?}, which psg4d does not read; colour: {} or CompressedImage jpeg/png; depth: {} or compressedDepth",
+            s.topic,
+            s.msgtype,
+            s.encoding,
+            images::COLOUR_ENCODINGS.join(", "),
+            images::DEPTH_ENCODINGS.join(", ")
+        );
+    }
+    let opts = args.options()?;
+    let choice = match video::choose(bag.as_ref(), &streams, &opts) {
+        Ok(c) => c,
+        Err(e) => {
+            println!("  missing  a colour and a depth stream psg4d can read: {e}");
+            println!("           remedy: record both, e.g. ros2 bag record /camera/color/image_raw /camera/aligned_depth_to_color/image_raw /camera/color/camera_info; or name them with --rgb-topic and --depth-topic");
+            return Ok(ExitCode::from(1));
+        }
+    };
+    for w in &choice.why {
+        ok(w);
+    }
+    if choice.info.is_none() && opts.intrinsics.is_none() {
+        missing += 1;
+        println!("  missing  sensor_msgs/CameraInfo for the colour camera");
+        println!(
+            "           remedy: record its camera_info topic, or give --intrinsics fx,fy,cx,cy"
+        );
+    }
+    match video::BagVideo::from_bag(bag, &opts) {
+        Ok(v) => {
+            let (h, w) = psg4d_data::Video::size(&v);
+            ok(&format!(
+                "{} frame pairs of {w}x{h} at {} fps (colour and depth within {} ms)",
+                v.pairing.pairs,
+                psg4d_data::Video::fps(&v).map_or("?".into(), |f| format!("{f}")),
+                args.sync_tolerance
+            ));
+            for n in v.notes.iter().skip(v.bag().notes().len()) {
+                println!("  note     {n}");
+            }
+        }
+        Err(e) if missing == 0 => {
+            missing += 1;
+            println!("  missing  frames psg4d can use: {e}");
+        }
+        Err(_) => {}
+    }
+    Ok(if missing == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
 pub fn prepare(a: PrepareHoiArgs) -> Result<ExitCode> {

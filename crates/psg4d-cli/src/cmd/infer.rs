@@ -1,6 +1,6 @@
 //! `psg4d infer`: the whole pipeline on a video.
 
-use super::open_video;
+use super::open_any_video;
 use crate::args::InferArgs;
 use crate::progress::Bar;
 use anyhow::{bail, Result};
@@ -12,8 +12,10 @@ pub fn run(a: InferArgs) -> Result<ExitCode> {
         &a.model,
         &a.video,
         a.id.as_deref(),
+        &a.bag,
         &a.out,
         a.rerun.as_deref(),
+        a.mcap.as_deref(),
     )
 }
 
@@ -21,8 +23,10 @@ fn infer(
     model: &Path,
     video: &Path,
     id: Option<&str>,
+    bag: &crate::args::BagArgs,
     out: &Path,
     rerun: Option<&Path>,
+    mcap: Option<&Path>,
 ) -> Result<ExitCode> {
     crate::rrd::check(rerun)?;
     let p = psg4d_model::pipeline::Pipeline::load(model, &super::device())?;
@@ -30,7 +34,7 @@ fn infer(
     if input.is_none() && rerun.is_some() {
         bail!("--rerun: recordings of point-modality graphs are not supported yet");
     }
-    let (vid, _gt) = open_video(video, id)?;
+    let (vid, _gt) = open_any_video(video, id, bag)?;
     let (h, w) = vid.size();
     if vid.num_frames() == 0 {
         bail!("{}: the video has no frames", video.display());
@@ -52,6 +56,18 @@ fn infer(
     }
     if let Some(path) = rerun {
         crate::rrd::write(path, vid.as_ref(), &g, 1)?;
+    }
+    if let Some(path) = mcap {
+        if input.is_none() {
+            bail!("--mcap: a point-modality graph has no panoptic images to write");
+        }
+        let w = psg4d_data::ros::results::write_results(path, vid.as_ref(), &g)?;
+        println!(
+            "wrote {} frames ({} messages) to {}",
+            w.frames,
+            w.messages,
+            path.display()
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -9,7 +9,70 @@ use std::path::Path;
 use std::process::ExitCode;
 
 pub fn run(a: InfoArgs) -> Result<ExitCode> {
+    if psg4d_data::ros::is_bag(&a.path) {
+        return bag_info(&a.path, &a.bag);
+    }
     info(&a.path)
+}
+
+/// A recording: its format, duration, every topic (type, encoding, count,
+/// rate), what the scan noticed, and which topics psg4d would read.
+fn bag_info(path: &Path, args: &crate::args::BagArgs) -> Result<ExitCode> {
+    use psg4d_data::ros::{open_bag, video};
+    let bag = open_bag(path)?;
+    let topics = video::topics(bag.as_ref());
+    let with = topics.iter().filter(|t| t.count > 0);
+    let first = with.clone().map(|t| t.first_ns).min().unwrap_or(0);
+    let last = with.map(|t| t.last_ns).max().unwrap_or(0);
+    let secs = last.saturating_sub(first) as f64 / 1e9;
+    println!(
+        "recording {} ({}): {} topics, {} messages, {secs:.3} s",
+        path.display(),
+        bag.format(),
+        topics.len(),
+        bag.messages().len()
+    );
+    let streams = video::image_streams(bag.as_ref())?;
+    println!(
+        "  {:<48} {:<34} {:>8} {:>9}  encoding",
+        "topic", "type", "messages", "rate Hz"
+    );
+    for t in &topics {
+        let span = t.last_ns.saturating_sub(t.first_ns) as f64 / 1e9;
+        let rate = if t.count > 1 && span > 0.0 {
+            format!("{:.2}", (t.count - 1) as f64 / span)
+        } else {
+            "-".into()
+        };
+        let enc = streams
+            .iter()
+            .find(|s| s.topic == t.topic)
+            .map(|s| match s.size {
+                Some((w, h)) => format!("{} {w}x{h}", s.encoding),
+                None => s.encoding.clone(),
+            })
+            .unwrap_or_default();
+        println!(
+            "  {:<48} {:<34} {:>8} {:>9}  {}",
+            t.topic, t.msgtype, t.count, rate, enc
+        );
+    }
+    for n in bag.notes() {
+        println!("note: {n}");
+    }
+    match video::choose(bag.as_ref(), &streams, &args.options()?) {
+        Ok(c) => {
+            println!("psg4d would read:");
+            for w in &c.why {
+                println!("  {w}");
+            }
+            if c.info.is_none() {
+                println!("  camera info: none (give --intrinsics fx,fy,cx,cy)");
+            }
+        }
+        Err(e) => println!("psg4d cannot choose its topics: {e}"),
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn info(path: &Path) -> Result<ExitCode> {

@@ -41,6 +41,48 @@ pub fn open_video(
     video: &Path,
     id: Option<&str>,
 ) -> Result<(Box<dyn psg4d_data::Video>, GroundTruth)> {
+    open_any_video(video, id, &crate::args::BagArgs::default())
+}
+
+/// Opens a robot recording as a video, saying on stderr which topics it
+/// reads and why, and what it noticed.
+pub fn open_bag_video(
+    path: &Path,
+    bag: &crate::args::BagArgs,
+) -> Result<psg4d_data::ros::video::BagVideo> {
+    let v = psg4d_data::ros::video::BagVideo::open(path, &bag.options()?)?;
+    for w in &v.choice.why {
+        eprintln!("recording: {w}");
+    }
+    for n in &v.notes {
+        eprintln!("note: {}: {n}", path.display());
+    }
+    Ok(v)
+}
+
+/// [`open_video`], and a robot recording (rosbag2 MCAP or SQLite3, ROS 1
+/// bag) read with `bag`; a recording has no ground truth.
+pub fn open_any_video(
+    video: &Path,
+    id: Option<&str>,
+    bag: &crate::args::BagArgs,
+) -> Result<(Box<dyn psg4d_data::Video>, GroundTruth)> {
+    if psg4d_data::ros::is_bag(video) {
+        if id.is_some() {
+            bail!("--id: a recording is one video; leave --id out");
+        }
+        let v = open_bag_video(video, bag)?;
+        let path = video.to_path_buf();
+        return Ok((
+            Box::new(v),
+            Box::new(move |_| {
+                bail!(
+                    "{}: a recording has no ground-truth scene graph (give one with --graph)",
+                    path.display()
+                )
+            }),
+        ));
+    }
     match id {
         Some(id) => {
             let ds = open_dataset(video, None)?;

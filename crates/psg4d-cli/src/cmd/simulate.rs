@@ -1,6 +1,6 @@
 //! `psg4d simulate`.
 
-use crate::args::{OutLayoutArg, PresetArg, SceneArg, SimArgs};
+use crate::args::{OutLayoutArg, PresetArg, SceneArg, SensorArg, SimArgs};
 use crate::progress::Bar;
 use anyhow::{bail, Result};
 use std::process::ExitCode;
@@ -30,6 +30,9 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         OutLayoutArg::Gta => OutLayout::Gta,
         OutLayoutArg::Hoi => OutLayout::Hoi,
     };
+    if let Some(name) = &a.benchmark {
+        return benchmark(name, preset, &a.out);
+    }
     let splits = psg4d_sim::split_fractions(a.split);
     let cfg = SimConfig {
         preset,
@@ -43,10 +46,14 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         scene: a.scene.map(|SceneArg::DrinkDrop| Scene::DrinkDrop),
         scene_every: a.scene_every,
         sensor: match a.sensor {
-            Some(kind) => psg4d_sim::sensor::model_of(kind.into()),
+            Some(s) => s.kind().and_then(psg4d_sim::sensor::model_of),
             None => a
                 .sensor_noise
                 .then(|| psg4d_sim::sensor::default_model(preset)),
+        },
+        sensors: match a.sensor {
+            Some(SensorArg::Mixed) => psg4d_sim::sensor::mixed(),
+            _ => Vec::new(),
         },
         scenes: a.scenes.into(),
     };
@@ -62,6 +69,42 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         report.skipped,
         a.out.display(),
         a.out.join(psg4d_sim::write::RUN_FILE).display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn benchmark(name: &str, preset: psg4d_sim::Preset, out: &std::path::Path) -> Result<ExitCode> {
+    use psg4d_sim::benchmark as b;
+    if name != b::NAME {
+        bail!("--benchmark: expected {}, got {name:?}", b::NAME);
+    }
+    let total: u64 = b::SETS
+        .iter()
+        .map(|s| {
+            let c = b::config(preset, s);
+            c.videos as u64 * c.frames as u64
+        })
+        .sum();
+    let bar = Bar::new(total, "benchmark");
+    let written = b::write(preset, out, &bar);
+    bar.0.finish_and_clear();
+    let written = written?;
+    for w in &written {
+        println!(
+            "{:<26} {} videos ({} already there)  sha256 {}  {}",
+            w.set.name,
+            w.report.generated + w.report.skipped,
+            w.report.skipped,
+            &w.digest[..16],
+            w.set.what
+        );
+    }
+    println!(
+        "wrote {} ({}) into {}; manifest {}",
+        b::NAME,
+        preset.name(),
+        out.display(),
+        out.join(b::MANIFEST).display()
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -1,7 +1,7 @@
 //! `psg4d viz`: masks, labels and a relation timeline as PNG frames and a
 //! GIF, and/or a Rerun recording.
 
-use super::open_video;
+use super::open_any_video;
 use crate::args::VizArgs;
 use crate::progress::Bar;
 use anyhow::{bail, Context, Result};
@@ -13,6 +13,7 @@ pub fn run(a: VizArgs) -> Result<ExitCode> {
     viz_cmd(
         &a.video,
         a.id.as_deref(),
+        &a.bag,
         a.graph.as_deref(),
         a.rows,
         a.every,
@@ -22,9 +23,11 @@ pub fn run(a: VizArgs) -> Result<ExitCode> {
 }
 
 /// `psg4d viz`: PNG frames and a GIF into `out`, and/or a Rerun recording.
+#[allow(clippy::too_many_arguments)]
 fn viz_cmd(
     video: &Path,
     id: Option<&str>,
+    bag: &crate::args::BagArgs,
     graph: Option<&Path>,
     rows: usize,
     every: u32,
@@ -36,10 +39,10 @@ fn viz_cmd(
         bail!("--every: expected at least 1");
     }
     if let Some(out) = out {
-        viz(video, id, graph, rows, every, out)?;
+        viz(video, id, bag, graph, rows, every, out)?;
     }
     if let Some(path) = rerun {
-        let (vid, ground_truth) = open_video(video, id)?;
+        let (vid, ground_truth) = open_any_video(video, id, bag)?;
         let g = match graph {
             Some(p) => psg4d_core::read_scene_graph(p)?,
             None => ground_truth(true)?,
@@ -53,6 +56,7 @@ fn viz_cmd(
 pub fn viz(
     video: &Path,
     id: Option<&str>,
+    bag: &crate::args::BagArgs,
     graph: Option<&Path>,
     rows: usize,
     every: u32,
@@ -61,7 +65,7 @@ pub fn viz(
     if every == 0 {
         bail!("--every: expected at least 1");
     }
-    let (vid, ground_truth) = open_video(video, id)?;
+    let (vid, ground_truth) = open_any_video(video, id, bag)?;
     let g = match graph {
         Some(p) => psg4d_core::read_scene_graph(p)?,
         None => ground_truth(true)?,

@@ -1,5 +1,6 @@
 //! Mutated real files fed to every reader: scene graphs, GTA and HOI
-//! annotations, NPY, NPZ, PNG (8 and 16 bit), BMP, JPEG and safetensors.
+//! annotations, NPY, NPZ, PNG (8 and 16 bit), BMP, JPEG, safetensors, and
+//! robot recordings (rosbag2 MCAP and SQLite3, ROS 1 bags).
 //! Seeded mutations (bit flips, special bytes, truncation, deleted and
 //! duplicated ranges, huge numbers); a reader may return any error but
 //! must not panic, hang or take more heap than a fixed ceiling.
@@ -227,6 +228,48 @@ fn targets(root: &Path) -> Vec<Target<'static>> {
                     let _ = psg4d_data::frame::read_png16(&f, w, h, "depth");
                 } else {
                     let _ = psg4d_data::frame::read_rgb(&f, w, h);
+                }
+                true
+            }),
+        });
+    }
+    // Robot recordings written by rosbags (crates/psg4d-data/tests/fixtures/ros):
+    // the reader scans the file, chooses and pairs the streams, and decodes
+    // every frame it found.
+    let bags = Path::new(env!("CARGO_MANIFEST_DIR")).join("../psg4d-data/tests/fixtures/ros/bags");
+    for (name, src, ext) in [
+        ("rosbag2 MCAP (raw)", "mcap_raw/mcap_raw.mcap", "mcap"),
+        (
+            "rosbag2 MCAP (zstd chunks)",
+            "mcap_zstd/mcap_zstd.mcap",
+            "mcap",
+        ),
+        (
+            "rosbag2 MCAP (JPEG, compressedDepth)",
+            "mcap_jpeg/mcap_jpeg.mcap",
+            "mcap",
+        ),
+        ("rosbag2 SQLite3", "sqlite_raw/sqlite_raw.db3", "db3"),
+        ("ROS 1 bag (bz2 chunks)", "ros1_bz2.bag", "bag"),
+        (
+            "ROS 1 bag (lz4, PNG, compressedDepth)",
+            "ros1_lz4.bag",
+            "bag",
+        ),
+    ] {
+        let f = file(&format!("r_{}.{ext}", name.len()));
+        out.push(Target {
+            name,
+            seed: std::fs::read(bags.join(src)).unwrap(),
+            read: Box::new(move |b| {
+                use psg4d_data::Video;
+                write(&f, b);
+                let o = psg4d_data::ros::video::BagOptions::default();
+                if let Ok(v) = psg4d_data::ros::video::BagVideo::open(&f, &o) {
+                    for t in 0..v.num_frames() {
+                        let _ = v.rgb(t);
+                        let _ = v.depth(t);
+                    }
                 }
                 true
             }),

@@ -40,6 +40,7 @@ fn val_videos(
         scene: None,
         scene_every: None,
         sensor: None,
+        sensors: Vec::new(),
         scenes: Default::default(),
     };
     psg4d_sim::simulate(&cfg, OutLayout::Native, d.path(), &psg4d_data::Silent).unwrap();

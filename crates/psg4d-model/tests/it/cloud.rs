@@ -27,6 +27,7 @@ fn dataset(dir: &std::path::Path, videos: usize, frames: u32) -> Box<dyn Dataset
         scene: None,
         scene_every: None,
         sensor: None,
+        sensors: Vec::new(),
         scenes: Default::default(),
     };
     psg4d_sim::simulate(&cfg, OutLayout::Native, dir, &psg4d_data::Silent).unwrap();

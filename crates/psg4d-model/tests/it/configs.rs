@@ -20,6 +20,7 @@ fn stage1_configs_reproduce_the_committed_models() {
         ("hoi_rgbd_160", 20),
         ("hoi_rgbd_320", 20),
         ("demo", 31),
+        ("hoi", 20),
         ("gta_rgbd_320", 31),
     ] {
         let path = root().join(format!("configs/{model}.json"));
@@ -29,7 +30,7 @@ fn stage1_configs_reproduce_the_committed_models() {
         let tcfg: TrainConfig =
             config_file::section(&path, &f, "train", &TrainConfig::default()).unwrap();
         let folder = match model {
-            "demo" => root().join("models/demo/seg"),
+            "demo" | "hoi" => root().join("models").join(model).join("seg"),
             _ => root().join("models").join(model),
         };
         let run = RunFolder::expect(&folder, RunKind::Seg).unwrap();
@@ -88,6 +89,7 @@ fn every_shipped_model_has_exactly_one_config_file() {
             "demo",
             "gta_cloud_160",
             "gta_rgbd_320",
+            "hoi",
             "hoi_cloud_160",
             "hoi_rgbd_160",
             "hoi_rgbd_320"

@@ -7,4 +7,5 @@ mod configs;
 mod parity;
 mod relation;
 mod stream;
+mod suite;
 mod tracker_sim;

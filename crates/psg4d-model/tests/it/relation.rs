@@ -34,6 +34,7 @@ fn videos(n: usize) -> Vec<SceneGraph4D> {
         scene: None,
         scene_every: None,
         sensor: None,
+        sensors: Vec::new(),
         scenes: Default::default(),
     };
     (0..n)

@@ -23,6 +23,7 @@ fn simulate(dir: &std::path::Path) -> Box<dyn psg4d_data::Dataset> {
         scene: None,
         scene_every: None,
         sensor: None,
+        sensors: Vec::new(),
         scenes: Default::default(),
     };
     psg4d_sim::simulate(&cfg, OutLayout::Native, dir, &psg4d_data::Silent).unwrap();

@@ -20,6 +20,7 @@ fn video() -> SceneGraph4D {
         scene: None,
         scene_every: None,
         sensor: None,
+        sensors: Vec::new(),
         scenes: Default::default(),
     };
     run_video(&cfg, "train", 0, "v", &mut |_| Ok(())).unwrap()

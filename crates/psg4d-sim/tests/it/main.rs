@@ -1,4 +1,5 @@
 //! The simulator tests, one binary.
 
+mod benchmark;
 mod raster;
 mod scenes;

@@ -22,6 +22,7 @@ fn cfg(scenes: Scenes, videos: usize, seed: u64) -> SimConfig {
         scene: None,
         scene_every: None,
         sensor: None,
+        sensors: Vec::new(),
         scenes,
     }
 }
@@ -181,4 +182,62 @@ fn v2_gta_cameras_and_lights_vary() {
         count(&v1, |x| &x.0) <= 2 && count(&v1, |x| &x.1) == 1,
         "{v1:?}"
     );
+}
+
+/// The split knobs: v2-compositions deals the tables of v2 and keeps v1's
+/// camera; v2-appearance keeps v1's tables and draws v2's camera (video 16
+/// of 20 loses its stapler to a wider drawn bowl).
+#[test]
+fn v2_compositions_and_appearance_each_take_one_half_of_v2() {
+    let (v1, v2) = (cfg(Scenes::V1, 20, 8), cfg(Scenes::V2, 20, 8));
+    let comp = cfg(Scenes::V2Compositions, 20, 8);
+    let look = cfg(Scenes::V2Appearance, 20, 8);
+    // The same deal, except where drawn (or fixed) proportions leave a
+    // dealt object no room on the table.
+    let same = |a: &SimConfig, b: &SimConfig| {
+        let (a, b) = (tables(a), tables(b));
+        a.iter().zip(&b).filter(|(x, y)| x == y).count()
+    };
+    assert_eq!(same(&comp, &v2), 20);
+    assert_eq!(same(&look, &v1), 19);
+    assert_eq!(same(&v1, &v2), 0);
+    // The focal length: fixed in v1, drawn per video in v2.
+    let camera = |c: &SimConfig| -> Vec<u64> {
+        c.plan()
+            .into_iter()
+            .map(|(split, i)| {
+                let f = Scenario::new(c, &split, i).frame(0);
+                f.view.intrinsics.fx.to_bits()
+            })
+            .collect()
+    };
+    assert_eq!(camera(&comp), camera(&v1));
+    assert_eq!(camera(&v1).iter().collect::<BTreeSet<_>>().len(), 1);
+    let drawn = camera(&look);
+    assert_ne!(drawn, camera(&v1));
+    assert_eq!(drawn.iter().collect::<BTreeSet<_>>().len(), drawn.len());
+}
+
+/// `--sensor mixed`: each video one of the three realistic models, drawn
+/// from its own stream, all three used, the scene itself unchanged.
+#[test]
+fn mixed_sensor_draws_a_realistic_model_per_video_without_changing_scenes() {
+    let mut c = cfg(Scenes::V2, 30, 3);
+    c.sensors = psg4d_sim::sensor::mixed();
+    let models = psg4d_sim::sensor::mixed();
+    let used: Vec<usize> = c
+        .plan()
+        .iter()
+        .map(|(s, i)| {
+            let m = c.sensor_for(s, *i).unwrap();
+            models.iter().position(|x| x == m).unwrap()
+        })
+        .collect();
+    for k in 0..3 {
+        let n = used.iter().filter(|&&u| u == k).count();
+        assert!((4..=16).contains(&n), "model {k} used {n} times of 30");
+    }
+    let plain = cfg(Scenes::V2, 30, 3);
+    assert_eq!(tables(&c), tables(&plain));
+    assert_eq!(plain.sensor_for("train", 0), None);
 }

@@ -7,6 +7,8 @@
 //! scored on its test split by the paper's protocol. A row whose run folder
 //! already holds a finished run is only scored again.
 
+pub mod suite;
+
 use crate::engine::Event;
 use crate::engine::{RunFolder, RunKind};
 use crate::error::{ModelError, Result};

@@ -1,0 +1,162 @@
+//! `psg4d bench suite` on a two-set benchmark of tiny simulated videos and
+//! an untrained pipeline: one row per set and an `all` row whose counts
+//! are the sets' added up, relation columns under the three protocols, and
+//! a set whose files did not match its frozen digest refused.
+
+use psg4d_model::bench::suite::{suite, PROTOCOLS};
+use psg4d_model::relation::{infer::RelInferConfig, RelConfig, RelVariant};
+use psg4d_model::stage1::config::{PixelDecoderKind, ResNetDepth, SegConfig};
+use psg4d_sim::{write::OutLayout, Preset, Scenes, SimConfig};
+use std::path::Path;
+
+fn set(dir: &Path, seed: u64, scenes: Scenes) {
+    let cfg = SimConfig {
+        preset: Preset::Hoi,
+        videos: 2,
+        frames: 4,
+        width: 64,
+        height: 48,
+        fps: 15.0,
+        seed,
+        splits: vec![("test".into(), 1.0)],
+        scene: None,
+        scene_every: None,
+        sensor: None,
+        sensors: Vec::new(),
+        scenes,
+    };
+    psg4d_sim::simulate(&cfg, OutLayout::Native, dir, &psg4d_data::Silent).unwrap();
+}
+
+fn manifest(dir: &Path, frozen: bool) {
+    let m = serde_json::json!({
+        "benchmark": "tiny",
+        "sets": [{"name": "a", "frozen": true}, {"name": "b", "frozen": frozen}],
+    });
+    std::fs::write(dir.join("benchmark.json"), m.to_string()).unwrap();
+}
+
+fn pipeline(dir: &Path, vocab: &psg4d_core::Vocabulary) {
+    let classes = vocab.num_categories();
+    let seg = SegConfig {
+        name: "tiny".into(),
+        depth: ResNetDepth::R18,
+        width: 0.125,
+        use_depth: true,
+        pixel_decoder: PixelDecoderKind::Fpn,
+        encoder_layers: 0,
+        hidden_dim: 32,
+        num_queries: 8,
+        decoder_layers: 1,
+        heads: 2,
+        ffn_dim: 32,
+        num_classes: classes,
+        input_size: [48, 64],
+        max_depth: 4.0,
+    };
+    let mut settings = psg4d_model::stage1::TrainConfig::default();
+    settings.panoptic.score = 0.0;
+    settings.panoptic.overlap = 0.0;
+    settings.tracker.start_score = 0.0;
+    let rel = RelConfig::new(RelVariant::Full, 32, classes, vocab.predicates().len());
+    psg4d_model::pipeline::write_untrained(
+        dir,
+        &seg,
+        &settings,
+        &rel,
+        &RelInferConfig::default(),
+        vocab,
+        0,
+        &psg4d_model::Device::Cpu,
+    )
+    .unwrap();
+}
+
+#[test]
+fn suite_scores_every_set_and_pools_them() {
+    let d = tempfile::tempdir().unwrap();
+    let bench = d.path().join("bench");
+    set(&bench.join("a"), 1, Scenes::V1);
+    set(&bench.join("b"), 2, Scenes::V2);
+    manifest(&bench, true);
+    let ds = psg4d_data::open_dataset(&bench.join("a"), None).unwrap();
+    let model = d.path().join("model");
+    pipeline(&model, ds.vocabulary());
+    let mut events = Vec::new();
+    let s = suite(&model, &bench, &psg4d_model::Device::Cpu, &mut |e| {
+        use psg4d_model::bench::suite::SuiteEvent as E;
+        match e {
+            E::Set { name, videos } => events.push(format!("{name}:{videos}")),
+            E::Video(id) => events.push(id.to_string()),
+            E::Frame => {}
+        }
+    })
+    .unwrap();
+    assert_eq!(
+        events,
+        [
+            "a:2",
+            "hoi_test_0000",
+            "hoi_test_0001",
+            "b:2",
+            "hoi_test_0000",
+            "hoi_test_0001"
+        ]
+    );
+    assert_eq!(s.benchmark, "tiny");
+    let names: Vec<&str> = s.rows.iter().map(|r| r.set.as_str()).collect();
+    assert_eq!(names, ["a", "b", "all"]);
+    assert_eq!(s.rows[2].videos, 4);
+    assert_eq!(s.rows[2].stage1.videos, 4);
+    // The pooled counts are the sets' added up.
+    for (name, c) in &s.rows[2].stage1.categories {
+        let part = |r: usize| {
+            s.rows[r]
+                .stage1
+                .categories
+                .get(name)
+                .map(|c| c.frame.clone())
+        };
+        let (a, b) = (part(0).unwrap_or_default(), part(1).unwrap_or_default());
+        assert_eq!(c.frame.tp, a.tp + b.tp, "{name}");
+        assert_eq!(c.frame.fn_, a.fn_ + b.fn_, "{name}");
+        assert_eq!(c.frame.fp, a.fp + b.fp, "{name}");
+    }
+    let t = &s.rows[2].stage1.tracks;
+    assert_eq!(
+        t.gt_detections,
+        s.rows[0].stage1.tracks.gt_detections + s.rows[1].stage1.tracks.gt_detections
+    );
+    for r in &s.rows {
+        assert_eq!(
+            r.recall.iter().map(|x| x.protocol).collect::<Vec<_>>(),
+            PROTOCOLS
+        );
+        assert_eq!(r.recall[0].videos.len(), r.videos);
+    }
+    assert_eq!(
+        s.rows[2].recall[0].ground_truth_relations(),
+        s.rows[0].recall[0].ground_truth_relations() + s.rows[1].recall[0].ground_truth_relations()
+    );
+    let head = s.markdown.lines().nth(2).unwrap();
+    assert_eq!(
+        head,
+        "| set | videos | PQ | things | stuff | VPQ | IDF1 | HOTA | thing recall | lowest thing class | R/mR@20 psg4d | R/mR@20 pvsg | R/mR@20 vidvrd |"
+    );
+    assert_eq!(s.json["rows"].as_array().unwrap().len(), 3);
+    assert_eq!(s.json["rows"][2]["set"], "all");
+
+    // A set that did not reproduce its frozen digest is refused.
+    manifest(&bench, false);
+    let err = suite(&model, &bench, &psg4d_model::Device::Cpu, &mut |_| {})
+        .err()
+        .unwrap()
+        .to_string();
+    assert_eq!(
+        err,
+        format!(
+            "{}: sets[1] (b): its files do not have the digest tiny was frozen with; write the benchmark again with a build that reproduces it",
+            bench.join("benchmark.json").display()
+        )
+    );
+}
