@@ -22,7 +22,18 @@ pub struct AgentConfig {
     pub opening: String,
     /// Messages of earlier windows kept in the conversation (updates and advice).
     pub memory: usize,
+    /// Relations scoring below this are left out of the window text and
+    /// the planner's evidence (relations without a score, as in ground
+    /// truth, always count): [`DEFAULT_MIN_SCORE`].
+    pub min_score: f64,
+    /// The physical-consistency rules applied before anything else.
+    pub rules: crate::consistency::Rules,
 }
+
+/// The relation score the agent needs by default, chosen on the robot
+/// scenes' validation seeds (`docs/agent.md` gives the sweep and its
+/// command).
+pub const DEFAULT_MIN_SCORE: f64 = 0.0;
 
 impl Default for AgentConfig {
     fn default() -> Self {
@@ -30,8 +41,23 @@ impl Default for AgentConfig {
             window: 30.0,
             opening: OPENING.into(),
             memory: 6,
+            min_score: DEFAULT_MIN_SCORE,
+            rules: crate::consistency::Rules::default(),
         }
     }
+}
+
+/// What the agent reads of a graph: relations scoring at least
+/// `min_score`, then the consistency rules applied; with the fixes made.
+pub fn prepared(
+    g: &SceneGraph4D,
+    fps: f64,
+    cfg: &AgentConfig,
+) -> (SceneGraph4D, Vec<crate::consistency::Fix>) {
+    let mut kept = g.clone();
+    kept.relations
+        .retain(|r| r.score.is_none_or(|s| s >= cfg.min_score));
+    crate::consistency::resolve(&kept, &cfg.rules, fps)
 }
 
 /// One emitted action (a JSON line for the robot's controller).
@@ -214,6 +240,18 @@ impl Session {
         let memory = &mut self.memory;
         let w = *w;
         let t0 = Instant::now();
+        let (resolved, fixes) = prepared(g, fps, cfg);
+        let g = &resolved;
+        let here: Vec<&crate::consistency::Fix> = fixes
+            .iter()
+            .filter(|f| {
+                (f.removed.start as f64 / fps) < w.end
+                    && ((f.removed.end + 1) as f64 / fps) > w.start
+            })
+            .collect();
+        if !here.is_empty() {
+            log(json!({"window": w.index, "step": "consistency", "fixes": here}));
+        }
         let update = update_text(g, fps, cfg, &w);
         say(&update);
         let ids = present(g, fps, &w);

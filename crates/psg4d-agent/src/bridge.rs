@@ -48,9 +48,24 @@ pub struct BridgeOptions {
     pub transcript: Option<PathBuf>,
     /// Window length, seconds.
     pub window: f64,
+    /// Lowest relation score the agent reads (default:
+    /// [`crate::DEFAULT_MIN_SCORE`]).
+    pub min_score: Option<f64>,
 }
 
 impl BridgeOptions {
+    /// The agent settings these options give.
+    pub fn agent_config(&self) -> AgentConfig {
+        let d = AgentConfig::default();
+        AgentConfig {
+            window: self.window,
+            memory: self.memory,
+            opening: self.opening.clone().unwrap_or(d.opening.clone()),
+            min_score: self.min_score.unwrap_or(d.min_score),
+            ..d
+        }
+    }
+
     /// The offline rule planner with the CLI's default client settings,
     /// emitting actions to `emit` (a path, or `-` for standard output) in
     /// windows of `window` seconds.
@@ -71,6 +86,7 @@ impl BridgeOptions {
             emit: emit.into(),
             transcript: None,
             window,
+            min_score: None,
         }
     }
 }
@@ -212,14 +228,12 @@ impl Bridge {
             ),
             None => None,
         };
-        let mut cfg = AgentConfig {
-            window: opts.window,
-            memory: opts.memory,
-            ..AgentConfig::default()
-        };
-        if let Some(o) = &opts.opening {
-            cfg.opening = o.clone();
+        if let Some(m) = opts.min_score.filter(|m| !(0.0..=1.0).contains(m)) {
+            return Err(BridgeError(format!(
+                "--min-score: expected a score in [0, 1], found {m}"
+            )));
         }
+        let cfg = opts.agent_config();
         Ok(Bridge {
             actions,
             planner,

@@ -9,15 +9,18 @@
 pub mod actions;
 pub mod agent;
 pub mod bridge;
+pub mod consistency;
 pub mod llm;
 pub mod planner;
 pub mod window;
 
 pub use actions::{validate, Action, ActionList, Choice, Target};
 pub use agent::{
-    evidence_text, run, update_text, ActionOut, AgentConfig, Evidence, Session, OPENING,
+    evidence_text, prepared, run, update_text, ActionOut, AgentConfig, Evidence, Session,
+    DEFAULT_MIN_SCORE, OPENING,
 };
 pub use bridge::{Bridge, BridgeError, BridgeOptions, Collect, JsonLines, PlannerKind, Sink};
+pub use consistency::{Fix, Rules};
 pub use llm::{LlmClient, LlmConfig, LlmError, Message};
 pub use planner::{Decision, Planner};
 pub use window::{entity_name, events, grounding, window_text, windows, Event, Window};

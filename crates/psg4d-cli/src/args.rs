@@ -300,6 +300,10 @@ pub struct AgentOpts {
     /// JSONL transcript of every exchange with timings.
     #[arg(long)]
     pub transcript: Option<PathBuf>,
+    /// Relations scoring below this are not read by the agent (default:
+    /// the threshold chosen on the robot scenes' validation seeds, docs/agent.md).
+    #[arg(long)]
+    pub min_score: Option<f64>,
 }
 
 #[derive(Clone, Copy, PartialEq, ValueEnum)]
@@ -325,6 +329,27 @@ pub enum OutLayoutArg {
 pub enum SceneArg {
     /// The paper's robot demo: a person drinks from a bottle, drops it and walks away (gta).
     DrinkDrop,
+    /// A negative: the person drinks and walks away carrying the bottle (gta).
+    DrinkKeep,
+    /// A negative: the person drinks and puts the bottle on a table (gta).
+    DrinkTable,
+    /// A negative: a bottle stands on a table and a person walks past (gta).
+    WalkBy,
+    /// The four robot scenes in turn, by video index (gta).
+    Robot,
+}
+
+impl SceneArg {
+    pub fn scene(self) -> psg4d_sim::Scene {
+        use psg4d_sim::Scene;
+        match self {
+            SceneArg::DrinkDrop => Scene::DrinkDrop,
+            SceneArg::DrinkKeep => Scene::DrinkKeep,
+            SceneArg::DrinkTable => Scene::DrinkTable,
+            SceneArg::WalkBy => Scene::WalkBy,
+            SceneArg::Robot => Scene::Robot,
+        }
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -941,7 +966,18 @@ pub struct CalibrateArgs {
     /// Mask-overlap thresholds to try.
     #[arg(long, value_delimiter = ',', default_value = "0.6,0.7,0.8,0.9")]
     pub overlaps: Vec<f32>,
-    /// Store the best pair in the model folder's config.json.
+    /// Tracker mode: re-identification cosines to try (with the model's
+    /// own thresholds; any tracker list switches to this mode, scored by
+    /// HOTA, then IDF1).
+    #[arg(long, value_delimiter = ',')]
+    pub reid_cos: Vec<f32>,
+    /// Tracker mode: re-identification windows to try, seconds (0: off).
+    #[arg(long, value_delimiter = ',')]
+    pub reid_window: Vec<f32>,
+    /// Tracker mode: largest speeds of the 3D gate to try, m/s.
+    #[arg(long, value_delimiter = ',')]
+    pub max_speed: Vec<f32>,
+    /// Store the best setting in the model folder's config.json.
     #[arg(long)]
     pub write: bool,
     /// Also write every trial as JSON.

@@ -9,7 +9,7 @@ use crate::error::{ModelError, Result};
 use crate::relation::infer::{relations, with_relations, RelInferConfig};
 use crate::relation::tokens::tubes;
 use crate::relation::{load_rel, RelConfig, RelNet};
-use crate::stage1::segment::{frame_segments, Stage1};
+use crate::stage1::segment::{posed_frame_segments, Stage1};
 use crate::stage1::{SegConfig, SegModel, TrainConfig};
 use crate::tracker::TrackOut;
 use crate::tubes::TubeMaker;
@@ -271,14 +271,17 @@ impl<'a> Online<'a> {
 
     /// Adds frame `t` (frames in order from 0); returns the window it closes.
     pub fn frame(&mut self, video: &dyn psg4d_data::Video, t: u32) -> Result<Option<WindowGraph>> {
-        let segs = frame_segments(
+        let (segs, pose) = posed_frame_segments(
             &self.stage1.model,
             video,
             t,
             &self.p.vocab,
             &self.stage1.settings.panoptic,
         )?;
-        self.tracker.step(t, segs);
+        if t == 0 {
+            self.tracker.set_fps(video.fps());
+        }
+        self.tracker.step_posed(t, segs, Some(&pose));
         if t + 1 >= self.start + self.window {
             return self.close(video, t + 1).map(Some);
         }

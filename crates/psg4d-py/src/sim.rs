@@ -40,7 +40,7 @@ fn size_arg(size: &Bound<'_, PyAny>) -> PyResult<(u32, u32)> {
 /// (resumable; the same options give byte-identical files). `preset`:
 /// "hoi" or "gta"; `layout`: "native", "gta" or "hoi"; `size`: "WxH" or
 /// (w, h); `split`: put every video in this split instead of 70/15/15
-/// train/val/test; `scene`: "drink-drop"; `sensor`: "ideal",
+/// train/val/test; `scene`: "drink-drop", "drink-keep", "drink-table", "walk-by" or "robot" (all four in turn); `sensor`: "ideal",
 /// "structured-light", "stereo", "tof" or "mixed" (one of the three
 /// realistic models per video; not with `sensor_noise`); `scenes`: "v1",
 /// "v2", "v2-compositions" or "v2-appearance". Returns `{"generated", "skipped", "out",
@@ -91,12 +91,17 @@ fn simulate<'py>(
     };
     let scene = match scene {
         None => None,
-        Some("drink-drop") => Some(Scene::DrinkDrop),
-        Some(s) => {
-            return Err(value_error(format!(
-                "scene: expected \"drink-drop\", got {s:?}"
-            )))
-        }
+        Some(s) => Some(Scene::from_name(s).ok_or_else(|| {
+            value_error(format!(
+                "scene: expected one of {}, got {s:?}",
+                Scene::ALL
+                    .into_iter()
+                    .chain([Scene::Robot])
+                    .map(|s| format!("{:?}", s.name()))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))
+        })?),
     };
     let scenes = sim::Scenes::from_name(scenes).map_err(value_error)?;
     use sim::sensor::SensorKind as K;

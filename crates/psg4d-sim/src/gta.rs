@@ -13,6 +13,7 @@ mod carry;
 mod drink;
 mod drive;
 mod follow;
+mod pass;
 mod push;
 mod ride;
 mod sit;
@@ -27,9 +28,10 @@ use super::raster::{Light, Material, Prim, Shape, Texture, View};
 use super::world::{self, EntState, Posture, Role, SimEntity, WorldFrame};
 use super::Scene;
 use carry::{Carry, End};
-use drink::Drink;
+use drink::{Drink, DrinkEnd};
 use drive::Drive;
 use follow::Follow;
+use pass::Pass;
 use psg4d_core::Rng;
 use push::Push;
 use ride::Ride;
@@ -123,8 +125,10 @@ enum Act {
     Drive(Drive),
     /// Pick something up, carry it, then put it down, drop or throw it.
     Carry(Carry),
-    /// Drink from a bottle or cup; optionally drop it and walk away.
+    /// Drink from a bottle or cup, then drop it, keep it or put it down.
     Drink(Drink),
+    /// Walk past, touching nothing.
+    Pass(Pass),
     /// Push a box, bin or suitcase along the ground.
     Push(Push),
 }
@@ -141,6 +145,7 @@ impl Act {
             Act::Drive(a) => a.play(ctx, clock),
             Act::Carry(a) => a.play(ctx, clock),
             Act::Drink(a) => a.play(ctx, clock),
+            Act::Pass(a) => a.play(ctx, clock),
             Act::Push(a) => a.play(ctx, clock),
         }
     }
@@ -392,19 +397,61 @@ impl GtaScene {
             tint: [1.0; 3],
         };
         s.build_stuff(rng, outdoor);
-        if scene == Some(Scene::DrinkDrop) {
-            // Close, as a robot in the room would watch: the person about
-            // 3 m away.
+        if let Some(scene) = scene {
+            // The robot scenes. Close, as a robot in the room would watch:
+            // the person about 3 m away.
             s.eye = [0.7, -4.8, 1.5];
             s.target = [-0.2, -1.8, 0.8];
+            let c = [0.0, -2.0];
             let p = s.add_person(rng);
             let bottle = s.add_thing("bottle", Role::Object, rng);
-            s.acts.push(Act::Drink(Drink {
-                p,
-                obj: bottle,
-                c: [0.0, -2.0],
-                drop: true,
-            }));
+            let end = match scene {
+                // `robot` is resolved to one of the others per video
+                // (`Scene::for_video`) before a scene is built.
+                Scene::DrinkDrop | Scene::Robot => Some(DrinkEnd::Drop),
+                Scene::DrinkKeep => Some(DrinkEnd::Keep),
+                Scene::DrinkTable | Scene::WalkBy => None,
+            };
+            match end {
+                Some(end) => s.acts.push(Act::Drink(Drink {
+                    p,
+                    obj: bottle,
+                    c,
+                    end,
+                })),
+                None => {
+                    // A table in front of the spot, the drinker's heading
+                    // its long side's normal.
+                    let table = s.add_thing("table", Role::Object, rng);
+                    let h = objects::spec_of("table").size[2];
+                    let centre = add([c[0], c[1], 0.0], scale(fwd(drink::HEADING), 0.8));
+                    s.statics.push(Static {
+                        ent: table,
+                        pose: Transform::yaw(drink::HEADING, centre),
+                    });
+                    if scene == Scene::DrinkTable {
+                        s.acts.push(Act::Drink(Drink {
+                            p,
+                            obj: bottle,
+                            c,
+                            end: DrinkEnd::Table(h),
+                        }));
+                    } else {
+                        // The bottle stands on the table all along; a
+                        // person walks past it.
+                        let spot = add([c[0], c[1], h], scale(fwd(drink::HEADING), 0.5));
+                        s.statics.push(Static {
+                            ent: bottle,
+                            pose: Transform::yaw(drink::HEADING, spot),
+                        });
+                        s.acts.push(Act::Pass(Pass {
+                            p,
+                            from: [c[0] - 2.6, c[1] - 0.6],
+                            to: [c[0] + 2.2, c[1] + 0.9],
+                        }));
+                    }
+                }
+            }
             s.dressing(rng, 1, index);
             return s;
         }
@@ -441,7 +488,11 @@ impl GtaScene {
                         p,
                         obj,
                         c: *c,
-                        drop: !(index / 2).is_multiple_of(2),
+                        end: if (index / 2).is_multiple_of(2) {
+                            DrinkEnd::Ground
+                        } else {
+                            DrinkEnd::Drop
+                        },
                     })
                 }
                 4 => {

@@ -80,6 +80,55 @@ pub enum Scene {
     /// The paper's robot demo: a person drinks from a bottle, drops it on
     /// the floor and walks away (gta preset).
     DrinkDrop,
+    /// The same, but the person keeps the bottle and walks away carrying
+    /// it (a negative for the robot: nothing to pick up).
+    DrinkKeep,
+    /// The person drinks, puts the bottle on a table in front and walks
+    /// away (a negative).
+    DrinkTable,
+    /// A bottle stands on a table; a person walks past it (a negative).
+    WalkBy,
+    /// The four robot scenes in turn by video index (drink-drop,
+    /// drink-keep, drink-table, walk-by, drink-drop, …): training data for
+    /// a robot that must tell a drop from the rest.
+    Robot,
+}
+
+impl Scene {
+    /// Every robot scene, the demo's first.
+    pub const ALL: [Scene; 4] = [
+        Scene::DrinkDrop,
+        Scene::DrinkKeep,
+        Scene::DrinkTable,
+        Scene::WalkBy,
+    ];
+
+    /// The scene's name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Scene::DrinkDrop => "drink-drop",
+            Scene::DrinkKeep => "drink-keep",
+            Scene::DrinkTable => "drink-table",
+            Scene::WalkBy => "walk-by",
+            Scene::Robot => "robot",
+        }
+    }
+
+    /// The scene a name gives.
+    pub fn from_name(name: &str) -> Option<Scene> {
+        Scene::ALL
+            .into_iter()
+            .chain([Scene::Robot])
+            .find(|s| s.name() == name)
+    }
+
+    /// The scene video `index` plays (`robot` takes turns).
+    pub fn for_video(self, index: usize) -> Scene {
+        match self {
+            Scene::Robot => Scene::ALL[index % Scene::ALL.len()],
+            s => s,
+        }
+    }
 }
 
 /// Which scene generator draws each video's content.
@@ -271,8 +320,8 @@ impl SimConfig {
                 self.fps
             ));
         }
-        if self.scene == Some(Scene::DrinkDrop) && self.preset != Preset::Gta {
-            return Err("--scene drink-drop: needs --preset gta".into());
+        if let Some(scene) = self.scene.filter(|_| self.preset != Preset::Gta) {
+            return Err(format!("--scene {}: needs --preset gta", scene.name()));
         }
         match (self.scene, self.scene_every) {
             (_, Some(0)) => return Err("--scene-every: expected at least 1".into()),
@@ -385,7 +434,8 @@ impl Scenario {
         let mut rng = cfg.rng(split, index);
         let scene = cfg
             .scene
-            .filter(|_| cfg.scene_every.is_none_or(|n| index.is_multiple_of(n)));
+            .filter(|_| cfg.scene_every.is_none_or(|n| index.is_multiple_of(n)))
+            .map(|s| s.for_video(index));
         match cfg.preset {
             Preset::Hoi => {
                 let dealt = cfg

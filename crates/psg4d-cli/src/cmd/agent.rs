@@ -31,6 +31,7 @@ impl AgentOpts {
             emit: self.emit.clone(),
             transcript: self.transcript.clone(),
             window,
+            min_score: self.min_score,
         }
     }
 }

@@ -18,6 +18,9 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
         overlaps: a.overlaps.clone(),
     };
     grid.check()?;
+    if !(a.reid_cos.is_empty() && a.reid_window.is_empty() && a.max_speed.is_empty()) {
+        return tracking(&a);
+    }
     let stage1 = Stage1::load(&a.model, &super::device())?;
     let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
     super::check_categories(
@@ -165,6 +168,126 @@ fn score_points(a: &CalibrateArgs) -> Result<ExitCode> {
         let j = serde_json::json!({"summary": s.to_json(), "semantic_miou": miou});
         psg4d_core::io::write_atomic(p, serde_json::to_string_pretty(&j)?.as_bytes())
             .with_context(|| p.display().to_string())?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Tracker mode: the model's thresholds, every tracker setting of the
+/// lists (each list defaulting to the model's own value), scored by HOTA.
+fn tracking(a: &CalibrateArgs) -> Result<ExitCode> {
+    use psg4d_model::stage1::calibrate::{best_tracking, calibrate_settings};
+    let stage1 = Stage1::load(&a.model, &super::device())?;
+    let current = stage1.settings.tracker.clone();
+    let or = |v: &Vec<f32>, d: f32| if v.is_empty() { vec![d] } else { v.clone() };
+    let (coss, windows, speeds) = (
+        or(&a.reid_cos, current.reid_cos),
+        or(&a.reid_window, current.reid_window),
+        or(&a.max_speed, current.max_speed),
+    );
+    for (what, list, lo, hi) in [
+        ("--reid-cos", &coss, -1.0, 1.0),
+        ("--reid-window", &windows, 0.0, 60.0),
+        ("--max-speed", &speeds, 0.0, 100.0),
+    ] {
+        if let Some(bad) = list.iter().find(|&&x| !(x >= lo && x <= hi)) {
+            bail!("{what}: expected values in [{lo}, {hi}], found {bad}");
+        }
+    }
+    let mut combos = Vec::new();
+    for &reid_window in &windows {
+        for &reid_cos in &coss {
+            for &max_speed in &speeds {
+                let t = psg4d_model::TrackerConfig {
+                    reid_window,
+                    reid_cos,
+                    max_speed,
+                    ..current.clone()
+                };
+                combos.push((stage1.settings.panoptic, t));
+            }
+        }
+    }
+    let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
+    super::check_categories(
+        &stage1 as &dyn psg4d_model::tubes::TubeMaker,
+        &a.model,
+        ds.as_ref(),
+        &a.data,
+    )?;
+    let ids = split_ids(a, ds.as_ref())?;
+    let bar = crate::progress::videos(ids.len() as u64, "calibrate");
+    let trials = calibrate_settings(&stage1.model, ds.as_ref(), &ids, &combos, &mut |id| {
+        bar.set_message(id.to_string());
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let top = best_tracking(&trials).expect("a non-empty grid").clone();
+    println!(
+        "{} videos of split {:?} of {} (tracker settings; thresholds score {} overlap {}):",
+        ids.len(),
+        a.split,
+        a.data.display(),
+        stage1.settings.panoptic.score,
+        stage1.settings.panoptic.overlap
+    );
+    println!(
+        "  {:>6} {:>8} {:>6} {:>7} {:>7} {:>9} {:>7}",
+        "window", "reid cos", "speed", "HOTA", "IDF1", "switches", "PQ"
+    );
+    for t in &trials {
+        let mark = match (t.tracker == top.tracker, t.tracker == current) {
+            (true, true) => "  best, current",
+            (true, false) => "  best",
+            (false, true) => "  current",
+            _ => "",
+        };
+        println!(
+            "  {:>5.1}s {:>8.2} {:>6.1} {:>7.2} {:>7.2} {:>9} {:>7.2}{mark}",
+            t.tracker.reid_window,
+            t.tracker.reid_cos,
+            t.tracker.max_speed,
+            t.hota,
+            t.val.val_idf1,
+            t.id_switches,
+            t.val.val_pq
+        );
+    }
+    if let Some(path) = &a.json {
+        let rows: Vec<serde_json::Value> = trials
+            .iter()
+            .map(|t| {
+                serde_json::json!({
+                    "tracker": t.tracker, "HOTA": t.hota, "IDF1": t.val.val_idf1,
+                    "id_switches": t.id_switches, "PQ": t.val.val_pq, "PQ_things": t.val.val_pq_things,
+                })
+            })
+            .collect();
+        let text = serde_json::to_string_pretty(&serde_json::json!({
+            "model": a.model.display().to_string(), "data": a.data.display().to_string(),
+            "split": a.split, "videos": ids, "current": current, "best": top.tracker, "trials": rows,
+        }))?;
+        psg4d_core::io::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("{}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    if a.write && top.tracker != current {
+        let run = psg4d_model::engine::RunFolder::open(&a.model)?;
+        let (path, mut cfg) = (run.config_path(), run.config);
+        cfg["train"]["tracker"] = serde_json::to_value(&top.tracker)?;
+        psg4d_core::io::write_atomic(&path, serde_json::to_string_pretty(&cfg)?.as_bytes())
+            .with_context(|| format!("{}", path.display()))?;
+        println!(
+            "wrote re-identification window {} s, cosine {} and speed {} m/s into {}",
+            top.tracker.reid_window,
+            top.tracker.reid_cos,
+            top.tracker.max_speed,
+            path.display()
+        );
+    } else if a.write {
+        println!(
+            "the current tracker settings are the best; {} unchanged",
+            a.model.join("config.json").display()
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

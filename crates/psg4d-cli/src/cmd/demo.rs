@@ -151,7 +151,7 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
     };
     let mut top: Vec<usize> = (0..pred.relations.len().min(12)).collect();
     top.sort_by_key(|&i| pred.relations[i].spans.first().map_or(0, |s| s.start));
-    println!("   its top relations (✓: matches the simulator's ground truth by the paper's rule):");
+    println!("   its top relations (✓: a ground-truth relation with temporal IoU ≥ 0.5; ≈: the right triplet on other frames):");
     for i in top {
         let r = &pred.relations[i];
         let spans: Vec<String> = r
@@ -161,7 +161,11 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
             .collect();
         println!(
             "   {} frames {}: {} {} {}  (score {:.2}){}",
-            if matches[i].is_some() { "✓" } else { " " },
+            match matches[i] {
+                Some(t) if t >= 0.5 => "✓",
+                Some(_) => "≈",
+                None => " ",
+            },
             spans.join(", "),
             name(r.subject),
             r.predicate,
@@ -173,8 +177,13 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         );
     }
     let right = matches.iter().take(20).filter(|m| m.is_some()).count();
+    let on_time = matches
+        .iter()
+        .take(20)
+        .filter(|m| m.is_some_and(|t| t >= 0.5))
+        .count();
     println!(
-        "   {right} of the top {} relations match one of the {} ground-truth relations",
+        "   {right} of the top {} relations match one of the {} ground-truth relations, {on_time} of them with temporal IoU ≥ 0.5",
         pred.relations.len().min(20),
         gt.relations.len()
     );
@@ -233,6 +242,21 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         }
         Ok(outs)
     };
+    let (_, fixes) = psg4d_agent::prepared(&pred, cfg.fps, &opts.agent_config());
+    if fixes.is_empty() {
+        println!("   (no relations contradict each other; docs/agent.md has the rules)");
+    } else {
+        println!(
+            "   before the robot reads the graph, {} contradictions are resolved (docs/agent.md):",
+            fixes.len()
+        );
+        for f in &fixes {
+            println!(
+                "      {}: frames {}–{} of {} removed ({})",
+                f.rule, f.removed.start, f.removed.end, f.relation, f.why
+            );
+        }
+    }
     let mut said = Vec::new();
     let outs = replay(&pred, &opts, &mut said)?;
     for (o, text) in outs.iter().zip(&said) {

@@ -19,7 +19,7 @@ fn parse_size(s: &str) -> Result<(u32, u32)> {
 }
 
 fn simulate(a: SimArgs) -> Result<ExitCode> {
-    use psg4d_sim::{write::OutLayout, Preset, Scene, SimConfig};
+    use psg4d_sim::{write::OutLayout, Preset, SimConfig};
     let (width, height) = parse_size(&a.size)?;
     let preset = match a.preset {
         PresetArg::Hoi => Preset::Hoi,
@@ -43,7 +43,7 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         fps: a.fps,
         seed: a.seed,
         splits,
-        scene: a.scene.map(|SceneArg::DrinkDrop| Scene::DrinkDrop),
+        scene: a.scene.map(SceneArg::scene),
         scene_every: a.scene_every,
         sensor: match a.sensor {
             Some(s) => s.kind().and_then(psg4d_sim::sensor::model_of),

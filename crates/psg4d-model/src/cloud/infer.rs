@@ -267,7 +267,7 @@ pub fn segment_cloud_video_with(
 ) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
     let (h, w) = video.size();
     let n = video.num_frames();
-    let mut tr = Tracker::new(tracker.clone());
+    let mut tr = Tracker::new(tracker.clone()).with_fps(video.fps());
     let mut pixel_point: Vec<Vec<u32>> = Vec::with_capacity(n as usize);
     for t in 0..n {
         let at = format!("video {}, frame {t}", video.id());
@@ -306,7 +306,7 @@ pub fn segment_cloud_video_with(
                 }
             })
             .collect();
-        tr.step(t, segments);
+        tr.step_posed(t, segments, Some(&video.camera(t)?.camera_to_world));
         pixel_point.push(map);
         each(t, &cloud, &classes);
     }

@@ -49,13 +49,17 @@ impl Grid {
     }
 }
 
-/// One pair of thresholds and what it scored.
+/// One setting (thresholds and tracker) and what it scored.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trial {
     pub panoptic: PanopticConfig,
+    pub tracker: TrackerConfig,
     pub val: SegVal,
     /// Thing-instance recall over all frames (percent).
     pub thing_recall: f64,
+    /// HOTA of the thing tracks (percent).
+    pub hota: f64,
+    pub id_switches: u64,
 }
 
 /// Scores every pair of `grid` on videos `ids` of `ds` with the model and
@@ -70,7 +74,24 @@ pub fn calibrate(
     each: &mut dyn FnMut(&str),
 ) -> Result<Vec<Trial>> {
     grid.check()?;
-    let pairs = grid.pairs();
+    let combos: Vec<(PanopticConfig, TrackerConfig)> = grid
+        .pairs()
+        .into_iter()
+        .map(|p| (p, tracker.clone()))
+        .collect();
+    calibrate_settings(model, ds, ids, &combos, each)
+}
+
+/// Scores every (thresholds, tracker) setting of `combos` on the same
+/// network outputs, in order.
+pub fn calibrate_settings(
+    model: &SegModel,
+    ds: &dyn Dataset,
+    ids: &[String],
+    combos: &[(PanopticConfig, TrackerConfig)],
+    each: &mut dyn FnMut(&str),
+) -> Result<Vec<Trial>> {
+    let pairs = combos;
     let mut per: Vec<Vec<psg4d_eval::VideoStage1>> = pairs.iter().map(|_| Vec::new()).collect();
     let pool = FramePool::new()?;
     for id in ids {
@@ -89,10 +110,14 @@ pub fn calibrate(
         let frames: Vec<(SegOutput, FrameGeometry)> = pool.map(&all, one)?;
         each(id);
         let (h, w) = video.size();
-        for (k, pcfg) in pairs.iter().enumerate() {
-            let mut tr = Tracker::new(tracker.clone());
+        for (k, (pcfg, tracker)) in pairs.iter().enumerate() {
+            let mut tr = Tracker::new(tracker.clone()).with_fps(video.fps());
             for (t, (out, geo)) in frames.iter().enumerate() {
-                tr.step(t as u32, segments_of(out, geo, vocab, pcfg)?);
+                tr.step_posed(
+                    t as u32,
+                    segments_of(out, geo, vocab, pcfg)?,
+                    Some(&geo.pose),
+                );
             }
             let tracks = tr.finish(video.num_frames());
             let pred = tracks_graph(id, video.num_frames(), h, w, vocab.clone(), &tracks);
@@ -100,17 +125,29 @@ pub fn calibrate(
         }
     }
     Ok(pairs
-        .into_iter()
+        .iter()
         .zip(per)
-        .map(|(panoptic, videos)| {
+        .map(|((panoptic, tracker), videos)| {
             let s = psg4d_eval::Stage1Summary::from_videos(videos.iter());
             Trial {
-                panoptic,
+                panoptic: *panoptic,
+                tracker: tracker.clone(),
                 val: seg_val(&s),
                 thing_recall: s.thing_recall(),
+                hota: s.hota.as_ref().map_or(0.0, |h| h.hota),
+                id_switches: s.tracks.id_switches,
             }
         })
         .collect())
+}
+
+/// The trial with the highest HOTA, then IDF1 (the first of equals): for
+/// choosing tracker settings.
+pub fn best_tracking(trials: &[Trial]) -> Option<&Trial> {
+    trials.iter().fold(None, |b: Option<&Trial>, t| match b {
+        Some(b) if (b.hota, b.val.val_idf1) >= (t.hota, t.val.val_idf1) => Some(b),
+        _ => Some(t),
+    })
 }
 
 /// The trial with the highest PQ (the first of equals).
@@ -167,9 +204,36 @@ mod tests {
                 val_idf1: 0.0,
             },
             thing_recall: 0.0,
+            tracker: TrackerConfig::default(),
+            hota: 0.0,
+            id_switches: 0,
         };
         let trials = [t(0.3, 10.0), t(0.4, 12.0), t(0.5, 12.0), t(0.6, 11.0)];
         assert_eq!(best(&trials).unwrap().panoptic.score, 0.4);
         assert!(best(&[]).is_none());
+    }
+
+    #[test]
+    fn best_tracking_is_the_highest_hota_then_idf1() {
+        let t = |cos: f32, hota: f64, idf1: f64| Trial {
+            panoptic: PanopticConfig::default(),
+            tracker: TrackerConfig {
+                reid_cos: cos,
+                ..TrackerConfig::default()
+            },
+            val: SegVal {
+                val_pq: 0.0,
+                val_pq_things: 0.0,
+                val_pq_stuff: 0.0,
+                val_vpq: 0.0,
+                val_idf1: idf1,
+            },
+            thing_recall: 0.0,
+            hota,
+            id_switches: 0,
+        };
+        let trials = [t(0.3, 40.0, 50.0), t(0.5, 42.0, 48.0), t(0.7, 42.0, 49.0)];
+        assert_eq!(best_tracking(&trials).unwrap().tracker.reid_cos, 0.7);
+        assert!(best_tracking(&[]).is_none());
     }
 }

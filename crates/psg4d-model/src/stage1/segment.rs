@@ -98,8 +98,21 @@ pub fn frame_segments(
     vocab: &psg4d_core::Vocabulary,
     pcfg: &PanopticConfig,
 ) -> Result<Vec<Segment>> {
+    Ok(posed_frame_segments(model, video, t, vocab, pcfg)?.0)
+}
+
+/// [`frame_segments`] with the frame's camera-to-world pose, as the
+/// tracker's [`Tracker::step_posed`] takes them.
+pub fn posed_frame_segments(
+    model: &SegModel,
+    video: &dyn psg4d_data::Video,
+    t: u32,
+    vocab: &psg4d_core::Vocabulary,
+    pcfg: &PanopticConfig,
+) -> Result<(Vec<Segment>, psg4d_geometry::Mat4)> {
     let out = forward_frame(model, video, t)?;
-    segments_of(&out, &FrameGeometry::of(video, t)?, vocab, pcfg)
+    let geo = FrameGeometry::of(video, t)?;
+    Ok((segments_of(&out, &geo, vocab, pcfg)?, geo.pose))
 }
 
 /// What post-processing needs of a frame besides the network's output:
@@ -111,6 +124,8 @@ pub struct FrameGeometry {
     pub width: u32,
     pub depth: Vec<f32>,
     pub projection: psg4d_geometry::Projection,
+    /// The camera-to-world pose (for the tracker's motion model).
+    pub pose: psg4d_geometry::Mat4,
 }
 
 impl FrameGeometry {
@@ -123,6 +138,7 @@ impl FrameGeometry {
             width,
             depth: video.depth(t)?.metres,
             projection: video.projection(t)?,
+            pose: video.camera(t)?.camera_to_world,
         })
     }
 }
@@ -169,7 +185,7 @@ pub fn segment_video(
     each: &mut dyn FnMut(u32),
 ) -> Result<(psg4d_core::SceneGraph4D, Vec<TrackOut>)> {
     let (h, w) = video.size();
-    let mut tracker = Tracker::new(tracker_cfg.clone());
+    let mut tracker = Tracker::new(tracker_cfg.clone()).with_fps(video.fps());
     // Frames are independent until the tracker: one per thread at a time
     // (much of a forward pass is single-threaded), tracked in order.
     let frames = FramePool::new()?;
@@ -177,9 +193,11 @@ pub fn segment_video(
     let mut t0 = 0;
     while t0 < n {
         let group: Vec<u32> = (t0..n.min(t0 + frames.width() as u32)).collect();
-        let segs = frames.map(&group, |t| frame_segments(model, video, t, vocab, pcfg))?;
-        for (t, s) in group.into_iter().zip(segs) {
-            tracker.step(t, s);
+        let segs = frames.map(&group, |t| {
+            posed_frame_segments(model, video, t, vocab, pcfg)
+        })?;
+        for (t, (s, pose)) in group.into_iter().zip(segs) {
+            tracker.step_posed(t, s, Some(&pose));
             each(t);
         }
         t0 += frames.width() as u32;

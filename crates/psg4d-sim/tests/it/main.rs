@@ -2,4 +2,5 @@
 
 mod benchmark;
 mod raster;
+mod robot;
 mod scenes;

@@ -1,0 +1,327 @@
+//! Physical consistency: relations that cannot all be true are resolved
+//! before a graph reaches the planner or the model. A relation model scores
+//! each predicate on its own, so it can say that a person holds a bottle
+//! while the bottle lies on the floor, or that the bottle was dropped while
+//! the person goes on holding it. Two rules, applied in this order:
+//!
+//! 1. **Held or on the floor, not both.** An object held (`holding`,
+//!    `carrying`, `drinking from`) is not at the same time `on` a floor
+//!    (`floor`, `ground`, `grass`). Where a held relation and an on-floor
+//!    relation of the same object share frames, the one with the lower
+//!    score loses those frames; on equal or missing scores the held one is
+//!    kept.
+//! 2. **A drop ends a holding.** `p dropping o` (or `throwing`) stands only
+//!    where `p` held `o` before: a held span of the same pair must start
+//!    before the drop and end no earlier than [`Rules::tolerance`] seconds
+//!    before it starts and no later than that after it ends (so the object
+//!    was let go around the drop). A drop with no earlier holding, or one
+//!    that the person goes on holding through for longer, is removed.
+//!
+//! Each change is reported as a [`Fix`], so the transcript says what was
+//! removed and why.
+
+use crate::window::entity_name;
+use psg4d_core::{Relation, SceneGraph4D, Span};
+use serde::Serialize;
+
+/// The predicate and category lists the rules read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rules {
+    /// Predicates meaning the subject holds the object.
+    pub held: Vec<String>,
+    /// Predicates meaning the subject let go of the object.
+    pub release: Vec<String>,
+    /// The resting predicate and the categories of floors.
+    pub on: String,
+    pub floors: Vec<String>,
+    /// Seconds between a holding's end and a drop that still count as one
+    /// event.
+    pub tolerance: f64,
+}
+
+impl Default for Rules {
+    fn default() -> Self {
+        let v = |l: &[&str]| l.iter().map(|s| s.to_string()).collect();
+        Rules {
+            held: v(&["holding", "carrying", "drinking from"]),
+            release: v(&["dropping", "throwing"]),
+            on: "on".into(),
+            floors: v(&["floor", "ground", "grass"]),
+            tolerance: 1.0,
+        }
+    }
+}
+
+/// One change to the graph.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Fix {
+    /// `held or on the floor` or `a drop ends a holding`.
+    pub rule: String,
+    /// The relation changed, with entity names.
+    pub relation: String,
+    /// The frames removed (inclusive).
+    pub removed: Span,
+    /// Why, in words.
+    pub why: String,
+}
+
+/// Frames of `spans` as a sorted set of inclusive ranges minus `cut`.
+fn subtract(spans: &[Span], cut: Span) -> Vec<Span> {
+    let mut out = Vec::new();
+    for s in spans {
+        if s.end < cut.start || s.start > cut.end {
+            out.push(*s);
+            continue;
+        }
+        if s.start < cut.start {
+            out.push(Span::new(s.start, cut.start - 1));
+        }
+        if s.end > cut.end {
+            out.push(Span::new(cut.end + 1, s.end));
+        }
+    }
+    out
+}
+
+fn overlap(a: Span, b: Span) -> Option<Span> {
+    let (s, e) = (a.start.max(b.start), a.end.min(b.end));
+    (s <= e).then(|| Span::new(s, e))
+}
+
+fn name(g: &SceneGraph4D, r: &Relation) -> String {
+    let n = |id: u32| {
+        g.entity(id)
+            .map(entity_name)
+            .unwrap_or_else(|| format!("?-{id}"))
+    };
+    format!("{} {} {}", n(r.subject), r.predicate, n(r.object))
+}
+
+/// The graph with the rules applied (relations left without frames
+/// removed), and what changed, in order.
+pub fn resolve(g: &SceneGraph4D, rules: &Rules, fps: f64) -> (SceneGraph4D, Vec<Fix>) {
+    let mut out = g.clone();
+    let mut fixes = Vec::new();
+    let category = |id: u32| g.entity(id).map(|e| e.category.as_str());
+    let is = |list: &[String], p: &str| list.iter().any(|x| x == p);
+    let score = |r: &Relation| r.score.unwrap_or(f64::INFINITY);
+    let rels = &mut out.relations;
+    // 1. Held or on the floor.
+    for h in 0..rels.len() {
+        if !is(&rules.held, &rels[h].predicate) {
+            continue;
+        }
+        for f in 0..rels.len() {
+            let rf = &rels[f];
+            if rf.predicate != rules.on
+                || rf.subject != rels[h].object
+                || !category(rf.object).is_some_and(|c| is(&rules.floors, c))
+            {
+                continue;
+            }
+            let (keep_held, lose) = if score(&rels[h]) >= score(&rels[f]) {
+                (true, f)
+            } else {
+                (false, h)
+            };
+            let (held_spans, floor_spans) = (rels[h].spans.clone(), rels[f].spans.clone());
+            for a in &held_spans {
+                for b in &floor_spans {
+                    let Some(o) = overlap(*a, *b) else { continue };
+                    let before = rels[lose].spans.clone();
+                    rels[lose].spans = subtract(&before, o);
+                    if rels[lose].spans != before {
+                        let why = format!(
+                            "{} and {} share these frames; the {} one scores lower",
+                            name(g, &rels[h]),
+                            name(g, &rels[f]),
+                            if keep_held { "on-floor" } else { "held" }
+                        );
+                        fixes.push(Fix {
+                            rule: "held or on the floor".into(),
+                            relation: name(g, &rels[lose]),
+                            removed: o,
+                            why,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    // 2. A drop ends a holding.
+    let tol = (rules.tolerance * fps).round() as i64;
+    for d in 0..rels.len() {
+        if !is(&rules.release, &rels[d].predicate) {
+            continue;
+        }
+        let (p, o) = (rels[d].subject, rels[d].object);
+        let held: Vec<Span> = rels
+            .iter()
+            .filter(|r| r.subject == p && r.object == o && is(&rules.held, &r.predicate))
+            .flat_map(|r| r.spans.iter().copied())
+            .collect();
+        let spans = rels[d].spans.clone();
+        let mut kept = Vec::new();
+        for s in spans {
+            let ends_near = |h: &Span| {
+                h.start < s.start
+                    && h.end as i64 >= s.start as i64 - tol
+                    && h.end as i64 <= s.end as i64 + tol
+            };
+            if held.iter().any(ends_near) {
+                kept.push(s);
+                continue;
+            }
+            let why = match held.iter().find(|h| h.start < s.start && h.end > s.end) {
+                Some(h) => format!(
+                    "held through frames {}–{}, past the drop by more than {} s",
+                    h.start, h.end, rules.tolerance
+                ),
+                None => "nothing held it before".to_string(),
+            };
+            fixes.push(Fix {
+                rule: "a drop ends a holding".into(),
+                relation: name(g, &rels[d]),
+                removed: s,
+                why,
+            });
+        }
+        rels[d].spans = kept;
+    }
+    rels.retain(|r| !r.spans.is_empty());
+    (out, fixes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use psg4d_core::{Entity, MaskTube, Modality, Vocabulary};
+
+    fn graph(rels: Vec<Relation>) -> SceneGraph4D {
+        let v = Vocabulary::from_strs(
+            &["person", "bottle"],
+            &["floor"],
+            &["holding", "on", "dropping"],
+        );
+        let mut g = SceneGraph4D::new("v", 100, 4, 4, Modality::Rgbd, v);
+        for (id, c) in [(1, "person"), (2, "bottle"), (3, "floor")] {
+            g.entities.push(Entity::new(id, c, MaskTube::new()));
+        }
+        g.relations = rels;
+        g
+    }
+
+    fn rel(s: u32, p: &str, o: u32, score: Option<f64>, spans: &[[u32; 2]]) -> Relation {
+        let mut r = Relation::new(s, o, p, spans.iter().map(|&x| x.into()).collect());
+        r.score = score;
+        r
+    }
+
+    fn spans(g: &SceneGraph4D) -> Vec<(String, Vec<[u32; 2]>)> {
+        g.relations
+            .iter()
+            .map(|r| {
+                (
+                    r.predicate.clone(),
+                    r.spans.iter().map(|s| [s.start, s.end]).collect(),
+                )
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_held_object_is_not_on_the_floor_in_the_same_frames() {
+        // Held 0–68 (score 0.9), "on floor" 9–44 (0.4) and 80–99 (after
+        // the drop): the overlap goes, the later span stays.
+        let g = graph(vec![
+            rel(1, "holding", 2, Some(0.9), &[[0, 68]]),
+            rel(2, "on", 3, Some(0.4), &[[9, 44], [80, 99]]),
+        ]);
+        let (r, fixes) = resolve(&g, &Rules::default(), 15.0);
+        assert_eq!(
+            spans(&r),
+            vec![
+                ("holding".into(), vec![[0, 68]]),
+                ("on".into(), vec![[80, 99]])
+            ]
+        );
+        assert_eq!(fixes.len(), 1);
+        assert_eq!(fixes[0].relation, "bottle-2 on floor-3");
+        assert_eq!(fixes[0].removed, Span::new(9, 44));
+        // The other way round when the floor relation scores higher.
+        let g = graph(vec![
+            rel(1, "holding", 2, Some(0.3), &[[0, 68]]),
+            rel(2, "on", 3, Some(0.8), &[[60, 99]]),
+        ]);
+        let (r, _) = resolve(&g, &Rules::default(), 15.0);
+        assert_eq!(
+            spans(&r),
+            vec![
+                ("holding".into(), vec![[0, 59]]),
+                ("on".into(), vec![[60, 99]])
+            ]
+        );
+    }
+
+    #[test]
+    fn a_drop_needs_an_earlier_holding_that_ends_with_it() {
+        // Held 0–68; drops at 9–11 and 28–34 (held long after: removed)
+        // and 66–70 (the holding ends there: kept); a drop of something
+        // never held is removed too.
+        let g = graph(vec![
+            rel(1, "holding", 2, Some(0.9), &[[0, 68]]),
+            rel(1, "dropping", 2, Some(0.5), &[[9, 11], [28, 34], [66, 70]]),
+            rel(1, "dropping", 3, Some(0.5), &[[40, 42]]),
+        ]);
+        let (r, fixes) = resolve(&g, &Rules::default(), 15.0);
+        assert_eq!(
+            spans(&r),
+            vec![
+                ("holding".into(), vec![[0, 68]]),
+                ("dropping".into(), vec![[66, 70]])
+            ]
+        );
+        let why: Vec<(&str, [u32; 2], &str)> = fixes
+            .iter()
+            .map(|f| {
+                (
+                    f.relation.as_str(),
+                    [f.removed.start, f.removed.end],
+                    f.why.as_str(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            why,
+            vec![
+                (
+                    "person-1 dropping bottle-2",
+                    [9, 11],
+                    "held through frames 0–68, past the drop by more than 1 s"
+                ),
+                (
+                    "person-1 dropping bottle-2",
+                    [28, 34],
+                    "held through frames 0–68, past the drop by more than 1 s"
+                ),
+                (
+                    "person-1 dropping floor-3",
+                    [40, 42],
+                    "nothing held it before"
+                ),
+            ]
+        );
+    }
+
+    #[test]
+    fn a_consistent_graph_is_left_as_it_is() {
+        let g = graph(vec![
+            rel(1, "holding", 2, None, &[[0, 60]]),
+            rel(1, "dropping", 2, None, &[[58, 64]]),
+            rel(2, "on", 3, None, &[[66, 99]]),
+        ]);
+        let (r, fixes) = resolve(&g, &Rules::default(), 15.0);
+        assert_eq!(r, g);
+        assert!(fixes.is_empty());
+    }
+}
