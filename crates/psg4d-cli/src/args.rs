@@ -170,6 +170,13 @@ pub enum BenchCommand {
     /// HOTA and per-class recall, and with a pipeline folder R@K/mR@K under
     /// the three protocols; one table, written as suite.md and suite.json.
     Suite(SuiteArgs),
+    /// The robot on unseen robot scenes: simulates each scene (drink-drop
+    /// and the negatives drink-keep, drink-table, walk-by) at each seed,
+    /// runs the pipeline and the offline planner, and says per video what
+    /// the robot did and whether it was right: on a drop, picking up the
+    /// dropped bottle because a dropping relation lies on its track within
+    /// the true drop (temporal IoU ≥ 0.5); otherwise never picking up litter.
+    Robot(RobotArgs),
     /// Reads every frame pair of a robot recording (colour and depth
     /// decoded) and reports frame pairs per second, against reading the
     /// file's bytes alone (what `cat BAG > /dev/null` does) in the same run.
@@ -185,6 +192,32 @@ pub struct ReadArgs {
     pub repeat: usize,
     #[command(flatten)]
     pub opts: BagArgs,
+}
+
+#[derive(clap::Args)]
+pub struct RobotArgs {
+    /// A pipeline folder (default: the shipped demo model, found as `psg4d demo` finds it).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Simulator seeds, one video of each scene per seed (keep them off
+    /// every seed a model was trained or chosen on).
+    #[arg(long, value_delimiter = ',', default_value = "901,902,903,904,905")]
+    pub seeds: Vec<u64>,
+    /// Scenes (default: all four robot scenes).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub scenes: Vec<SceneArg>,
+    /// Frames per video (15 fps; the drop comes at about 80 % of the video).
+    #[arg(long, default_value_t = 150)]
+    pub frames: u32,
+    /// The agent's window.
+    #[arg(long, default_value = "5s")]
+    pub window: String,
+    /// The agent's relation score threshold (default: its own).
+    #[arg(long)]
+    pub min_score: Option<f64>,
+    /// Where the videos, predicted graphs, robot.md and robot.json go.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(clap::Args)]

@@ -64,6 +64,9 @@ fn main() -> ExitCode {
         Command::Bench {
             what: BenchCommand::Read(a),
         } => cmd::bench::read(a),
+        Command::Bench {
+            what: BenchCommand::Robot(a),
+        } => cmd::robot::run(a),
         Command::Eval {
             merge: Some(EvalCommand::Merge { parts, json }),
             ..

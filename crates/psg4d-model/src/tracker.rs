@@ -33,8 +33,9 @@
 //! capped at `max_speed`. The prediction `τ` frames after the last
 //! observation is `position + τ · velocity`, and the 3D gate around it has
 //! radius `r = gate_radius + max_speed · τ / fps`: the object may have
-//! changed speed by at most `max_speed` (m/s) since it was last seen. A
-//! track's category is the score-weighted vote of its segments.
+//! changed speed by at most `max_speed` (m/s) since it was last seen
+//! (`max_speed` 0 turns the motion model off). A track's category is the
+//! score-weighted vote of its segments.
 
 use psg4d_core::assign::hungarian;
 use psg4d_core::{Entity, Mask, MaskTube, Modality, Rle, SceneGraph4D, Vocabulary};
@@ -77,7 +78,8 @@ pub struct TrackerConfig {
     #[serde(default = "default_gate_radius")]
     pub gate_radius: f32,
     /// Largest speed, and largest change of speed, the motion model allows
-    /// (m/s): the 3D gate grows by this much per second unseen.
+    /// (m/s): the 3D gate grows by this much per second unseen. 0 turns the
+    /// motion model off (no proximity term, no 3D gate).
     #[serde(default = "default_max_speed")]
     pub max_speed: f32,
 }
@@ -86,13 +88,13 @@ fn default_reid_window() -> f32 {
     2.0
 }
 fn default_reid_cos() -> f32 {
-    0.5
+    0.6
 }
 fn default_gate_radius() -> f32 {
     0.3
 }
 fn default_max_speed() -> f32 {
-    3.0
+    20.0
 }
 
 impl Default for TrackerConfig {
@@ -259,8 +261,12 @@ impl Tracker {
         }
     }
 
-    /// Where `tr` should be at frame `t`, and the 3D gate's radius there.
+    /// Where `tr` should be at frame `t`, and the 3D gate's radius there
+    /// (`None` without a position, or with the motion model off).
     fn predict(&self, tr: &Track, t: u32) -> Option<([f64; 3], f64)> {
+        if self.cfg.max_speed <= 0.0 {
+            return None;
+        }
         let m = tr.motion?;
         let tau = (t - m.frame) as f64;
         let p = [0, 1, 2].map(|k| m.position[k] + tau * m.velocity[k]);

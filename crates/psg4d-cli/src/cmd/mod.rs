@@ -11,6 +11,7 @@ pub mod eval;
 pub mod infer;
 pub mod info;
 pub mod points;
+pub mod robot;
 pub mod run;
 pub mod segment;
 pub mod simulate;

@@ -134,7 +134,7 @@ pub fn calibrate_settings(
                 tracker: tracker.clone(),
                 val: seg_val(&s),
                 thing_recall: s.thing_recall(),
-                hota: s.hota.as_ref().map_or(0.0, |h| h.hota),
+                hota: s.hota.as_ref().map_or(0.0, |h| 100.0 * h.hota),
                 id_switches: s.tracks.id_switches,
             }
         })
