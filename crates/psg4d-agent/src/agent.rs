@@ -33,7 +33,7 @@ pub struct AgentConfig {
 /// The relation score the agent needs by default, chosen on the robot
 /// scenes' validation seeds (`docs/agent.md` gives the sweep and its
 /// command).
-pub const DEFAULT_MIN_SCORE: f64 = 0.0;
+pub const DEFAULT_MIN_SCORE: f64 = 0.2;
 
 impl Default for AgentConfig {
     fn default() -> Self {
@@ -93,6 +93,10 @@ pub struct Evidence {
     pub end_s: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub score: Option<f64>,
+    /// Why the relation is there when no model predicted it: a
+    /// consistency rule deduced it (`docs/agent.md`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inferred: Option<String>,
 }
 
 /// The planner's evidence as entity names and spans.
@@ -109,6 +113,15 @@ fn evidence_of(g: &SceneGraph4D, events: &[crate::window::Event]) -> Vec<Evidenc
             start_s: e.start,
             end_s: e.end,
             score: e.score,
+            inferred: g
+                .relations
+                .iter()
+                .find(|r| {
+                    r.subject == e.subject && r.object == e.object && r.predicate == e.predicate
+                })
+                .and_then(|r| r.extra.get("inferred"))
+                .and_then(|v| v.as_str())
+                .map(str::to_string),
         })
         .collect()
 }
@@ -245,8 +258,7 @@ impl Session {
         let here: Vec<&crate::consistency::Fix> = fixes
             .iter()
             .filter(|f| {
-                (f.removed.start as f64 / fps) < w.end
-                    && ((f.removed.end + 1) as f64 / fps) > w.start
+                (f.frames.start as f64 / fps) < w.end && ((f.frames.end + 1) as f64 / fps) > w.start
             })
             .collect();
         if !here.is_empty() {

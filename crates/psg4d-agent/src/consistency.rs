@@ -2,8 +2,10 @@
 //! before a graph reaches the planner or the model. A relation model scores
 //! each predicate on its own, so it can say that a person holds a bottle
 //! while the bottle lies on the floor, or that the bottle was dropped while
-//! the person goes on holding it. Two rules, applied in this order:
+//! the person goes on holding it. Four rules, applied in this order:
 //!
+//! 0. **Nobody walks away from what they hold.** Frames where `p walking
+//!    away from o` holds are removed from `p`'s held relations of `o`.
 //! 1. **Held or on the floor, not both.** An object held (`holding`,
 //!    `carrying`, `drinking from`) is not at the same time `on` a floor
 //!    (`floor`, `ground`, `grass`). Where a held relation and an on-floor
@@ -16,6 +18,16 @@
 //!    before it starts and no later than that after it ends (so the object
 //!    was let go around the drop). A drop with no earlier holding, or one
 //!    that the person goes on holding through for longer, is removed.
+//! 3. **Held, then on the floor, means dropped.** When a held span of `p`
+//!    and `o` ends at frame `e` and `o` is on a floor from frame `f`, with
+//!    `e < f ≤ e + 1 + tolerance`, the floor span lasting the tolerance at
+//!    least (or running to the end), no `putting down` of `o` by `p` and no
+//!    release of `o` by `p` around it, `p dropping o` is added over the
+//!    frames before `f`: from `e + 1`, or earlier when that is shorter than
+//!    a fall from a hand's height (`√(2 · 1 m / g)` = 0.45 s; the model's
+//!    holding often runs on into the fall), to `f − 1`. A thing goes from a hand to the floor by being put down
+//!    or by falling, and the model saw no putting down. The inferred relation scores the lower of the two
+//!    it comes from and carries `"inferred": "held, then on the floor"`.
 //!
 //! Each change is reported as a [`Fix`], so the transcript says what was
 //! removed and why.
@@ -37,6 +49,13 @@ pub struct Rules {
     /// Seconds between a holding's end and a drop that still count as one
     /// event.
     pub tolerance: f64,
+    /// Predicates meaning the subject moves away from the object.
+    pub away: Vec<String>,
+    /// Predicates meaning the subject put the object down on purpose.
+    pub put_down: Vec<String>,
+    /// Metres an inferred drop falls (a hand's height): the inferred
+    /// `dropping` lasts at least the fall's `√(2h/g)` seconds.
+    pub fall_height: f64,
 }
 
 impl Default for Rules {
@@ -48,6 +67,9 @@ impl Default for Rules {
             on: "on".into(),
             floors: v(&["floor", "ground", "grass"]),
             tolerance: 1.0,
+            away: v(&["walking away from"]),
+            put_down: v(&["putting down"]),
+            fall_height: 1.0,
         }
     }
 }
@@ -59,8 +81,9 @@ pub struct Fix {
     pub rule: String,
     /// The relation changed, with entity names.
     pub relation: String,
-    /// The frames removed (inclusive).
-    pub removed: Span,
+    /// The frames removed (inclusive), or added when `added`.
+    pub frames: Span,
+    pub added: bool,
     /// Why, in words.
     pub why: String,
 }
@@ -106,6 +129,41 @@ pub fn resolve(g: &SceneGraph4D, rules: &Rules, fps: f64) -> (SceneGraph4D, Vec<
     let is = |list: &[String], p: &str| list.iter().any(|x| x == p);
     let score = |r: &Relation| r.score.unwrap_or(f64::INFINITY);
     let rels = &mut out.relations;
+    // 0. Nobody walks away from what they hold.
+    for a in 0..rels.len() {
+        if !is(&rules.away, &rels[a].predicate) {
+            continue;
+        }
+        let (p, o, away) = (rels[a].subject, rels[a].object, rels[a].spans.clone());
+        for h in 0..rels.len() {
+            if rels[h].subject != p || rels[h].object != o || !is(&rules.held, &rels[h].predicate) {
+                continue;
+            }
+            for w in &away {
+                let before = rels[h].spans.clone();
+                rels[h].spans = subtract(&before, *w);
+                if rels[h].spans != before {
+                    let cut =
+                        before
+                            .iter()
+                            .filter_map(|b| overlap(*b, *w))
+                            .fold(None, |acc: Option<Span>, o| {
+                                Some(acc.map_or(o, |a| {
+                                    Span::new(a.start.min(o.start), a.end.max(o.end))
+                                }))
+                            })
+                            .expect("spans changed, so they overlapped");
+                    fixes.push(Fix {
+                        rule: "nobody walks away from what they hold".into(),
+                        relation: name(g, &rels[h]),
+                        frames: cut,
+                        added: false,
+                        why: format!("{} in these frames", name(g, &rels[a])),
+                    });
+                }
+            }
+        }
+    }
     // 1. Held or on the floor.
     for h in 0..rels.len() {
         if !is(&rules.held, &rels[h].predicate) {
@@ -140,7 +198,8 @@ pub fn resolve(g: &SceneGraph4D, rules: &Rules, fps: f64) -> (SceneGraph4D, Vec<
                         fixes.push(Fix {
                             rule: "held or on the floor".into(),
                             relation: name(g, &rels[lose]),
-                            removed: o,
+                            frames: o,
+                            added: false,
                             why,
                         });
                     }
@@ -182,13 +241,79 @@ pub fn resolve(g: &SceneGraph4D, rules: &Rules, fps: f64) -> (SceneGraph4D, Vec<
             fixes.push(Fix {
                 rule: "a drop ends a holding".into(),
                 relation: name(g, &rels[d]),
-                removed: s,
+                frames: s,
+                added: false,
                 why,
             });
         }
         rels[d].spans = kept;
     }
     rels.retain(|r| !r.spans.is_empty());
+    // 3. Held, then on the floor, means dropped.
+    let mut inferred: Vec<Relation> = Vec::new();
+    for h in rels.iter().filter(|r| is(&rules.held, &r.predicate)) {
+        let (p, o) = (h.subject, h.object);
+        let near = |r: &Relation, lo: i64, hi: i64| {
+            r.subject == p
+                && r.object == o
+                && (is(&rules.put_down, &r.predicate) || is(&rules.release, &r.predicate))
+                && r.spans
+                    .iter()
+                    .any(|s| s.end as i64 >= lo && s.start as i64 <= hi)
+        };
+        for hs in &h.spans {
+            let e = hs.end;
+            let floor = rels
+                .iter()
+                .filter(|f| {
+                    f.predicate == rules.on
+                        && f.subject == o
+                        && category(f.object).is_some_and(|c| is(&rules.floors, c))
+                })
+                .flat_map(|f| f.spans.iter().map(move |s| (s, f)))
+                // A thing that fell stays down: the floor span lasts the
+                // tolerance at least, or runs to the graph's last frame.
+                .filter(|(s, _)| (s.end - s.start + 1) as i64 >= tol || s.end + 1 >= g.num_frames)
+                .map(|(s, f)| (s.start, f))
+                .filter(|(start, _)| *start > e && (*start as i64) <= e as i64 + 1 + tol)
+                .min_by_key(|(start, _)| *start);
+            let Some((f, fr)) = floor else { continue };
+            if rels.iter().any(|r| near(r, e as i64 - tol, f as i64 + tol))
+                || inferred
+                    .iter()
+                    .any(|r| near(r, e as i64 - tol, f as i64 + tol))
+            {
+                continue;
+            }
+            // The fall ends as the floor span starts and lasts at least
+            // as long as a fall from a hand's height (the model's holding
+            // often runs on into the fall).
+            let fall = ((2.0 * rules.fall_height / 9.81).sqrt() * fps).ceil() as u32;
+            let span = Span::new((e + 1).min(f.saturating_sub(fall.max(1))), f - 1);
+            let mut r = Relation::new(p, o, rules.release[0].clone(), vec![span]);
+            r.score = match (h.score, fr.score) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => a.or(b),
+            };
+            r.extra.insert(
+                "inferred".into(),
+                serde_json::Value::String("held, then on the floor".into()),
+            );
+            fixes.push(Fix {
+                rule: "held, then on the floor, means dropped".into(),
+                relation: name(g, &r),
+                frames: span,
+                added: true,
+                why: format!(
+                    "{} ends at frame {e}, {} starts at frame {f}, and nothing put it down",
+                    name(g, h),
+                    name(g, fr)
+                ),
+            });
+            inferred.push(r);
+        }
+    }
+    rels.extend(inferred);
     (out, fixes)
 }
 
@@ -238,16 +363,19 @@ mod tests {
             rel(2, "on", 3, Some(0.4), &[[9, 44], [80, 99]]),
         ]);
         let (r, fixes) = resolve(&g, &Rules::default(), 15.0);
+        // (Held until 68, on the floor from 80: a drop is inferred, rule 3.)
         assert_eq!(
             spans(&r),
             vec![
                 ("holding".into(), vec![[0, 68]]),
-                ("on".into(), vec![[80, 99]])
+                ("on".into(), vec![[80, 99]]),
+                ("dropping".into(), vec![[69, 79]])
             ]
         );
-        assert_eq!(fixes.len(), 1);
+        assert_eq!(fixes.len(), 2);
         assert_eq!(fixes[0].relation, "bottle-2 on floor-3");
-        assert_eq!(fixes[0].removed, Span::new(9, 44));
+        assert_eq!(fixes[0].frames, Span::new(9, 44));
+        assert!(!fixes[0].added && fixes[1].added);
         // The other way round when the floor relation scores higher.
         let g = graph(vec![
             rel(1, "holding", 2, Some(0.3), &[[0, 68]]),
@@ -258,9 +386,75 @@ mod tests {
             spans(&r),
             vec![
                 ("holding".into(), vec![[0, 59]]),
-                ("on".into(), vec![[60, 99]])
+                ("on".into(), vec![[60, 99]]),
+                ("dropping".into(), vec![[53, 59]])
             ]
         );
+    }
+
+    #[test]
+    fn nobody_walks_away_from_what_they_hold() {
+        let mut g = graph(vec![
+            rel(1, "holding", 2, Some(0.7), &[[0, 99]]),
+            rel(1, "walking away from", 2, Some(0.4), &[[70, 99]]),
+        ]);
+        g.vocabulary = Vocabulary::from_strs(
+            &["person", "bottle"],
+            &["floor"],
+            &["holding", "walking away from"],
+        );
+        let (r, fixes) = resolve(&g, &Rules::default(), 15.0);
+        assert_eq!(
+            spans(&r),
+            vec![
+                ("holding".into(), vec![[0, 69]]),
+                ("walking away from".into(), vec![[70, 99]])
+            ]
+        );
+        assert_eq!(fixes[0].rule, "nobody walks away from what they hold");
+        assert_eq!(fixes[0].frames, Span::new(70, 99));
+    }
+
+    #[test]
+    fn held_then_on_the_floor_means_dropped_unless_put_down() {
+        // Held to 100, on the floor from 105 to the end: a drop over the
+        // 7 frames of a 1 m fall at 15 fps (√(2/9.81) s), ending at 104.
+        let g = graph(vec![
+            rel(1, "holding", 2, Some(0.8), &[[0, 100]]),
+            rel(2, "on", 3, Some(0.6), &[[105, 149]]),
+        ]);
+        let mut g150 = g.clone();
+        g150.num_frames = 150;
+        let (r, fixes) = resolve(&g150, &Rules::default(), 15.0);
+        let d = r
+            .relations
+            .iter()
+            .find(|r| r.predicate == "dropping")
+            .unwrap();
+        assert_eq!(
+            (d.subject, d.object, d.spans.clone()),
+            (1, 2, vec![Span::new(98, 104)])
+        );
+        assert_eq!(d.score, Some(0.6));
+        assert_eq!(d.extra["inferred"], "held, then on the floor");
+        assert_eq!(
+            fixes[0].why,
+            "person-1 holding bottle-2 ends at frame 100, bottle-2 on floor-3 starts at frame 105, and nothing put it down"
+        );
+        // Put down on purpose: no drop.
+        let mut put = g150.clone();
+        put.relations
+            .push(rel(1, "putting down", 2, Some(0.5), &[[96, 103]]));
+        let (r, _) = resolve(&put, &Rules::default(), 15.0);
+        assert!(r.relations.iter().all(|r| r.predicate != "dropping"));
+        // On the floor for 4 frames only, mid-video: noise, no drop.
+        let blip = graph(vec![
+            rel(1, "holding", 2, Some(0.8), &[[0, 60]]),
+            rel(2, "on", 3, Some(0.6), &[[65, 68]]),
+        ]);
+        let (r, fixes) = resolve(&blip, &Rules::default(), 15.0);
+        assert!(r.relations.iter().all(|r| r.predicate != "dropping"));
+        assert!(fixes.is_empty());
     }
 
     #[test]
@@ -286,7 +480,7 @@ mod tests {
             .map(|f| {
                 (
                     f.relation.as_str(),
-                    [f.removed.start, f.removed.end],
+                    [f.frames.start, f.frames.end],
                     f.why.as_str(),
                 )
             })

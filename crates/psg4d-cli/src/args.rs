@@ -212,9 +212,11 @@ pub struct RobotArgs {
     /// The agent's window.
     #[arg(long, default_value = "5s")]
     pub window: String,
-    /// The agent's relation score threshold (default: its own).
-    #[arg(long)]
-    pub min_score: Option<f64>,
+    /// The agent's relation score threshold (default: its own); several
+    /// (comma-separated) judge the same predictions at each, for choosing
+    /// one on validation seeds.
+    #[arg(long, value_delimiter = ',')]
+    pub min_score: Vec<f64>,
     /// Where the videos, predicted graphs, robot.md and robot.json go.
     #[arg(long)]
     pub out: PathBuf,

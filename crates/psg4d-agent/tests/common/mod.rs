@@ -45,7 +45,7 @@ pub fn demo_graph() -> SceneGraph4D {
         )
     };
     g.relations = vec![
-        rel(1, "holding", 2, &[(0, 40)]),
+        rel(1, "holding", 2, &[(0, 47)]),
         rel(1, "drinking from", 2, &[(10, 30)]),
         rel(1, "dropping", 2, &[(48, 52)]),
         rel(2, "on", 3, &[(53, 119)]),

@@ -11,7 +11,7 @@ fn window_texts_clip_order_and_keep_ids() {
     assert_eq!((ws[1].start, ws[1].end), (30.0, 60.0));
     assert_eq!(
         window_text(&g, 2.0, 30.0, &ws[0]),
-        "In the past 30s, what I captured is: <from 0.0s to 20.5s, person-1 holding bottle-2>, <from 5.0s to 15.5s, person-1 drinking from bottle-2>, <from 24.0s to 26.5s, person-1 dropping bottle-2>, <from 26.5s to 30.0s, bottle-2 on floor-3>."
+        "In the past 30s, what I captured is: <from 0.0s to 24.0s, person-1 holding bottle-2>, <from 5.0s to 15.5s, person-1 drinking from bottle-2>, <from 24.0s to 26.5s, person-1 dropping bottle-2>, <from 26.5s to 30.0s, bottle-2 on floor-3>."
     );
     assert_eq!(
         window_text(&g, 2.0, 30.0, &ws[1]),

@@ -252,8 +252,13 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         );
         for f in &fixes {
             println!(
-                "      {}: frames {}–{} of {} removed ({})",
-                f.rule, f.removed.start, f.removed.end, f.relation, f.why
+                "      {}: frames {}–{} of {} {} ({})",
+                f.rule,
+                f.frames.start,
+                f.frames.end,
+                f.relation,
+                if f.added { "added" } else { "removed" },
+                f.why
             );
         }
     }
@@ -287,12 +292,16 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         );
         for e in &o.evidence {
             println!(
-                "      because: {} ({:.1}–{:.1} s{})",
+                "      because: {} ({:.1}–{:.1} s{}{})",
                 e.relation,
                 e.start_s,
                 e.end_s,
                 e.score
                     .map(|s| format!(", score {s:.2}"))
+                    .unwrap_or_default(),
+                e.inferred
+                    .as_ref()
+                    .map(|i| format!("; inferred: {i}"))
                     .unwrap_or_default()
             );
         }

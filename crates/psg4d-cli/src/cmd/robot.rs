@@ -6,7 +6,8 @@
 //! - **drink-drop**: right when the robot picks up a bottle whose predicted
 //!   track has volume IoU ≥ 0.5 with the true bottle, and a `dropping`
 //!   relation on that track (after the agent's score threshold and
-//!   consistency rules) has temporal IoU ≥ 0.5 with the true drop;
+//!   consistency rules) has temporal IoU ≥ 0.5 with the true drop, and no
+//!   pick-up came in a window that ends before the drop starts;
 //! - **the negatives** (drink-keep, drink-table, walk-by): right when the
 //!   robot never emits `pick_up_litter`.
 
@@ -109,8 +110,15 @@ pub fn judge(
             (id, span_iou(&spans, &true_drop))
         })
         .max_by(|a, b| a.1.total_cmp(&b.1));
+    // A pick-up in a window that ends before the true drop starts is wrong
+    // whatever comes later.
+    let drop_start = true_drop.iter().map(|s| s.start).min();
+    let early = outs.iter().any(|o| {
+        o.action == "pick_up_litter"
+            && drop_start.is_some_and(|d| o.end_s <= d as f64 / gt.fps.unwrap_or(15.0))
+    });
     let right = if scene == Scene::DrinkDrop {
-        drop_tiou.is_some_and(|(id, t)| t >= 0.5 && viou(id) >= 0.5)
+        !early && drop_tiou.is_some_and(|(id, t)| t >= 0.5 && viou(id) >= 0.5)
     } else {
         picks.is_empty()
     };
@@ -168,12 +176,18 @@ pub fn run(a: RobotArgs) -> Result<ExitCode> {
     if a.seeds.is_empty() {
         anyhow::bail!("--seeds: expected at least one seed");
     }
+    if let Some(bad) = a.min_score.iter().find(|m| !(0.0..=1.0).contains(*m)) {
+        anyhow::bail!("--min-score: expected scores in [0, 1], found {bad}");
+    }
     let p = psg4d_model::pipeline::Pipeline::load(&model, &super::device())?;
-    let mut opts = psg4d_agent::BridgeOptions::offline("-", window);
-    opts.min_score = a.min_score;
-    let agent = opts.agent_config();
+    let thresholds: Vec<Option<f64>> = if a.min_score.is_empty() {
+        vec![None]
+    } else {
+        a.min_score.iter().map(|&m| Some(m)).collect()
+    };
     let fps = 15.0;
-    let mut rows = Vec::new();
+    // Per threshold, the judged videos in order.
+    let mut rows: Vec<Vec<Judged>> = thresholds.iter().map(|_| Vec::new()).collect();
     let bar = Bar::new((scenes.len() * a.seeds.len()) as u64, "robot");
     for &scene in &scenes {
         for &seed in &a.seeds {
@@ -206,57 +220,81 @@ pub fn run(a: RobotArgs) -> Result<ExitCode> {
             let vid = psg4d_data::native::NativeVideo::open(&video, "gta_test_0000")?;
             let pred = p.infer(&vid, &mut |_| {})?;
             psg4d_core::write_scene_graph(&data.join("scene_graph.pred.json"), &pred)?;
-            let mut bridge =
-                psg4d_agent::Bridge::with_sink(&opts, Box::new(psg4d_agent::Collect::default()))?;
-            let mut session = psg4d_agent::Session::new();
-            let mut outs = Vec::new();
-            for w in psg4d_agent::windows(vid.num_frames(), fps, window) {
-                outs.push(bridge.window(&mut session, &pred, fps, &w, &mut |_| {})?);
+            for (k, &m) in thresholds.iter().enumerate() {
+                let mut opts = psg4d_agent::BridgeOptions::offline("-", window);
+                opts.min_score = m;
+                let mut bridge = psg4d_agent::Bridge::with_sink(
+                    &opts,
+                    Box::new(psg4d_agent::Collect::default()),
+                )?;
+                let mut session = psg4d_agent::Session::new();
+                let mut outs = Vec::new();
+                for w in psg4d_agent::windows(vid.num_frames(), fps, window) {
+                    outs.push(bridge.window(&mut session, &pred, fps, &w, &mut |_| {})?);
+                }
+                let (read, _) = psg4d_agent::prepared(&pred, fps, &opts.agent_config());
+                rows[k].push(judge(scene, seed, &gt, &pred, &read, &outs));
             }
-            let (read, _) = psg4d_agent::prepared(&pred, fps, &agent);
-            rows.push(judge(scene, seed, &gt, &pred, &read, &outs));
             bar.0.inc(1);
         }
     }
     bar.0.finish_and_clear();
-    let mut md = String::from(
-        "| scene | seed | the robot's actions | bottle tracks | best bottle volume IoU | drop temporal IoU | right |\n|---|---|---|---|---|---|---|\n",
+    let score_of = |m: Option<f64>| m.unwrap_or(psg4d_agent::DEFAULT_MIN_SCORE);
+    let mut md = String::new();
+    if let [one] = rows.as_slice() {
+        md += "| scene | seed | the robot's actions | bottle tracks | best bottle volume IoU | drop temporal IoU | right |\n|---|---|---|---|---|---|---|\n";
+        for r in one {
+            md += &format!(
+                "| {} | {} | {} | {} | {:.2} | {} | {} |\n",
+                r.scene,
+                r.seed,
+                r.actions.join(", "),
+                r.bottle_tracks,
+                r.bottle_viou,
+                r.drop_tiou.map_or("—".to_string(), |t| format!("{t:.2}")),
+                if r.right { "✓" } else { "✗" }
+            );
+        }
+        md.push('\n');
+    }
+    md += &format!(
+        "| min score | {} | all |\n|---|{}---|\n",
+        scenes
+            .iter()
+            .map(|s| format!("{} right", s.name()))
+            .collect::<Vec<_>>()
+            .join(" | "),
+        "---|".repeat(scenes.len())
     );
-    for r in &rows {
-        md += &format!(
-            "| {} | {} | {} | {} | {:.2} | {} | {} |\n",
-            r.scene,
-            r.seed,
-            r.actions.join(", "),
-            r.bottle_tracks,
-            r.bottle_viou,
-            r.drop_tiou.map_or("—".to_string(), |t| format!("{t:.2}")),
-            if r.right { "✓" } else { "✗" }
-        );
-    }
     let mut summary = Vec::new();
-    for &scene in &scenes {
-        let of: Vec<&Judged> = rows.iter().filter(|r| r.scene == scene.name()).collect();
-        let right = of.iter().filter(|r| r.right).count();
-        summary.push(json!({"scene": scene.name(), "videos": of.len(), "right": right}));
+    for (k, &m) in thresholds.iter().enumerate() {
+        let mut cells = Vec::new();
+        let mut per = Vec::new();
+        for &scene in &scenes {
+            let of: Vec<&Judged> = rows[k].iter().filter(|r| r.scene == scene.name()).collect();
+            let right = of.iter().filter(|r| r.right).count();
+            cells.push(format!("{right} of {}", of.len()));
+            per.push(json!({"scene": scene.name(), "videos": of.len(), "right": right}));
+        }
+        let all = rows[k].iter().filter(|r| r.right).count();
         md += &format!(
-            "\n{}: {right} of {} right ({})",
-            scene.name(),
-            of.len(),
-            if scene == Scene::DrinkDrop {
-                "picked up the dropped bottle on a dropping relation within the true drop"
-            } else {
-                "never picked up litter"
-            }
+            "| {:.2} | {} | {all} of {} |\n",
+            score_of(m),
+            cells.join(" | "),
+            rows[k].len()
+        );
+        summary.push(
+            json!({"min_score": score_of(m), "scenes": per, "right": all,
+            "videos": rows[k].iter().map(Judged::to_json).collect::<Vec<_>>()}),
         );
     }
-    md.push('\n');
+    md += "\nright: on drink-drop, the robot picked up the dropped bottle on a dropping relation within the true drop (temporal IoU ≥ 0.5, the bottle's track at volume IoU ≥ 0.5) and none before it; on the others, it never picked up litter\n";
     std::fs::create_dir_all(&a.out).with_context(|| a.out.display().to_string())?;
     let mdp = a.out.join("robot.md");
     psg4d_core::io::write_atomic(&mdp, md.as_bytes()).with_context(|| mdp.display().to_string())?;
     let js = json!({
         "model": model.display().to_string(), "seeds": a.seeds, "frames": a.frames,
-        "window_s": window, "min_score": agent.min_score, "videos": rows.iter().map(Judged::to_json).collect::<Vec<_>>(), "summary": summary,
+        "window_s": window, "runs": summary,
     });
     let jsp = a.out.join("robot.json");
     let mut bytes = serde_json::to_vec_pretty(&js)?;

@@ -221,7 +221,19 @@ fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
         "{text}"
     );
     assert!(
-        text.contains("-> action: pick_up_litter bottle-11 (planner, rule: litter on the floor)"),
+        text.contains("-> action: pick_up_litter bottle-2 (planner, rule: litter on the floor)"),
+        "{text}"
+    );
+    // The bottle keeps one track through the drop. The model does not
+    // predict the drop itself: the consistency rules deduce it from the
+    // holding that ends and the bottle on the floor that follows, on the
+    // frames of the true drop (118–124).
+    assert!(
+        text.contains("held, then on the floor, means dropped: frames 118–124 of person-4 dropping bottle-2 added"),
+        "{text}"
+    );
+    assert!(
+        text.contains("because: person-4 dropping bottle-2 (7.9–8.3 s, score 0.82; inferred: held, then on the floor)"),
         "{text}"
     );
     assert!(
@@ -232,10 +244,10 @@ fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
     assert!(
         text.lines().any(|l| l
             .trim_start()
-            .starts_with("✓ frames 0–117: person-4 holding bottle-2 ")),
+            .starts_with("✓ frames 0–119: person-4 holding bottle-2 ")),
         "{text}"
     );
-    assert!(text.contains("volume IoU of their best predicted tube: person-6 0.76 (person-4), bottle-7 0.56 (bottle-2),"), "{text}");
+    assert!(text.contains("volume IoU of their best predicted tube: person-6 0.77 (person-4), bottle-7 0.64 (bottle-2),"), "{text}");
     let pred = psg4d_core::read_scene_graph(&out.join("scene_graph.pred.json")).unwrap();
     assert!(pred.entities.iter().any(|e| e.category == "person"));
     // It finds the bottle on the floor after the drop (frames 125-149).
@@ -327,5 +339,59 @@ fn viz_reads_any_layout_and_refuses_bad_options() {
         ])
         .2,
         "error: --every: expected at least 1\n"
+    );
+}
+
+#[test]
+fn the_robot_on_one_unseen_seed_of_each_robot_scene() {
+    // Seed 901 of each robot scene through the shipped demo model, in the
+    // debug build (`psg4d bench robot` with its five default seeds is the
+    // full check; its table is in models/demo/README.md).
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("robot");
+    let (code, text, err) = psg4d(&["bench", "robot", "--seeds", "901", "--out", s(&out)]);
+    assert_eq!(code, 0, "{err}");
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("robot.json")).unwrap()).unwrap();
+    let runs = j["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 1);
+    assert_eq!(runs[0]["min_score"], 0.2, "the agent's default threshold");
+    let videos = runs[0]["videos"].as_array().unwrap();
+    let scenes: Vec<&str> = videos
+        .iter()
+        .map(|v| v["scene"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        scenes,
+        ["drink-drop", "drink-keep", "drink-table", "walk-by"]
+    );
+    // The negatives: the robot never picks anything up.
+    for v in &videos[1..] {
+        assert_eq!(v["right"], true, "{v}");
+        assert_eq!(
+            v["actions"],
+            serde_json::json!(["[0-5 s] do_nothing", "[5-10 s] do_nothing"]),
+            "{v}"
+        );
+    }
+    // The drop: the robot picks up the bottle after the drop, on a
+    // dropping relation within the true drop, and the bottle keeps one
+    // track; but that track's volume IoU with the true bottle is 0.47,
+    // under the 0.5 the judge asks for, so the video does not count.
+    let drop = &videos[0];
+    assert_eq!(
+        drop["actions"],
+        serde_json::json!(["[0-5 s] do_nothing", "[5-10 s] pick_up_litter bottle-1"]),
+        "{drop}"
+    );
+    assert_eq!(drop["bottle_tracks"], 1, "{drop}");
+    let tiou = drop["drop_tiou"].as_f64().unwrap();
+    assert!((0.5..=1.0).contains(&tiou), "{drop}");
+    let viou = drop["bottle_viou"].as_f64().unwrap();
+    assert!((0.45..0.5).contains(&viou), "{drop}");
+    assert_eq!(drop["right"], false, "{drop}");
+    assert!(
+        text.contains("| 0.20 | 0 of 1 | 1 of 1 | 1 of 1 | 1 of 1 | 3 of 4 |"),
+        "{text}"
     );
 }
