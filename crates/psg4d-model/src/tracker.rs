@@ -378,7 +378,7 @@ impl Tracker {
             .enumerate()
             .filter_map(|(j, i)| i.map(|i| (i, j)))
             .collect();
-        revived.sort_unstable_by(|a, b| b.0.cmp(&a.0));
+        revived.sort_unstable_by_key(|r| std::cmp::Reverse(r.0));
         for (i, j) in revived {
             let tr = self.lost.remove(i);
             to_live[j] = Some(self.live.len());

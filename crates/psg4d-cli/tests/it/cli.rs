@@ -359,7 +359,7 @@ fn every_model_folder_has_a_card_that_info_prints() {
     assert_eq!(
         out,
         format!(
-            "relation model {}: 80 tensors, 171995 parameters, 30 epochs in metrics.jsonl\nstage-1 model {}: 349 tensors, 1778576 parameters, 8 epochs in metrics.jsonl\n\n{card}",
+            "relation model {}: 80 tensors, 171995 parameters, 30 epochs in metrics.jsonl\nstage-1 model {}: 349 tensors, 1778576 parameters, 4 epochs in metrics.jsonl\n\n{card}",
             demo.display(),
             demo.join("seg").display()
         )
