@@ -85,20 +85,16 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
                 })
             })
             .collect();
-        let text = serde_json::to_string_pretty(&serde_json::json!({
-            "model": a.model.display().to_string(), "data": a.data.display().to_string(),
-            "split": a.split, "videos": ids, "current": current, "best": top.panoptic, "trials": rows,
-        }))?;
-        psg4d_core::io::write_atomic(path, text.as_bytes())
-            .with_context(|| format!("{}", path.display()))?;
-        println!("wrote {}", path.display());
+        write_json(
+            path,
+            &serde_json::json!({
+                "model": a.model.display().to_string(), "data": a.data.display().to_string(),
+                "split": a.split, "videos": ids, "current": current, "best": top.panoptic, "trials": rows,
+            }),
+        )?;
     }
     if a.write && top.panoptic != current {
-        let run = psg4d_model::engine::RunFolder::open(&a.model)?;
-        let (path, mut cfg) = (run.config_path(), run.config);
-        cfg["train"]["panoptic"] = serde_json::to_value(top.panoptic)?;
-        psg4d_core::io::write_atomic(&path, serde_json::to_string_pretty(&cfg)?.as_bytes())
-            .with_context(|| format!("{}", path.display()))?;
+        let path = store_setting(&a.model, "panoptic", serde_json::to_value(top.panoptic)?)?;
         println!(
             "wrote score {} and overlap {} into {} (were {} and {})",
             top.panoptic.score,
@@ -262,20 +258,16 @@ fn tracking(a: &CalibrateArgs) -> Result<ExitCode> {
                 })
             })
             .collect();
-        let text = serde_json::to_string_pretty(&serde_json::json!({
-            "model": a.model.display().to_string(), "data": a.data.display().to_string(),
-            "split": a.split, "videos": ids, "current": current, "best": top.tracker, "trials": rows,
-        }))?;
-        psg4d_core::io::write_atomic(path, text.as_bytes())
-            .with_context(|| format!("{}", path.display()))?;
-        println!("wrote {}", path.display());
+        write_json(
+            path,
+            &serde_json::json!({
+                "model": a.model.display().to_string(), "data": a.data.display().to_string(),
+                "split": a.split, "videos": ids, "current": current, "best": top.tracker, "trials": rows,
+            }),
+        )?;
     }
     if a.write && top.tracker != current {
-        let run = psg4d_model::engine::RunFolder::open(&a.model)?;
-        let (path, mut cfg) = (run.config_path(), run.config);
-        cfg["train"]["tracker"] = serde_json::to_value(&top.tracker)?;
-        psg4d_core::io::write_atomic(&path, serde_json::to_string_pretty(&cfg)?.as_bytes())
-            .with_context(|| format!("{}", path.display()))?;
+        let path = store_setting(&a.model, "tracker", serde_json::to_value(&top.tracker)?)?;
         println!(
             "wrote re-identification window {} s, cosine {} and speed {} m/s into {}",
             top.tracker.reid_window,
@@ -290,4 +282,28 @@ fn tracking(a: &CalibrateArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Writes `value` as pretty JSON to `path` (atomically) and says so.
+fn write_json(path: &std::path::Path, value: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)?;
+    psg4d_core::io::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("{}", path.display()))?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+/// Stores `value` as `"train"."<key>"` in the model folder's config.json;
+/// returns the file's path.
+fn store_setting(
+    model: &std::path::Path,
+    key: &str,
+    value: serde_json::Value,
+) -> Result<std::path::PathBuf> {
+    let run = psg4d_model::engine::RunFolder::open(model)?;
+    let (path, mut cfg) = (run.config_path(), run.config);
+    cfg["train"][key] = value;
+    psg4d_core::io::write_atomic(&path, serde_json::to_string_pretty(&cfg)?.as_bytes())
+        .with_context(|| format!("{}", path.display()))?;
+    Ok(path)
 }

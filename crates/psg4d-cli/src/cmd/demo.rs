@@ -10,6 +10,20 @@ pub fn run(a: DemoArgs) -> Result<ExitCode> {
     demo(&a.out, a.model.as_deref())
 }
 
+/// `[start-end s] action target` of one emitted action.
+pub fn action_line(o: &psg4d_agent::ActionOut) -> String {
+    format!(
+        "[{:.0}-{:.0} s] {}{}",
+        o.start_s,
+        o.end_s,
+        o.action,
+        o.target
+            .as_ref()
+            .map(|t| format!(" {t}"))
+            .unwrap_or_default()
+    )
+}
+
 /// Where a shipped model was found (see [`find_model`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Found {
@@ -314,18 +328,7 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
     )?;
     let choices: Vec<String> = perfect
         .iter()
-        .map(|o| {
-            format!(
-                "[{:.0}-{:.0} s] {}{}",
-                o.start_s,
-                o.end_s,
-                o.action,
-                o.target
-                    .as_ref()
-                    .map(|t| format!(" {t}"))
-                    .unwrap_or_default()
-            )
-        })
+        .map(action_line)
         .collect();
     println!(
         "   on the simulator's ground-truth graph instead (a perfect stage 1) the offline planner chooses: {}",

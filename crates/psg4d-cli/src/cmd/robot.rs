@@ -125,21 +125,7 @@ pub fn judge(
     Judged {
         scene: scene.name().to_string(),
         seed,
-        actions: outs
-            .iter()
-            .map(|o| {
-                format!(
-                    "[{:.0}-{:.0} s] {}{}",
-                    o.start_s,
-                    o.end_s,
-                    o.action,
-                    o.target
-                        .as_ref()
-                        .map(|t| format!(" {t}"))
-                        .unwrap_or_default()
-                )
-            })
-            .collect(),
+        actions: outs.iter().map(super::demo::action_line).collect(),
         bottle_tracks: overlapping.len(),
         bottle_viou: overlapping.iter().copied().fold(0.0, f64::max),
         drop_tiou: (scene == Scene::DrinkDrop)
