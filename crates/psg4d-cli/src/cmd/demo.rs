@@ -326,10 +326,7 @@ fn demo(out: &Path, model: Option<&Path>) -> Result<ExitCode> {
         &psg4d_agent::BridgeOptions::offline("-", 5.0),
         &mut Vec::new(),
     )?;
-    let choices: Vec<String> = perfect
-        .iter()
-        .map(action_line)
-        .collect();
+    let choices: Vec<String> = perfect.iter().map(action_line).collect();
     println!(
         "   on the simulator's ground-truth graph instead (a perfect stage 1) the offline planner chooses: {}",
         choices.join(", ")
