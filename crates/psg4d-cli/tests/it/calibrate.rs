@@ -129,6 +129,15 @@ fn calibrate_refuses_bad_splits_thresholds_and_categories() {
         run(&["--scores", "0,0.5"], &hoi),
         "error: scores: expected thresholds in (0, 1], found 0"
     );
+    // Tracker mode checks its lists before any work.
+    assert_eq!(
+        run(&["--reid-cos", "0.5,2"], &hoi),
+        "error: --reid-cos: expected values in [-1, 1], found 2"
+    );
+    assert_eq!(
+        run(&["--max-speed=-1"], &hoi),
+        "error: --max-speed: expected values in [0, 100], found -1"
+    );
     let gta = d.path().join("gta");
     sim(&gta, "gta");
     assert_eq!(
