@@ -56,12 +56,7 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
         "score", "overlap", "PQ", "things", "stuff", "VPQ", "IDF1", "thing recall"
     );
     for t in &trials {
-        let mark = match (t.panoptic == top.panoptic, t.panoptic == current) {
-            (true, true) => "  best, current",
-            (true, false) => "  best",
-            (false, true) => "  current",
-            _ => "",
-        };
+        let mark = mark(t.panoptic == top.panoptic, t.panoptic == current);
         println!(
             "  {:>5.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>11.1}%{mark}",
             t.panoptic.score,
@@ -231,12 +226,7 @@ fn tracking(a: &CalibrateArgs) -> Result<ExitCode> {
         "window", "reid cos", "speed", "HOTA", "IDF1", "switches", "PQ"
     );
     for t in &trials {
-        let mark = match (t.tracker == top.tracker, t.tracker == current) {
-            (true, true) => "  best, current",
-            (true, false) => "  best",
-            (false, true) => "  current",
-            _ => "",
-        };
+        let mark = mark(t.tracker == top.tracker, t.tracker == current);
         println!(
             "  {:>5.1}s {:>8.2} {:>6.1} {:>7.2} {:>7.2} {:>9} {:>7.2}{mark}",
             t.tracker.reid_window,
@@ -306,4 +296,14 @@ fn store_setting(
     psg4d_core::io::write_atomic(&path, serde_json::to_string_pretty(&cfg)?.as_bytes())
         .with_context(|| format!("{}", path.display()))?;
     Ok(path)
+}
+
+/// The table's note on a trial: the best, the model's current setting.
+fn mark(best: bool, current: bool) -> &'static str {
+    match (best, current) {
+        (true, true) => "  best, current",
+        (true, false) => "  best",
+        (false, true) => "  current",
+        _ => "",
+    }
 }
