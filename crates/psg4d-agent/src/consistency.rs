@@ -141,18 +141,7 @@ pub fn resolve(g: &SceneGraph4D, rules: &Rules, fps: f64) -> (SceneGraph4D, Vec<
             }
             for w in &away {
                 let before = rels[h].spans.clone();
-                rels[h].spans = subtract(&before, *w);
-                if rels[h].spans != before {
-                    let cut =
-                        before
-                            .iter()
-                            .filter_map(|b| overlap(*b, *w))
-                            .fold(None, |acc: Option<Span>, o| {
-                                Some(acc.map_or(o, |a| {
-                                    Span::new(a.start.min(o.start), a.end.max(o.end))
-                                }))
-                            })
-                            .expect("spans changed, so they overlapped");
+                for cut in before.iter().filter_map(|b| overlap(*b, *w)) {
                     fixes.push(Fix {
                         rule: "nobody walks away from what they hold".into(),
                         relation: name(g, &rels[h]),
@@ -161,6 +150,7 @@ pub fn resolve(g: &SceneGraph4D, rules: &Rules, fps: f64) -> (SceneGraph4D, Vec<
                         why: format!("{} in these frames", name(g, &rels[a])),
                     });
                 }
+                rels[h].spans = subtract(&before, *w);
             }
         }
     }
