@@ -176,7 +176,9 @@ def test_infer_writes_an_mcap_that_rosbags_reads(world, tmp_path):
             "/camera/color/camera_info": "sensor_msgs/msg/CameraInfo",
             "/psg4d/panoptic": "sensor_msgs/msg/Image",
             "/psg4d/panoptic_info": "std_msgs/msg/String",
+            "/psg4d/markers": "visualization_msgs/msg/MarkerArray",
             "/psg4d/scene_graph": "std_msgs/msg/String",
+            "/psg4d/action": "std_msgs/msg/String",
         }
         for c, t, raw in r.messages():
             m = store.deserialize_cdr(raw, c.msgtype)
@@ -184,7 +186,7 @@ def test_infer_writes_an_mcap_that_rosbags_reads(world, tmp_path):
     assert {k: len(v) for k, v in seen.items()} == {
         "/camera/color/image_raw": 6, "/camera/depth/image_raw": 6,
         "/camera/color/camera_info": 6, "/psg4d/panoptic": 6,
-        "/psg4d/panoptic_info": 1, "/psg4d/scene_graph": 1,
+        "/psg4d/panoptic_info": 1, "/psg4d/scene_graph": 1, "/psg4d/markers": 6,
     }
     stamp = lambda m: m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
     colour = seen["/camera/color/image_raw"]
@@ -207,6 +209,33 @@ def test_infer_writes_an_mcap_that_rosbags_reads(world, tmp_path):
     k = seen["/camera/color/camera_info"][0].k
     cam = json.loads((world[0] / "camera.json").read_text())["intrinsics"]
     assert list(k) == [cam["fx"], 0, cam["cx"], 0, cam["fy"], cam["cy"], 0, 0, 1]
+    # Markers: a DELETEALL, then per entity with depth a sphere at the mean
+    # of its back-projected pixels (numpy, from the panoptic and depth
+    # images) and its label.
+    category = {e["id"]: e["category"] for e in graph["entities"]}
+    for arr, p, d in zip(seen["/psg4d/markers"], pan, seen["/camera/depth/image_raw"]):
+        ms = arr.markers
+        assert (ms[0].action, stamp(ms[0])) == (3, stamp(p))
+        assert all(m.header.frame_id == p.header.frame_id for m in ms)
+        pid = np.frombuffer(p.data.tobytes(), dtype="<u2").reshape(48, 64)
+        z = np.frombuffer(d.data.tobytes(), dtype="<u2").reshape(48, 64) / 1000.0
+        vs, us = np.mgrid[0:48, 0:64] + 0.5
+        want = {}
+        for i in set(pid.ravel().tolist()) - {0}:
+            sel = (pid == i) & (z > 0)
+            if sel.any():
+                zz = z[sel]
+                want[i] = ((((us[sel] - cam["cx"]) / cam["fx"]) * zz).mean(),
+                           (((vs[sel] - cam["cy"]) / cam["fy"]) * zz).mean(), zz.mean())
+        spheres = {m.id: m for m in ms[1:] if m.ns == "entities"}
+        labels = {m.id: m for m in ms[1:] if m.ns == "labels"}
+        assert sorted(spheres) == sorted(want) == sorted(labels)
+        for i, m in spheres.items():
+            assert m.type == 2 and m.action == 0
+            got = (m.pose.position.x, m.pose.position.y, m.pose.position.z)
+            # psg4d's depth is the recording's millimetres in metres (f32).
+            assert np.allclose(got, want[i], atol=1e-5), (i, got, want[i])
+            assert labels[i].type == 9 and labels[i].text == f"{category[i]}-{i}"
 
 
 def test_plumb_bob_frames_are_undistorted_as_opencv_does(world, tmp_path):

@@ -248,6 +248,7 @@ fn stream(p: &Pipeline, src: &StreamVideo, frames: u32, o: &Opts, out: &Path) ->
             }
         },
         &mut |_| {},
+        &mut drive::Quiet,
     )
     .unwrap();
     let peak = top.max(common::peak_since(0)) - base;

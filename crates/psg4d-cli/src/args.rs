@@ -938,9 +938,18 @@ pub struct RunArgs {
     /// A model folder for `psg4d infer` (relation run with seg/).
     #[arg(long)]
     pub model: PathBuf,
-    /// The folder a camera fills (camera.json, rgb/NNNNNN.png, depth/NNNNNN.png, END at the end), or a robot recording (rosbag2 .mcap/.db3 or its folder, ROS 1 .bag) played back.
+    /// The folder a camera fills (camera.json, rgb/NNNNNN.png, depth/NNNNNN.png, END at the end), a robot recording (rosbag2 .mcap/.db3 or its folder, ROS 1 .bag) played back, or `ros2`: the camera's topics live over DDS (--rgb-topic, --depth-topic, --info-topic), with the results published on /psg4d/*.
     #[arg(long)]
     pub source: PathBuf,
+    /// Also write the input frames and every /psg4d/* result to this ROS 2 MCAP file (for ros2 bag play and Foxglove).
+    #[arg(long, value_name = "OUT.mcap")]
+    pub record: Option<PathBuf>,
+    /// With --source ros2: the ROS 2 domain id (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    pub domain: Option<u16>,
+    /// With --source ros2: colour frames held while the pipeline is busy; older ones are dropped (counted) so the newest frame wins.
+    #[arg(long, default_value_t = 4)]
+    pub queue: usize,
     /// Frame rate (default: camera.json's fps, or the recording's stamps).
     #[arg(long)]
     pub fps: Option<f64>,

@@ -31,6 +31,25 @@ pub struct FrameDone {
     pub held: usize,
 }
 
+/// Hears of every frame after the tracker and of every closed window
+/// after the bridge (the results published or recorded); the defaults do
+/// nothing.
+pub trait Observer {
+    fn frame(&mut self, _video: &dyn Video, _t: u32, _online: &Online) -> Result<()> {
+        Ok(())
+    }
+    fn window(&mut self, _wg: &WindowGraph, _action: &psg4d_agent::ActionOut) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// An observer that does nothing (`benches/run.rs`, which includes this
+/// file).
+#[allow(dead_code)]
+pub struct Quiet;
+
+impl Observer for Quiet {}
+
 /// How a stream went.
 pub struct Summary {
     pub end: StreamEnd,
@@ -53,6 +72,7 @@ pub fn drive(
     mut bridge: Bridge,
     frame_done: &mut dyn FnMut(&FrameDone),
     say: &mut dyn FnMut(&str),
+    observer: &mut dyn Observer,
 ) -> Result<Summary> {
     if let Some(d) = s.graphs {
         std::fs::create_dir_all(d).with_context(|| format!("{}", d.display()))?;
@@ -77,14 +97,15 @@ pub fn drive(
             ms,
             held: online.held_frames(),
         });
-        if let Some(wg) = closed {
-            window(&mut bridge, &mut session, &wg, s, windows, say)?;
+        observer.frame(video, t, &online)?;
+        if let Some(wg) = &closed {
+            window(&mut bridge, &mut session, wg, s, windows, say, observer)?;
             windows += 1;
         }
         t += 1;
     };
     if let Some(wg) = online.finish(video, t)? {
-        window(&mut bridge, &mut session, &wg, s, windows, say)?;
+        window(&mut bridge, &mut session, &wg, s, windows, say, observer)?;
     }
     Ok(Summary {
         end,
@@ -102,6 +123,7 @@ fn window(
     s: &Settings,
     index: usize,
     say: &mut dyn FnMut(&str),
+    observer: &mut dyn Observer,
 ) -> Result<()> {
     if let Some(d) = s.graphs {
         psg4d_core::write_scene_graph(&d.join(format!("window_{index}.json")), &wg.graph)?;
@@ -111,6 +133,6 @@ fn window(
         start: wg.start as f64 / s.fps,
         end: wg.end as f64 / s.fps,
     };
-    bridge.window(session, &wg.graph, s.fps, &w, say)?;
-    Ok(())
+    let action = bridge.window(session, &wg.graph, s.fps, &w, say)?;
+    observer.window(wg, &action)
 }

@@ -10,6 +10,7 @@ mod args;
 mod cmd;
 mod datasets;
 mod drive;
+mod outputs;
 mod progress;
 mod rrd;
 
@@ -28,7 +29,7 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("PSG4D_LOG")
-                .unwrap_or_else(|_| "warn".into()),
+                .unwrap_or_else(|_| "warn,rustdds=off".into()),
         )
         .with_writer(std::io::stderr)
         .init();

@@ -240,6 +240,7 @@ pub struct Online<'a> {
     window: u32,
     start: u32,
     video_id: String,
+    last_seen: Vec<(u32, String, f32, psg4d_core::Rle)>,
 }
 
 /// One closed window: frames `start..end` and its scene graph, in the
@@ -266,6 +267,7 @@ impl<'a> Online<'a> {
             window: window.max(1),
             start: 0,
             video_id: video_id.to_string(),
+            last_seen: Vec::new(),
         })
     }
 
@@ -282,6 +284,7 @@ impl<'a> Online<'a> {
             self.tracker.set_fps(video.fps());
         }
         self.tracker.step_posed(t, segs, Some(&pose));
+        self.last_seen = self.tracker.at(t);
         if t + 1 >= self.start + self.window {
             return self.close(video, t + 1).map(Some);
         }
@@ -298,6 +301,13 @@ impl<'a> Online<'a> {
             return self.close(video, end).map(Some);
         }
         Ok(None)
+    }
+
+    /// The tracked entities with a mask in the last frame added
+    /// (`(id, category, mean score, mask)`, by id), kept from before the
+    /// window it closed was pruned.
+    pub fn seen(&self) -> &[(u32, String, f32, psg4d_core::Rle)] {
+        &self.last_seen
     }
 
     /// Tube frames the tracker holds now.

@@ -537,6 +537,29 @@ impl Tracker {
         }
     }
 
+    /// The tracks that have a mask in frame `t` (held: `t` at or after the
+    /// last [`Tracker::prune`]), by id: `(id, voted category, mean score,
+    /// mask)`. What a live run publishes for each frame.
+    pub fn at(&self, t: u32) -> Vec<(u32, String, f32, Rle)> {
+        let mut v: Vec<(u32, String, f32, Rle)> = self
+            .all()
+            .filter_map(|tr| {
+                let k = tr.tube.frames().binary_search(&t).ok()?;
+                let Mask::Pixels(r) = &tr.tube.masks()[k] else {
+                    return None;
+                };
+                Some((
+                    tr.id,
+                    tr.category().unwrap_or_default().to_string(),
+                    tr.score_sum / tr.score_n.max(1) as f32,
+                    r.clone(),
+                ))
+            })
+            .collect();
+        v.sort_by_key(|x| x.0);
+        v
+    }
+
     /// Tube frames held (a measure of the tracker's memory).
     pub fn held_frames(&self) -> usize {
         self.all().map(|t| t.tube.len()).sum()

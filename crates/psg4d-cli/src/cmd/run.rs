@@ -1,9 +1,13 @@
 //! `psg4d run`: the service robot live. Frames are read as they arrive in
-//! a source folder, stage 1 and the tracker run frame by frame, the
-//! relation model runs over each window as it closes, and the bridge turns
-//! each window's graph into an update, advice and one validated action.
+//! a source folder, from a recording, or from ROS 2 topics; stage 1 and
+//! the tracker run frame by frame, the relation model runs over each window
+//! as it closes, and the bridge turns each window's graph into an update,
+//! advice and one validated action. Results go to `/psg4d/*` topics (live)
+//! and to an MCAP file (`--record`).
 
 use crate::args::{parse_seconds, RunArgs};
+use crate::outputs::Results;
+use psg4d_data::ros::results::McapOut;
 use anyhow::{bail, Result};
 use psg4d_agent::Bridge;
 use psg4d_data::stream::{StreamEnd, StreamVideo};
@@ -21,6 +25,7 @@ fn play(
     video: &dyn Video,
     missing: &dyn Fn() -> String,
     wait: &mut dyn FnMut(u32) -> Option<StreamEnd>,
+    observer: &mut dyn crate::drive::Observer,
 ) -> Result<crate::drive::Summary> {
     let fps = match a.fps.or(video.fps()) {
         Some(f) if f.is_finite() && f > 0.0 => f,
@@ -40,13 +45,35 @@ fn play(
         Bridge::new(&a.opts.bridge(&a.llm_model, window_s))?,
         &mut |f| eprintln!("frame {}: {:.1} ms, {} tube frames held", f.t, f.ms, f.held),
         &mut |t| eprintln!("{t}"),
+        observer,
     )
+}
+
+/// The `--record` file, if asked for.
+fn recorder(a: &RunArgs) -> Result<Option<McapOut>> {
+    a.record
+        .as_deref()
+        .map(|p| McapOut::create(p).map_err(anyhow::Error::from))
+        .transpose()
+}
+
+/// Says where `--record` went.
+fn recorded(a: &RunArgs, n: Option<u64>) {
+    if let (Some(p), Some(n)) = (&a.record, n) {
+        eprintln!("recorded {n} messages to {}", p.display());
+    }
 }
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {
     let window_s = parse_seconds(&a.window, "--window")?;
     let idle = Duration::from_secs_f64(parse_seconds(&a.idle, "--idle")?);
     let p = psg4d_model::pipeline::Pipeline::load(&a.model, &super::device())?;
+    if a.source.as_os_str() == "ros2" && !a.source.exists() {
+        return live(&a, &p, window_s, idle);
+    }
+    if a.domain.is_some() {
+        bail!("--domain: only with --source ros2");
+    }
     if psg4d_data::ros::is_bag(&a.source) {
         return replay(&a, &p, window_s);
     }
@@ -62,9 +89,17 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             a.source.join("camera.json").display()
         )
     };
-    let sum = play(&a, &p, window_s, &video, &missing, &mut |t| {
-        video.wait(t, idle, Duration::from_millis(10))
-    })?;
+    let mut obs = Results::new(None, recorder(&a)?, p.vocab.clone());
+    let sum = play(
+        &a,
+        &p,
+        window_s,
+        &video,
+        &missing,
+        &mut |t| video.wait(t, idle, Duration::from_millis(10)),
+        &mut obs,
+    )?;
+    recorded(&a, obs.finish()?);
     eprintln!(
         "stream ended ({}) after {} frames; per-frame latency mean {:.1} ms, max {:.1} ms",
         match sum.end {
@@ -95,7 +130,8 @@ fn replay(a: &RunArgs, p: &psg4d_model::pipeline::Pipeline, window_s: f64) -> Re
     let t0 = video.stamp_ns(0).unwrap_or(0);
     let start = std::time::Instant::now();
     let realtime = a.realtime;
-    let sum = play(a, p, window_s, &video, &missing, &mut |t| {
+    let mut obs = Results::new(None, recorder(a)?, p.vocab.clone());
+    let mut wait = |t: u32| {
         if t >= n {
             return Some(StreamEnd::Recording);
         }
@@ -108,7 +144,9 @@ fn replay(a: &RunArgs, p: &psg4d_model::pipeline::Pipeline, window_s: f64) -> Re
             }
         }
         None
-    })?;
+    };
+    let sum = play(a, p, window_s, &video, &missing, &mut wait, &mut obs)?;
+    recorded(a, obs.finish()?);
     eprintln!(
         "recording ended after {} frames ({}); per-frame latency mean {:.1} ms, max {:.1} ms; wall {:.1} s",
         sum.frames,
@@ -119,4 +157,152 @@ fn replay(a: &RunArgs, p: &psg4d_model::pipeline::Pipeline, window_s: f64) -> Re
     );
     eprintln!("{}", sum.bridge);
     Ok(ExitCode::SUCCESS)
+}
+
+/// How long a live run waits for its first frame pair at least (DDS
+/// discovery alone takes a few seconds).
+const FIRST_FRAME: Duration = Duration::from_secs(30);
+
+/// `--source ros2`: the camera's topics over DDS; results published on
+/// `/psg4d/*` as each frame and window is done. When the pipeline falls
+/// behind, the newest frame wins and the older ones are counted as
+/// dropped. The stream ends when no frame arrives within `--idle`.
+fn live(
+    a: &RunArgs,
+    p: &psg4d_model::pipeline::Pipeline,
+    window_s: f64,
+    idle: Duration,
+) -> Result<ExitCode> {
+    use psg4d_ros2::live::{LiveOptions, LiveSource, LiveVideo};
+    use std::sync::Arc;
+    if a.realtime {
+        bail!("--realtime: only for a recording (a live source arrives at the camera's own pace)");
+    }
+    if a.bag.world_frame.is_some() {
+        bail!("--world-frame/--camera-frame: not yet read live (every live frame has the identity pose); record a bag to use /tf");
+    }
+    let bag = a.bag.options()?;
+    let defaults = LiveOptions::default();
+    let opts = LiveOptions {
+        rgb_topic: bag.rgb_topic.clone().unwrap_or(defaults.rgb_topic),
+        depth_topic: bag.depth_topic.clone().unwrap_or(defaults.depth_topic),
+        info_topic: bag.info_topic.clone(),
+        sync_tolerance: bag.sync_tolerance,
+        intrinsics: bag.intrinsics,
+        depth_unit: bag.depth_unit,
+        fps: a.fps,
+        queue: a.queue,
+    };
+    let domain = match a.domain {
+        Some(d) => d,
+        None => psg4d_ros2::Node::domain_from_env()?,
+    };
+    let node = psg4d_ros2::Node::new(domain)?;
+    eprintln!(
+        "ros2: domain {domain}; colour {} ({}), depth {} ({}), camera info {}; publishing {}",
+        opts.rgb_topic,
+        psg4d_ros2::live::image_type(&opts.rgb_topic),
+        opts.depth_topic,
+        psg4d_ros2::live::image_type(&opts.depth_topic),
+        opts.info(),
+        psg4d_data::ros::results::Out::PUBLISHED
+            .iter()
+            .map(|o| o.topic())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let mut publishers = psg4d_ros2::publish::Publishers::new(&node)?;
+    let mut source = LiveSource::start(&node, opts)?;
+    // Discovery takes seconds: the first frame may take longer than --idle.
+    let first_wait = idle.max(FIRST_FRAME);
+    eprintln!(
+        "ros2: waiting up to {:.1} s for the first frame pair, then --idle {:.1} s between frames",
+        first_wait.as_secs_f64(),
+        idle.as_secs_f64()
+    );
+    let Some(first) = source.next(first_wait, idle)? else {
+        let c = source.counts();
+        bail!(
+            "--source ros2: no frame pair within {:.1} s: {c}{}",
+            first_wait.as_secs_f64(),
+            errors_of(&source)
+        );
+    };
+    for n in source.notes() {
+        eprintln!("note: ros2: {n}");
+    }
+    let (w, h) = first.rgb.dimensions();
+    let video = LiveVideo::new("ros2", (h, w), source.fps());
+    let first = Arc::new(first);
+    video.set(0, first.clone());
+    let frame_ids = std::cell::RefCell::new(vec![(0u32, first.frame_id.clone())]);
+    let received = std::cell::RefCell::new(vec![(0u32, first.received)]);
+    let latencies = std::cell::RefCell::new(Vec::<f64>::new());
+    let record = recorder(a)?;
+    let vocab = p.vocab.clone();
+    let mut obs = Results::new(Some(&mut publishers), record, vocab);
+    obs.frame_id = Box::new(|_, t| {
+        frame_ids
+            .borrow()
+            .iter()
+            .find(|f| f.0 == t)
+            .map(|f| f.1.clone())
+            .filter(|f| !f.is_empty())
+            .unwrap_or_else(|| psg4d_data::ros::results::FRAME_ID.to_string())
+    });
+    obs.on_published = Some(Box::new(|t| {
+        if let Some(r) = received.borrow().iter().find(|r| r.0 == t) {
+            latencies.borrow_mut().push(r.1.elapsed().as_secs_f64() * 1e3);
+        }
+    }));
+    let mut failure = None;
+    let missing = || "--source ros2: no frame rate from the stamps; give --fps".to_string();
+    let sum = {
+        let mut wait = |t: u32| -> Option<StreamEnd> {
+            if t == 0 {
+                return None;
+            }
+            match source.next(idle, idle) {
+                Ok(Some(f)) => {
+                    frame_ids.borrow_mut().retain(|x| x.0 + 1 >= t);
+                    frame_ids.borrow_mut().push((t, f.frame_id.clone()));
+                    received.borrow_mut().retain(|x| x.0 + 1 >= t);
+                    received.borrow_mut().push((t, f.received));
+                    video.set(t, Arc::new(f));
+                    None
+                }
+                Ok(None) => Some(StreamEnd::Timeout),
+                Err(e) => {
+                    failure = Some(e);
+                    Some(StreamEnd::Timeout)
+                }
+            }
+        };
+        play(a, p, window_s, &video, &missing, &mut wait, &mut obs)?
+    };
+    let written = obs.finish()?;
+    if let Some(e) = failure {
+        return Err(e.into());
+    }
+    let c = source.counts();
+    let mut lat = latencies.into_inner();
+    lat.sort_by(f64::total_cmp);
+    let median = lat.get(lat.len() / 2).copied().unwrap_or(0.0);
+    eprintln!(
+        "ros2: stream ended (no frame within --idle) after {} frames; per-frame latency mean {:.1} ms, max {:.1} ms; receipt to publish median {:.1} ms",
+        sum.frames, sum.mean_ms, sum.max_ms, median
+    );
+    eprintln!("ros2: {c}{}", errors_of(&source));
+    recorded(a, written);
+    eprintln!("{}", sum.bridge);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn errors_of(s: &psg4d_ros2::live::LiveSource) -> String {
+    let e = s.errors();
+    if e.is_empty() {
+        String::new()
+    } else {
+        format!("; first errors: {}", e.join("; "))
+    }
 }

@@ -28,9 +28,15 @@ fn definition(msgtype: &str) -> Option<String> {
         "sensor_msgs/msg/CameraInfo" => format!(
             "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nsensor_msgs/RegionOfInterest roi{SEP}MSG: sensor_msgs/RegionOfInterest\nuint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify{SEP}MSG: std_msgs/Header\n{HEADER}{SEP}MSG: builtin_interfaces/Time\n{TIME}"
         ),
+        "visualization_msgs/msg/MarkerArray" => format!(
+            "visualization_msgs/Marker[] markers{SEP}MSG: visualization_msgs/Marker\n{MARKER}{SEP}MSG: std_msgs/Header\n{HEADER}{SEP}MSG: builtin_interfaces/Time\n{TIME}{SEP}MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation{SEP}MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z{SEP}MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1{SEP}MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z{SEP}MSG: std_msgs/ColorRGBA\nfloat32 r\nfloat32 g\nfloat32 b\nfloat32 a{SEP}MSG: builtin_interfaces/Duration\nint32 sec\nuint32 nanosec{SEP}MSG: sensor_msgs/CompressedImage\nstd_msgs/Header header\nstring format\nuint8[] data{SEP}MSG: visualization_msgs/UVCoordinate\nfloat32 u\nfloat32 v{SEP}MSG: visualization_msgs/MeshFile\nstring filename\nuint8[] data"
+        ),
         _ => return None,
     })
 }
+
+/// `visualization_msgs/Marker` as in ROS 2 Humble and later.
+const MARKER: &str = "int32 ARROW=0\nint32 CUBE=1\nint32 SPHERE=2\nint32 CYLINDER=3\nint32 LINE_STRIP=4\nint32 LINE_LIST=5\nint32 CUBE_LIST=6\nint32 SPHERE_LIST=7\nint32 POINTS=8\nint32 TEXT_VIEW_FACING=9\nint32 MESH_RESOURCE=10\nint32 TRIANGLE_LIST=11\nint32 ARROW_STRIP=12\nint32 ADD=0\nint32 MODIFY=0\nint32 DELETE=2\nint32 DELETEALL=3\nstd_msgs/Header header\nstring ns\nint32 id\nint32 type\nint32 action\ngeometry_msgs/Pose pose\ngeometry_msgs/Vector3 scale\nstd_msgs/ColorRGBA color\nbuiltin_interfaces/Duration lifetime\nbool frame_locked\ngeometry_msgs/Point[] points\nstd_msgs/ColorRGBA[] colors\nstring texture_resource\nsensor_msgs/CompressedImage texture\nvisualization_msgs/UVCoordinate[] uv_coordinates\nstring text\nstring mesh_resource\nvisualization_msgs/MeshFile mesh_file\nbool mesh_use_embedded_materials";
 
 /// An MCAP file being written.
 pub struct McapWriter {
@@ -249,6 +255,64 @@ pub mod cdr {
     pub fn string(text: &str) -> Vec<u8> {
         let mut s = Ser::new();
         s.string(text);
+        s.0
+    }
+
+    /// `visualization_msgs/Marker`'s `type` of a sphere.
+    pub const SPHERE: i32 = 2;
+    /// `visualization_msgs/Marker`'s `type` of text that faces the viewer.
+    pub const TEXT_VIEW_FACING: i32 = 9;
+    /// `visualization_msgs/Marker`'s `action`: add or replace.
+    pub const ADD: i32 = 0;
+    /// `visualization_msgs/Marker`'s `action`: remove every marker first.
+    pub const DELETEALL: i32 = 3;
+
+    /// One `visualization_msgs/Marker` (no points, texture or mesh).
+    #[derive(Debug, Clone, PartialEq)]
+    pub struct Marker {
+        pub ns: String,
+        pub id: i32,
+        pub kind: i32,
+        pub action: i32,
+        pub position: [f64; 3],
+        pub scale: [f64; 3],
+        pub color: [f32; 4],
+        pub text: String,
+    }
+
+    /// `visualization_msgs/MarkerArray`, every marker under one header.
+    pub fn marker_array(stamp_ns: i64, frame_id: &str, markers: &[Marker]) -> Vec<u8> {
+        let mut s = Ser::new();
+        s.u32(markers.len() as u32);
+        for m in markers {
+            s.header(stamp_ns, frame_id);
+            s.string(&m.ns);
+            for v in [m.id, m.kind, m.action] {
+                s.u32(v as u32);
+            }
+            s.align(8);
+            for v in m.position.iter().chain(&[0.0, 0.0, 0.0, 1.0]).chain(&m.scale) {
+                s.0.extend_from_slice(&v.to_le_bytes());
+            }
+            for v in m.color {
+                s.0.extend_from_slice(&v.to_le_bytes());
+            }
+            s.u32(0); // lifetime: forever (the next array's DELETEALL clears it)
+            s.u32(0);
+            s.0.push(0); // frame_locked
+            s.u32(0); // points
+            s.u32(0); // colors
+            s.string(""); // texture_resource
+            s.header(0, ""); // texture: an empty CompressedImage
+            s.string("");
+            s.u32(0);
+            s.u32(0); // uv_coordinates
+            s.string(&m.text);
+            s.string(""); // mesh_resource
+            s.string(""); // mesh_file
+            s.u32(0);
+            s.0.push(0); // mesh_use_embedded_materials
+        }
         s.0
     }
 }
