@@ -213,6 +213,7 @@ def test_infer_writes_an_mcap_that_rosbags_reads(world, tmp_path):
     # of its back-projected pixels (numpy, from the panoptic and depth
     # images) and its label.
     category = {e["id"]: e["category"] for e in graph["entities"]}
+    placed = 0
     for arr, p, d in zip(seen["/psg4d/markers"], pan, seen["/camera/depth/image_raw"]):
         ms = arr.markers
         assert (ms[0].action, stamp(ms[0])) == (3, stamp(p))
@@ -236,6 +237,8 @@ def test_infer_writes_an_mcap_that_rosbags_reads(world, tmp_path):
             # psg4d's depth is the recording's millimetres in metres (f32).
             assert np.allclose(got, want[i], atol=1e-5), (i, got, want[i])
             assert labels[i].type == 9 and labels[i].text == f"{category[i]}-{i}"
+            placed += 1
+    assert placed > 0
 
 
 def test_plumb_bob_frames_are_undistorted_as_opencv_does(world, tmp_path):
