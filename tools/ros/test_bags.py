@@ -220,7 +220,7 @@ def test_infer_writes_an_mcap_that_rosbags_reads(world, tmp_path):
         assert all(m.header.frame_id == p.header.frame_id for m in ms)
         pid = np.frombuffer(p.data.tobytes(), dtype="<u2").reshape(48, 64)
         z = np.frombuffer(d.data.tobytes(), dtype="<u2").reshape(48, 64) / 1000.0
-        vs, us = np.mgrid[0:48, 0:64] + 0.5
+        vs, us = np.mgrid[0:48, 0:64]
         want = {}
         for i in set(pid.ravel().tolist()) - {0}:
             sel = (pid == i) & (z > 0)

@@ -162,8 +162,9 @@ pub fn panoptic_image(
 }
 
 /// The mean of the back-projected pixels of `mask` that have depth
-/// (camera frame: +X right, +Y down, +Z forward, metres); `None` when none
-/// has.
+/// (camera frame: +X right, +Y down, +Z forward, metres; pixel `(u, v)`
+/// at `((u - cx) z / fx, (v - cy) z / fy, z)`, as psg4d's point clouds);
+/// `None` when none has.
 pub fn centroid(mask: &Rle, depth: &DepthMap, k: &Intrinsics) -> Option<[f64; 3]> {
     if (mask.width(), mask.height()) != (depth.width, depth.height) {
         return None;
@@ -177,13 +178,14 @@ pub fn centroid(mask: &Rle, depth: &DepthMap, k: &Intrinsics) -> Option<[f64; 3]
         if !(z.is_finite() && z > 0.0) {
             continue;
         }
-        let (u, v) = (
-            (i as u32 % depth.width) as f64 + 0.5,
-            (i as u32 / depth.width) as f64 + 0.5,
+        let p = k.back_project(
+            (i as u32 % depth.width) as f64,
+            (i as u32 / depth.width) as f64,
+            z,
         );
-        sum[0] += (u - k.cx) / k.fx * z;
-        sum[1] += (v - k.cy) / k.fy * z;
-        sum[2] += z;
+        for (s, x) in sum.iter_mut().zip(p) {
+            *s += x;
+        }
         n += 1;
     }
     (n > 0).then(|| sum.map(|s| s / n as f64))
