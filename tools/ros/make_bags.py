@@ -17,6 +17,8 @@ and CameraInfo on /camera/color/camera_info:
     ros1_bz2.bag     ROS 1, bz2 chunks: bgra8 + mono16
     ros1_lz4.bag     ROS 1, lz4 chunks: CompressedImage png + compressedDepth png (16UC1)
     mcap_jpeg/       rosbag2 MCAP: CompressedImage jpeg + compressedDepth (32FC1, inverse depth)
+    realsense.bag    ROS 1, lz4 chunks, RealSense Viewer's topics: depth unaligned, from its own
+                     camera, with extrinsics and Depth Units (0.5 mm)
 
 Needs: pip install rosbags numpy pillow
 """
@@ -238,11 +240,104 @@ SPECS = {
     "mcap_colour_only": dict(kind="ros2", storage="mcap", compress=False, colour="rgb8", depth=None),
     "mcap_sizes": dict(kind="ros2", storage="mcap", compress=False, colour="rgb8", depth="16UC1", depth_half=True),
     "ros1_unordered.bag": dict(kind="ros1", compress="none", colour="rgb8", depth="16UC1", shuffle=True),
+    # RealSense Viewer's layout: depth as its own, unaligned stream, with
+    # the depth camera's intrinsics, the extrinsics and Depth Units.
+    "realsense.bag": dict(kind="ros1", compress="lz4", realsense=True),
 }
+
+# The RealSense recording's depth camera: its own intrinsics (a smaller,
+# shifted sensor), the colour camera's pose in the depth camera's frame (a
+# translation of exactly representable metres, so both implementations
+# compute the same transform), and 0.5 mm per depth count.
+RS_DEPTH_UNITS = 0.0005
+RS_COLOUR_IN_DEPTH = (0.015625, -0.001953125, 0.0009765625)
+RS_COLOUR = "/device_0/sensor_1/Color_0"
+RS_DEPTH = "/device_0/sensor_0/Depth_0"
+
+
+def rs_depth_intrinsics(intr):
+    w, h = intr["width"] * 7 // 8, intr["height"] * 7 // 8
+    return dict(fx=intr["fx"] * 0.9, fy=intr["fy"] * 0.9, cx=(w - 1) / 2 + 0.3, cy=(h - 1) / 2 - 0.2,
+                width=w, height=h)
+
+
+def splat(z, k_from, k_to, shift):
+    """Depth `z` (metres, 0 = none) seen from camera k_from, moved by
+    `shift` (p_to = p_from + shift) and projected into camera k_to: the
+    nearest depth per pixel, 0 where nothing lands. The same arithmetic,
+    in the same order, as psg4d's registration (pixel (u, v) at
+    ((u - cx) z / fx, (v - cy) z / fy, z), rounding x + 0.5 down)."""
+    h, w = z.shape
+    out = np.zeros((k_to["height"], k_to["width"]), dtype=np.float32)
+    vs, us = np.nonzero(z > 0)
+    zz = z[vs, us].astype(np.float64)
+    x = (us.astype(np.float64) - k_from["cx"]) * zz / k_from["fx"] + shift[0]
+    y = (vs.astype(np.float64) - k_from["cy"]) * zz / k_from["fy"] + shift[1]
+    q = zz + shift[2]
+    ok = q > 0
+    px = np.floor(k_to["fx"] * x[ok] / q[ok] + k_to["cx"] + 0.5)
+    py = np.floor(k_to["fy"] * y[ok] / q[ok] + k_to["cy"] + 0.5)
+    qz = q[ok].astype(np.float32)
+    inside = (px >= 0) & (py >= 0) & (px < k_to["width"]) & (py < k_to["height"])
+    for i, j, d in zip(py[inside].astype(int), px[inside].astype(int), qz[inside]):
+        if out[i, j] == 0 or d < out[i, j]:
+            out[i, j] = d
+    return out
+
+
+def rs_depth_frame(mm, scale, intr):
+    """The depth camera's image (counts of RS_DEPTH_UNITS) of a frame
+    whose depth is registered to the colour camera."""
+    z = mm.astype(np.float32) * np.float32(scale)
+    zd = splat(z, intr, rs_depth_intrinsics(intr), RS_COLOUR_IN_DEPTH)
+    counts = np.round(zd.astype(np.float64) / RS_DEPTH_UNITS)
+    counts[counts > 65535] = 0
+    return counts.astype(np.uint16)
+
+
+def rs_register(counts, intr):
+    """The numpy reference of psg4d's registration: the depth camera's
+    counts back into the colour camera, as metres (float32)."""
+    z = counts.astype(np.float32) * np.float32(RS_DEPTH_UNITS)
+    return splat(z, rs_depth_intrinsics(intr), intr, [-v for v in RS_COLOUR_IN_DEPTH])
+
+
+def realsense_streams(store, intr, scale, fr):
+    """RealSense Viewer's topics: colour and depth as separate streams of
+    two sensors, each with its camera info and extrinsics (the depth
+    stream is the reference), and the depth sensor's Depth Units."""
+    F32 = store.types["std_msgs/msg/Float32"]
+    Tr = store.types["geometry_msgs/msg/Transform"]
+    V = store.types["geometry_msgs/msg/Vector3"]
+    Q = store.types["geometry_msgs/msg/Quaternion"]
+    h, w = fr[0][0].shape[:2]
+    kd = rs_depth_intrinsics(intr)
+    ns0 = stamp(None, 0)
+    col, dep, cinf, dinf = [], [], [], []
+    for i, (c, mm) in enumerate(fr):
+        ns = stamp(None, i)
+        col.append((ns, image(store, ns, "0", "rgb8", c)))
+        dep.append((ns + 3_000_000, image(store, ns + 3_000_000, "0", "mono16", rs_depth_frame(mm, scale, intr))))
+    cinf.append((ns0, camera_info(store, ns0, intr, w, h)))
+    dinf.append((ns0, camera_info(store, ns0, kd, kd["width"], kd["height"])))
+    ident = Tr(translation=V(x=0.0, y=0.0, z=0.0), rotation=Q(x=0.0, y=0.0, z=0.0, w=1.0))
+    x, y, z = RS_COLOUR_IN_DEPTH
+    shift = Tr(translation=V(x=x, y=y, z=z), rotation=Q(x=0.0, y=0.0, z=0.0, w=1.0))
+    return [
+        (RS_COLOUR + "/image/data", "sensor_msgs/msg/Image", col),
+        (RS_DEPTH + "/image/data", "sensor_msgs/msg/Image", dep),
+        (RS_COLOUR + "/info/camera_info", "sensor_msgs/msg/CameraInfo", cinf),
+        (RS_DEPTH + "/info/camera_info", "sensor_msgs/msg/CameraInfo", dinf),
+        (RS_DEPTH + "/tf/0", "geometry_msgs/msg/Transform", [(ns0, ident)]),
+        (RS_COLOUR + "/tf/0", "geometry_msgs/msg/Transform", [(ns0, shift)]),
+        ("/device_0/sensor_0/option/Depth Units/value", "std_msgs/msg/Float32", [(ns0, F32(data=RS_DEPTH_UNITS))]),
+    ]
 
 
 def messages(spec, store, intr, scale, fr, pose_list=None):
     """(topic, msgtype, [(ns, msg)]) of each stream."""
+    if spec.get("realsense"):
+        return realsense_streams(store, intr, scale, fr)
     h, w = fr[0][0].shape[:2]
     col, dep, inf = [], [], []
     compressed_colour = spec["colour"] in ("png", "jpeg")

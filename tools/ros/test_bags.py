@@ -287,6 +287,30 @@ def test_plumb_bob_frames_are_undistorted_as_opencv_does(world, tmp_path):
         assert np.abs(got - cvr).max() <= 2, t
 
 
+def test_realsense_depth_is_registered_as_numpy_does(world, tmp_path):
+    """A RealSense Viewer recording: unaligned depth of a smaller depth
+    camera, 0.5 mm per count. psg4d reads the Depth Units and registers
+    every frame to the colour camera; each pixel equals the numpy
+    reference (back-project, move, project, nearest depth wins)."""
+    import numpy as np
+    from PIL import Image as PILImage
+
+    video, bags, _ = world
+    out = tmp_path / "conv"
+    r = psg4d("convert", "--from", "rosbag", bags["realsense.bag"], "--out", out)
+    assert "Depth Units 0.0005 m per count, as recorded on /device_0/sensor_0/option/Depth Units/value" in r.stderr, r.stderr
+    assert ("depth (/device_0/sensor_0/Depth_0, 56x42) registered to the colour camera "
+            "(/device_0/sensor_1/Color_0, 64x48) with the recorded extrinsics") in r.stderr, r.stderr
+    intr, scale, fr = make_bags.frames(video)
+    for t, (_, mm) in enumerate(fr):
+        counts = make_bags.rs_depth_frame(mm, scale, intr)
+        want = np.round(make_bags.rs_register(counts, intr).astype(np.float64) * 1000).astype(np.uint16)
+        got = np.array(PILImage.open(out / "depth" / f"{t:06d}.png"))
+        assert got.shape == (48, 64)
+        assert (want > 0).sum() > 0.5 * (mm > 0).sum()
+        assert np.array_equal(got, want), (t, np.argwhere(got != want)[:5])
+
+
 def test_camera_poses_come_from_tf(world, tmp_path):
     """/tf_static world -> base_link, /tf base_link -> camera per frame:
     the composed poses are the simulator's camera_to_world."""

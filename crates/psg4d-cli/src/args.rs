@@ -527,9 +527,9 @@ pub struct BagArgs {
     /// The colour camera's intrinsics, for a recording without CameraInfo.
     #[arg(long, value_name = "FX,FY,CX,CY")]
     pub intrinsics: Option<String>,
-    /// Metres per count of 16-bit depth images.
-    #[arg(long, value_name = "METRES", default_value_t = 0.001)]
-    pub depth_unit: f64,
+    /// Metres per count of 16-bit depth images (default: the recording's own Depth Units for a RealSense recording, else 0.001, millimetres).
+    #[arg(long, value_name = "METRES")]
+    pub depth_unit: Option<f64>,
     /// With --camera-frame: camera poses from /tf and /tf_static, the camera frame's pose in this frame at each frame's stamp (without them every frame has the identity pose).
     #[arg(long, value_name = "FRAME", requires = "camera_frame")]
     pub world_frame: Option<String>,
@@ -547,7 +547,7 @@ impl Default for BagArgs {
             info_topic: None,
             sync_tolerance: 20.0,
             intrinsics: None,
-            depth_unit: 0.001,
+            depth_unit: None,
             world_frame: None,
             camera_frame: None,
         }
@@ -581,11 +581,10 @@ impl BagArgs {
                 self.sync_tolerance
             );
         }
-        if !(self.depth_unit.is_finite() && self.depth_unit > 0.0) {
-            anyhow::bail!(
-                "--depth-unit: expected metres per count > 0, got {}",
-                self.depth_unit
-            );
+        if let Some(u) = self.depth_unit {
+            if !(u.is_finite() && u > 0.0) {
+                anyhow::bail!("--depth-unit: expected metres per count > 0, got {u}");
+            }
         }
         Ok(psg4d_data::ros::video::BagOptions {
             rgb_topic: self.rgb_topic.clone(),

@@ -189,7 +189,7 @@ fn live(
         info_topic: bag.info_topic.clone(),
         sync_tolerance: bag.sync_tolerance,
         intrinsics: bag.intrinsics,
-        depth_unit: bag.depth_unit,
+        depth_unit: bag.depth_unit.unwrap_or(0.001),
         fps: a.fps,
         queue: a.queue,
     };

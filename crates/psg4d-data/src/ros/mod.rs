@@ -16,6 +16,7 @@ pub mod images;
 pub mod mcap;
 pub mod mcap_write;
 pub mod msg;
+pub mod realsense;
 pub mod results;
 pub mod tf;
 pub mod undistort;

@@ -78,6 +78,12 @@ impl<'a> De<'a> {
     pub fn i32(&mut self, what: &str) -> MsgResult<i32> {
         Ok(self.u32(what)? as i32)
     }
+    pub fn f32(&mut self, what: &str) -> MsgResult<f32> {
+        self.align(4);
+        Ok(f32::from_le_bytes(
+            self.take(4, what)?.try_into().unwrap_or([0; 4]),
+        ))
+    }
     pub fn f64(&mut self, what: &str) -> MsgResult<f64> {
         self.align(8);
         Ok(f64::from_le_bytes(

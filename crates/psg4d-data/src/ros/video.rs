@@ -23,8 +23,9 @@ pub struct BagOptions {
     pub sync_tolerance: f64,
     /// `fx, fy, cx, cy` when the bag has no `CameraInfo`.
     pub intrinsics: Option<[f64; 4]>,
-    /// Metres per count of 16-bit depth (0.001: millimetres).
-    pub depth_unit: f64,
+    /// Metres per count of 16-bit depth; `None`: a RealSense recording's
+    /// own `Depth Units`, else 0.001 (millimetres).
+    pub depth_unit: Option<f64>,
     /// With both: each frame's camera pose is `camera_frame`'s in
     /// `world_frame` from `/tf` and `/tf_static` at the frame's stamp.
     pub world_frame: Option<String>,
@@ -39,7 +40,7 @@ impl Default for BagOptions {
             info_topic: None,
             sync_tolerance: 0.02,
             intrinsics: None,
-            depth_unit: 0.001,
+            depth_unit: None,
             world_frame: None,
             camera_frame: None,
         }
@@ -384,6 +385,9 @@ pub struct BagVideo {
     /// Set when the camera info has plumb_bob or rational_polynomial
     /// distortion: frames are undistorted on reading.
     remap: Option<super::undistort::Remap>,
+    /// Set for a RealSense recording whose depth is its own stream: depth
+    /// is registered to the colour camera on reading.
+    register: Option<super::realsense::Registration>,
     /// Per frame, from `/tf` (identity without `--world-frame`).
     poses: Vec<psg4d_geometry::Mat4>,
     pub choice: Choice,
@@ -537,8 +541,9 @@ impl BagVideo {
                 height: 0,
             },
             fps: None,
-            depth_unit: o.depth_unit,
+            depth_unit: o.depth_unit.unwrap_or(0.001),
             remap: None,
+            register: None,
             poses: Vec::new(),
             choice,
             pairing,
@@ -547,6 +552,7 @@ impl BagVideo {
         // The frame size from the first colour frame; depth must match.
         let first = v.rgb(0)?;
         let (w, h) = first.dimensions();
+        let k = v.realsense(o, w, h)?;
         let d = v.depth(0)?;
         if (d.width, d.height) != (w, h) {
             return Err(DataError::invalid(
@@ -557,7 +563,10 @@ impl BagVideo {
                 ),
             ));
         }
-        v.intrinsics = v.intrinsics_from(o, w, h)?;
+        v.intrinsics = match k {
+            Some(k) => k,
+            None => v.intrinsics_from(o, w, h)?,
+        };
         match (&o.world_frame, &o.camera_frame) {
             (Some(world), Some(camera)) => {
                 let tree = super::tf::Tree::of(v.bag.as_ref())?;
@@ -587,6 +596,85 @@ impl BagVideo {
             }
         }
         Ok(v)
+    }
+
+    /// A RealSense recording: its `Depth Units` (unless `--depth-unit`),
+    /// and, when depth is a stream of its own (RealSense tools record it
+    /// unaligned), the registration of depth to the colour camera. Returns
+    /// the colour intrinsics when it read them.
+    fn realsense(&mut self, o: &BagOptions, w: u32, h: u32) -> Result<Option<Intrinsics>> {
+        use super::realsense as rs;
+        if !rs::is_realsense(self.bag.as_ref()) {
+            return Ok(None);
+        }
+        let path = self.bag.path().to_path_buf();
+        if o.depth_unit.is_none() {
+            match rs::depth_units(self.bag.as_ref(), &self.choice.depth) {
+                Ok(Some((u, topic))) => {
+                    self.depth_unit = u;
+                    self.notes.push(format!(
+                        "Depth Units {} m per count, as recorded on {topic}",
+                        u as f32
+                    ));
+                }
+                Ok(None) => self.notes.push(
+                    "no Depth Units recorded: depth read as millimetres (--depth-unit to change)"
+                        .into(),
+                ),
+                Err(e) => return Err(DataError::invalid(&path, e)),
+            }
+        }
+        let (Some(dp), Some(cp)) = (
+            rs::stream_prefix(&self.choice.depth),
+            rs::stream_prefix(&self.choice.rgb),
+        ) else {
+            return Ok(None);
+        };
+        let dp = dp.to_string();
+        let cp = cp.to_string();
+        let info = format!("{dp}/info/camera_info");
+        let Some(conn) = self.bag.connections().iter().position(|c| c.topic == info) else {
+            return Err(DataError::invalid(
+                &path,
+                format!("{}: the depth stream is not registered to the colour camera, and there is no {info} to register it with", self.choice.depth),
+            ));
+        };
+        let m = *self
+            .bag
+            .messages()
+            .iter()
+            .find(|m| m.conn == conn)
+            .ok_or_else(|| DataError::invalid(&path, format!("{info}: no messages")))?;
+        let bytes = self.bag.read(&m)?;
+        let ci = msg::camera_info(&bytes, ser(self.bag.as_ref(), conn)?)
+            .map_err(|e| DataError::invalid(&path, format!("topic {info}: {e}")))?;
+        let [fx, _, cx, _, fy, cy, ..] = ci.k;
+        if !(fx > 0.0 && fy > 0.0 && ci.width > 0 && ci.height > 0) {
+            return Err(DataError::invalid(
+                &path,
+                format!("topic {info}: K has fx {fx}, fy {fy} for {}x{} frames; the depth camera cannot be registered", ci.width, ci.height),
+            ));
+        }
+        let t = rs::depth_to_colour(self.bag.as_ref(), &dp, &cp)
+            .map_err(|e| DataError::invalid(&path, e))?;
+        let colour = self.intrinsics_from(o, w, h)?;
+        self.register = Some(rs::Registration {
+            depth: Intrinsics {
+                fx,
+                fy,
+                cx,
+                cy,
+                width: ci.width,
+                height: ci.height,
+            },
+            colour,
+            depth_to_colour: t,
+        });
+        self.notes.push(format!(
+            "depth ({dp}, {}x{}) registered to the colour camera ({cp}, {w}x{h}) with the recorded extrinsics: nearest depth per colour pixel",
+            ci.width, ci.height
+        ));
+        Ok(Some(colour))
     }
 
     fn intrinsics_from(&mut self, o: &BagOptions, w: u32, h: u32) -> Result<Intrinsics> {
@@ -747,6 +835,10 @@ impl Video for BagVideo {
             images::depth(&i, self.depth_unit)
         }
         .map_err(|e| self.bad(topic, t, e))?;
+        let d = match &self.register {
+            Some(r) => r.apply(&d).map_err(|e| self.bad(topic, t, e))?,
+            None => d,
+        };
         let d = match &self.remap {
             Some(r) if (d.width, d.height) == (r.width, r.height) => r.depth(&d),
             _ => d,
