@@ -152,6 +152,27 @@ pub fn latched_qos() -> QosPolicies {
         .build()
 }
 
+/// Below this, the kernel's default UDP receive buffer loses large images.
+pub const SOCKET_BUFFER: u64 = 4 << 20;
+
+/// A note when the kernel's default UDP receive buffer is small: RustDDS
+/// opens its sockets with the default, and an image larger than the
+/// buffer arriving while the receiver is busy is lost whole (at 320×240,
+/// 35 % of colour frames with Linux's 208 KiB default; none with 4 MiB).
+pub fn socket_buffer_note() -> Option<String> {
+    let now: u64 = std::fs::read_to_string("/proc/sys/net/core/rmem_default")
+        .ok()?
+        .trim()
+        .parse()
+        .ok()?;
+    (now < SOCKET_BUFFER).then(|| {
+        format!(
+            "the kernel's default socket receive buffer is {} KiB, so large images can be lost in bursts; raise it as for any DDS with large messages: sudo sysctl -w net.core.rmem_max={SOCKET_BUFFER} net.core.rmem_default={SOCKET_BUFFER}",
+            now / 1024
+        )
+    })
+}
+
 /// A DDS participant in one ROS 2 domain.
 pub struct Node {
     dp: DomainParticipant,

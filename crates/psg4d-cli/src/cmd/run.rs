@@ -198,6 +198,9 @@ fn live(
         None => psg4d_ros2::Node::domain_from_env()?,
     };
     let node = psg4d_ros2::Node::new(domain)?;
+    if let Some(note) = psg4d_ros2::socket_buffer_note() {
+        eprintln!("note: ros2: {note}");
+    }
     eprintln!(
         "ros2: domain {domain}; colour {} ({}), depth {} ({}), camera info {}; publishing {}",
         opts.rgb_topic,
