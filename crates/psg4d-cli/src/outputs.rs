@@ -12,6 +12,9 @@ use psg4d_data::Video;
 use psg4d_model::pipeline::{Online, WindowGraph};
 use std::collections::BTreeMap;
 
+/// The frame id of frame `t`'s images.
+pub type FrameIdOf<'a> = Box<dyn Fn(&dyn Video, u32) -> String + 'a>;
+
 /// Where the results go.
 pub struct Results<'a> {
     /// Live publishers (`--source ros2`).
@@ -21,7 +24,7 @@ pub struct Results<'a> {
     pub vocab: psg4d_core::Vocabulary,
     /// The frame id of the source's images (`None`: the recording's own
     /// or [`results::FRAME_ID`]).
-    pub frame_id: Box<dyn Fn(&dyn Video, u32) -> String + 'a>,
+    pub frame_id: FrameIdOf<'a>,
     /// Entities published so far: id → (category, score).
     known: BTreeMap<u32, (String, f32)>,
     last_stamp: i64,
@@ -84,9 +87,9 @@ impl Observer for Results<'_> {
         let depth = video.depth(t)?;
         let k = video.camera(t)?.intrinsics;
         let now = online.seen();
-        let changed = now.iter().any(|(id, cat, _, _)| {
-            self.known.get(id).map(|(c, _)| c) != Some(cat)
-        });
+        let changed = now
+            .iter()
+            .any(|(id, cat, _, _)| self.known.get(id).map(|(c, _)| c) != Some(cat));
         for (id, cat, score, _) in now {
             self.known.insert(*id, (cat.clone(), *score));
         }

@@ -63,7 +63,11 @@ pub struct RawDecoder;
 
 impl Decode<Raw> for RawDecoder {
     type Error = RawError;
-    fn decode_bytes(self, b: &[u8], enc: RepresentationIdentifier) -> std::result::Result<Raw, RawError> {
+    fn decode_bytes(
+        self,
+        b: &[u8],
+        enc: RepresentationIdentifier,
+    ) -> std::result::Result<Raw, RawError> {
         let mut v = Vec::with_capacity(b.len() + 4);
         v.extend_from_slice(&enc.to_bytes());
         v.extend_from_slice(&[0, 0]);
@@ -76,7 +80,10 @@ impl DeserializerAdapter<Raw> for RawAdapter {
     type Error = RawError;
     type Decoded = Raw;
     fn supported_encodings() -> &'static [RepresentationIdentifier] {
-        &[RepresentationIdentifier::CDR_LE, RepresentationIdentifier::CDR_BE]
+        &[
+            RepresentationIdentifier::CDR_LE,
+            RepresentationIdentifier::CDR_BE,
+        ]
     }
     fn transform_decoded(d: Raw) -> Raw {
         d
@@ -250,9 +257,15 @@ mod tests {
 
     #[test]
     fn ros_names_map_to_dds_names() {
-        assert_eq!(dds_topic("/camera/color/image_raw"), "rt/camera/color/image_raw");
+        assert_eq!(
+            dds_topic("/camera/color/image_raw"),
+            "rt/camera/color/image_raw"
+        );
         assert_eq!(dds_topic("psg4d/action"), "rt/psg4d/action");
-        assert_eq!(dds_type("sensor_msgs/msg/Image"), "sensor_msgs::msg::dds_::Image_");
+        assert_eq!(
+            dds_type("sensor_msgs/msg/Image"),
+            "sensor_msgs::msg::dds_::Image_"
+        );
         assert_eq!(
             dds_type("visualization_msgs/msg/MarkerArray"),
             "visualization_msgs::msg::dds_::MarkerArray_"

@@ -181,7 +181,10 @@ pub struct LiveSource {
     no_info_since: Option<Instant>,
 }
 
-fn drain(reader: &mut RawReader, mut push: impl FnMut(std::result::Result<Vec<u8>, String>)) -> bool {
+fn drain(
+    reader: &mut RawReader,
+    mut push: impl FnMut(std::result::Result<Vec<u8>, String>),
+) -> bool {
     let mut any = false;
     loop {
         match reader.take_next_sample() {
@@ -276,7 +279,11 @@ impl LiveSource {
                                     if st.first_stamps.len() < 16 {
                                         st.first_stamps.push(stamp);
                                     }
-                                    st.colour.push_back(Msg { stamp, bytes, at: now });
+                                    st.colour.push_back(Msg {
+                                        stamp,
+                                        bytes,
+                                        at: now,
+                                    });
                                     while st.colour.len() > cap {
                                         st.discard_colour(0, tol);
                                     }
@@ -284,7 +291,14 @@ impl LiveSource {
                                 1 => {
                                     // Kept in stamp order, whatever the arrival order.
                                     let at = st.depth.partition_point(|d| d.stamp <= stamp);
-                                    st.depth.insert(at, Msg { stamp, bytes, at: now });
+                                    st.depth.insert(
+                                        at,
+                                        Msg {
+                                            stamp,
+                                            bytes,
+                                            at: now,
+                                        },
+                                    );
                                     while st.depth.len() > 2 * cap {
                                         st.depth.pop_front();
                                         st.counts.depth_unused += 1;
@@ -315,7 +329,11 @@ impl LiveSource {
 
     /// The counts so far.
     pub fn counts(&self) -> Counts {
-        self.shared.0.lock().unwrap_or_else(|p| p.into_inner()).counts
+        self.shared
+            .0
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .counts
     }
 
     /// The first errors seen (bad messages), for the report.
@@ -402,7 +420,8 @@ impl LiveSource {
                     Some(Remap::new(&k, &d))
                 }
                 Err(e) => {
-                    self.notes.push(format!("{topic}: {e}; frames are used as received"));
+                    self.notes
+                        .push(format!("{topic}: {e}; frames are used as received"));
                     None
                 }
             };
@@ -413,7 +432,12 @@ impl LiveSource {
         Ok(Some(out))
     }
 
-    fn decode(&mut self, c: Msg, d: Msg, info: Option<Vec<u8>>) -> Result<std::result::Result<Option<LiveFrame>, String>> {
+    fn decode(
+        &mut self,
+        c: Msg,
+        d: Msg,
+        info: Option<Vec<u8>>,
+    ) -> Result<std::result::Result<Option<LiveFrame>, String>> {
         let (rt, dt) = (self.opts.rgb_topic.clone(), self.opts.depth_topic.clone());
         let rgb = if image_type(&rt).ends_with("CompressedImage") {
             msg::compressed_image(&c.bytes, Serialization::Cdr)
@@ -511,7 +535,10 @@ impl LiveSource {
                 drop(st);
                 match self.decode(c, d, info)? {
                     Ok(Some(f)) => {
-                        lock.lock().unwrap_or_else(|p| p.into_inner()).counts.processed += 1;
+                        lock.lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .counts
+                            .processed += 1;
                         self.no_info_since = None;
                         return Ok(Some(f));
                     }
@@ -546,7 +573,12 @@ impl LiveSource {
 
     /// Colour messages received and not yet processed or discarded.
     pub fn pending(&self) -> usize {
-        self.shared.0.lock().unwrap_or_else(|p| p.into_inner()).colour.len()
+        self.shared
+            .0
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .colour
+            .len()
     }
 }
 

@@ -28,10 +28,7 @@ impl Publishers {
 
     /// Messages sent on `out`'s topic.
     pub fn sent(&self, out: Out) -> u64 {
-        self.writers
-            .iter()
-            .find(|w| w.0 == out)
-            .map_or(0, |w| w.2)
+        self.writers.iter().find(|w| w.0 == out).map_or(0, |w| w.2)
     }
 }
 

@@ -7,9 +7,9 @@
 
 use crate::args::{parse_seconds, RunArgs};
 use crate::outputs::Results;
-use psg4d_data::ros::results::McapOut;
 use anyhow::{bail, Result};
 use psg4d_agent::Bridge;
+use psg4d_data::ros::results::McapOut;
 use psg4d_data::stream::{StreamEnd, StreamVideo};
 use psg4d_data::Video;
 use std::process::ExitCode;
@@ -255,7 +255,9 @@ fn live(
     });
     obs.on_published = Some(Box::new(|t| {
         if let Some(r) = received.borrow().iter().find(|r| r.0 == t) {
-            latencies.borrow_mut().push(r.1.elapsed().as_secs_f64() * 1e3);
+            latencies
+                .borrow_mut()
+                .push(r.1.elapsed().as_secs_f64() * 1e3);
         }
     }));
     let mut failure = None;

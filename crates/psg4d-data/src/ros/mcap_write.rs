@@ -291,7 +291,12 @@ pub mod cdr {
                 s.u32(v as u32);
             }
             s.align(8);
-            for v in m.position.iter().chain(&[0.0, 0.0, 0.0, 1.0]).chain(&m.scale) {
+            for v in m
+                .position
+                .iter()
+                .chain(&[0.0, 0.0, 0.0, 1.0])
+                .chain(&m.scale)
+            {
                 s.0.extend_from_slice(&v.to_le_bytes());
             }
             for v in m.color {

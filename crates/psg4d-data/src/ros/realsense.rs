@@ -25,7 +25,9 @@ use psg4d_geometry::{Intrinsics, Mat4};
 
 /// Whether `bag` has RealSense's topic layout.
 pub fn is_realsense(bag: &dyn Bag) -> bool {
-    bag.connections().iter().any(|c| c.topic.starts_with("/device_0/sensor_"))
+    bag.connections()
+        .iter()
+        .any(|c| c.topic.starts_with("/device_0/sensor_"))
 }
 
 /// `/device_0/sensor_<n>/<S>` of a stream's `…/image/data` topic.
@@ -76,9 +78,10 @@ pub fn depth_units(bag: &dyn Bag, depth_topic: &str) -> Result<Option<(f64, Stri
             continue;
         }
         let value = d.string("value").map_err(|e| format!("{property}: {e}"))?;
-        let v: f64 = value.trim().parse().map_err(|_| {
-            format!("{property}: Depth Units {value:?}: expected metres per count")
-        })?;
+        let v: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| format!("{property}: Depth Units {value:?}: expected metres per count"))?;
         return check_unit(v, &property).map(|v| Some((v, property)));
     }
     Ok(None)
@@ -88,7 +91,9 @@ fn check_unit(v: f64, topic: &str) -> Result<f64, String> {
     if v.is_finite() && v > 0.0 && v < 1.0 {
         Ok(v)
     } else {
-        Err(format!("{topic}: Depth Units {v}: expected metres per count in (0, 1)"))
+        Err(format!(
+            "{topic}: Depth Units {v}: expected metres per count in (0, 1)"
+        ))
     }
 }
 
@@ -126,7 +131,11 @@ pub fn extrinsics(bag: &dyn Bag, prefix: &str) -> Result<Vec<(String, Mat4)>, St
 
 /// Depth camera → colour camera, from both streams' extrinsics to a
 /// common reference.
-pub fn depth_to_colour(bag: &dyn Bag, depth_prefix: &str, colour_prefix: &str) -> Result<Mat4, String> {
+pub fn depth_to_colour(
+    bag: &dyn Bag,
+    depth_prefix: &str,
+    colour_prefix: &str,
+) -> Result<Mat4, String> {
     let d = extrinsics(bag, depth_prefix)?;
     let c = extrinsics(bag, colour_prefix)?;
     for (r, td) in &d {
@@ -170,7 +179,8 @@ impl Registration {
                     continue;
                 }
                 let p = self.depth.back_project(u as f64, v as f64, z as f64);
-                let q = [0, 1, 2].map(|i| m[i][0] * p[0] + m[i][1] * p[1] + m[i][2] * p[2] + m[i][3]);
+                let q =
+                    [0, 1, 2].map(|i| m[i][0] * p[0] + m[i][1] * p[1] + m[i][2] * p[2] + m[i][3]);
                 if q[2] <= 0.0 {
                     continue;
                 }
@@ -214,7 +224,20 @@ mod tests {
         let d = DepthMap {
             width: 4,
             height: 3,
-            metres: vec![1.0, 0.0, 2.0, 3.0, 1.5, f32::NAN, 2.5, 0.5, 1.0, 1.0, 4.0, 0.25],
+            metres: vec![
+                1.0,
+                0.0,
+                2.0,
+                3.0,
+                1.5,
+                f32::NAN,
+                2.5,
+                0.5,
+                1.0,
+                1.0,
+                4.0,
+                0.25,
+            ],
         };
         let r = Registration {
             depth: k(3.0, 4, 3),

@@ -157,7 +157,13 @@ pub fn panoptic_image(
         .flat_map(|v| v.to_le_bytes())
         .collect();
     Ok(cdr::image(
-        stamp_ns, frame_id, width, height, "16UC1", width * 2, &bytes,
+        stamp_ns,
+        frame_id,
+        width,
+        height,
+        "16UC1",
+        width * 2,
+        &bytes,
     ))
 }
 
