@@ -256,6 +256,8 @@ fn targets(root: &Path) -> Vec<Target<'static>> {
             "ros1_lz4.bag",
             "bag",
         ),
+        // RealSense's layout: Depth Units, extrinsics, registration.
+        ("RealSense bag (unaligned depth)", "realsense.bag", "bag"),
     ] {
         let f = file(&format!("r_{}.{ext}", name.len()));
         out.push(Target {
@@ -408,7 +410,7 @@ fn mutated_files_never_panic() {
 #[ignore = "10^6 cases; run by hand (see the file's docs)"]
 fn fuzz_long() {
     let _one_at_a_time = crate::serial();
-    let targets = 11;
+    let targets = 12;
     let (out, took) = fuzz(1_000_000usize.div_ceil(targets), 0x10_0000);
     report(&out, took);
 }

@@ -352,3 +352,43 @@ fn a_recording_converts_to_the_native_folder_and_resumes() {
         ])
     );
 }
+
+/// RealSense Viewer's layout (depth from its own 28×21 camera, a shifted
+/// colour camera, 0.5 mm units): the depth comes back registered to the
+/// colour camera, close to the native video's own registered depth
+/// wherever a depth pixel lands (the exact per-pixel check against numpy
+/// is `tools/ros/test_bags.py`).
+#[test]
+fn realsense_depth_is_registered_to_the_colour_camera() {
+    let n = native();
+    let b = bag("realsense.bag");
+    assert_eq!(
+        b.notes,
+        vec![
+            "Depth Units 0.0005 m per count, as recorded on /device_0/sensor_0/option/Depth Units/value".to_string(),
+            "depth (/device_0/sensor_0/Depth_0, 28x21) registered to the colour camera (/device_0/sensor_1/Color_0, 32x24) with the recorded extrinsics: nearest depth per colour pixel".to_string(),
+        ]
+    );
+    assert_eq!(b.size(), n.size());
+    assert_eq!(b.choice.rgb, "/device_0/sensor_1/Color_0/image/data");
+    assert_eq!(b.choice.depth, "/device_0/sensor_0/Depth_0/image/data");
+    for t in 0..3 {
+        let (want, got) = (n.depth(t).unwrap(), b.depth(t).unwrap());
+        assert_eq!((got.width, got.height), (32, 24));
+        let (mut both, mut close, mut had) = (0, 0, 0);
+        for (w, g) in want.metres.iter().zip(&got.metres) {
+            had += (*w > 0.0) as usize;
+            if *w > 0.0 && *g > 0.0 {
+                both += 1;
+                // Within the 0.5 mm quantisation, or an edge pixel where
+                // a nearer surface moved over by the shift won.
+                close += ((w - g).abs() <= 0.00051) as usize;
+            }
+        }
+        assert!(
+            both * 2 > had,
+            "frame {t}: {both} of {had} pixels have depth"
+        );
+        assert!(close * 10 >= both * 9, "frame {t}: {close} of {both} close");
+    }
+}
