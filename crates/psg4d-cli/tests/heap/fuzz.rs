@@ -410,7 +410,7 @@ fn mutated_files_never_panic() {
 #[ignore = "10^6 cases; run by hand (see the file's docs)"]
 fn fuzz_long() {
     let _one_at_a_time = crate::serial();
-    let targets = 12;
+    let targets = 18;
     let (out, took) = fuzz(1_000_000usize.div_ceil(targets), 0x10_0000);
     report(&out, took);
 }
