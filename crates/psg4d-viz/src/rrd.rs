@@ -157,6 +157,17 @@ pub fn write_recording(
     let rec = rerun::RecordingStreamBuilder::new(app)
         .save(&partial)
         .map_err(|e| werr(e.to_string()))?;
+    if let Err(e) = layout().send(
+        &rec,
+        rerun::blueprint::BlueprintActivation {
+            make_active: true,
+            make_default: true,
+        },
+    ) {
+        drop(rec);
+        std::fs::remove_file(&partial).ok();
+        return Err(werr(format!("blueprint: {e}")));
+    }
     let summary = match log_all(&rec, video, g, opts) {
         Ok(s) => s,
         Err(e) => {
@@ -170,6 +181,38 @@ pub fn write_recording(
     drop(rec);
     std::fs::rename(&partial, out).map_err(|e| werr(e.to_string()))?;
     Ok(summary)
+}
+
+/// The viewer layout stored first in the recording: one large 3D view
+/// (the cloud, the tracks and the camera with its image), beside it the
+/// camera's image (colour with the panoptic overlay) above one timeline
+/// of every relation. Without it the viewer's defaults give each relation
+/// its own small plot and a thumbnail-sized 3D view.
+pub fn layout() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView, Vertical};
+    Blueprint::new(
+        Horizontal::new([
+            Spatial3DView::new("scene")
+                .with_origin("world")
+                .with_contents(["+ /world/**", "- /world/camera/image/depth"])
+                .into(),
+            Vertical::new([
+                Spatial2DView::new("camera")
+                    .with_origin("world/camera/image")
+                    .with_contents(["+ $origin/rgb", "+ $origin/panoptic"])
+                    .into(),
+                TimeSeriesView::new("relations")
+                    .with_origin("relations/timeline")
+                    .with_contents(["+ $origin/**"])
+                    .into(),
+            ])
+            .with_row_shares([0.55, 0.45])
+            .into(),
+        ])
+        .with_column_shares([0.62, 0.38]),
+    )
+    .with_auto_views(false)
+    .with_auto_layout(false)
 }
 
 fn log_all(
