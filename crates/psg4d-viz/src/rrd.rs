@@ -189,12 +189,18 @@ pub fn write_recording(
 /// of every relation. Without it the viewer's defaults give each relation
 /// its own small plot and a thumbnail-sized 3D view.
 pub fn layout() -> rerun::blueprint::Blueprint {
-    use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView, Vertical};
+    use rerun::blueprint::{
+        Blueprint, Horizontal, Spatial2DView, Spatial3DView, TimeSeriesView, Vertical,
+    };
     Blueprint::new(
         Horizontal::new([
             Spatial3DView::new("scene")
                 .with_origin("world")
-                .with_contents(["+ /world/**", "- /world/camera/image/depth"])
+                .with_contents([
+                    "+ /world/**",
+                    "- /world/camera/image/depth",
+                    "- /world/camera/image/panoptic",
+                ])
                 .into(),
             Vertical::new([
                 Spatial2DView::new("camera")
