@@ -22,6 +22,7 @@ fn stage1_configs_reproduce_the_committed_models() {
         ("demo", 31),
         ("hoi", 20),
         ("gta_rgbd_320", 31),
+        ("gta_rgbd_320_v2", 31),
     ] {
         let path = root().join(format!("configs/{model}.json"));
         let f = config_file::read(&path).unwrap();
@@ -89,6 +90,7 @@ fn every_shipped_model_has_exactly_one_config_file() {
             "demo",
             "gta_cloud_160",
             "gta_rgbd_320",
+            "gta_rgbd_320_v2",
             "hoi",
             "hoi_cloud_160",
             "hoi_rgbd_160",
