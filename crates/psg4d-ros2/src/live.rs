@@ -9,7 +9,7 @@
 
 use crate::{Node, RawReader, Result, Ros2Error};
 use psg4d_data::frame::{Camera, DepthMap, PanopticMap, RgbImage};
-use psg4d_data::ros::undistort::{Distortion, Remap};
+use psg4d_data::ros::undistort::Remap;
 use psg4d_data::ros::{images, leading_stamp, msg, Serialization};
 use psg4d_data::Video;
 use psg4d_geometry::Intrinsics;
@@ -387,45 +387,10 @@ impl LiveSource {
             let topic = self.opts.info();
             let ci = msg::camera_info(bytes, Serialization::Cdr)
                 .map_err(|e| Ros2Error::Input(format!("{topic}: {e}")))?;
-            let [fx, _, cx, _, fy, cy, ..] = ci.k;
-            if !(fx > 0.0 && fy > 0.0) {
-                return Err(Ros2Error::Input(format!(
-                    "{topic}: K has fx {fx}, fy {fy}; an uncalibrated camera? give --intrinsics fx,fy,cx,cy"
-                )));
-            }
-            let (sx, sy) = if ci.width > 0 && ci.height > 0 && (ci.width, ci.height) != (w, h) {
-                self.notes.push(format!(
-                    "{topic} is for {}x{} frames, the images are {w}x{h}: intrinsics scaled",
-                    ci.width, ci.height
-                ));
-                (w as f64 / ci.width as f64, h as f64 / ci.height as f64)
-            } else {
-                (1.0, 1.0)
-            };
-            let k = Intrinsics {
-                fx: fx * sx,
-                fy: fy * sy,
-                cx: cx * sx,
-                cy: cy * sy,
-                width: w,
-                height: h,
-            };
-            let remap = match Distortion::from_camera_info(&ci.distortion_model, &ci.d) {
-                Ok(None) => None,
-                Ok(Some(d)) => {
-                    self.notes.push(format!(
-                        "{topic}: distortion {:?} {:?}; frames are undistorted to the same K",
-                        ci.distortion_model, ci.d
-                    ));
-                    Some(Remap::new(&k, &d))
-                }
-                Err(e) => {
-                    self.notes
-                        .push(format!("{topic}: {e}; frames are used as received"));
-                    None
-                }
-            };
-            (k, remap)
+            let cam = psg4d_data::ros::video::camera_of(&ci, &topic, w, h, "received")
+                .map_err(Ros2Error::Input)?;
+            self.notes.extend(cam.notes);
+            (cam.intrinsics, cam.remap)
         };
         let out = k.0;
         self.remap = Some(k);

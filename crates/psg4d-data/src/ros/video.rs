@@ -371,6 +371,72 @@ pub struct Pairing {
     pub out_of_order: usize,
 }
 
+/// A colour camera as its `CameraInfo` describes it for `w`×`h` images.
+pub struct CameraOf {
+    pub intrinsics: Intrinsics,
+    /// Set when the info has `plumb_bob` or `rational_polynomial`
+    /// distortion with non-zero coefficients.
+    pub remap: Option<super::undistort::Remap>,
+    /// What was noticed (intrinsics scaled, frames undistorted or not).
+    pub notes: Vec<String>,
+}
+
+/// `ci`'s intrinsics, scaled when it is for another image size, and the
+/// undistortion its model calls for; `as_is` names how frames are used
+/// when the model is not one psg4d undistorts ("recorded", "received").
+/// Shared by recordings and live topics.
+pub fn camera_of(
+    ci: &msg::CameraInfo,
+    topic: &str,
+    w: u32,
+    h: u32,
+    as_is: &str,
+) -> std::result::Result<CameraOf, String> {
+    let [fx, _, cx, _, fy, cy, ..] = ci.k;
+    if !(fx > 0.0 && fy > 0.0) {
+        return Err(format!(
+            "topic {topic}: K has fx {fx}, fy {fy}; an uncalibrated camera? give --intrinsics fx,fy,cx,cy"
+        ));
+    }
+    let mut notes = Vec::new();
+    let (sx, sy) = if ci.width > 0 && ci.height > 0 && (ci.width, ci.height) != (w, h) {
+        notes.push(format!(
+            "{topic} is for {}x{} frames, the images are {w}x{h}: intrinsics scaled",
+            ci.width, ci.height
+        ));
+        (w as f64 / ci.width as f64, h as f64 / ci.height as f64)
+    } else {
+        (1.0, 1.0)
+    };
+    let k = Intrinsics {
+        fx: fx * sx,
+        fy: fy * sy,
+        cx: cx * sx,
+        cy: cy * sy,
+        width: w,
+        height: h,
+    };
+    let remap = match super::undistort::Distortion::from_camera_info(&ci.distortion_model, &ci.d) {
+        Ok(None) => None,
+        Ok(Some(d)) => {
+            notes.push(format!(
+                "{topic}: distortion {:?} {:?}; frames are undistorted to the same K (colour bilinear, depth nearest)",
+                ci.distortion_model, ci.d
+            ));
+            Some(super::undistort::Remap::new(&k, &d))
+        }
+        Err(e) => {
+            notes.push(format!("{topic}: {e}; frames are used as {as_is}"));
+            None
+        }
+    };
+    Ok(CameraOf {
+        intrinsics: k,
+        remap,
+        notes,
+    })
+}
+
 /// A recording read as a video.
 pub struct BagVideo {
     bag: Box<dyn Bag>,
@@ -717,43 +783,11 @@ impl BagVideo {
         let bytes = self.bag.read(&m)?;
         let ci = msg::camera_info(&bytes, s)
             .map_err(|e| DataError::invalid(self.bag.path(), format!("topic {topic}: {e}")))?;
-        let [fx, _, cx, _, fy, cy, ..] = ci.k;
-        if !(fx > 0.0 && fy > 0.0) {
-            return Err(DataError::invalid(
-                self.bag.path(),
-                format!("topic {topic}: K has fx {fx}, fy {fy}; an uncalibrated camera? give --intrinsics fx,fy,cx,cy"),
-            ));
-        }
-        let (sx, sy) = if ci.width > 0 && ci.height > 0 && (ci.width, ci.height) != (w, h) {
-            self.notes.push(format!(
-                "{topic} is for {}x{} frames, the images are {w}x{h}: intrinsics scaled",
-                ci.width, ci.height
-            ));
-            (w as f64 / ci.width as f64, h as f64 / ci.height as f64)
-        } else {
-            (1.0, 1.0)
-        };
-        let k = Intrinsics {
-            fx: fx * sx,
-            fy: fy * sy,
-            cx: cx * sx,
-            cy: cy * sy,
-            width: w,
-            height: h,
-        };
-        match super::undistort::Distortion::from_camera_info(&ci.distortion_model, &ci.d) {
-            Ok(None) => {}
-            Ok(Some(d)) => {
-                self.remap = Some(super::undistort::Remap::new(&k, &d));
-                self.notes.push(format!(
-                    "{topic}: distortion {:?} {:?}; frames are undistorted to the same K (colour bilinear, depth nearest)",
-                    ci.distortion_model, ci.d
-                ));
-            }
-            Err(e) => self
-                .notes
-                .push(format!("{topic}: {e}; frames are used as recorded")),
-        }
+        let cam = camera_of(&ci, &topic, w, h, "recorded")
+            .map_err(|e| DataError::invalid(self.bag.path(), e))?;
+        self.notes.extend(cam.notes);
+        self.remap = cam.remap;
+        let k = cam.intrinsics;
         Ok(k)
     }
 
