@@ -750,6 +750,35 @@ mod tests {
         assert_eq!(out[0].entity.tube.frames(), &[6, 7, 8, 9, 10]);
     }
 
+    #[test]
+    fn at_gives_each_track_seen_in_a_frame_with_its_mask() {
+        let mut tr = Tracker::new(TrackerConfig::default());
+        tr.step(0, vec![seg(2, "cup", 0.9, [1.0, 0.0])]);
+        tr.step(
+            1,
+            vec![
+                seg(3, "cup", 0.7, [1.0, 0.0]),
+                seg(30, "bottle", 0.8, [0.0, 1.0]),
+            ],
+        );
+        tr.step(2, vec![seg(31, "bottle", 0.8, [0.0, 1.0])]);
+        let at0: Vec<(u32, String)> = tr.at(0).into_iter().map(|x| (x.0, x.1)).collect();
+        assert_eq!(at0, vec![(1, "cup".to_string())]);
+        let at1 = tr.at(1);
+        assert_eq!(
+            at1.iter().map(|x| (x.0, x.1.as_str())).collect::<Vec<_>>(),
+            vec![(1, "cup"), (2, "bottle")]
+        );
+        // The cup's running mean score over frames 0 and 1; its mask at 1.
+        assert!((at1[0].2 - 0.8).abs() < 1e-6, "{}", at1[0].2);
+        assert_eq!(at1[0].3, square(3));
+        assert_eq!(at1[1].3, square(30));
+        assert_eq!(tr.at(2).iter().map(|x| x.0).collect::<Vec<_>>(), vec![2]);
+        assert!(tr.at(3).is_empty());
+        tr.prune(2);
+        assert!(tr.at(1).is_empty(), "pruned frames are gone");
+    }
+
     /// Every per-frame entry the tracker holds: tube frames, centroids,
     /// feature rows, and tracks.
     fn held(tr: &Tracker) -> (usize, usize) {
