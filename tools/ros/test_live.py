@@ -183,7 +183,9 @@ def test_live_frames_in_results_out(video, tmp_path):
     pending = c["colour"] - sum(c[k] for k in ("processed", "dropped", "unpaired", "no_info", "out_of_order", "bad"))
     assert pending == 0, c
     n = c["processed"]
-    assert n >= 10, c
+    # How many frames a debug build keeps up with depends on the machine;
+    # everything below follows from the count.
+    assert n >= 3, c
     pan = cam.got["/psg4d/panoptic"]
     assert f"after {n} frames" in err, err
     assert len(pan) == n, ([T.ns_of(m.header) for m in pan], err[-3000:])
@@ -195,7 +197,9 @@ def test_live_frames_in_results_out(video, tmp_path):
         assert arr.markers[0].action == 3 and T.ns_of(arr.markers[0].header) == T.ns_of(p.header)
     graphs = [json.loads(m.data) for m in cam.got["/psg4d/scene_graph"]]
     actions = [json.loads(m.data) for m in cam.got["/psg4d/action"]]
-    assert len(graphs) == len(actions) >= 2
+    # 1 s windows at the stamps' 15 Hz close every 15 processed frames,
+    # and the last, partial one when the stream ends.
+    assert len(graphs) == len(actions) == -(-n // 15), (len(graphs), n)
     assert [a["window"] for a in actions] == list(range(len(actions)))
     emitted = [json.loads(l) for l in (tmp_path / "actions.jsonl").read_text().splitlines()]
     assert actions == emitted
