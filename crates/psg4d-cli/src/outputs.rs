@@ -81,6 +81,10 @@ impl OutSink for Both<'_, '_> {
 
 impl Observer for Results<'_> {
     fn frame(&mut self, video: &dyn Video, t: u32, online: &Online) -> Result<()> {
+        if self.live.is_none() && self.record.is_none() {
+            // Nowhere to send: decode and encode nothing.
+            return Ok(());
+        }
         let stamp = results::stamp(video, t);
         self.last_stamp = self.last_stamp.max(stamp);
         let frame_id = (self.frame_id)(video, t);
@@ -126,6 +130,9 @@ impl Observer for Results<'_> {
     }
 
     fn window(&mut self, wg: &WindowGraph, action: &psg4d_agent::ActionOut) -> Result<()> {
+        if self.live.is_none() && self.record.is_none() {
+            return Ok(());
+        }
         let stamp = self.last_stamp;
         let text = results::graph_json(&wg.graph)?;
         self.send(Out::SceneGraph, stamp, &cdr::string(&text))?;

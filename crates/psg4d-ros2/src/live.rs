@@ -404,22 +404,18 @@ impl LiveSource {
         info: Option<Vec<u8>>,
     ) -> Result<std::result::Result<Option<LiveFrame>, String>> {
         let (rt, dt) = (self.opts.rgb_topic.clone(), self.opts.depth_topic.clone());
+        // One parse gives both the pixels and the header's frame id.
         let rgb = if image_type(&rt).ends_with("CompressedImage") {
             msg::compressed_image(&c.bytes, Serialization::Cdr)
-                .and_then(|m| images::compressed_colour(&m))
+                .and_then(|m| Ok((images::compressed_colour(&m)?, m.header.frame_id)))
         } else {
-            msg::image(&c.bytes, Serialization::Cdr).and_then(|m| images::colour(&m))
+            msg::image(&c.bytes, Serialization::Cdr)
+                .and_then(|m| Ok((images::colour(&m)?, m.header.frame_id)))
         };
-        let rgb = match rgb {
+        let (rgb, frame_id) = match rgb {
             Ok(r) => r,
             Err(e) => return Ok(Err(format!("{rt}: {e}"))),
         };
-        let frame_id = msg::image(&c.bytes, Serialization::Cdr)
-            .map(|m| m.header.frame_id)
-            .or_else(|_| {
-                msg::compressed_image(&c.bytes, Serialization::Cdr).map(|m| m.header.frame_id)
-            })
-            .unwrap_or_default();
         let depth = if image_type(&dt).ends_with("CompressedImage") {
             msg::compressed_image(&d.bytes, Serialization::Cdr)
                 .and_then(|m| images::compressed_depth(&m, self.opts.depth_unit))
@@ -575,6 +571,15 @@ impl LiveVideo {
             fps,
             current: Mutex::new(None),
         }
+    }
+
+    /// The frame set last.
+    pub fn current(&self) -> Option<Arc<LiveFrame>> {
+        self.current
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .as_ref()
+            .map(|c| c.1.clone())
     }
 
     /// Makes `frame` frame `t`.

@@ -236,28 +236,25 @@ fn live(
     }
     let (w, h) = first.rgb.dimensions();
     let video = LiveVideo::new("ros2", (h, w), source.fps());
-    let first = Arc::new(first);
-    video.set(0, first.clone());
-    let frame_ids = std::cell::RefCell::new(vec![(0u32, first.frame_id.clone())]);
-    let received = std::cell::RefCell::new(vec![(0u32, first.received)]);
+    video.set(0, Arc::new(first));
     let latencies = std::cell::RefCell::new(Vec::<f64>::new());
     let record = recorder(a)?;
     let vocab = p.vocab.clone();
     let mut obs = Results::new(Some(&mut publishers), record, vocab);
-    obs.frame_id = Box::new(|_, t| {
-        frame_ids
-            .borrow()
-            .iter()
-            .find(|f| f.0 == t)
-            .map(|f| f.1.clone())
+    // The observer hears of frame t before frame t + 1 is waited for, so
+    // the video's current frame is the one being published.
+    obs.frame_id = Box::new(|_, _| {
+        video
+            .current()
+            .map(|f| f.frame_id.clone())
             .filter(|f| !f.is_empty())
             .unwrap_or_else(|| psg4d_data::ros::results::FRAME_ID.to_string())
     });
-    obs.on_published = Some(Box::new(|t| {
-        if let Some(r) = received.borrow().iter().find(|r| r.0 == t) {
+    obs.on_published = Some(Box::new(|_| {
+        if let Some(f) = video.current() {
             latencies
                 .borrow_mut()
-                .push(r.1.elapsed().as_secs_f64() * 1e3);
+                .push(f.received.elapsed().as_secs_f64() * 1e3);
         }
     }));
     let mut failure = None;
@@ -269,10 +266,6 @@ fn live(
             }
             match source.next(idle, idle) {
                 Ok(Some(f)) => {
-                    frame_ids.borrow_mut().retain(|x| x.0 + 1 >= t);
-                    frame_ids.borrow_mut().push((t, f.frame_id.clone()));
-                    received.borrow_mut().retain(|x| x.0 + 1 >= t);
-                    received.borrow_mut().push((t, f.received));
                     video.set(t, Arc::new(f));
                     None
                 }
