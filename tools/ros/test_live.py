@@ -224,6 +224,94 @@ def test_live_frames_in_results_out(video, tmp_path):
         assert m.header.frame_id == FRAME_ID
 
 
+def test_live_camera_poses_come_from_tf(video, tmp_path):
+    """With --world-frame and --camera-frame, each frame's camera pose is
+    composed from /tf_static (world -> base, latched, sent once before
+    psg4d starts) and /tf (base -> camera, one per frame at the frame's
+    stamp), and the recording's /psg4d/camera_pose holds it. Values are
+    exact in binary (half-turn about z, quarter-metre steps), so the poses
+    are compared exactly."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    intr, frames = video
+    frames = frames[:20]
+    domain = random.randrange(100, 200)
+    rec = tmp_path / "posed.mcap"
+    cam = Camera(domain)
+    tf_qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(100),
+                 Policy.Durability.Volatile)
+    tf = DataWriter(cam.dp, Topic(cam.dp, "rt/tf", T.TFMessage), qos=tf_qos)
+    tf_static = DataWriter(cam.dp, Topic(cam.dp, "rt/tf_static", T.TFMessage), qos=LATCHED)
+
+    def edge(ns, parent, child, xyz, q):
+        return T.TransformStamped(T.Header(T.stamp_of(ns), parent), child,
+                                  T.Transform(T.Vector3(*xyz), T.Quaternion(*q)))
+
+    tf_static.write(T.TFMessage([edge(0, "world", "base", (1.0, 2.0, 0.5), (0.0, 0.0, 1.0, 0.0))]))
+    proc = start(domain, tmp_path, "--record", rec, "--world-frame", "world", "--camera-frame", FRAME_ID)
+    wait_matched(cam, proc)
+    t0 = time.time()
+    while len(tf.get_matched_subscriptions()) == 0 or len(tf_static.get_matched_subscriptions()) == 0:
+        assert time.time() - t0 < 20, "psg4d's /tf readers were not discovered"
+        time.sleep(0.05)
+    want = {}
+    t0 = time.time()
+    for t, (rgb, depth) in enumerate(frames):
+        ns = STAMP0 + round(t * 1e9 / 15)
+        tf.write(T.TFMessage([edge(ns, "base", FRAME_ID, (0.25 * t, 0.0, 1.5), (0.0, 0.0, 0.0, 1.0))]))
+        # world <- base is a half turn about z: (x, y, z) -> (-x, -y, z).
+        want[ns] = (1.0 - 0.25 * t, 2.0, 2.0)
+        cam.send(ns, rgb, depth, intr)
+        cam.poll()
+        time.sleep(max(0.0, t0 + (t + 1) / 15 - time.time()))
+    err = finish(cam, proc)
+    c = counts(err)
+    n = c["processed"]
+    assert n >= 3, c
+    assert f", 0 without a camera pose in /tf ({len(frames) + 1} transform messages)" in err, err
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    poses = []
+    with Reader(rec) as r:
+        for conn, _, raw in r.messages():
+            if conn.topic == "/psg4d/camera_pose":
+                assert conn.msgtype == "geometry_msgs/msg/PoseStamped"
+                poses.append(store.deserialize_cdr(raw, conn.msgtype))
+    assert len(poses) == n, (len(poses), n)
+    for m in poses:
+        ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        p, q = m.pose.position, m.pose.orientation
+        assert m.header.frame_id == "world"
+        assert (p.x, p.y, p.z) == want[ns], (ns, p)
+        assert (q.x, q.y, q.z, q.w) == (0.0, 0.0, 1.0, 0.0), q
+
+
+def test_live_without_a_path_in_tf_is_an_error(video, tmp_path):
+    """Frames arrive, /tf never connects the frames asked for: psg4d counts
+    the frames and stops with an error naming the frames it has."""
+    intr, frames = video
+    domain = random.randrange(100, 200)
+    cam = Camera(domain)
+    tf_static = DataWriter(cam.dp, Topic(cam.dp, "rt/tf_static", T.TFMessage), qos=LATCHED)
+    tf_static.write(T.TFMessage([T.TransformStamped(
+        T.Header(T.stamp_of(0), "map"), "odom",
+        T.Transform(T.Vector3(0.0, 0.0, 0.0), T.Quaternion(0.0, 0.0, 0.0, 1.0)))]))
+    proc = start(domain, tmp_path, "--world-frame", "map", "--camera-frame", FRAME_ID, "--idle", "2s")
+    wait_matched(cam, proc)
+    t0 = time.time()
+    t = 0
+    while proc.poll() is None and time.time() - t0 < 60:
+        rgb, depth = frames[t % len(frames)]
+        cam.send(STAMP0 + round(t * 1e9 / 15), rgb, depth, intr)
+        t += 1
+        time.sleep(max(0.0, t0 + t / 15 - time.time()))
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 2, err  # psg4d's exit status for an error
+    assert ('error: --world-frame map --camera-frame cam_color_optical_frame: no path from "map" to '
+            '"cam_color_optical_frame" in /tf and /tf_static; the frames there are: map, odom '
+            '(after 2.0 s of frames; 1 transform messages received)') in err, err
+
+
 def test_live_garbage_and_floods_are_counted_not_fatal(video, tmp_path):
     """Messages that are not Images under Image's type name are counted
     as bad; a flood of 150 frames as fast as possible is bounded: the

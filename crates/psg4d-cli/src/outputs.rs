@@ -30,6 +30,8 @@ pub struct Results<'a> {
     last_stamp: i64,
     /// Each frame's receipt time (live), for the latency of its results.
     pub on_published: Option<Box<dyn FnMut(u32) + 'a>>,
+    /// `--world-frame`: the recording gets each frame's camera pose in it.
+    pub world_frame: Option<String>,
 }
 
 impl<'a> Results<'a> {
@@ -46,6 +48,7 @@ impl<'a> Results<'a> {
             known: BTreeMap::new(),
             last_stamp: 0,
             on_published: None,
+            world_frame: None,
         }
     }
 
@@ -89,7 +92,8 @@ impl Observer for Results<'_> {
         self.last_stamp = self.last_stamp.max(stamp);
         let frame_id = (self.frame_id)(video, t);
         let depth = video.depth(t)?;
-        let k = video.camera(t)?.intrinsics;
+        let cam = video.camera(t)?;
+        let k = cam.intrinsics;
         let now = online.seen();
         let changed = now
             .iter()
@@ -99,7 +103,9 @@ impl Observer for Results<'_> {
         }
         if self.record.is_some() {
             let rgb = video.rgb(t)?;
-            results::input_messages(&mut Both(self), stamp, &frame_id, &rgb, &depth, &k)?;
+            let world = self.world_frame.clone();
+            let pose = world.as_deref().map(|w| (w, &cam.camera_to_world));
+            results::input_messages(&mut Both(self), stamp, &frame_id, &rgb, &depth, &k, pose)?;
         }
         if changed || t == 0 {
             let info: Vec<InfoEntity> = self

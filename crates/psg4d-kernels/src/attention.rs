@@ -18,7 +18,8 @@ use candle_core::{CpuStorage, CustomOp3, DType, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 /// `(q, k, v)` → attention output, `heads` heads, with an optional
-/// additive mask `B×1×Q×S` carried by the op.
+/// additive mask `B×1×Q×S` (or `B×1×1×S`, one row of key weights for every
+/// query) carried by the op.
 struct AttentionOp {
     heads: usize,
     mask: Option<Tensor>,
@@ -41,7 +42,7 @@ fn run<T: Float>(
     q: &[T],
     k: &[T],
     v: &[T],
-    mask: Option<&[T]>,
+    mask: Option<(&[T], bool)>,
     (b, nq, ns, d, heads): (usize, usize, usize, usize, usize),
 ) -> Vec<T> {
     use super::conv::{matmul_to, Mat, Shared};
@@ -73,7 +74,11 @@ fn run<T: Float>(
             )
         };
         for (qi, row) in p.chunks_exact_mut(ns).enumerate() {
-            let m = mask.map(|m| &m[(bi * nq + qi) * ns..][..ns]);
+            // A mask per query row, or one row of keys for all queries.
+            let m = mask.map(|(m, rows)| match rows {
+                true => &m[(bi * nq + qi) * ns..][..ns],
+                false => &m[bi * ns..][..ns],
+            });
             match m {
                 Some(m) => {
                     for (x, &mj) in row.iter_mut().zip(m) {
@@ -179,14 +184,16 @@ impl CustomOp3 for AttentionOp {
         }
         let mask = match &self.mask {
             Some(m) => {
-                if m.dims() != [b, 1, nq, ns] {
+                let rows = m.dims() == [b, 1, nq, ns];
+                if !rows && m.dims() != [b, 1, 1, ns] {
                     candle_core::bail!(
-                        "{name}: mask {:?}, expected {:?}",
+                        "{name}: mask {:?}, expected {:?} or {:?}",
                         m.dims(),
-                        [b, 1, nq, ns]
+                        [b, 1, nq, ns],
+                        [b, 1, 1, ns]
                     );
                 }
-                Some(super::carried(m, s1)?)
+                Some((super::carried(m, s1)?, rows))
             }
             None => None,
         };
@@ -196,8 +203,8 @@ impl CustomOp3 for AttentionOp {
             (s1, l1),
             (s2, l2),
             (s3, l3),
-            |q, k, v| run(q, k, v, mask.as_ref().map(|m| m.0.as_slice()), sizes),
-            |q, k, v| run(q, k, v, mask.as_ref().map(|m| m.1.as_slice()), sizes),
+            |q, k, v| run(q, k, v, mask.as_ref().map(|(m, r)| (m.0.as_slice(), *r)), sizes),
+            |q, k, v| run(q, k, v, mask.as_ref().map(|(m, r)| (m.1.as_slice(), *r)), sizes),
         )?;
         Ok((out, Shape::from((b, nq, d))))
     }
@@ -205,7 +212,8 @@ impl CustomOp3 for AttentionOp {
 
 /// Attention of projected queries `q` (`B×Q×D`) over projected keys and
 /// values (`B×S×D`), `heads` heads, with an optional additive mask
-/// `B×1×Q×S`; `B×Q×D` before the output projection. Inference only.
+/// `B×1×Q×S` or `B×1×1×S`; `B×Q×D` before the output projection.
+/// Inference only.
 pub fn attention(
     q: &Tensor,
     k: &Tensor,

@@ -412,7 +412,9 @@ mod tests {
 
     /// With plain weights (inference) attention runs as one op: the values
     /// of the differentiable path to float rounding, with and without an
-    /// additive mask (some keys masked off with −1e4, as the decoder does).
+    /// additive mask (some keys masked off with −1e4 per query, as the
+    /// decoder does, or with −1e9 for all queries, as the relation model's
+    /// encoders do).
     #[test]
     fn inference_attention_equals_the_differentiable_path() {
         let dev = Device::Cpu;
@@ -432,7 +434,14 @@ mod tests {
                 .ge(0.3)
                 .unwrap();
             let mask = ((keep.to_dtype(dt).unwrap() - 1.0).unwrap() * 1e4).unwrap();
-            for m in [None, Some(&mask)] {
+            // A key mask shared by every query (the relation model's
+            // encoders): `B×1×1×S`, broadcast by the differentiable path.
+            let keys = Tensor::rand(0f64, 1.0, (2, 1, 1, 37), &dev)
+                .unwrap()
+                .ge(0.3)
+                .unwrap();
+            let key_mask = ((keys.to_dtype(dt).unwrap() - 1.0).unwrap() * 1e9).unwrap();
+            for m in [None, Some(&mask), Some(&key_mask)] {
                 let a = trained.forward(&q, &kv, &kv, m).unwrap();
                 let b = frozen.forward(&q, &kv, &kv, m).unwrap();
                 let diff = crate::kernels::testing::tensor_diff(&a, &b);

@@ -37,6 +37,9 @@ pub struct LiveOptions {
     /// Colour messages held while the pipeline is busy (depth: twice as
     /// many); older ones are dropped.
     pub queue: usize,
+    /// `(world, camera)` frames: each frame's camera pose is `camera`'s in
+    /// `world` from `/tf` and `/tf_static` at its stamp (identity without).
+    pub frames: Option<(String, String)>,
 }
 
 impl Default for LiveOptions {
@@ -50,6 +53,7 @@ impl Default for LiveOptions {
             depth_unit: 0.001,
             fps: None,
             queue: 4,
+            frames: None,
         }
     }
 }
@@ -93,6 +97,11 @@ pub struct Counts {
     pub bad: u64,
     /// Depth messages that paired no colour frame that was processed.
     pub depth_unused: u64,
+    /// `TFMessage`s received on `/tf` and `/tf_static`.
+    pub tf: u64,
+    /// Colour frames with no path from the world frame to the camera frame
+    /// in the transforms received so far.
+    pub no_tf: u64,
 }
 
 impl std::fmt::Display for Counts {
@@ -101,7 +110,15 @@ impl std::fmt::Display for Counts {
             f,
             "{} colour, {} depth, {} camera info received; {} frames processed, {} dropped (the pipeline was busy; the newest frame wins), {} without depth within the tolerance, {} before any CameraInfo, {} out of order, {} bad",
             self.colour, self.depth, self.info, self.processed, self.dropped, self.unpaired, self.no_info, self.out_of_order, self.bad
-        )
+        )?;
+        if self.tf > 0 || self.no_tf > 0 {
+            write!(
+                f,
+                ", {} without a camera pose in /tf ({} transform messages)",
+                self.no_tf, self.tf
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -122,9 +139,40 @@ struct State {
     last_colour: Option<i64>,
     /// Colour stamps seen first (for the frame rate).
     first_stamps: Vec<i64>,
+    /// `/tf` and `/tf_static`, the last [`TF_KEEP_NS`] of each edge.
+    tree: psg4d_data::ros::tf::Tree,
 }
 
+/// How much of each moving transform a live run keeps (10 s).
+pub const TF_KEEP_NS: i64 = 10_000_000_000;
+/// How long a frame waits for `/tf` to reach its stamp before the newest
+/// older transform is taken (tf2 waits the same way).
+pub const TF_WAIT: Duration = Duration::from_millis(200);
+
 impl State {
+    /// A `TFMessage` from `/tf` (or `/tf_static`, `fixed`) into the tree.
+    fn transforms(&mut self, fixed: bool, m: std::result::Result<Vec<u8>, String>) {
+        self.counts.tf += 1;
+        let topic = if fixed { "/tf_static" } else { "/tf" };
+        let list = m.and_then(|b| msg::tf_message(&b, Serialization::Cdr));
+        match list {
+            Ok(list) => {
+                if fixed {
+                    for t in &list {
+                        self.tree.set_static(&t.parent, &t.child);
+                    }
+                }
+                self.tree.insert(list);
+                self.tree.prune(TF_KEEP_NS);
+            }
+            Err(e) => {
+                if self.errors.len() < 5 {
+                    self.errors.push(format!("{topic}: {e}"));
+                }
+            }
+        }
+    }
+
     fn error(&mut self, e: String) {
         self.counts.bad += 1;
         if self.errors.len() < 5 {
@@ -164,6 +212,8 @@ pub struct LiveFrame {
     pub intrinsics: Intrinsics,
     /// When the colour message arrived.
     pub received: Instant,
+    /// The camera's pose in the world frame, from `/tf` (with `frames`).
+    pub pose: Option<psg4d_geometry::Mat4>,
 }
 
 /// The subscriber: readers drained by a thread, pairing on demand.
@@ -179,6 +229,8 @@ pub struct LiveSource {
     notes: Vec<String>,
     /// Since when frames have arrived without camera intrinsics.
     no_info_since: Option<Instant>,
+    /// Since when frames have arrived without a path in `/tf`.
+    no_tf_since: Option<Instant>,
 }
 
 fn drain(
@@ -224,6 +276,29 @@ impl LiveSource {
             .durability(rustdds::policy::Durability::Volatile)
             .build();
         let mut info = node.reader(&info_topic, "sensor_msgs/msg/CameraInfo", &info_qos)?;
+        // Transforms only when a pose is asked for: `/tf` as broadcast
+        // (best effort matches a reliable writer too), `/tf_static` latched.
+        let mut tf = match &opts.frames {
+            Some(_) => {
+                let live = rustdds::QosPolicyBuilder::new()
+                    .reliability(rustdds::policy::Reliability::BestEffort)
+                    .history(rustdds::policy::History::KeepLast { depth: 100 })
+                    .durability(rustdds::policy::Durability::Volatile)
+                    .build();
+                let latched = rustdds::QosPolicyBuilder::new()
+                    .reliability(rustdds::policy::Reliability::Reliable {
+                        max_blocking_time: rustdds::Duration::from_millis(100),
+                    })
+                    .history(rustdds::policy::History::KeepLast { depth: 100 })
+                    .durability(rustdds::policy::Durability::TransientLocal)
+                    .build();
+                Some((
+                    node.reader("/tf", msg::TF_MESSAGE, &live)?,
+                    node.reader("/tf_static", msg::TF_MESSAGE, &latched)?,
+                ))
+            }
+            None => None,
+        };
         let shared = Arc::new((Mutex::new(State::default()), Condvar::new()));
         let stop = Arc::new(AtomicBool::new(false));
         let cap = opts.queue;
@@ -242,6 +317,10 @@ impl LiveSource {
                         got |= drain(&mut rgb, |m| batch.push((0, m)));
                         got |= drain(&mut depth, |m| batch.push((1, m)));
                         got |= drain(&mut info, |m| batch.push((2, m)));
+                        if let Some((dynamic, fixed)) = &mut tf {
+                            got |= drain(dynamic, |m| batch.push((3, m)));
+                            got |= drain(fixed, |m| batch.push((4, m)));
+                        }
                         if !got {
                             std::thread::sleep(Duration::from_millis(1));
                             continue;
@@ -249,6 +328,10 @@ impl LiveSource {
                         let now = Instant::now();
                         let mut st = lock.lock().unwrap_or_else(|p| p.into_inner());
                         for (which, m) in batch {
+                            if which >= 3 {
+                                st.transforms(which == 4, m);
+                                continue;
+                            }
                             let topic = [&rgb_t, &depth_t, &info_topic][which as usize];
                             match which {
                                 0 => st.counts.colour += 1,
@@ -324,6 +407,7 @@ impl LiveSource {
             size: None,
             notes: Vec::new(),
             no_info_since: None,
+            no_tf_since: None,
         })
     }
 
@@ -456,6 +540,7 @@ impl LiveSource {
             depth,
             intrinsics: k,
             received: c.at,
+            pose: None,
         })))
     }
 
@@ -495,7 +580,10 @@ impl LiveSource {
                 let info = st.info.clone();
                 drop(st);
                 match self.decode(c, d, info)? {
-                    Ok(Some(f)) => {
+                    Ok(Some(mut f)) => {
+                        if !self.pose(&mut f, info_wait)? {
+                            continue;
+                        }
                         lock.lock()
                             .unwrap_or_else(|p| p.into_inner())
                             .counts
@@ -529,6 +617,45 @@ impl LiveSource {
             let _ = cv
                 .wait_timeout(st, left.min(Duration::from_millis(50)))
                 .unwrap_or_else(|p| p.into_inner());
+        }
+    }
+
+    /// Sets `f.pose` from the transforms (with `frames`), waiting up to
+    /// [`TF_WAIT`] for them to reach its stamp. False when the world and
+    /// camera frames are not connected yet (the frame is counted); after
+    /// `info_wait` of that, an error names the frames received.
+    fn pose(&mut self, f: &mut LiveFrame, info_wait: Duration) -> Result<bool> {
+        let Some((world, camera)) = self.opts.frames.clone() else {
+            return Ok(true);
+        };
+        let (lock, cv) = &*self.shared;
+        let deadline = Instant::now() + TF_WAIT;
+        let mut st = lock.lock().unwrap_or_else(|p| p.into_inner());
+        loop {
+            match st.tree.covers(&world, &camera, f.stamp_ns) {
+                Ok(ready) if ready || Instant::now() >= deadline => {
+                    f.pose = st.tree.pose(&world, &camera, f.stamp_ns).ok();
+                    self.no_tf_since = None;
+                    return Ok(true);
+                }
+                Ok(_) => {}
+                Err(e) => {
+                    st.counts.no_tf += 1;
+                    let since = *self.no_tf_since.get_or_insert_with(Instant::now);
+                    if since.elapsed() >= info_wait {
+                        return Err(Ros2Error::Input(format!(
+                            "--world-frame {world} --camera-frame {camera}: {e} (after {:.1} s of frames; {} transform messages received)",
+                            info_wait.as_secs_f64(),
+                            st.counts.tf
+                        )));
+                    }
+                    return Ok(false);
+                }
+            }
+            st = cv
+                .wait_timeout(st, Duration::from_millis(5))
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
         }
     }
 
@@ -622,9 +749,10 @@ impl Video for LiveVideo {
         Ok(self.get(t)?.depth.clone())
     }
     fn camera(&self, t: u32) -> psg4d_data::Result<Camera> {
+        let f = self.get(t)?;
         Ok(Camera {
-            intrinsics: self.get(t)?.intrinsics,
-            camera_to_world: psg4d_geometry::IDENTITY,
+            intrinsics: f.intrinsics,
+            camera_to_world: f.pose.unwrap_or(psg4d_geometry::IDENTITY),
         })
     }
     fn stamp_ns(&self, t: u32) -> Option<i64> {

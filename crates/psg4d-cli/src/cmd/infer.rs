@@ -61,7 +61,8 @@ fn infer(
         if input.is_none() {
             bail!("--mcap: a point-modality graph has no panoptic images to write");
         }
-        let w = psg4d_data::ros::results::write_results(path, vid.as_ref(), &g)?;
+        let world = bag.world_frame.as_deref();
+        let w = psg4d_data::ros::results::write_results(path, vid.as_ref(), &g, world)?;
         println!(
             "wrote {} frames ({} messages) to {}",
             w.frames,

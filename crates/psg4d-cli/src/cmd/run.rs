@@ -131,6 +131,7 @@ fn replay(a: &RunArgs, p: &psg4d_model::pipeline::Pipeline, window_s: f64) -> Re
     let start = std::time::Instant::now();
     let realtime = a.realtime;
     let mut obs = Results::new(None, recorder(a)?, p.vocab.clone());
+    obs.world_frame = a.bag.world_frame.clone();
     let mut wait = |t: u32| {
         if t >= n {
             return Some(StreamEnd::Recording);
@@ -178,9 +179,6 @@ fn live(
     if a.realtime {
         bail!("--realtime: only for a recording (a live source arrives at the camera's own pace)");
     }
-    if a.bag.world_frame.is_some() {
-        bail!("--world-frame/--camera-frame: not yet read live (every live frame has the identity pose); record a bag to use /tf");
-    }
     let bag = a.bag.options()?;
     let defaults = LiveOptions::default();
     let opts = LiveOptions {
@@ -192,6 +190,8 @@ fn live(
         depth_unit: bag.depth_unit.unwrap_or(0.001),
         fps: a.fps,
         queue: a.queue,
+        // clap asks for both or neither.
+        frames: a.bag.world_frame.clone().zip(a.bag.camera_frame.clone()),
     };
     let domain = match a.domain {
         Some(d) => d,
@@ -241,6 +241,7 @@ fn live(
     let record = recorder(a)?;
     let vocab = p.vocab.clone();
     let mut obs = Results::new(Some(&mut publishers), record, vocab);
+    obs.world_frame = a.bag.world_frame.clone();
     // The observer hears of frame t before frame t + 1 is waited for, so
     // the video's current frame is the one being published.
     obs.frame_id = Box::new(|_, _| {

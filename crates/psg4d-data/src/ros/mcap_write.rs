@@ -31,6 +31,9 @@ fn definition(msgtype: &str) -> Option<String> {
         "visualization_msgs/msg/MarkerArray" => format!(
             "visualization_msgs/Marker[] markers{SEP}MSG: visualization_msgs/Marker\n{MARKER}{SEP}MSG: std_msgs/Header\n{HEADER}{SEP}MSG: builtin_interfaces/Time\n{TIME}{SEP}MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation{SEP}MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z{SEP}MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1{SEP}MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z{SEP}MSG: std_msgs/ColorRGBA\nfloat32 r\nfloat32 g\nfloat32 b\nfloat32 a{SEP}MSG: builtin_interfaces/Duration\nint32 sec\nuint32 nanosec{SEP}MSG: sensor_msgs/CompressedImage\nstd_msgs/Header header\nstring format\nuint8[] data{SEP}MSG: visualization_msgs/UVCoordinate\nfloat32 u\nfloat32 v{SEP}MSG: visualization_msgs/MeshFile\nstring filename\nuint8[] data"
         ),
+        "geometry_msgs/msg/PoseStamped" => format!(
+            "std_msgs/Header header\ngeometry_msgs/Pose pose{SEP}MSG: std_msgs/Header\n{HEADER}{SEP}MSG: builtin_interfaces/Time\n{TIME}{SEP}MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation{SEP}MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z{SEP}MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1"
+        ),
         _ => return None,
     })
 }
@@ -248,6 +251,17 @@ pub mod cdr {
             s.u32(0);
         }
         s.0.push(0);
+        s.0
+    }
+
+    /// `geometry_msgs/PoseStamped`: a position and a quaternion `x, y, z, w`.
+    pub fn pose_stamped(stamp_ns: i64, frame_id: &str, position: [f64; 3], q: [f64; 4]) -> Vec<u8> {
+        let mut s = Ser::new();
+        s.header(stamp_ns, frame_id);
+        s.align(8);
+        for v in position.iter().chain(&q) {
+            s.0.extend_from_slice(&v.to_le_bytes());
+        }
         s.0
     }
 

@@ -15,6 +15,7 @@
 //! | `/psg4d/markers` | `visualization_msgs/MarkerArray` | per frame: a DELETEALL, then each visible entity's centroid (a sphere) and its label `category-id` (text), camera frame |
 //! | `/psg4d/scene_graph` | `std_msgs/String` | JSON: a window's (or the video's) scene graph, entities without masks, relations with spans |
 //! | `/psg4d/action` | `std_msgs/String` | JSON: the robot action chosen for a window, with its evidence (`run` only) |
+//! | `/psg4d/camera_pose` | `geometry_msgs/PoseStamped` | the camera's pose in the world frame per frame, as psg4d used it (recordings with `--world-frame` only) |
 
 use crate::error::{DataError, Result};
 use crate::frame::DepthMap;
@@ -40,11 +41,12 @@ pub enum Out {
     Markers,
     SceneGraph,
     Action,
+    CameraPose,
 }
 
 impl Out {
     /// Every topic, in the order a recording declares them.
-    pub const ALL: [Out; 8] = [
+    pub const ALL: [Out; 9] = [
         Out::Colour,
         Out::Depth,
         Out::CameraInfo,
@@ -53,6 +55,7 @@ impl Out {
         Out::Markers,
         Out::SceneGraph,
         Out::Action,
+        Out::CameraPose,
     ];
     /// What psg4d publishes live (the inputs are the camera's own topics).
     pub const PUBLISHED: [Out; 5] = [
@@ -73,6 +76,7 @@ impl Out {
             Out::Markers => "/psg4d/markers",
             Out::SceneGraph => "/psg4d/scene_graph",
             Out::Action => "/psg4d/action",
+            Out::CameraPose => "/psg4d/camera_pose",
         }
     }
 
@@ -83,6 +87,7 @@ impl Out {
             Out::CameraInfo => "sensor_msgs/msg/CameraInfo",
             Out::Markers => "visualization_msgs/msg/MarkerArray",
             Out::PanopticInfo | Out::SceneGraph | Out::Action => "std_msgs/msg/String",
+            Out::CameraPose => "geometry_msgs/msg/PoseStamped",
         }
     }
 }
@@ -307,8 +312,8 @@ pub fn frame_messages(
     )
 }
 
-/// The input frame's messages (colour, depth, camera info), for a
-/// recording.
+/// The input frame's messages (colour, depth, camera info, and with a
+/// world frame the camera's pose in it), for a recording.
 pub fn input_messages(
     sink: &mut dyn OutSink,
     stamp_ns: i64,
@@ -316,7 +321,20 @@ pub fn input_messages(
     rgb: &crate::frame::RgbImage,
     depth: &DepthMap,
     k: &Intrinsics,
+    pose: Option<(&str, &psg4d_geometry::Mat4)>,
 ) -> Result<()> {
+    if let Some((world, m)) = pose {
+        sink.send(
+            Out::CameraPose,
+            stamp_ns,
+            &cdr::pose_stamped(
+                stamp_ns,
+                world,
+                [m[0][3], m[1][3], m[2][3]],
+                crate::ros::tf::quaternion(m),
+            ),
+        )?;
+    }
     let (width, height) = rgb.dimensions();
     sink.send(
         Out::Colour,
@@ -418,7 +436,14 @@ pub struct Written {
 /// the inputs, `/psg4d/panoptic_info` once at the start, `/psg4d/panoptic`
 /// and `/psg4d/markers` per frame, the graph at the last frame (no
 /// `/psg4d/action`: `infer` does not run the robot bridge).
-pub fn write_results(path: &Path, video: &dyn Video, g: &SceneGraph4D) -> Result<Written> {
+/// With `world` (the `--world-frame`), each frame's camera pose is written
+/// too.
+pub fn write_results(
+    path: &Path,
+    video: &dyn Video,
+    g: &SceneGraph4D,
+    world: Option<&str>,
+) -> Result<Written> {
     let mut w = McapOut::create(path)?;
     let n = video.num_frames();
     let info: Vec<InfoEntity> = g
@@ -442,8 +467,10 @@ pub fn write_results(path: &Path, video: &dyn Video, g: &SceneGraph4D) -> Result
         last = last.max(s);
         let rgb = video.rgb(t)?;
         let d = video.depth(t)?;
-        let k = video.camera(t)?.intrinsics;
-        input_messages(&mut w, s, FRAME_ID, &rgb, &d, &k)?;
+        let cam = video.camera(t)?;
+        let k = cam.intrinsics;
+        let pose = world.map(|f| (f, &cam.camera_to_world));
+        input_messages(&mut w, s, FRAME_ID, &rgb, &d, &k, pose)?;
         frame_messages(&mut w, s, FRAME_ID, &seen_at(g, t), &d, &k)?;
     }
     w.send(Out::SceneGraph, last, &cdr::string(&graph_json(g)?))?;

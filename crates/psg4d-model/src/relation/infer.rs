@@ -158,6 +158,13 @@ pub fn pair_relations(
     out
 }
 
+/// Pair-frames the relation model scores at once at inference: the pair
+/// tensors of a batch (features `3 × hidden` wide and the heads' hidden
+/// layers) stay within a few tens of MB however many pairs and frames a
+/// window holds. A 30 s window of 32 objects is 450 frames × up to 400
+/// pairs, 180 000 pair-frames, which at once took 2.2 GB.
+pub const BATCH_PAIR_FRAMES: usize = 8192;
+
 /// Runs the relation model on one video's tubes and returns ranked
 /// relations between the tubes' entity ids (predicates from `vocab`).
 pub fn relations(
@@ -167,7 +174,77 @@ pub fn relations(
     tubes: &Tubes,
     predicates: &[String],
 ) -> Result<Vec<Relation>> {
+    relations_batched(net, cfg, icfg, tubes, predicates, BATCH_PAIR_FRAMES)
+}
+
+/// Per-pair scores and per-frame predicate probabilities of `pairs`
+/// (`probs[p][t][k]`), about `batch` pair-frames at a time. PSG4DFormer
+/// encodes the tokens once and scores the pairs in batches (its heads see
+/// one pair at a time); the 3DSGG baseline's graph is per frame, so it
+/// runs on every pair over batches of frames. Either way the numbers are
+/// those of one pass over everything (a test checks it to the bit).
+#[allow(clippy::type_complexity)]
+fn score_pairs(
+    net: &RelNet,
+    cfg: &RelConfig,
+    tubes: &Tubes,
+    pairs: &[(usize, usize)],
+    batch: usize,
+) -> Result<(Option<Vec<f32>>, Vec<Vec<Vec<f32>>>)> {
     let dev = net.device();
+    let t_n = tubes.num_frames;
+    let (x, present) = object_tensors(tubes, cfg, dev)?;
+    let sigmoid3 = |l: &candle_core::Tensor| -> Result<Vec<Vec<Vec<f32>>>> {
+        candle_nn::ops::sigmoid(l)?.to_vec3()
+    };
+    match net {
+        RelNet::Former(m) => {
+            let h = m.encode(&x, &present)?;
+            let per = (batch / t_n.max(1)).max(1);
+            let (mut scores, mut probs) = (Vec::with_capacity(pairs.len()), Vec::new());
+            for chunk in pairs.chunks(per) {
+                let (g, _) = pair_tensors(tubes, chunk, dev)?;
+                let out = m.heads(&h, chunk, &g)?;
+                if let Some(l) = &out.pair_logits {
+                    scores.extend(candle_nn::ops::sigmoid(l)?.to_vec1::<f32>()?);
+                }
+                probs.extend(sigmoid3(&out.frame_logits)?);
+            }
+            Ok((Some(scores), probs))
+        }
+        RelNet::Sgg3d(m) => {
+            let (g, _) = pair_tensors(tubes, pairs, dev)?;
+            let per = (batch / pairs.len().max(1)).max(1);
+            let mut probs: Vec<Vec<Vec<f32>>> = vec![Vec::with_capacity(t_n); pairs.len()];
+            let mut t0 = 0;
+            while t0 < t_n {
+                let len = per.min(t_n - t0);
+                let out = m.forward(
+                    &x.narrow(1, t0, len)?,
+                    &present.narrow(1, t0, len)?,
+                    pairs,
+                    &g.narrow(1, t0, len)?,
+                )?;
+                for (p, rows) in probs.iter_mut().zip(sigmoid3(&out.frame_logits)?) {
+                    p.extend(rows);
+                }
+                t0 += len;
+            }
+            Ok((None, probs))
+        }
+    }
+}
+
+/// [`relations`] with the batch size of the model's pass given
+/// (pair-frames, at least one pair or one frame per batch).
+pub fn relations_batched(
+    net: &RelNet,
+    cfg: &RelConfig,
+    icfg: &RelInferConfig,
+    tubes: &Tubes,
+    predicates: &[String],
+    batch: usize,
+) -> Result<Vec<Relation>> {
     let mut pairs = co_occurring(tubes);
     if pairs.is_empty() {
         return Ok(Vec::new());
@@ -179,17 +256,11 @@ pub fn relations(
         pairs.sort_by(|a, b| prior(b).total_cmp(&prior(a)).then(a.cmp(b)));
         pairs.truncate(cap);
     }
-    let (x, present) = object_tensors(tubes, cfg, dev)?;
-    let (g, co) = pair_tensors(tubes, &pairs, dev)?;
-    let out = net.forward(&x, &present, &pairs, &g)?;
-    let pair_scores: Vec<f32> = match &out.pair_logits {
-        Some(l) => candle_nn::ops::sigmoid(l)?.to_vec1()?,
-        None => vec![1.0; pairs.len()],
-    };
-    let probs: Vec<Vec<Vec<f32>>> = candle_nn::ops::sigmoid(&out.frame_logits)?.to_vec3()?;
-    let co: Vec<Vec<f32>> = co.to_vec2()?;
+    let (head, probs) = score_pairs(net, cfg, tubes, &pairs, batch)?;
+    let has_head = head.is_some();
+    let pair_scores = head.unwrap_or_else(|| vec![1.0; pairs.len()]);
     let mut order: Vec<usize> = (0..pairs.len()).collect();
-    if out.pair_logits.is_some() {
+    if has_head {
         // Keep the best-scored pairs; without a pair head (the baseline)
         // every candidate pair stays and the triplets' own scores decide.
         order.sort_by(|&a, &b| pair_scores[b].total_cmp(&pair_scores[a]).then(a.cmp(&b)));
@@ -197,7 +268,10 @@ pub fn relations(
     }
     let mut rels: Vec<Relation> = Vec::new();
     for &p in &order {
-        let valid: Vec<bool> = co[p].iter().map(|&c| c > 0.5).collect();
+        let (a, b) = (&tubes.objects[pairs[p].0], &tubes.objects[pairs[p].1]);
+        let valid: Vec<bool> = (0..tubes.num_frames)
+            .map(|t| a.present[t] && b.present[t])
+            .collect();
         for (k, sp, score) in pair_relations(&probs[p], &valid, pair_scores[p], icfg) {
             let Some(name) = predicates.get(k) else {
                 continue;
@@ -328,5 +402,82 @@ mod tests {
         let smooth = RelInferConfig { low: 0.6, ..cfg };
         let r = pair_relations(&probs, &valid, 1.0, &smooth);
         assert_eq!(r[0].1, vec![Span::new(1, 4)]);
+    }
+    /// Random tubes: objects entering and leaving, random features and
+    /// geometry (a seeded stream, so the case is fixed).
+    fn random_tubes(n: usize, t_n: usize, cfg: &RelConfig, seed: u64) -> Tubes {
+        use super::super::tokens::{TubeObject, GEOM};
+        let mut rng = psg4d_core::Rng::new(seed);
+        let objects = (0..n)
+            .map(|i| {
+                let (a, b) = (rng.below(t_n / 2), t_n / 2 + rng.below(t_n / 2));
+                let present: Vec<bool> = (0..t_n).map(|t| t >= a && t <= b).collect();
+                let features = (0..t_n * cfg.embed_dim)
+                    .map(|k| if present[k / cfg.embed_dim] { rng.f() as f32 - 0.5 } else { 0.0 })
+                    .collect();
+                let geom = (0..t_n)
+                    .map(|t| {
+                        let mut g = [0f32; GEOM];
+                        if present[t] {
+                            g.iter_mut().for_each(|v| *v = rng.f() as f32);
+                        }
+                        g
+                    })
+                    .collect();
+                TubeObject {
+                    id: 10 + i as u32,
+                    class: i % cfg.num_classes,
+                    score: 0.5 + 0.5 * rng.f() as f32,
+                    present,
+                    features,
+                    geom,
+                }
+            })
+            .collect();
+        Tubes {
+            num_frames: t_n,
+            embed_dim: cfg.embed_dim,
+            objects,
+        }
+    }
+
+    #[test]
+    fn batched_relations_equal_one_pass() {
+        use super::super::{build, RelVariant};
+        let dev = candle_core::Device::Cpu;
+        let predicates: Vec<String> = (0..5).map(|k| format!("p{k}")).collect();
+        let icfg = RelInferConfig {
+            relative: 0.5,
+            top: 10_000,
+            ..Default::default()
+        };
+        // The triplets with their spans, and the scores beside them.
+        type Key = (u32, u32, String, Vec<Span>);
+        let split = |mut r: Vec<Relation>| -> (Vec<Key>, Vec<f64>) {
+            r.sort_by(|a, b| (a.subject, a.object, &a.predicate).cmp(&(b.subject, b.object, &b.predicate)));
+            r.into_iter()
+                .map(|r| ((r.subject, r.object, r.predicate, r.spans), r.score.unwrap()))
+                .unzip()
+        };
+        for variant in [RelVariant::Full, RelVariant::NoTemporal, RelVariant::Sgg3d] {
+            let cfg = RelConfig::new(variant, 12, 4, predicates.len());
+            let (net, _vm) = build(&cfg, 7, &dev).unwrap();
+            let tubes = random_tubes(7, 23, &cfg, 3);
+            let once = relations_batched(&net, &cfg, &icfg, &tubes, &predicates, usize::MAX).unwrap();
+            assert!(once.len() > 20, "{variant:?}: {} relations", once.len());
+            let (keys, scores) = split(once);
+            // One pair (PSG4DFormer) or one frame (3DSGG) per batch, and
+            // batches that do not divide the pairs or frames evenly. The
+            // matrix products' blocking follows their row count, so scores
+            // may differ in the last bits of an f32; nothing else may.
+            for batch in [1, 50, 23 * 5] {
+                let b = relations_batched(&net, &cfg, &icfg, &tubes, &predicates, batch).unwrap();
+                let (k, s) = split(b);
+                assert_eq!(k, keys, "{variant:?}, batch {batch}");
+                for (x, y) in s.iter().zip(&scores) {
+                    assert!((x - y).abs() <= 1e-6 * y.abs(), "{variant:?}, batch {batch}: {x} vs {y}");
+                }
+            }
+        }
     }
 }

@@ -149,14 +149,20 @@ pub fn build(cfg: &RelConfig, seed: u64, dev: &Device) -> Result<(RelNet, VarMap
 }
 
 /// A relation model from a run or model folder (`config.json` with
-/// "model", `model.safetensors`).
+/// "model", `model.safetensors`), for inference: the weights are plain
+/// tensors, not trainable variables, so no autograd graph is built and the
+/// CPU's fused attention and linear kernels run (with variables, the
+/// encoders fell back to candle's ops, whose `B×heads×T×T` score tensors
+/// took most of a 30 s window's memory).
 pub fn load_rel(dir: &Path, dev: &Device) -> Result<(RelNet, RelConfig, Value)> {
     let run = engine::RunFolder::expect(dir, engine::RunKind::Rel)?;
     let cfg: RelConfig = run.section("model")?;
-    let (net, mut vm) = build(&cfg, 0, dev)?;
     let wp = run.weights();
     engine::check_safetensors(&wp)?;
-    vm.load(&wp)
+    let bytes = std::fs::read(&wp).map_err(ModelError::io(&wp))?;
+    let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, dev)
+        .map_err(ModelError::tensor(wp.display().to_string()))?;
+    let net = RelNet::new(&cfg, vb)
         .map_err(|e| ModelError::invalid(&wp, format!("weights do not match config.json ({e})")))?;
     Ok((net, cfg, run.config))
 }

@@ -139,9 +139,21 @@ impl Psg4dFormerRel {
         pair_geom: &Tensor,
     ) -> Result<RelOutput> {
         let h = self.encode(x, present)?;
+        self.heads(&h, pairs, pair_geom)
+    }
+
+    /// The pair and predicate heads on encoded tokens `h: N×T×d` for
+    /// `pairs` and their geometry `P×T×G`. Each pair is scored on its own,
+    /// so the pairs can be taken in batches (inference does).
+    pub fn heads(
+        &self,
+        h: &Tensor,
+        pairs: &[(usize, usize)],
+        pair_geom: &Tensor,
+    ) -> Result<RelOutput> {
         let co = pair_geom.narrow(D::Minus1, super::tokens::PAIR_GEOM - 1, 1)?;
         let g = self.geom_embed.forward(pair_geom)?.broadcast_mul(&co)?;
-        let f = pair_features(&h, pairs, &g)?;
+        let f = pair_features(h, pairs, &g)?;
         Ok(RelOutput {
             pair_logits: Some(self.pair.forward(&f, &co)?),
             frame_logits: self.predicate.forward(&f)?,
