@@ -179,6 +179,7 @@ def test_infer_writes_an_mcap_that_rosbags_reads(world, tmp_path):
             "/psg4d/markers": "visualization_msgs/msg/MarkerArray",
             "/psg4d/scene_graph": "std_msgs/msg/String",
             "/psg4d/action": "std_msgs/msg/String",
+            "/psg4d/camera_pose": "geometry_msgs/msg/PoseStamped",
         }
         for c, t, raw in r.messages():
             m = store.deserialize_cdr(raw, c.msgtype)
@@ -330,3 +331,21 @@ def test_camera_poses_come_from_tf(world, tmp_path):
     assert r.returncode != 0
     assert ('--world-frame/--camera-frame: no path from "map" to "camera_color_optical_frame" in /tf and /tf_static; '
             "the frames there are: base_link, camera_color_optical_frame, world") in r.stderr, r.stderr
+    # infer --mcap writes the poses it used on /psg4d/camera_pose: the same
+    # matrices, the rotation as numpy's quaternion (up to its sign).
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    psg4d("infer", "--model", REPO / "models" / "demo", "--video", bags["mcap_tf"], "--out", tmp_path / "g.json",
+          "--world-frame", "world", "--camera-frame", "camera_color_optical_frame", "--mcap", tmp_path / "p.mcap")
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    with Reader(tmp_path / "p.mcap") as r:
+        poses = [store.deserialize_cdr(raw, c.msgtype) for c, _, raw in r.messages() if c.topic == "/psg4d/camera_pose"]
+    assert len(poses) == 6
+    for m, w in zip(poses, want):
+        assert m.header.frame_id == "world"
+        p, q = m.pose.position, m.pose.orientation
+        assert np.abs(np.array([p.x, p.y, p.z]) - w[:3, 3]).max() < 1e-9
+        qw = np.array(make_bags.quaternion(w[:3, :3]))
+        qw = qw if qw[3] >= 0 else -qw
+        assert np.abs(np.array([q.x, q.y, q.z, q.w]) - qw).max() < 1e-9, (q, qw)

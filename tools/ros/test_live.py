@@ -288,7 +288,8 @@ def test_live_camera_poses_come_from_tf(video, tmp_path):
 
 def test_live_without_a_path_in_tf_is_an_error(video, tmp_path):
     """Frames arrive, /tf never connects the frames asked for: psg4d counts
-    the frames and stops with an error naming the frames it has."""
+    the frames and, after --idle (5 s), stops with an error naming the
+    frames it has."""
     intr, frames = video
     domain = random.randrange(100, 200)
     cam = Camera(domain)
@@ -296,7 +297,7 @@ def test_live_without_a_path_in_tf_is_an_error(video, tmp_path):
     tf_static.write(T.TFMessage([T.TransformStamped(
         T.Header(T.stamp_of(0), "map"), "odom",
         T.Transform(T.Vector3(0.0, 0.0, 0.0), T.Quaternion(0.0, 0.0, 0.0, 1.0)))]))
-    proc = start(domain, tmp_path, "--world-frame", "map", "--camera-frame", FRAME_ID, "--idle", "2s")
+    proc = start(domain, tmp_path, "--world-frame", "map", "--camera-frame", FRAME_ID)
     wait_matched(cam, proc)
     t0 = time.time()
     t = 0
@@ -309,7 +310,7 @@ def test_live_without_a_path_in_tf_is_an_error(video, tmp_path):
     assert proc.returncode == 2, err  # psg4d's exit status for an error
     assert ('error: --world-frame map --camera-frame cam_color_optical_frame: no path from "map" to '
             '"cam_color_optical_frame" in /tf and /tf_static; the frames there are: map, odom '
-            '(after 2.0 s of frames; 1 transform messages received)') in err, err
+            '(after 5.0 s of frames; 1 transform messages received)') in err, err
 
 
 def test_live_garbage_and_floods_are_counted_not_fatal(video, tmp_path):
