@@ -243,6 +243,11 @@ SPECS = {
     # RealSense Viewer's layout: depth as its own, unaligned stream, with
     # the depth camera's intrinsics, the extrinsics and Depth Units.
     "realsense.bag": dict(kind="ros1", compress="lz4", realsense=True),
+    # A ROS 2 driver's unaligned depth: depth/image_rect_raw in its own
+    # optical frame with its own camera info, the depth camera's pose in
+    # the colour camera on /tf_static; and the same without /tf_static.
+    "mcap_unaligned": dict(kind="ros2", storage="mcap", compress=False, unaligned=True, tf=True),
+    "mcap_unaligned_no_tf": dict(kind="ros2", storage="mcap", compress=False, unaligned=True, tf=False),
 }
 
 # The RealSense recording's depth camera: its own intrinsics (a smaller,
@@ -334,10 +339,63 @@ def realsense_streams(store, intr, scale, fr):
     ]
 
 
+def unaligned_depth_mm(mm, scale, intr):
+    """The depth camera's image (millimetres) of a frame whose depth is
+    registered to the colour camera: the RealSense fixture's geometry."""
+    z = mm.astype(np.float32) * np.float32(scale)
+    zd = splat(z, intr, rs_depth_intrinsics(intr), RS_COLOUR_IN_DEPTH)
+    out = np.round(zd.astype(np.float64) * 1000)
+    out[out > 65535] = 0
+    return out.astype(np.uint16)
+
+
+def unaligned_register(mm_depth, intr):
+    """The numpy reference of psg4d's registration of an unaligned ROS
+    depth image (millimetres) into the colour camera, as metres."""
+    z = mm_depth.astype(np.float32) * np.float32(0.001)
+    return splat(z, rs_depth_intrinsics(intr), intr, [-v for v in RS_COLOUR_IN_DEPTH])
+
+
+def unaligned_streams(spec, store, intr, scale, fr):
+    """A ROS 2 camera driver's colour and unaligned depth, each in its own
+    optical frame with its own camera info, and (with tf) the depth
+    camera's pose in the colour camera on /tf_static."""
+    h, w = fr[0][0].shape[:2]
+    kd = rs_depth_intrinsics(intr)
+    ns0 = stamp(None, 0)
+    col, dep = [], []
+    for i, (c, mm) in enumerate(fr):
+        ns = stamp(None, i)
+        col.append((ns, image(store, ns, "camera_color_optical_frame", "rgb8", c)))
+        d = unaligned_depth_mm(mm, scale, intr)
+        dep.append((ns + 3_000_000, image(store, ns + 3_000_000, "camera_depth_optical_frame", "16UC1", d)))
+    streams = [
+        ("/camera/color/image_raw", "sensor_msgs/msg/Image", col),
+        ("/camera/depth/image_rect_raw", "sensor_msgs/msg/Image", dep),
+        ("/camera/color/camera_info", "sensor_msgs/msg/CameraInfo", [(ns0, camera_info(store, ns0, intr, w, h))]),
+        ("/camera/depth/camera_info", "sensor_msgs/msg/CameraInfo",
+         [(ns0, camera_info(store, ns0, kd, kd["width"], kd["height"]))]),
+    ]
+    if spec.get("tf"):
+        TF = store.types["tf2_msgs/msg/TFMessage"]
+        TS = store.types["geometry_msgs/msg/TransformStamped"]
+        Tr = store.types["geometry_msgs/msg/Transform"]
+        V = store.types["geometry_msgs/msg/Vector3"]
+        Q = store.types["geometry_msgs/msg/Quaternion"]
+        x, y, z = (-v for v in RS_COLOUR_IN_DEPTH)
+        edge = TS(header=header(None, store, ns0, "camera_color_optical_frame"),
+                  child_frame_id="camera_depth_optical_frame",
+                  transform=Tr(translation=V(x=x, y=y, z=z), rotation=Q(x=0.0, y=0.0, z=0.0, w=1.0)))
+        streams.append(("/tf_static", "tf2_msgs/msg/TFMessage", [(ns0, TF(transforms=[edge]))]))
+    return streams
+
+
 def messages(spec, store, intr, scale, fr, pose_list=None):
     """(topic, msgtype, [(ns, msg)]) of each stream."""
     if spec.get("realsense"):
         return realsense_streams(store, intr, scale, fr)
+    if spec.get("unaligned"):
+        return unaligned_streams(spec, store, intr, scale, fr)
     h, w = fr[0][0].shape[:2]
     col, dep, inf = [], [], []
     compressed_colour = spec["colour"] in ("png", "jpeg")

@@ -312,6 +312,36 @@ def test_realsense_depth_is_registered_as_numpy_does(world, tmp_path):
         assert np.array_equal(got, want), (t, np.argwhere(got != want)[:5])
 
 
+def test_unaligned_ros_depth_is_registered_with_its_camera_info_and_tf(world, tmp_path):
+    """A driver's depth/image_rect_raw in its own optical frame, with its
+    own camera info and /tf_static: registered to the colour camera like
+    a RealSense recording, equal to the numpy reference at every pixel.
+    Without /tf_static, the depth (a different size) is refused with the
+    reason and the remedy."""
+    import numpy as np
+    from PIL import Image as PILImage
+
+    video, bags, _ = world
+    out = tmp_path / "conv"
+    r = psg4d("convert", "--from", "rosbag", bags["mcap_unaligned"], "--out", out)
+    assert ("depth (/camera/depth/image_rect_raw, frame camera_depth_optical_frame, 56x42) registered to the colour "
+            "camera (/camera/color/image_raw, frame camera_color_optical_frame, 64x48) with /camera/depth/camera_info "
+            "and /tf: nearest depth per colour pixel") in r.stderr, r.stderr
+    intr, scale, fr = make_bags.frames(video)
+    for t, (_, mm) in enumerate(fr):
+        d = make_bags.unaligned_depth_mm(mm, scale, intr)
+        want = np.round(make_bags.unaligned_register(d, intr).astype(np.float64) * 1000).astype(np.uint16)
+        got = np.array(PILImage.open(out / "depth" / f"{t:06d}.png"))
+        assert (want > 0).sum() > 0.5 * (mm > 0).sum()
+        assert np.array_equal(got, want), (t, np.argwhere(got != want)[:5])
+    r = psg4d("convert", "--from", "rosbag", bags["mcap_unaligned_no_tf"], "--out", tmp_path / "bad", check=False)
+    assert r.returncode != 0
+    assert ("colour (/camera/color/image_raw, frame camera_color_optical_frame) is 64x48 but depth "
+            "(/camera/depth/image_rect_raw, frame camera_depth_optical_frame) is 56x42, and it cannot be registered: "
+            "the recording has no /tf or /tf_static to place the depth camera in the colour camera's frame; record the registered "
+            "stream (for example aligned_depth_to_color) or give it with --depth-topic") in r.stderr, r.stderr
+
+
 def test_camera_poses_come_from_tf(world, tmp_path):
     """/tf_static world -> base_link, /tf base_link -> camera per frame:
     the composed poses are the simulator's camera_to_world."""

@@ -14,7 +14,7 @@ out=$1
 psg4d=${2:-target/release/psg4d}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-"$psg4d" simulate --preset gta --scene drink-drop --videos 1 --frames 60 --size 320x240 --seed 77 --split test --out "$tmp/sim" > /dev/null
+"$psg4d" simulate --preset gta --scene drink-drop --videos 1 --frames 150 --size 320x240 --seed 77 --split test --out "$tmp/sim" > /dev/null
 "$psg4d" infer --model models/demo --video "$tmp/sim/gta_test_0000" --out "$tmp/graph.json" > /dev/null
 "$psg4d" viz --video "$tmp/sim/gta_test_0000" --graph "$tmp/graph.json" --rerun "$tmp/demo.rrd" > /dev/null
 rm -f "$out"

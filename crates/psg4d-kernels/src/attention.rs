@@ -203,8 +203,24 @@ impl CustomOp3 for AttentionOp {
             (s1, l1),
             (s2, l2),
             (s3, l3),
-            |q, k, v| run(q, k, v, mask.as_ref().map(|(m, r)| (m.0.as_slice(), *r)), sizes),
-            |q, k, v| run(q, k, v, mask.as_ref().map(|(m, r)| (m.1.as_slice(), *r)), sizes),
+            |q, k, v| {
+                run(
+                    q,
+                    k,
+                    v,
+                    mask.as_ref().map(|(m, r)| (m.0.as_slice(), *r)),
+                    sizes,
+                )
+            },
+            |q, k, v| {
+                run(
+                    q,
+                    k,
+                    v,
+                    mask.as_ref().map(|(m, r)| (m.1.as_slice(), *r)),
+                    sizes,
+                )
+            },
         )?;
         Ok((out, Shape::from((b, nq, d))))
     }

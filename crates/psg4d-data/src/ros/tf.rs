@@ -197,7 +197,11 @@ impl Tree {
     /// The edges from `world` to `camera`, each as its key and whether it
     /// is walked parent to child, in order from the world.
     #[allow(clippy::type_complexity)]
-    fn path(&self, world: &str, camera: &str) -> std::result::Result<Vec<(&(String, String), bool)>, String> {
+    fn path(
+        &self,
+        world: &str,
+        camera: &str,
+    ) -> std::result::Result<Vec<(&(String, String), bool)>, String> {
         // Breadth-first from the world frame over edges either way.
         let mut prev: BTreeMap<&str, (&(String, String), bool)> = BTreeMap::new();
         let mut queue = VecDeque::from([world]);
@@ -268,7 +272,12 @@ impl Tree {
     /// Whether every edge between `world` and `camera` is static or has a
     /// value at or after `stamp`: a live lookup waits for that, as tf2
     /// does, rather than take an older value.
-    pub fn covers(&self, world: &str, camera: &str, stamp: i64) -> std::result::Result<bool, String> {
+    pub fn covers(
+        &self,
+        world: &str,
+        camera: &str,
+        stamp: i64,
+    ) -> std::result::Result<bool, String> {
         let (world, camera) = (
             world.trim_start_matches('/'),
             camera.trim_start_matches('/'),
@@ -315,14 +324,20 @@ mod tests {
             }
         }
         // Exact where the matrix is: 180° about z.
-        assert_eq!(quaternion(&matrix([0.0; 3], [0.0, 0.0, 1.0, 0.0])), [0.0, 0.0, 1.0, 0.0]);
+        assert_eq!(
+            quaternion(&matrix([0.0; 3], [0.0, 0.0, 1.0, 0.0])),
+            [0.0, 0.0, 1.0, 0.0]
+        );
     }
 
     #[test]
     fn a_live_tree_takes_values_out_of_order_and_forgets_old_ones() {
         let mut tree = Tree::default();
         tree.insert(vec![tf(0, "/world", "base", 1.0)]);
-        tree.insert(vec![tf(300, "base", "camera", 3.0), tf(100, "base", "camera", 1.0)]);
+        tree.insert(vec![
+            tf(300, "base", "camera", 3.0),
+            tf(100, "base", "camera", 1.0),
+        ]);
         tree.insert(vec![tf(200, "base", "camera", 2.0)]);
         assert_eq!(tree.len(), 4);
         // Nearest in time along world -> base -> camera.

@@ -618,7 +618,10 @@ impl BagVideo {
         // The frame size from the first colour frame; depth must match.
         let first = v.rgb(0)?;
         let (w, h) = first.dimensions();
-        let k = v.realsense(o, w, h)?;
+        let k = match v.realsense(o, w, h)? {
+            Some(k) => Some(k),
+            None => v.registration(o, w, h)?,
+        };
         let d = v.depth(0)?;
         if (d.width, d.height) != (w, h) {
             return Err(DataError::invalid(
@@ -739,6 +742,119 @@ impl BagVideo {
         self.notes.push(format!(
             "depth ({dp}, {}x{}) registered to the colour camera ({cp}, {w}x{h}) with the recorded extrinsics: nearest depth per colour pixel",
             ci.width, ci.height
+        ));
+        Ok(Some(colour))
+    }
+
+    /// The header frame ids of the first colour and depth messages.
+    fn frame_ids(&self) -> Result<(String, String)> {
+        let (c, d) = *self.frame(0)?;
+        let id = |m: MsgRef, compressed: bool, topic: &str| -> Result<String> {
+            let s = ser(self.bag.as_ref(), m.conn)?;
+            let bytes = self.bag.read(&m)?;
+            let header = if compressed {
+                msg::compressed_image(&bytes, s).map(|i| i.header)
+            } else {
+                msg::image(&bytes, s).map(|i| i.header)
+            };
+            header
+                .map(|h| h.frame_id.trim_start_matches('/').to_string())
+                .map_err(|e| self.bad(topic, 0, e))
+        };
+        Ok((
+            id(c, self.rgb_compressed, &self.choice.rgb)?,
+            id(d, self.depth_compressed, &self.choice.depth)?,
+        ))
+    }
+
+    /// A ROS recording whose depth is in a camera of its own (its frame id
+    /// differs from the colour's), such as a driver's
+    /// `depth/image_rect_raw` beside `color/image_raw`: registered to the
+    /// colour camera like a RealSense recording, with the depth topic's own
+    /// CameraInfo (`camera_info` beside it) and the depth camera's pose in
+    /// the colour camera from `/tf_static` or `/tf` at the first frame.
+    /// Without either, depth of the colour's size is used as it is (with a
+    /// note), and depth of another size is refused. Returns the colour
+    /// intrinsics when it registered.
+    fn registration(&mut self, o: &BagOptions, w: u32, h: u32) -> Result<Option<Intrinsics>> {
+        let path = self.bag.path().to_path_buf();
+        let (cf, df) = self.frame_ids()?;
+        if cf == df || cf.is_empty() || df.is_empty() {
+            return Ok(None);
+        }
+        let base = self
+            .choice
+            .depth
+            .trim_end_matches("/compressedDepth")
+            .rsplit_once('/')
+            .map_or("", |(b, _)| b);
+        let info = format!("{base}/camera_info");
+        let conn = self
+            .bag
+            .connections()
+            .iter()
+            .position(|c| c.topic == info && c.msgtype == CAMERA_INFO);
+        let tree = super::tf::Tree::of(self.bag.as_ref())?;
+        let pose = tree.pose(&cf, &df, self.stamps[0]);
+        let (conn, m) = match (conn, pose) {
+            (Some(conn), Ok(m)) => (conn, m),
+            (conn, pose) => {
+                let why = match (conn, pose) {
+                    (None, _) => format!("there is no sensor_msgs/CameraInfo {info} for the depth camera"),
+                    (_, Err(_)) if tree.is_empty() => {
+                        "the recording has no /tf or /tf_static to place the depth camera in the colour camera's frame".to_string()
+                    }
+                    (_, Err(e)) => format!("/tf has no transform between them ({e})"),
+                    _ => unreachable!("both present"),
+                };
+                let d = self.depth(0)?;
+                if (d.width, d.height) != (w, h) {
+                    return Err(DataError::invalid(
+                        &path,
+                        format!(
+                            "colour ({}, frame {cf}) is {w}x{h} but depth ({}, frame {df}) is {}x{}, and it cannot be registered: {why}; record the registered stream (for example aligned_depth_to_color) or give it with --depth-topic",
+                            self.choice.rgb, self.choice.depth, d.width, d.height
+                        ),
+                    ));
+                }
+                self.notes.push(format!(
+                    "depth is in frame {df} and colour in {cf}, but {why}: depth is used as if registered to the colour camera"
+                ));
+                return Ok(None);
+            }
+        };
+        let msg_ref = *self
+            .bag
+            .messages()
+            .iter()
+            .find(|x| x.conn == conn)
+            .ok_or_else(|| DataError::invalid(&path, format!("{info}: no messages")))?;
+        let bytes = self.bag.read(&msg_ref)?;
+        let ci = msg::camera_info(&bytes, ser(self.bag.as_ref(), conn)?)
+            .map_err(|e| DataError::invalid(&path, format!("topic {info}: {e}")))?;
+        let [fx, _, cx, _, fy, cy, ..] = ci.k;
+        if !(fx > 0.0 && fy > 0.0 && ci.width > 0 && ci.height > 0) {
+            return Err(DataError::invalid(
+                &path,
+                format!("topic {info}: K has fx {fx}, fy {fy} for {}x{} frames; the depth camera cannot be registered", ci.width, ci.height),
+            ));
+        }
+        let colour = self.intrinsics_from(o, w, h)?;
+        self.register = Some(super::realsense::Registration {
+            depth: Intrinsics {
+                fx,
+                fy,
+                cx,
+                cy,
+                width: ci.width,
+                height: ci.height,
+            },
+            colour,
+            depth_to_colour: m,
+        });
+        self.notes.push(format!(
+            "depth ({}, frame {df}, {}x{}) registered to the colour camera ({}, frame {cf}, {w}x{h}) with {info} and /tf: nearest depth per colour pixel",
+            self.choice.depth, ci.width, ci.height, self.choice.rgb
         ));
         Ok(Some(colour))
     }

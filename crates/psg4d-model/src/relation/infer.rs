@@ -413,7 +413,13 @@ mod tests {
                 let (a, b) = (rng.below(t_n / 2), t_n / 2 + rng.below(t_n / 2));
                 let present: Vec<bool> = (0..t_n).map(|t| t >= a && t <= b).collect();
                 let features = (0..t_n * cfg.embed_dim)
-                    .map(|k| if present[k / cfg.embed_dim] { rng.f() as f32 - 0.5 } else { 0.0 })
+                    .map(|k| {
+                        if present[k / cfg.embed_dim] {
+                            rng.f() as f32 - 0.5
+                        } else {
+                            0.0
+                        }
+                    })
                     .collect();
                 let geom = (0..t_n)
                     .map(|t| {
@@ -454,16 +460,24 @@ mod tests {
         // The triplets with their spans, and the scores beside them.
         type Key = (u32, u32, String, Vec<Span>);
         let split = |mut r: Vec<Relation>| -> (Vec<Key>, Vec<f64>) {
-            r.sort_by(|a, b| (a.subject, a.object, &a.predicate).cmp(&(b.subject, b.object, &b.predicate)));
+            r.sort_by(|a, b| {
+                (a.subject, a.object, &a.predicate).cmp(&(b.subject, b.object, &b.predicate))
+            });
             r.into_iter()
-                .map(|r| ((r.subject, r.object, r.predicate, r.spans), r.score.unwrap()))
+                .map(|r| {
+                    (
+                        (r.subject, r.object, r.predicate, r.spans),
+                        r.score.unwrap(),
+                    )
+                })
                 .unzip()
         };
         for variant in [RelVariant::Full, RelVariant::NoTemporal, RelVariant::Sgg3d] {
             let cfg = RelConfig::new(variant, 12, 4, predicates.len());
             let (net, _vm) = build(&cfg, 7, &dev).unwrap();
             let tubes = random_tubes(7, 23, &cfg, 3);
-            let once = relations_batched(&net, &cfg, &icfg, &tubes, &predicates, usize::MAX).unwrap();
+            let once =
+                relations_batched(&net, &cfg, &icfg, &tubes, &predicates, usize::MAX).unwrap();
             assert!(once.len() > 20, "{variant:?}: {} relations", once.len());
             let (keys, scores) = split(once);
             // One pair (PSG4DFormer) or one frame (3DSGG) per batch, and
@@ -475,7 +489,10 @@ mod tests {
                 let (k, s) = split(b);
                 assert_eq!(k, keys, "{variant:?}, batch {batch}");
                 for (x, y) in s.iter().zip(&scores) {
-                    assert!((x - y).abs() <= 1e-6 * y.abs(), "{variant:?}, batch {batch}: {x} vs {y}");
+                    assert!(
+                        (x - y).abs() <= 1e-6 * y.abs(),
+                        "{variant:?}, batch {batch}: {x} vs {y}"
+                    );
                 }
             }
         }
