@@ -203,8 +203,10 @@ def test_live_frames_in_results_out(video, tmp_path):
     assert [a["window"] for a in actions] == list(range(len(actions)))
     emitted = [json.loads(l) for l in (tmp_path / "actions.jsonl").read_text().splitlines()]
     assert actions == emitted
-    info = json.loads(cam.infos[-1].data)
-    ids = {e["id"] for e in info["entities"]}
+    # The id table is latched and re-sent as entities appear; it drops
+    # those not seen in the last closed window, so every id published is
+    # in one of the tables received.
+    ids = {e["id"] for m in cam.infos for e in json.loads(m.data)["entities"]}
     used = set()
     for m in pan:
         used |= set(np.frombuffer(bytes(m.data), dtype="<u2").tolist())

@@ -25,8 +25,11 @@ pub struct Results<'a> {
     /// The frame id of the source's images (`None`: the recording's own
     /// or [`results::FRAME_ID`]).
     pub frame_id: FrameIdOf<'a>,
-    /// Entities published so far: id → (category, score).
-    known: BTreeMap<u32, (String, f32)>,
+    /// Entities of the id table: id → (category, score, last frame seen).
+    /// Those not seen in the window that closed last are dropped at its
+    /// close, so the table (and its message) stays bounded however long a
+    /// stream runs.
+    known: BTreeMap<u32, (String, f32, u32)>,
     last_stamp: i64,
     /// Each frame's receipt time (live), for the latency of its results.
     pub on_published: Option<Box<dyn FnMut(u32) + 'a>>,
@@ -97,9 +100,9 @@ impl Observer for Results<'_> {
         let now = online.seen();
         let changed = now
             .iter()
-            .any(|(id, cat, _, _)| self.known.get(id).map(|(c, _)| c) != Some(cat));
+            .any(|(id, cat, _, _)| self.known.get(id).map(|k| &k.0) != Some(cat));
         for (id, cat, score, _) in now {
-            self.known.insert(*id, (cat.clone(), *score));
+            self.known.insert(*id, (cat.clone(), *score, t));
         }
         if self.record.is_some() {
             let rgb = video.rgb(t)?;
@@ -111,7 +114,7 @@ impl Observer for Results<'_> {
             let info: Vec<InfoEntity> = self
                 .known
                 .iter()
-                .map(|(id, (c, s))| InfoEntity {
+                .map(|(id, (c, s, _))| InfoEntity {
                     id: *id,
                     category: c.clone(),
                     score: Some(*s as f64),
@@ -139,6 +142,7 @@ impl Observer for Results<'_> {
         if self.live.is_none() && self.record.is_none() {
             return Ok(());
         }
+        self.known.retain(|_, k| k.2 >= wg.start);
         let stamp = self.last_stamp;
         let text = results::graph_json(&wg.graph)?;
         self.send(Out::SceneGraph, stamp, &cdr::string(&text))?;

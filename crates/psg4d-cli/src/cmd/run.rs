@@ -237,7 +237,7 @@ fn live(
     let (w, h) = first.rgb.dimensions();
     let video = LiveVideo::new("ros2", (h, w), source.fps());
     video.set(0, Arc::new(first));
-    let latencies = std::cell::RefCell::new(Vec::<f64>::new());
+    let latencies = std::cell::RefCell::new(Latencies::new());
     let record = recorder(a)?;
     let vocab = p.vocab.clone();
     let mut obs = Results::new(Some(&mut publishers), record, vocab);
@@ -255,7 +255,7 @@ fn live(
         if let Some(f) = video.current() {
             latencies
                 .borrow_mut()
-                .push(f.received.elapsed().as_secs_f64() * 1e3);
+                .add(f.received.elapsed().as_secs_f64() * 1e3);
         }
     }));
     let mut failure = None;
@@ -284,9 +284,7 @@ fn live(
         return Err(e.into());
     }
     let c = source.counts();
-    let mut lat = latencies.into_inner();
-    lat.sort_by(f64::total_cmp);
-    let median = lat.get(lat.len() / 2).copied().unwrap_or(0.0);
+    let median = latencies.into_inner().median();
     eprintln!(
         "ros2: stream ended (no frame within --idle) after {} frames; per-frame latency mean {:.1} ms, max {:.1} ms; receipt to publish median {:.1} ms",
         sum.frames, sum.mean_ms, sum.max_ms, median
@@ -297,11 +295,70 @@ fn live(
     Ok(ExitCode::SUCCESS)
 }
 
+/// Receipt-to-publish latencies in 0.1 ms bins up to 2 s (the last bin
+/// holds anything slower): a fixed 80 KB however long a live run goes.
+struct Latencies {
+    bins: Vec<u32>,
+    n: u64,
+}
+
+impl Latencies {
+    const BINS: usize = 20_001;
+
+    fn new() -> Self {
+        Latencies {
+            bins: vec![0; Self::BINS],
+            n: 0,
+        }
+    }
+
+    fn add(&mut self, ms: f64) {
+        let b = ((ms * 10.0).max(0.0) as usize).min(Self::BINS - 1);
+        self.bins[b] = self.bins[b].saturating_add(1);
+        self.n += 1;
+    }
+
+    /// The median (the middle bin's centre; 0 with no samples).
+    fn median(&self) -> f64 {
+        let mut seen = 0u64;
+        for (b, &c) in self.bins.iter().enumerate() {
+            seen += c as u64;
+            if seen > self.n / 2 {
+                return b as f64 / 10.0 + 0.05;
+            }
+        }
+        0.0
+    }
+}
+
 fn errors_of(s: &psg4d_ros2::live::LiveSource) -> String {
     let e = s.errors();
     if e.is_empty() {
         String::new()
     } else {
         format!("; first errors: {}", e.join("; "))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Latencies;
+
+    #[test]
+    fn the_latency_median_comes_from_fixed_bins() {
+        let mut l = Latencies::new();
+        assert_eq!(l.median(), 0.0);
+        // 3 samples: the middle one, 42.36 ms, is in the 42.3 ms bin.
+        for ms in [10.0, 42.36, 5000.0] {
+            l.add(ms);
+        }
+        assert!((l.median() - 42.35).abs() < 1e-9, "{}", l.median());
+        // Slower than 2 s lands in the last bin; below 0 in the first.
+        for _ in 0..3 {
+            l.add(9000.0);
+        }
+        l.add(-1.0);
+        assert!((l.median() - 2000.05).abs() < 1e-9, "{}", l.median());
+        assert_eq!(l.bins[0], 1);
     }
 }

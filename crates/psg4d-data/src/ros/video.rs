@@ -708,40 +708,18 @@ impl BagVideo {
                 format!("{}: the depth stream is not registered to the colour camera, and there is no {info} to register it with", self.choice.depth),
             ));
         };
-        let m = *self
-            .bag
-            .messages()
-            .iter()
-            .find(|m| m.conn == conn)
-            .ok_or_else(|| DataError::invalid(&path, format!("{info}: no messages")))?;
-        let bytes = self.bag.read(&m)?;
-        let ci = msg::camera_info(&bytes, ser(self.bag.as_ref(), conn)?)
-            .map_err(|e| DataError::invalid(&path, format!("topic {info}: {e}")))?;
-        let [fx, _, cx, _, fy, cy, ..] = ci.k;
-        if !(fx > 0.0 && fy > 0.0 && ci.width > 0 && ci.height > 0) {
-            return Err(DataError::invalid(
-                &path,
-                format!("topic {info}: K has fx {fx}, fy {fy} for {}x{} frames; the depth camera cannot be registered", ci.width, ci.height),
-            ));
-        }
+        let depth = self.depth_camera(&info, conn)?;
         let t = rs::depth_to_colour(self.bag.as_ref(), &dp, &cp)
             .map_err(|e| DataError::invalid(&path, e))?;
         let colour = self.intrinsics_from(o, w, h)?;
         self.register = Some(rs::Registration {
-            depth: Intrinsics {
-                fx,
-                fy,
-                cx,
-                cy,
-                width: ci.width,
-                height: ci.height,
-            },
+            depth,
             colour,
             depth_to_colour: t,
         });
         self.notes.push(format!(
             "depth ({dp}, {}x{}) registered to the colour camera ({cp}, {w}x{h}) with the recorded extrinsics: nearest depth per colour pixel",
-            ci.width, ci.height
+            depth.width, depth.height
         ));
         Ok(Some(colour))
     }
@@ -823,40 +801,48 @@ impl BagVideo {
                 return Ok(None);
             }
         };
-        let msg_ref = *self
-            .bag
-            .messages()
-            .iter()
-            .find(|x| x.conn == conn)
-            .ok_or_else(|| DataError::invalid(&path, format!("{info}: no messages")))?;
-        let bytes = self.bag.read(&msg_ref)?;
-        let ci = msg::camera_info(&bytes, ser(self.bag.as_ref(), conn)?)
-            .map_err(|e| DataError::invalid(&path, format!("topic {info}: {e}")))?;
-        let [fx, _, cx, _, fy, cy, ..] = ci.k;
-        if !(fx > 0.0 && fy > 0.0 && ci.width > 0 && ci.height > 0) {
-            return Err(DataError::invalid(
-                &path,
-                format!("topic {info}: K has fx {fx}, fy {fy} for {}x{} frames; the depth camera cannot be registered", ci.width, ci.height),
-            ));
-        }
+        let depth = self.depth_camera(&info, conn)?;
         let colour = self.intrinsics_from(o, w, h)?;
         self.register = Some(super::realsense::Registration {
-            depth: Intrinsics {
-                fx,
-                fy,
-                cx,
-                cy,
-                width: ci.width,
-                height: ci.height,
-            },
+            depth,
             colour,
             depth_to_colour: m,
         });
         self.notes.push(format!(
             "depth ({}, frame {df}, {}x{}) registered to the colour camera ({}, frame {cf}, {w}x{h}) with {info} and /tf: nearest depth per colour pixel",
-            self.choice.depth, ci.width, ci.height, self.choice.rgb
+            self.choice.depth, depth.width, depth.height, self.choice.rgb
         ));
         Ok(Some(colour))
+    }
+
+    /// The depth camera's intrinsics from the first message of `info`
+    /// (connection `conn`), for registration.
+    fn depth_camera(&self, info: &str, conn: usize) -> Result<Intrinsics> {
+        let path = self.bag.path();
+        let m = *self
+            .bag
+            .messages()
+            .iter()
+            .find(|m| m.conn == conn)
+            .ok_or_else(|| DataError::invalid(path, format!("{info}: no messages")))?;
+        let bytes = self.bag.read(&m)?;
+        let ci = msg::camera_info(&bytes, ser(self.bag.as_ref(), conn)?)
+            .map_err(|e| DataError::invalid(path, format!("topic {info}: {e}")))?;
+        let [fx, _, cx, _, fy, cy, ..] = ci.k;
+        if !(fx > 0.0 && fy > 0.0 && ci.width > 0 && ci.height > 0) {
+            return Err(DataError::invalid(
+                path,
+                format!("topic {info}: K has fx {fx}, fy {fy} for {}x{} frames; the depth camera cannot be registered", ci.width, ci.height),
+            ));
+        }
+        Ok(Intrinsics {
+            fx,
+            fy,
+            cx,
+            cy,
+            width: ci.width,
+            height: ci.height,
+        })
     }
 
     fn intrinsics_from(&mut self, o: &BagOptions, w: u32, h: u32) -> Result<Intrinsics> {
