@@ -16,7 +16,10 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 "$psg4d" simulate --preset gta --scene drink-drop --videos 1 --frames 150 --size 320x240 --seed 77 --split test --out "$tmp/sim" > /dev/null
 "$psg4d" infer --model models/demo --video "$tmp/sim/gta_test_0000" --out "$tmp/graph.json" > /dev/null
-"$psg4d" viz --video "$tmp/sim/gta_test_0000" --graph "$tmp/graph.json" --rerun "$tmp/demo.rrd" > /dev/null
+# Every 10th frame: the viewer takes its screenshot about a second after
+# it starts, and a 150-frame recording (185 MiB of point clouds) has not
+# loaded by then; 15 frames (12 MB) have, relations and tracks included.
+"$psg4d" viz --video "$tmp/sim/gta_test_0000" --graph "$tmp/graph.json" --every 10 --rerun "$tmp/demo.rrd" > /dev/null
 rm -f "$out"
 # The viewer saves the screenshot, then may panic on its way out
 # (rerun 0.36.3: "Failed to take store hub from the Viewer"): the PNG is
