@@ -237,7 +237,6 @@ def test_live_camera_poses_come_from_tf(video, tmp_path):
     from rosbags.typesys import Stores, get_typestore
 
     intr, frames = video
-    frames = frames[:20]
     domain = random.randrange(100, 200)
     rec = tmp_path / "posed.mcap"
     cam = Camera(domain)
