@@ -159,6 +159,29 @@ pub fn latched_qos() -> QosPolicies {
         .build()
 }
 
+/// What `/tf` is read with: best effort (which also matches tf2's
+/// reliable broadcasters), the last 100, volatile.
+pub fn tf_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(Reliability::BestEffort)
+        .history(History::KeepLast { depth: 100 })
+        .durability(Durability::Volatile)
+        .build()
+}
+
+/// What `/tf_static` is read with: latched (reliable, transient local),
+/// the last 100, so every static broadcaster's transforms sent before
+/// psg4d started still arrive.
+pub fn tf_static_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(Reliability::Reliable {
+            max_blocking_time: rustdds::Duration::from_millis(100),
+        })
+        .history(History::KeepLast { depth: 100 })
+        .durability(Durability::TransientLocal)
+        .build()
+}
+
 /// Below this, the kernel's default UDP receive buffer loses large images.
 pub const SOCKET_BUFFER: u64 = 4 << 20;
 

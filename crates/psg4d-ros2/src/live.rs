@@ -276,27 +276,12 @@ impl LiveSource {
             .durability(rustdds::policy::Durability::Volatile)
             .build();
         let mut info = node.reader(&info_topic, "sensor_msgs/msg/CameraInfo", &info_qos)?;
-        // Transforms only when a pose is asked for: `/tf` as broadcast
-        // (best effort matches a reliable writer too), `/tf_static` latched.
+        // Transforms only when a pose is asked for.
         let mut tf = match &opts.frames {
-            Some(_) => {
-                let live = rustdds::QosPolicyBuilder::new()
-                    .reliability(rustdds::policy::Reliability::BestEffort)
-                    .history(rustdds::policy::History::KeepLast { depth: 100 })
-                    .durability(rustdds::policy::Durability::Volatile)
-                    .build();
-                let latched = rustdds::QosPolicyBuilder::new()
-                    .reliability(rustdds::policy::Reliability::Reliable {
-                        max_blocking_time: rustdds::Duration::from_millis(100),
-                    })
-                    .history(rustdds::policy::History::KeepLast { depth: 100 })
-                    .durability(rustdds::policy::Durability::TransientLocal)
-                    .build();
-                Some((
-                    node.reader("/tf", msg::TF_MESSAGE, &live)?,
-                    node.reader("/tf_static", msg::TF_MESSAGE, &latched)?,
-                ))
-            }
+            Some(_) => Some((
+                node.reader("/tf", msg::TF_MESSAGE, &crate::tf_qos())?,
+                node.reader("/tf_static", msg::TF_MESSAGE, &crate::tf_static_qos())?,
+            )),
             None => None,
         };
         let shared = Arc::new((Mutex::new(State::default()), Condvar::new()));

@@ -194,14 +194,19 @@ impl Tree {
         values[best].1
     }
 
-    /// The edges from `world` to `camera`, each as its key and whether it
-    /// is walked parent to child, in order from the world.
+    /// The edges between `world` and `camera` (a leading `/` ignored),
+    /// each as its key and whether it is walked parent to child, in order
+    /// from the camera.
     #[allow(clippy::type_complexity)]
     fn path(
         &self,
         world: &str,
         camera: &str,
     ) -> std::result::Result<Vec<(&(String, String), bool)>, String> {
+        let (world, camera) = (
+            world.trim_start_matches('/'),
+            camera.trim_start_matches('/'),
+        );
         // Breadth-first from the world frame over edges either way.
         let mut prev: BTreeMap<&str, (&(String, String), bool)> = BTreeMap::new();
         let mut queue = VecDeque::from([world]);
@@ -240,20 +245,15 @@ impl Tree {
             out.push((key, down));
             f = if down { &key.0 } else { &key.1 };
         }
-        out.reverse();
         Ok(out)
     }
 
     /// The pose of `camera` in `world` at `stamp` (`p_world = M p_camera`),
     /// each edge at its value nearest in time.
     pub fn pose(&self, world: &str, camera: &str, stamp: i64) -> std::result::Result<Mat4, String> {
-        let (world, camera) = (
-            world.trim_start_matches('/'),
-            camera.trim_start_matches('/'),
-        );
         // Composed from the camera end, world <- ... <- camera.
         let mut m = psg4d_geometry::IDENTITY;
-        for (key, down) in self.path(world, camera)?.into_iter().rev() {
+        for (key, down) in self.path(world, camera)? {
             let v = Self::at(&self.edges[key], stamp);
             let step = if down { v } else { inverse(&v) };
             m = psg4d_geometry::mat_mul(&step, &m);
@@ -278,10 +278,6 @@ impl Tree {
         camera: &str,
         stamp: i64,
     ) -> std::result::Result<bool, String> {
-        let (world, camera) = (
-            world.trim_start_matches('/'),
-            camera.trim_start_matches('/'),
-        );
         Ok(self.path(world, camera)?.into_iter().all(|(key, _)| {
             self.statics.contains(key) || self.edges[key].last().is_some_and(|v| v.0 >= stamp)
         }))

@@ -755,7 +755,6 @@ impl BagVideo {
     /// note), and depth of another size is refused. Returns the colour
     /// intrinsics when it registered.
     fn registration(&mut self, o: &BagOptions, w: u32, h: u32) -> Result<Option<Intrinsics>> {
-        let path = self.bag.path().to_path_buf();
         let (cf, df) = self.frame_ids()?;
         if cf == df || cf.is_empty() || df.is_empty() {
             return Ok(None);
@@ -776,29 +775,17 @@ impl BagVideo {
         let pose = tree.pose(&cf, &df, self.stamps[0]);
         let (conn, m) = match (conn, pose) {
             (Some(conn), Ok(m)) => (conn, m),
-            (conn, pose) => {
-                let why = match (conn, pose) {
-                    (None, _) => format!("there is no sensor_msgs/CameraInfo {info} for the depth camera"),
-                    (_, Err(_)) if tree.is_empty() => {
-                        "the recording has no /tf or /tf_static to place the depth camera in the colour camera's frame".to_string()
-                    }
-                    (_, Err(e)) => format!("/tf has no transform between them ({e})"),
-                    _ => unreachable!("both present"),
-                };
-                let d = self.depth(0)?;
-                if (d.width, d.height) != (w, h) {
-                    return Err(DataError::invalid(
-                        &path,
-                        format!(
-                            "colour ({}, frame {cf}) is {w}x{h} but depth ({}, frame {df}) is {}x{}, and it cannot be registered: {why}; record the registered stream (for example aligned_depth_to_color) or give it with --depth-topic",
-                            self.choice.rgb, self.choice.depth, d.width, d.height
-                        ),
-                    ));
-                }
-                self.notes.push(format!(
-                    "depth is in frame {df} and colour in {cf}, but {why}: depth is used as if registered to the colour camera"
-                ));
-                return Ok(None);
+            (None, _) => {
+                let why = format!("there is no sensor_msgs/CameraInfo {info} for the depth camera");
+                return self.unregistered(&why, &cf, &df, w, h);
+            }
+            (_, Err(_)) if tree.is_empty() => {
+                let why = "the recording has no /tf or /tf_static to place the depth camera in the colour camera's frame";
+                return self.unregistered(why, &cf, &df, w, h);
+            }
+            (_, Err(e)) => {
+                let why = format!("/tf has no transform between them ({e})");
+                return self.unregistered(&why, &cf, &df, w, h);
             }
         };
         let depth = self.depth_camera(&info, conn)?;
@@ -813,6 +800,33 @@ impl BagVideo {
             self.choice.depth, depth.width, depth.height, self.choice.rgb
         ));
         Ok(Some(colour))
+    }
+
+    /// Depth in frame `df` that cannot be registered to the colour camera
+    /// (in `cf`) for the reason `why`: used as it is when it has the
+    /// colour's size (with a note), else refused.
+    fn unregistered(
+        &mut self,
+        why: &str,
+        cf: &str,
+        df: &str,
+        w: u32,
+        h: u32,
+    ) -> Result<Option<Intrinsics>> {
+        let d = self.depth(0)?;
+        if (d.width, d.height) != (w, h) {
+            return Err(DataError::invalid(
+                self.bag.path(),
+                format!(
+                    "colour ({}, frame {cf}) is {w}x{h} but depth ({}, frame {df}) is {}x{}, and it cannot be registered: {why}; record the registered stream (for example aligned_depth_to_color) or give it with --depth-topic",
+                    self.choice.rgb, self.choice.depth, d.width, d.height
+                ),
+            ));
+        }
+        self.notes.push(format!(
+            "depth is in frame {df} and colour in {cf}, but {why}: depth is used as if registered to the colour camera"
+        ));
+        Ok(None)
     }
 
     /// The depth camera's intrinsics from the first message of `info`

@@ -181,8 +181,9 @@ pub fn relations(
 /// (`probs[p][t][k]`), about `batch` pair-frames at a time. PSG4DFormer
 /// encodes the tokens once and scores the pairs in batches (its heads see
 /// one pair at a time); the 3DSGG baseline's graph is per frame, so it
-/// runs on every pair over batches of frames. Either way the numbers are
-/// those of one pass over everything (a test checks it to the bit).
+/// runs on every pair over batches of frames. Either way the triplets and
+/// spans are those of one pass over everything; scores agree to f32
+/// rounding (a test checks both).
 #[allow(clippy::type_complexity)]
 fn score_pairs(
     net: &RelNet,
@@ -237,7 +238,7 @@ fn score_pairs(
 
 /// [`relations`] with the batch size of the model's pass given
 /// (pair-frames, at least one pair or one frame per batch).
-pub fn relations_batched(
+fn relations_batched(
     net: &RelNet,
     cfg: &RelConfig,
     icfg: &RelInferConfig,
