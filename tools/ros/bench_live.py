@@ -41,13 +41,15 @@ RESULTS = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.K
 
 
 def hwm(pid):
+    """(peak, current) resident memory of `pid` in MiB, or None."""
     try:
+        vals = {}
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return None
+            if line.startswith(("VmHWM:", "VmRSS:")):
+                vals[line[:5]] = int(line.split()[1]) / 1024
+        return vals["VmHWM"], vals["VmRSS"]
+    except (OSError, KeyError):
+        return None
 
 
 def main():
@@ -58,6 +60,7 @@ def main():
     ap.add_argument("--window", default="5s")
     ap.add_argument("--bin", default=str(REPO / "target" / "release" / "psg4d"))
     ap.add_argument("--model", default=str(REPO / "models" / "demo"))
+    ap.add_argument("--stderr", help="also write psg4d's stderr to this file")
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="psg4d-bench-live-"))
     subprocess.run([a.bin, "simulate", "--preset", "gta", "--scene", "drink-drop", "--videos", "1",
@@ -103,7 +106,7 @@ def main():
         for m in rp.take(N=50):
             if isinstance(m, T.Image):
                 got_at[T.ns_of(m.header)] = time.time()
-        if t + 1 in (1000, 2000, 5000, 10000, 20000):
+        if t + 1 in (500, 1000, 2000, 5000, 10000, 20000):
             peak[t + 1] = hwm(proc.pid)
         late = start + (t + 1) / a.rate - time.time()
         if late > 0:
@@ -115,6 +118,8 @@ def main():
             if isinstance(m, T.Image):
                 got_at[T.ns_of(m.header)] = time.time()
         time.sleep(0.02)
+    if a.stderr:
+        Path(a.stderr).write_text("".join(err_lines))
     if proc.returncode != 0:
         sys.exit("psg4d failed:\n" + "".join(err_lines[-20:]))
     e2e = sorted((got_at[s] - sent_at[s]) * 1e3 for s in got_at if s in sent_at)
@@ -130,7 +135,9 @@ def main():
         print(f"end to end (send -> panoptic received), {len(e2e)} frames: median {e2e[len(e2e) // 2]:.1f} ms, "
               f"p95 {e2e[int(len(e2e) * 0.95)]:.1f} ms")
     print("psg4d peak resident memory (VmHWM) after N frames sent: "
-          + ", ".join(f"{n}: {m:.0f} MiB" for n, m in sorted(peak.items()) if m is not None))
+          + ", ".join(f"{n}: {m[0]:.0f} MiB" for n, m in sorted(peak.items()) if m is not None))
+    print("psg4d resident memory now (VmRSS) after N frames sent: "
+          + ", ".join(f"{n}: {m[1]:.0f} MiB" for n, m in sorted(peak.items()) if m is not None))
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ pub mod publish;
 
 use bytes::Bytes;
 use rustdds::no_key::{Decode, DefaultDecoder, DeserializerAdapter, SerializerAdapter};
-use rustdds::policy::{Durability, History, Reliability};
+use rustdds::policy::{Durability, History, Reliability, ResourceLimits};
 use rustdds::{DomainParticipant, QosPolicies, QosPolicyBuilder, RepresentationIdentifier};
 
 /// What went wrong, with the topic or option it concerns.
@@ -61,7 +61,7 @@ impl std::error::Error for RawError {}
 #[derive(Clone)]
 pub struct RawDecoder;
 
-impl Decode<Raw> for RawDecoder {
+impl Decode<'_, Raw> for RawDecoder {
     type Error = RawError;
     fn decode_bytes(
         self,
@@ -131,8 +131,34 @@ pub fn sensor_qos() -> QosPolicies {
     QosPolicyBuilder::new()
         .reliability(Reliability::BestEffort)
         .history(History::KeepLast { depth: 5 })
+        .resource_limits(keep(5))
         .durability(Durability::Volatile)
         .build()
+}
+
+/// What `CameraInfo` is read with: best effort (which matches a driver's
+/// reliable or latched writer too), the newest only, volatile.
+pub fn camera_info_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(Reliability::BestEffort)
+        .history(History::KeepLast { depth: 1 })
+        .resource_limits(keep(1))
+        .durability(Durability::Volatile)
+        .build()
+}
+
+/// A topic cache that holds no more than the history asks for. Without
+/// it RustDDS keeps up to 64 samples a topic whatever the depth (its
+/// default `max_samples`): 64 colour and 64 depth images at 320×240,
+/// 24 MB held for nothing. With it a live run's peak resident memory at
+/// 1 000 frames went from 160 to 121 MiB (`tools/ros/bench_live.py`,
+/// docs/robots.md).
+fn keep(depth: i32) -> ResourceLimits {
+    ResourceLimits {
+        max_samples: depth,
+        max_instances: depth,
+        max_samples_per_instance: depth,
+    }
 }
 
 /// Reliable, the last `depth`, volatile: ROS 2's default profile (with
@@ -143,6 +169,7 @@ pub fn reliable_qos(depth: i32) -> QosPolicies {
             max_blocking_time: rustdds::Duration::from_millis(100),
         })
         .history(History::KeepLast { depth })
+        .resource_limits(keep(depth))
         .durability(Durability::Volatile)
         .build()
 }
@@ -155,6 +182,7 @@ pub fn latched_qos() -> QosPolicies {
             max_blocking_time: rustdds::Duration::from_millis(100),
         })
         .history(History::KeepLast { depth: 1 })
+        .resource_limits(keep(1))
         .durability(Durability::TransientLocal)
         .build()
 }
@@ -165,6 +193,7 @@ pub fn tf_qos() -> QosPolicies {
     QosPolicyBuilder::new()
         .reliability(Reliability::BestEffort)
         .history(History::KeepLast { depth: 100 })
+        .resource_limits(keep(100))
         .durability(Durability::Volatile)
         .build()
 }
@@ -178,6 +207,7 @@ pub fn tf_static_qos() -> QosPolicies {
             max_blocking_time: rustdds::Duration::from_millis(100),
         })
         .history(History::KeepLast { depth: 100 })
+        .resource_limits(keep(100))
         .durability(Durability::TransientLocal)
         .build()
 }

@@ -269,13 +269,11 @@ impl LiveSource {
         let mut rgb = node.reader(&opts.rgb_topic, image_type(&opts.rgb_topic), &qos)?;
         let mut depth = node.reader(&opts.depth_topic, image_type(&opts.depth_topic), &qos)?;
         let info_topic = opts.info();
-        // CameraInfo is often latched by drivers: take what was sent before.
-        let info_qos = rustdds::QosPolicyBuilder::new()
-            .reliability(rustdds::policy::Reliability::BestEffort)
-            .history(rustdds::policy::History::KeepLast { depth: 1 })
-            .durability(rustdds::policy::Durability::Volatile)
-            .build();
-        let mut info = node.reader(&info_topic, "sensor_msgs/msg/CameraInfo", &info_qos)?;
+        let mut info = node.reader(
+            &info_topic,
+            "sensor_msgs/msg/CameraInfo",
+            &crate::camera_info_qos(),
+        )?;
         // Transforms only when a pose is asked for.
         let mut tf = match &opts.frames {
             Some(_) => Some((
