@@ -991,7 +991,8 @@ pub fn parse_seconds(s: &str, what: &str) -> anyhow::Result<f64> {
 
 #[derive(clap::Args)]
 pub struct CalibrateArgs {
-    /// A stage-1 run or model folder (for a relation model, its seg/).
+    /// A stage-1 run or model folder (for a relation model, its seg/);
+    /// with --rel-tau, the relation model's folder.
     #[arg(long)]
     pub model: PathBuf,
     /// Dataset (any layout) holding the videos to calibrate on.
@@ -1020,6 +1021,19 @@ pub struct CalibrateArgs {
     /// Tracker mode: largest speeds of the 3D gate to try, m/s.
     #[arg(long, value_delimiter = ',')]
     pub max_speed: Vec<f32>,
+    /// Relation mode: strengths τ of the per-predicate logit adjustment
+    /// to try (0: none). Each predicate's frame logits are raised by
+    /// τ · ln(the most frequent predicate's share / its own share) of the
+    /// training split's relations, the relation model runs on stage 1's
+    /// tubes of --split, and the τ with the best mean of R@20 and mR@20
+    /// (paper protocol) wins.
+    #[arg(long, value_delimiter = ',')]
+    pub rel_tau: Vec<f32>,
+    /// Relation mode: keep stage 1's tubes of the videos here, so a
+    /// second calibration reads them instead of recomputing (default: a
+    /// temporary folder, removed afterwards).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
     /// Store the best setting in the model folder's config.json.
     #[arg(long)]
     pub write: bool,

@@ -119,6 +119,16 @@ fn load_relation_parts(
         }
         None => RelInferConfig::default(),
     };
+    if !infer.bias.is_empty() && infer.bias.len() != rel_cfg.num_predicates {
+        return Err(ModelError::invalid(
+            &cp,
+            format!(
+                "train.infer.bias: expected {} per-predicate offsets (one per predicate), got {}",
+                rel_cfg.num_predicates,
+                infer.bias.len()
+            ),
+        ));
+    }
     Ok((rel, rel_cfg, infer, vocab))
 }
 

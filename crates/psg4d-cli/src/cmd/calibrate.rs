@@ -10,8 +10,20 @@ use std::process::ExitCode;
 
 pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
     use psg4d_model::engine::{RunFolder, RunKind};
-    if RunFolder::open(&a.model)?.kind == RunKind::Cloud {
-        return score_points(&a);
+    match RunFolder::open(&a.model)?.kind {
+        RunKind::Rel if a.rel_tau.is_empty() => bail!(
+            "{}: a relation model: calibrate stage 1 with --model {}, or the relation model's \
+             predicate offsets with --rel-tau (for example --rel-tau 0,0.25,0.5,0.75,1)",
+            a.model.display(),
+            a.model.join("seg").display()
+        ),
+        RunKind::Seg | RunKind::Cloud if !a.rel_tau.is_empty() => bail!(
+            "{}: --rel-tau: expected a relation model folder (config.json with \
+             \"format\": \"psg4d-rel-run\"), found a stage-1 model",
+            a.model.display()
+        ),
+        RunKind::Cloud => return score_points(&a),
+        _ => {}
     }
     let grid = Grid {
         scores: a.scores.clone(),
@@ -20,6 +32,9 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
     grid.check()?;
     if !(a.reid_cos.is_empty() && a.reid_window.is_empty() && a.max_speed.is_empty()) {
         return tracking(&a);
+    }
+    if !a.rel_tau.is_empty() {
+        return relations(&a);
     }
     let stage1 = Stage1::load(&a.model, &super::device())?;
     let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
@@ -268,6 +283,172 @@ fn tracking(a: &CalibrateArgs) -> Result<ExitCode> {
     } else if a.write {
         println!(
             "the current tracker settings are the best; {} unchanged",
+            a.model.join("config.json").display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Relation mode: the per-predicate logit adjustment's strength τ chosen
+/// on `--split` by the mean of R@20 and mR@20 (paper protocol), with the
+/// predicate shares counted on the dataset's `train` split.
+fn relations(a: &CalibrateArgs) -> Result<ExitCode> {
+    use psg4d_model::relation::infer::prior_bias;
+    use psg4d_model::relation::samples::{samples, TubeSource};
+    use psg4d_model::relation::train::{evaluate_rel, mean_recall, recall};
+    if let Some(bad) = a.rel_tau.iter().find(|&&t| !(0.0..=5.0).contains(&t)) {
+        bail!("--rel-tau: expected values in [0, 5], found {bad}");
+    }
+    let p = psg4d_model::pipeline::Pipeline::load(&a.model, &super::device())?;
+    let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
+    super::check_categories(&p.stage1, &a.model, ds.as_ref(), &a.data)?;
+    let predicates = p.vocab.predicates().to_vec();
+    if ds.vocabulary().predicates() != predicates.as_slice() {
+        bail!(
+            "{}: vocabulary.predicates: expected the model's {} predicates {:?}, found {:?}",
+            a.data.display(),
+            predicates.len(),
+            predicates,
+            ds.vocabulary().predicates()
+        );
+    }
+    let ids = split_ids(a, ds.as_ref())?;
+    let Some(train) = ds.splits().get("train").filter(|v| !v.is_empty()) else {
+        bail!(
+            "{}: splits: no \"train\" split to count the predicates on (has {:?})",
+            a.data.display(),
+            ds.splits().keys().collect::<Vec<_>>()
+        );
+    };
+    if train.iter().any(|id| ids.contains(id)) {
+        bail!("--split {:?}: it shares videos with the train split, whose relations give the priors; calibrate on validation videos", a.split);
+    }
+    let mut counts = vec![0usize; predicates.len()];
+    for id in train {
+        for r in ds.scene_graph(id, false)?.relations {
+            match predicates.iter().position(|q| *q == r.predicate) {
+                Some(k) => counts[k] += 1,
+                None => bail!(
+                    "{}: video {id}: relation predicate {:?} is not in the vocabulary",
+                    a.data.display(),
+                    r.predicate
+                ),
+            }
+        }
+    }
+    let tmp;
+    let cache = match &a.cache {
+        Some(c) => c.clone(),
+        None => {
+            tmp = tempfile::tempdir().context("a temporary folder for stage 1's tubes")?;
+            tmp.path().to_path_buf()
+        }
+    };
+    let bar = crate::progress::videos(ids.len() as u64, "stage 1");
+    let val = samples(
+        &p.stage1,
+        ds.as_ref(),
+        &ids,
+        TubeSource::Predicted,
+        &p.rel_cfg,
+        &cache,
+        &mut |id| {
+            bar.set_message(id.to_string());
+            bar.inc(1);
+        },
+    )?;
+    bar.finish_and_clear();
+    let current = p.infer.bias.clone();
+    let mut trials = Vec::new();
+    for &tau in &a.rel_tau {
+        let icfg = psg4d_model::relation::infer::RelInferConfig {
+            bias: if tau == 0.0 {
+                Vec::new()
+            } else {
+                prior_bias(&counts, tau)
+            },
+            ..p.infer.clone()
+        };
+        let rep = evaluate_rel(&p.rel, &p.rel_cfg, &icfg, &val)?;
+        let (r20, mr20) = (recall(&rep, 20), mean_recall(&rep, 20));
+        trials.push((
+            tau,
+            icfg.bias,
+            r20,
+            mr20,
+            recall(&rep, 50),
+            mean_recall(&rep, 50),
+        ));
+    }
+    let objective = |t: &(f32, Vec<f32>, f64, f64, f64, f64)| (t.2 + t.3) / 2.0;
+    // The first of the best (the smallest τ on a tie).
+    let top = trials
+        .iter()
+        .fold(
+            None::<&(f32, Vec<f32>, f64, f64, f64, f64)>,
+            |b, t| match b {
+                Some(b) if objective(b) >= objective(t) => Some(b),
+                _ => Some(t),
+            },
+        )
+        .expect("a non-empty --rel-tau");
+    println!(
+        "{} videos of split {:?} of {} (predicate shares from {} training videos, {} relations):",
+        ids.len(),
+        a.split,
+        a.data.display(),
+        train.len(),
+        counts.iter().sum::<usize>()
+    );
+    println!(
+        "  {:>5} {:>7} {:>7} {:>7} {:>7} {:>9}",
+        "tau", "R@20", "mR@20", "R@50", "mR@50", "objective"
+    );
+    for t in &trials {
+        let m = mark(t.0 == top.0, t.1 == current);
+        println!(
+            "  {:>5.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>9.2}{m}",
+            t.0,
+            t.2,
+            t.3,
+            t.4,
+            t.5,
+            objective(t)
+        );
+    }
+    if let Some(path) = &a.json {
+        let rows: Vec<serde_json::Value> = trials
+            .iter()
+            .map(|t| {
+                serde_json::json!({
+                    "tau": t.0, "bias": t.1, "R@20": t.2, "mR@20": t.3, "R@50": t.4, "mR@50": t.5,
+                    "objective": objective(t),
+                })
+            })
+            .collect();
+        write_json(
+            path,
+            &serde_json::json!({
+                "model": a.model.display().to_string(), "data": a.data.display().to_string(),
+                "split": a.split, "videos": ids, "predicates": predicates, "train_counts": counts,
+                "current": current, "best_tau": top.0, "trials": rows,
+            }),
+        )?;
+    }
+    if a.write && top.1 != current {
+        let infer = psg4d_model::relation::infer::RelInferConfig {
+            bias: top.1.clone(),
+            ..p.infer.clone()
+        };
+        let path = store_setting(&a.model, "infer", serde_json::to_value(&infer)?)?;
+        println!(
+            "wrote the offsets of tau {} into {} (infer.bias)",
+            top.0,
+            path.display()
+        );
+    } else if a.write {
+        println!(
+            "the current offsets are the best; {} unchanged",
             a.model.join("config.json").display()
         );
     }

@@ -149,3 +149,172 @@ fn calibrate_refuses_bad_splits_thresholds_and_categories() {
         )
     );
 }
+
+/// The shipped `hoi` pipeline, copied (with its stage 1) so `--write` can
+/// change the copy.
+fn pipeline_copy(to: &Path) {
+    let from = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/hoi"));
+    for dir in ["", "seg"] {
+        std::fs::create_dir_all(to.join(dir)).unwrap();
+        for f in ["config.json", "model.safetensors"] {
+            std::fs::copy(from.join(dir).join(f), to.join(dir).join(f)).unwrap();
+        }
+    }
+}
+
+#[test]
+fn calibrate_relation_offsets_on_val_and_writes_the_best() {
+    let d = tempfile::tempdir().unwrap();
+    let data = d.path().join("hoi");
+    // 7 videos: 5 train (the predicate shares), 1 val, 1 test.
+    let (code, _, err) = psg4d(&[
+        "simulate",
+        "--preset",
+        "hoi",
+        "--videos",
+        "7",
+        "--frames",
+        "4",
+        "--size",
+        "160x120",
+        "--seed",
+        "8",
+        "--scenes",
+        "v2",
+        "--out",
+        s(&data),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let model = d.path().join("model");
+    pipeline_copy(&model);
+    let json = d.path().join("trials.json");
+    let (code, out, err) = psg4d(&[
+        "calibrate",
+        "--model",
+        s(&model),
+        "--data",
+        s(&data),
+        "--rel-tau",
+        "0,1",
+        "--json",
+        s(&json),
+        "--write",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // The shares come from the train split's ground truth.
+    let ds = psg4d_data::open_dataset(&data, None).unwrap();
+    let predicates = ds.vocabulary().predicates().to_vec();
+    let mut counts = vec![0usize; predicates.len()];
+    for id in &ds.splits()["train"] {
+        for r in ds.scene_graph(id, false).unwrap().relations {
+            counts[predicates.iter().position(|p| *p == r.predicate).unwrap()] += 1;
+        }
+    }
+    assert_eq!(t["train_counts"], serde_json::json!(counts));
+    assert!(counts.iter().sum::<usize>() > 0);
+    let want = psg4d_model::relation::infer::prior_bias(&counts, 1.0);
+    let trials = t["trials"].as_array().unwrap();
+    assert_eq!(trials[0]["bias"], serde_json::json!([]));
+    assert_eq!(trials[1]["bias"], serde_json::json!(want));
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(
+        lines[0],
+        format!(
+            "1 videos of split \"val\" of {} (predicate shares from 5 training videos, {} relations):",
+            data.display(),
+            counts.iter().sum::<usize>()
+        )
+    );
+    assert_eq!(
+        lines[1],
+        "    tau    R@20   mR@20    R@50   mR@50 objective"
+    );
+    assert!(
+        lines[2].starts_with("   0.00 ") && lines[2].contains("current"),
+        "{out}"
+    );
+    assert!(lines[3].starts_with("   1.00 "), "{out}");
+    // The best by the mean of R@20 and mR@20, the smaller tau on a tie.
+    let obj = |i: usize| trials[i]["objective"].as_f64().unwrap();
+    let best = if obj(1) > obj(0) { 1 } else { 0 };
+    assert_eq!(t["best_tau"].as_f64(), Some(best as f64));
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model.join("config.json")).unwrap()).unwrap();
+    if best == 1 {
+        assert!(out.contains("wrote the offsets of tau 1 into"), "{out}");
+        assert_eq!(cfg["train"]["infer"]["bias"], serde_json::json!(want));
+        // The written offsets load, and infer runs with them.
+        let video = data.join(ds.splits()["test"][0].as_str());
+        let (code, _, err) = psg4d(&[
+            "infer",
+            "--model",
+            s(&model),
+            "--video",
+            s(&video),
+            "--out",
+            s(&d.path().join("g.json")),
+        ]);
+        assert_eq!(code, 0, "{err}");
+    } else {
+        assert!(out.contains("the current offsets are the best"), "{out}");
+        assert!(cfg["train"]["infer"].get("bias").is_none());
+    }
+}
+
+#[test]
+fn calibrate_relation_mode_refuses_bad_input() {
+    let d = tempfile::tempdir().unwrap();
+    let data = d.path().join("hoi");
+    sim(&data, "hoi");
+    let run = |args: &[&str]| {
+        let (code, _, err) = psg4d(args);
+        assert_eq!(code, 2, "{err}");
+        err.trim().to_string()
+    };
+    let rel = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/hoi"));
+    assert_eq!(
+        run(&["calibrate", "--model", s(model()), "--data", s(&data), "--rel-tau", "0.5"]),
+        format!(
+            "error: {}: --rel-tau: expected a relation model folder (config.json with \"format\": \"psg4d-rel-run\"), found a stage-1 model",
+            model().display()
+        )
+    );
+    assert_eq!(
+        run(&["calibrate", "--model", s(rel), "--data", s(&data)]),
+        format!(
+            "error: {}: a relation model: calibrate stage 1 with --model {}, or the relation model's predicate offsets with --rel-tau (for example --rel-tau 0,0.25,0.5,0.75,1)",
+            rel.display(),
+            rel.join("seg").display()
+        )
+    );
+    assert_eq!(
+        run(&[
+            "calibrate",
+            "--model",
+            s(rel),
+            "--data",
+            s(&data),
+            "--rel-tau",
+            "0,6"
+        ]),
+        "error: --rel-tau: expected values in [0, 5], found 6"
+    );
+    // This dataset has a val split only: no training relations to count.
+    assert_eq!(
+        run(&[
+            "calibrate",
+            "--model",
+            s(rel),
+            "--data",
+            s(&data),
+            "--rel-tau",
+            "0.5"
+        ]),
+        format!(
+            "error: {}: splits: no \"train\" split to count the predicates on (has [\"val\"])",
+            data.display()
+        )
+    );
+}

@@ -40,6 +40,33 @@ pub struct RelInferConfig {
     /// at or above `low` × the level. 1 (the default) turns it off.
     #[serde(default = "default_low")]
     pub low: f32,
+    /// Per-predicate offsets added to the frame logits before the sigmoid
+    /// (in vocabulary order; empty, the default: none). `psg4d calibrate
+    /// --rel-tau` fits them on validation videos from each predicate's
+    /// share of the training relations ([`prior_bias`]), so rare predicates
+    /// reach the threshold and the top K more often (logit adjustment;
+    /// docs/agent.md §7).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub bias: Vec<f32>,
+}
+
+/// Logit adjustment: `-τ · (ln π_k − max_j ln π_j)` for predicate counts
+/// `counts` (one added to each, so an unseen predicate has a finite
+/// share). Measured from the most frequent predicate, every offset is ≥ 0:
+/// the frequent predicates keep their spans and scores, the rarer ones are
+/// raised (centring on the mean instead lowered the frequent ones under the
+/// threshold and lost more recall than it gained, docs/agent.md §7).
+/// τ = 0 gives zeros.
+pub fn prior_bias(counts: &[usize], tau: f32) -> Vec<f32> {
+    let total: f64 = counts.iter().map(|&c| c as f64 + 1.0).sum();
+    let logs: Vec<f64> = counts
+        .iter()
+        .map(|&c| ((c as f64 + 1.0) / total).ln())
+        .collect();
+    let top = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    logs.iter()
+        .map(|l| (-(tau as f64) * (l - top)) as f32)
+        .collect()
 }
 
 fn default_relative() -> f32 {
@@ -88,6 +115,7 @@ impl Default for RelInferConfig {
             top: 100,
             relative: default_relative(),
             low: default_low(),
+            bias: Vec::new(),
         }
     }
 }
@@ -191,12 +219,27 @@ fn score_pairs(
     tubes: &Tubes,
     pairs: &[(usize, usize)],
     batch: usize,
+    bias: &[f32],
 ) -> Result<(Option<Vec<f32>>, Vec<Vec<Vec<f32>>>)> {
     let dev = net.device();
     let t_n = tubes.num_frames;
     let (x, present) = object_tensors(tubes, cfg, dev)?;
+    let bias = match bias {
+        [] => None,
+        b if b.len() == cfg.num_predicates => {
+            Some(candle_core::Tensor::from_slice(b, (1, 1, b.len()), dev)?)
+        }
+        b => candle_core::bail!(
+            "infer.bias: expected {} per-predicate offsets, got {}",
+            cfg.num_predicates,
+            b.len()
+        ),
+    };
     let sigmoid3 = |l: &candle_core::Tensor| -> Result<Vec<Vec<Vec<f32>>>> {
-        candle_nn::ops::sigmoid(l)?.to_vec3()
+        match &bias {
+            Some(b) => candle_nn::ops::sigmoid(&l.broadcast_add(b)?)?.to_vec3(),
+            None => candle_nn::ops::sigmoid(l)?.to_vec3(),
+        }
     };
     match net {
         RelNet::Former(m) => {
@@ -257,7 +300,7 @@ fn relations_batched(
         pairs.sort_by(|a, b| prior(b).total_cmp(&prior(a)).then(a.cmp(b)));
         pairs.truncate(cap);
     }
-    let (head, probs) = score_pairs(net, cfg, tubes, &pairs, batch)?;
+    let (head, probs) = score_pairs(net, cfg, tubes, &pairs, batch, &icfg.bias)?;
     let has_head = head.is_some();
     let pair_scores = head.unwrap_or_else(|| vec![1.0; pairs.len()]);
     let mut order: Vec<usize> = (0..pairs.len()).collect();
@@ -497,5 +540,67 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn prior_bias_by_hand() {
+        // Counts 9, 0, 2 → shares 10/15, 1/15, 3/15 (one added to each),
+        // measured from the most frequent.
+        let b = prior_bias(&[9, 0, 2], 0.5);
+        let l = [(10f64 / 15.0).ln(), (1f64 / 15.0).ln(), (3f64 / 15.0).ln()];
+        for k in 0..3 {
+            assert_eq!(b[k], (-0.5 * (l[k] - l[0])) as f32);
+        }
+        // The frequent predicate is left alone, the rare one raised most.
+        assert_eq!(b[0], 0.0);
+        assert!(b[1] > b[2] && b[2] > 0.0);
+        assert_eq!(prior_bias(&[9, 0, 2], 0.0), vec![0.0; 3]);
+    }
+
+    #[test]
+    fn bias_shifts_the_logits_of_its_predicate() {
+        use super::super::{build, RelVariant};
+        let dev = candle_core::Device::Cpu;
+        let predicates: Vec<String> = (0..5).map(|k| format!("p{k}")).collect();
+        let icfg = RelInferConfig {
+            relative: 0.5,
+            top: 10_000,
+            ..Default::default()
+        };
+        let cfg = RelConfig::new(RelVariant::Full, 12, 4, predicates.len());
+        let (net, _vm) = build(&cfg, 7, &dev).unwrap();
+        let tubes = random_tubes(7, 23, &cfg, 3);
+        let pairs = co_occurring(&tubes);
+        let (_, plain) = score_pairs(&net, &cfg, &tubes, &pairs, usize::MAX, &[]).unwrap();
+        let bias = [0.0, 1.5, 0.0, -2.0, 0.0];
+        let (_, shifted) = score_pairs(&net, &cfg, &tubes, &pairs, usize::MAX, &bias).unwrap();
+        let logit = |p: f32| (p / (1.0 - p)).ln();
+        let sigmoid = |z: f32| 1.0 / (1.0 + (-z).exp());
+        for (a, b) in plain.iter().flatten().zip(shifted.iter().flatten()) {
+            for k in 0..5 {
+                let want = sigmoid(logit(a[k]) + bias[k]);
+                assert!((b[k] - want).abs() < 1e-5, "{} vs {want}", b[k]);
+            }
+        }
+        // Zeros change nothing; a wrong length is refused by name.
+        let zeros = RelInferConfig {
+            bias: vec![0.0; 5],
+            ..icfg.clone()
+        };
+        let once = relations(&net, &cfg, &icfg, &tubes, &predicates).unwrap();
+        assert_eq!(
+            relations(&net, &cfg, &zeros, &tubes, &predicates).unwrap(),
+            once
+        );
+        let short = RelInferConfig {
+            bias: vec![0.0; 4],
+            ..icfg
+        };
+        let err = relations(&net, &cfg, &short, &tubes, &predicates).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("infer.bias: expected 5 per-predicate offsets, got 4"),
+            "{err}"
+        );
     }
 }
