@@ -301,6 +301,21 @@ fn calibrate_relation_mode_refuses_bad_input() {
         ]),
         "error: --rel-tau: expected values in [0, 5], found 6"
     );
+    // Offsets of the wrong length are refused when the model loads.
+    let bad = d.path().join("bad");
+    pipeline_copy(&bad);
+    let path = bad.join("config.json");
+    let mut cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    cfg["train"]["infer"]["bias"] = serde_json::json!([0.5, 0.0, 1.0]);
+    std::fs::write(&path, serde_json::to_string(&cfg).unwrap()).unwrap();
+    assert_eq!(
+        run(&["calibrate", "--model", s(&bad), "--data", s(&data), "--rel-tau", "0.5"]),
+        format!(
+            "error: {}: train.infer.bias: expected 15 per-predicate offsets (one per predicate), got 3",
+            path.display()
+        )
+    );
     // This dataset has a val split only: no training relations to count.
     assert_eq!(
         run(&[
