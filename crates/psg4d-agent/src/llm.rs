@@ -145,10 +145,15 @@ impl LlmClient {
     pub fn new(cfg: LlmConfig) -> Self {
         // `timeout` is ureq's overall deadline (it re-arms the socket
         // timeouts before every read with the time left); no redirects, so
-        // a 3xx comes back as a response and is refused below.
+        // a 3xx comes back as a response and is refused below. No pooled
+        // connections: a request goes out once per window, seconds apart,
+        // and a server that closed the idle connection in between made the
+        // next request fail with "connection reset" (a POST is not retried
+        // on a stale connection); each request now opens its own.
         let agent = ureq::AgentBuilder::new()
             .timeout(cfg.timeout)
             .redirects(0)
+            .max_idle_connections(0)
             .build();
         LlmClient { cfg, agent }
     }
