@@ -268,21 +268,24 @@ fn calibrate_relation_mode_refuses_bad_input() {
     let d = tempfile::tempdir().unwrap();
     let data = d.path().join("hoi");
     sim(&data, "hoi");
-    let run = |args: &[&str]| {
-        let (code, _, err) = psg4d(args);
+    // `calibrate --model MODEL --data DATA EXTRA…`: its error.
+    let run = |model: &Path, extra: &[&str]| {
+        let mut args = vec!["calibrate", "--model", s(model), "--data", s(&data)];
+        args.extend_from_slice(extra);
+        let (code, _, err) = psg4d(&args);
         assert_eq!(code, 2, "{err}");
         err.trim().to_string()
     };
     let rel = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/hoi"));
     assert_eq!(
-        run(&["calibrate", "--model", s(model()), "--data", s(&data), "--rel-tau", "0.5"]),
+        run(model(), &["--rel-tau", "0.5"]),
         format!(
             "error: {}: --rel-tau: expected a relation model folder (config.json with \"format\": \"psg4d-rel-run\"), found a stage-1 model",
             model().display()
         )
     );
     assert_eq!(
-        run(&["calibrate", "--model", s(rel), "--data", s(&data)]),
+        run(rel, &[]),
         format!(
             "error: {}: a relation model: calibrate stage 1 with --model {}, or the relation model's predicate offsets with --rel-tau (for example --rel-tau 0,0.25,0.5,0.75,1)",
             rel.display(),
@@ -290,15 +293,7 @@ fn calibrate_relation_mode_refuses_bad_input() {
         )
     );
     assert_eq!(
-        run(&[
-            "calibrate",
-            "--model",
-            s(rel),
-            "--data",
-            s(&data),
-            "--rel-tau",
-            "0,6"
-        ]),
+        run(rel, &["--rel-tau", "0,6"]),
         "error: --rel-tau: expected values in [0, 5], found 6"
     );
     // Offsets of the wrong length are refused when the model loads.
@@ -310,7 +305,7 @@ fn calibrate_relation_mode_refuses_bad_input() {
     cfg["train"]["infer"]["bias"] = serde_json::json!([0.5, 0.0, 1.0]);
     std::fs::write(&path, serde_json::to_string(&cfg).unwrap()).unwrap();
     assert_eq!(
-        run(&["calibrate", "--model", s(&bad), "--data", s(&data), "--rel-tau", "0.5"]),
+        run(&bad, &["--rel-tau", "0.5"]),
         format!(
             "error: {}: train.infer.bias: expected 15 per-predicate offsets (one per predicate), got 3",
             path.display()
@@ -318,15 +313,7 @@ fn calibrate_relation_mode_refuses_bad_input() {
     );
     // This dataset has a val split only: no training relations to count.
     assert_eq!(
-        run(&[
-            "calibrate",
-            "--model",
-            s(rel),
-            "--data",
-            s(&data),
-            "--rel-tau",
-            "0.5"
-        ]),
+        run(rel, &["--rel-tau", "0.5"]),
         format!(
             "error: {}: splits: no \"train\" split to count the predicates on (has [\"val\"])",
             data.display()

@@ -491,16 +491,23 @@ mod tests {
         }
     }
 
-    #[test]
-    fn batched_relations_equal_one_pass() {
-        use super::super::{build, RelVariant};
-        let dev = candle_core::Device::Cpu;
-        let predicates: Vec<String> = (0..5).map(|k| format!("p{k}")).collect();
+    /// Five predicates and the recall settings (every predicate of every
+    /// pair offered, no top-K cut) the model tests below score with.
+    fn five_predicates() -> (Vec<String>, RelInferConfig) {
+        let predicates = (0..5).map(|k| format!("p{k}")).collect();
         let icfg = RelInferConfig {
             relative: 0.5,
             top: 10_000,
             ..Default::default()
         };
+        (predicates, icfg)
+    }
+
+    #[test]
+    fn batched_relations_equal_one_pass() {
+        use super::super::{build, RelVariant};
+        let dev = candle_core::Device::Cpu;
+        let (predicates, icfg) = five_predicates();
         // The triplets with their spans, and the scores beside them.
         type Key = (u32, u32, String, Vec<Span>);
         let split = |mut r: Vec<Relation>| -> (Vec<Key>, Vec<f64>) {
@@ -561,12 +568,7 @@ mod tests {
     fn bias_shifts_the_logits_of_its_predicate() {
         use super::super::{build, RelVariant};
         let dev = candle_core::Device::Cpu;
-        let predicates: Vec<String> = (0..5).map(|k| format!("p{k}")).collect();
-        let icfg = RelInferConfig {
-            relative: 0.5,
-            top: 10_000,
-            ..Default::default()
-        };
+        let (predicates, icfg) = five_predicates();
         let cfg = RelConfig::new(RelVariant::Full, 12, 4, predicates.len());
         let (net, _vm) = build(&cfg, 7, &dev).unwrap();
         let tubes = random_tubes(7, 23, &cfg, 3);
