@@ -13,23 +13,26 @@ fn model() -> &'static Path {
 }
 
 fn sim(out: &Path, preset: &str) {
-    let (code, _, err) = psg4d(&[
+    simulate(out, preset, &["--videos", "2", "--split", "val"]);
+}
+
+/// Four-frame 160×120 videos of seed 8 (`extra`: how many, which split).
+fn simulate(out: &Path, preset: &str, extra: &[&str]) {
+    let mut args = vec![
         "simulate",
         "--preset",
         preset,
-        "--videos",
-        "2",
         "--frames",
         "4",
         "--size",
         "160x120",
         "--seed",
         "8",
-        "--split",
-        "val",
         "--out",
         s(out),
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    let (code, _, err) = psg4d(&args);
     assert_eq!(code, 0, "{err}");
 }
 
@@ -167,24 +170,7 @@ fn calibrate_relation_offsets_on_val_and_writes_the_best() {
     let d = tempfile::tempdir().unwrap();
     let data = d.path().join("hoi");
     // 7 videos: 5 train (the predicate shares), 1 val, 1 test.
-    let (code, _, err) = psg4d(&[
-        "simulate",
-        "--preset",
-        "hoi",
-        "--videos",
-        "7",
-        "--frames",
-        "4",
-        "--size",
-        "160x120",
-        "--seed",
-        "8",
-        "--scenes",
-        "v2",
-        "--out",
-        s(&data),
-    ]);
-    assert_eq!(code, 0, "{err}");
+    simulate(&data, "hoi", &["--videos", "7", "--scenes", "v2"]);
     let model = d.path().join("model");
     pipeline_copy(&model);
     let json = d.path().join("trials.json");
