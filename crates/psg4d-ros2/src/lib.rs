@@ -126,90 +126,66 @@ pub fn dds_type(msgtype: &str) -> String {
     }
 }
 
+/// A profile: `reliability`, the last `depth` samples, `durability`, and
+/// a topic cache of no more than `depth` samples. Without that limit
+/// RustDDS keeps up to 64 samples a topic whatever the depth (its default
+/// `max_samples`): 64 colour and 64 depth images at 320×240, 24 MB held
+/// for nothing. With it a live run's peak resident memory at 1 000 frames
+/// went from 163 to 121 MiB (`tools/ros/bench_live.py`, docs/robots.md).
+fn profile(reliability: Reliability, depth: i32, durability: Durability) -> QosPolicies {
+    QosPolicyBuilder::new()
+        .reliability(reliability)
+        .history(History::KeepLast { depth })
+        .resource_limits(ResourceLimits {
+            max_samples: depth,
+            max_instances: depth,
+            max_samples_per_instance: depth,
+        })
+        .durability(durability)
+        .build()
+}
+
+/// Reliable, blocking a writer at most 100 ms.
+fn reliable() -> Reliability {
+    Reliability::Reliable {
+        max_blocking_time: rustdds::Duration::from_millis(100),
+    }
+}
+
 /// ROS 2's sensor-data profile: best effort, the last 5, volatile.
 pub fn sensor_qos() -> QosPolicies {
-    QosPolicyBuilder::new()
-        .reliability(Reliability::BestEffort)
-        .history(History::KeepLast { depth: 5 })
-        .resource_limits(keep(5))
-        .durability(Durability::Volatile)
-        .build()
+    profile(Reliability::BestEffort, 5, Durability::Volatile)
 }
 
 /// What `CameraInfo` is read with: best effort (which matches a driver's
 /// reliable or latched writer too), the newest only, volatile.
 pub fn camera_info_qos() -> QosPolicies {
-    QosPolicyBuilder::new()
-        .reliability(Reliability::BestEffort)
-        .history(History::KeepLast { depth: 1 })
-        .resource_limits(keep(1))
-        .durability(Durability::Volatile)
-        .build()
-}
-
-/// A topic cache that holds no more than the history asks for. Without
-/// it RustDDS keeps up to 64 samples a topic whatever the depth (its
-/// default `max_samples`): 64 colour and 64 depth images at 320×240,
-/// 24 MB held for nothing. With it a live run's peak resident memory at
-/// 1 000 frames went from 160 to 121 MiB (`tools/ros/bench_live.py`,
-/// docs/robots.md).
-fn keep(depth: i32) -> ResourceLimits {
-    ResourceLimits {
-        max_samples: depth,
-        max_instances: depth,
-        max_samples_per_instance: depth,
-    }
+    profile(Reliability::BestEffort, 1, Durability::Volatile)
 }
 
 /// Reliable, the last `depth`, volatile: ROS 2's default profile (with
 /// depth 10); a reliable writer also serves best-effort readers.
 pub fn reliable_qos(depth: i32) -> QosPolicies {
-    QosPolicyBuilder::new()
-        .reliability(Reliability::Reliable {
-            max_blocking_time: rustdds::Duration::from_millis(100),
-        })
-        .history(History::KeepLast { depth })
-        .resource_limits(keep(depth))
-        .durability(Durability::Volatile)
-        .build()
+    profile(reliable(), depth, Durability::Volatile)
 }
 
 /// A latched topic: reliable, transient local, the last message only, so
 /// a subscriber that joins late still gets it.
 pub fn latched_qos() -> QosPolicies {
-    QosPolicyBuilder::new()
-        .reliability(Reliability::Reliable {
-            max_blocking_time: rustdds::Duration::from_millis(100),
-        })
-        .history(History::KeepLast { depth: 1 })
-        .resource_limits(keep(1))
-        .durability(Durability::TransientLocal)
-        .build()
+    profile(reliable(), 1, Durability::TransientLocal)
 }
 
 /// What `/tf` is read with: best effort (which also matches tf2's
 /// reliable broadcasters), the last 100, volatile.
 pub fn tf_qos() -> QosPolicies {
-    QosPolicyBuilder::new()
-        .reliability(Reliability::BestEffort)
-        .history(History::KeepLast { depth: 100 })
-        .resource_limits(keep(100))
-        .durability(Durability::Volatile)
-        .build()
+    profile(Reliability::BestEffort, 100, Durability::Volatile)
 }
 
 /// What `/tf_static` is read with: latched (reliable, transient local),
 /// the last 100, so every static broadcaster's transforms sent before
 /// psg4d started still arrive.
 pub fn tf_static_qos() -> QosPolicies {
-    QosPolicyBuilder::new()
-        .reliability(Reliability::Reliable {
-            max_blocking_time: rustdds::Duration::from_millis(100),
-        })
-        .history(History::KeepLast { depth: 100 })
-        .resource_limits(keep(100))
-        .durability(Durability::TransientLocal)
-        .build()
+    profile(reliable(), 100, Durability::TransientLocal)
 }
 
 /// Below this, the kernel's default UDP receive buffer loses large images.

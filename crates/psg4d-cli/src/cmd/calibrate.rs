@@ -289,6 +289,23 @@ fn tracking(a: &CalibrateArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// One τ of the relation mode: its offsets and validation recall.
+struct RelTrial {
+    tau: f32,
+    bias: Vec<f32>,
+    r20: f64,
+    mr20: f64,
+    r50: f64,
+    mr50: f64,
+}
+
+impl RelTrial {
+    /// What the best τ maximises: the mean of R@20 and mR@20.
+    fn objective(&self) -> f64 {
+        (self.r20 + self.mr20) / 2.0
+    }
+}
+
 /// Relation mode: the per-predicate logit adjustment's strength τ chosen
 /// on `--split` by the mean of R@20 and mR@20 (paper protocol), with the
 /// predicate shares counted on the dataset's `train` split.
@@ -370,27 +387,22 @@ fn relations(a: &CalibrateArgs) -> Result<ExitCode> {
             ..p.infer.clone()
         };
         let rep = evaluate_rel(&p.rel, &p.rel_cfg, &icfg, &val)?;
-        let (r20, mr20) = (recall(&rep, 20), mean_recall(&rep, 20));
-        trials.push((
+        trials.push(RelTrial {
             tau,
-            icfg.bias,
-            r20,
-            mr20,
-            recall(&rep, 50),
-            mean_recall(&rep, 50),
-        ));
+            bias: icfg.bias,
+            r20: recall(&rep, 20),
+            mr20: mean_recall(&rep, 20),
+            r50: recall(&rep, 50),
+            mr50: mean_recall(&rep, 50),
+        });
     }
-    let objective = |t: &(f32, Vec<f32>, f64, f64, f64, f64)| (t.2 + t.3) / 2.0;
-    // The first of the best (the smallest τ on a tie).
+    // The first of the best (the smallest τ on a tie), as stage 1's `best`.
     let top = trials
         .iter()
-        .fold(
-            None::<&(f32, Vec<f32>, f64, f64, f64, f64)>,
-            |b, t| match b {
-                Some(b) if objective(b) >= objective(t) => Some(b),
-                _ => Some(t),
-            },
-        )
+        .fold(None::<&RelTrial>, |b, t| match b {
+            Some(b) if b.objective() >= t.objective() => Some(b),
+            _ => Some(t),
+        })
         .expect("a non-empty --rel-tau");
     println!(
         "{} videos of split {:?} of {} (predicate shares from {} training videos, {} relations):",
@@ -405,15 +417,15 @@ fn relations(a: &CalibrateArgs) -> Result<ExitCode> {
         "tau", "R@20", "mR@20", "R@50", "mR@50", "objective"
     );
     for t in &trials {
-        let m = mark(t.0 == top.0, t.1 == current);
+        let m = mark(t.tau == top.tau, t.bias == current);
         println!(
             "  {:>5.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>9.2}{m}",
-            t.0,
-            t.2,
-            t.3,
-            t.4,
-            t.5,
-            objective(t)
+            t.tau,
+            t.r20,
+            t.mr20,
+            t.r50,
+            t.mr50,
+            t.objective()
         );
     }
     if let Some(path) = &a.json {
@@ -421,8 +433,8 @@ fn relations(a: &CalibrateArgs) -> Result<ExitCode> {
             .iter()
             .map(|t| {
                 serde_json::json!({
-                    "tau": t.0, "bias": t.1, "R@20": t.2, "mR@20": t.3, "R@50": t.4, "mR@50": t.5,
-                    "objective": objective(t),
+                    "tau": t.tau, "bias": t.bias, "R@20": t.r20, "mR@20": t.mr20, "R@50": t.r50,
+                    "mR@50": t.mr50, "objective": t.objective(),
                 })
             })
             .collect();
@@ -431,19 +443,19 @@ fn relations(a: &CalibrateArgs) -> Result<ExitCode> {
             &serde_json::json!({
                 "model": a.model.display().to_string(), "data": a.data.display().to_string(),
                 "split": a.split, "videos": ids, "predicates": predicates, "train_counts": counts,
-                "current": current, "best_tau": top.0, "trials": rows,
+                "current": current, "best_tau": top.tau, "trials": rows,
             }),
         )?;
     }
-    if a.write && top.1 != current {
+    if a.write && top.bias != current {
         let infer = psg4d_model::relation::infer::RelInferConfig {
-            bias: top.1.clone(),
+            bias: top.bias.clone(),
             ..p.infer.clone()
         };
         let path = store_setting(&a.model, "infer", serde_json::to_value(&infer)?)?;
         println!(
             "wrote the offsets of tau {} into {} (infer.bias)",
-            top.0,
+            top.tau,
             path.display()
         );
     } else if a.write {
