@@ -148,11 +148,14 @@ pub struct SimArgs {
     /// A depth-sensor model for the written depth: ideal (exact), structured-light, stereo or tof (docs/formats.md, "Sensor models").
     #[arg(long, value_enum)]
     pub sensor: Option<SensorArg>,
+    /// The colour camera's shutter time in seconds (at most one frame interval): moving things and camera motion blur along their simulated paths. Needs a --sensor with a colour camera (structured-light, stereo, tof or mixed); 0 or absent = no blur.
+    #[arg(long, value_name = "SECONDS")]
+    pub shutter: Option<f64>,
     /// Which scene generator draws the videos' content.
     #[arg(long, value_enum, default_value_t = ScenesArg::V1)]
     pub scenes: ScenesArg,
     /// Write a frozen benchmark's test sets instead (psg4d-sim-v1: docs/benchmark.md) into OUT/<set>, with OUT/benchmark.json; takes only --preset and --out.
-    #[arg(long, value_name = "NAME", conflicts_with_all = ["videos", "frames", "size", "fps", "seed", "layout", "split", "scene", "scene_every", "sensor_noise", "sensor", "scenes"])]
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["videos", "frames", "size", "fps", "seed", "layout", "split", "scene", "scene_every", "sensor_noise", "sensor", "shutter", "scenes"])]
     pub benchmark: Option<String>,
     /// Destination folder (created).
     #[arg(long)]

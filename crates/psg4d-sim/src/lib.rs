@@ -14,6 +14,7 @@
 //! knows about models (`psg4d-model`) or scoring (`psg4d-eval`).
 
 pub mod benchmark;
+pub mod blur;
 pub mod body;
 pub mod gta;
 pub mod hoi;
@@ -247,6 +248,12 @@ pub struct ColourModel {
     /// JPEG quality the frame is compressed with before it is written (as
     /// a PNG of the decompressed image); 0 = no compression.
     pub jpeg_quality: u8,
+    /// Shutter time, seconds: the colour integrates the scene over this
+    /// long around the frame's instant, so moving things blur along their
+    /// simulated paths ([`blur`]); 0 = an instantaneous shutter (no blur).
+    /// At most one frame interval.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub shutter: f64,
 }
 
 fn is_zero(x: &f64) -> bool {
@@ -335,6 +342,16 @@ impl SimConfig {
                 .any(|(_, f)| !(f.is_finite() && *f >= 0.0))
         {
             return Err("splits: expected names with non-negative fractions".into());
+        }
+        for m in self.sensor.iter().chain(&self.sensors) {
+            if let Some(c) = &m.colour {
+                if !(c.shutter.is_finite() && c.shutter >= 0.0 && c.shutter * self.fps <= 1.0) {
+                    return Err(format!(
+                        "--shutter: expected 0 to one frame interval (1/{} s), got {} s",
+                        self.fps, c.shutter
+                    ));
+                }
+            }
         }
         Ok(())
     }
@@ -535,8 +552,28 @@ pub fn run_video(
         .enumerate()
         .map(|(i, e)| (e.id, i))
         .collect();
+    // With motion blur, each frame is rendered between its neighbours'
+    // poses: the scenario runs one frame ahead, and the previous frame's
+    // poses are kept.
+    let exposure = sensor
+        .and_then(|m| m.colour.as_ref())
+        .map(|c| c.shutter * cfg.fps)
+        .filter(|e| *e > 0.0);
+    let mut scratch = exposure.map(|_| {
+        let mut f = Frame::new(cfg.width, cfg.height);
+        f.background = frame.background;
+        f
+    });
+    let mut ahead: Option<WorldFrame> = None;
+    let mut before: Option<(Vec<raster::Shape>, raster::View)> = None;
     for t in 0..cfg.frames {
-        let wf = scenario.frame(t);
+        let wf = match ahead.take() {
+            Some(wf) => wf,
+            None => scenario.frame(t),
+        };
+        if exposure.is_some() && t + 1 < cfg.frames {
+            ahead = Some(scenario.frame(t + 1));
+        }
         raster::render(&wf.shapes, &wf.view, &light, &mut frame);
         let depth = match sensor {
             Some(m) => sensor::apply(
@@ -553,6 +590,13 @@ pub fn run_video(
             ),
             None => frame.depth.clone(),
         };
+        if let (Some(e), Some(scratch)) = (exposure, scratch.as_mut()) {
+            let poses = |shapes, view| blur::Poses { shapes, view };
+            let prev = before.as_ref().map(|(s, v)| poses(s, v));
+            let next = ahead.as_ref().map(|w| poses(&w.shapes, &w.view));
+            let cur = poses(&wf.shapes, &wf.view);
+            frame.rgb = blur::blurred_rgb(prev.as_ref(), &cur, next.as_ref(), e, &light, scratch);
+        }
         if let Some(c) = sensor.and_then(|m| m.colour.as_ref()) {
             sensor::colour(
                 c,
@@ -617,6 +661,9 @@ pub fn run_video(
         })?;
         states.push(wf.states);
         seen.push(fs);
+        if exposure.is_some() {
+            before = Some((wf.shapes, wf.view));
+        }
     }
     let vocab = cfg.preset.vocabulary();
     let predicates: Vec<&str> = vocab.predicates().iter().map(String::as_str).collect();
@@ -745,5 +792,56 @@ mod tests {
         let mut a2 = c.rng("train", 0);
         assert_ne!(a.next_u64(), b.next_u64());
         assert_eq!(c.rng("train", 0).next_u64(), a2.next_u64());
+    }
+
+    /// A shutter changes the colour only: depth, masks and the scene graph
+    /// are those of the instant, and the scenario run one frame ahead plays
+    /// the same video. Blur moves light, it adds none: each frame's mean
+    /// brightness stays within half a level.
+    #[test]
+    fn the_shutter_blurs_colour_only_and_keeps_its_brightness() {
+        let camera = |shutter: f64| ColourModel {
+            jpeg_quality: 0,
+            shutter,
+            ..sensor::CONSUMER_COLOUR
+        };
+        let base = SimConfig {
+            frames: 12,
+            width: 96,
+            height: 72,
+            sensor: sensor::model_of(sensor::SensorKind::Stereo).map(|m| SensorModel {
+                colour: Some(camera(0.0)),
+                ..m
+            }),
+            ..cfg(1)
+        };
+        let mut blurred = base.clone();
+        blurred.sensor.as_mut().unwrap().colour = Some(camera(1.0 / 30.0));
+        let run = |c: &SimConfig| {
+            let mut frames = Vec::new();
+            let g = run_video(c, "train", 0, "v", &mut |f| {
+                frames.push((f.frame.rgb.clone(), f.depth.to_vec(), f.frame.ids.clone()));
+                Ok(())
+            })
+            .unwrap();
+            (g, frames)
+        };
+        let ((g0, f0), (g1, f1)) = (run(&base), run(&blurred));
+        assert_eq!(g0, g1);
+        let mut changed = 0;
+        for ((rgb0, d0, ids0), (rgb1, d1, ids1)) in f0.iter().zip(&f1) {
+            assert_eq!((d0, ids0), (d1, ids1));
+            changed += rgb0.iter().zip(rgb1).filter(|(a, b)| a != b).count();
+            let mean = |v: &[u8]| v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64;
+            assert!((mean(rgb0) - mean(rgb1)).abs() < 0.5);
+        }
+        // The head sways and the hands drift: every frame moves a little.
+        assert!(changed > 0);
+        let mut bad = blurred;
+        bad.sensor.as_mut().unwrap().colour = Some(camera(0.1));
+        assert_eq!(
+            bad.check().unwrap_err(),
+            "--shutter: expected 0 to one frame interval (1/15 s), got 0.1 s"
+        );
     }
 }

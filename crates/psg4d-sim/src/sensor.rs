@@ -50,6 +50,7 @@ pub const CONSUMER_COLOUR: ColourModel = ColourModel {
     white_balance: 0.04,
     exposure: 0.08,
     jpeg_quality: 85,
+    shutter: 0.0,
 };
 
 /// The kinds of `psg4d simulate --sensor`.
@@ -503,6 +504,7 @@ mod colour_tests {
             white_balance: 0.0,
             exposure: 0.0,
             jpeg_quality: 85,
+            shutter: 0.0,
         };
         colour(&only_jpeg, &mut jpeg, w, h, 3, 1).unwrap();
         let mae = jpeg

@@ -34,7 +34,7 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         return benchmark(name, preset, &a.out);
     }
     let splits = psg4d_sim::split_fractions(a.split);
-    let cfg = SimConfig {
+    let mut cfg = SimConfig {
         preset,
         videos: a.videos,
         frames: a.frames,
@@ -57,6 +57,27 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         },
         scenes: a.scenes.into(),
     };
+    if let Some(shutter) = a.shutter {
+        let cameras: Vec<_> = cfg
+            .sensor
+            .iter_mut()
+            .chain(cfg.sensors.iter_mut())
+            .filter_map(|m| m.colour.as_mut())
+            .collect();
+        if cameras.is_empty() {
+            bail!(
+                "--shutter: needs a --sensor with a colour camera (structured-light, stereo, tof or mixed); {} has none",
+                match a.sensor {
+                    Some(SensorArg::Ideal) => "--sensor ideal",
+                    None if a.sensor_noise => "--sensor-noise",
+                    _ => "no --sensor",
+                }
+            );
+        }
+        for c in cameras {
+            c.shutter = shutter;
+        }
+    }
     if let Err(e) = cfg.check() {
         bail!("{e}");
     }

@@ -189,11 +189,48 @@ fn robot_demo_scene_drinks_drops_and_walks_away() {
     assert!(first("person", "holding", "bottle").is_some_and(|t| t <= drink));
 }
 
+/// `--shutter` blurs the written colour and nothing else: the depth and
+/// the scene graph are byte for byte those of the sharp run, and the run
+/// file records the shutter (so a resume with another one is refused).
+#[test]
+fn the_shutter_changes_the_colour_frames_only() {
+    let d = tempfile::tempdir().unwrap();
+    let opts = [
+        "--preset", "hoi", "--videos", "1", "--frames", "6", "--size", "64x48", "--seed", "3",
+        "--split", "train", "--sensor", "stereo",
+    ];
+    let (sharp, blurred) = (d.path().join("sharp"), d.path().join("blurred"));
+    assert_eq!(simulate(&opts, &sharp).0, 0);
+    let mut with = opts.to_vec();
+    with.extend_from_slice(&["--shutter", "0.03"]);
+    assert_eq!(simulate(&with, &blurred).0, 0);
+    let (a, b) = (tree(&sharp), tree(&blurred));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    let differ: Vec<&String> = a.keys().filter(|k| a[*k] != b[*k]).collect();
+    assert!(differ.contains(&&"simulate.json".to_string()), "{differ:?}");
+    let frames: Vec<&&String> = differ.iter().filter(|k| k.contains("/rgb/")).collect();
+    assert_eq!(frames.len(), 6, "every colour frame blurs: {differ:?}");
+    assert_eq!(
+        differ.len(),
+        7,
+        "only the colour frames and the run file: {differ:?}"
+    );
+    let run: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(blurred.join("simulate.json")).unwrap()).unwrap();
+    assert_eq!(run["config"]["sensor"]["colour"]["shutter"], 0.03);
+    let (code, _, err) = simulate(&opts, &blurred);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("holds a simulation with different options"),
+        "{err}"
+    );
+}
+
 #[test]
 fn bad_options_stop_before_any_work() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("x");
-    let cases: [(&[&str], &str); 7] = [
+    let cases: [(&[&str], &str); 10] = [
         (
             &["--preset", "hoi", "--size", "0x120"],
             "error: --size: expected WxH between 16x16 and 4096x4096, got 0x120\n",
@@ -221,6 +258,18 @@ fn bad_options_stop_before_any_work() {
         (
             &["--preset", "hoi", "--scene", "drink-drop"],
             "error: --scene drink-drop: needs --preset gta\n",
+        ),
+        (
+            &["--preset", "hoi", "--shutter", "0.02"],
+            "error: --shutter: needs a --sensor with a colour camera (structured-light, stereo, tof or mixed); no --sensor has none\n",
+        ),
+        (
+            &["--preset", "hoi", "--sensor", "ideal", "--shutter", "0.02"],
+            "error: --shutter: needs a --sensor with a colour camera (structured-light, stereo, tof or mixed); --sensor ideal has none\n",
+        ),
+        (
+            &["--preset", "hoi", "--sensor", "mixed", "--shutter", "0.1"],
+            "error: --shutter: expected 0 to one frame interval (1/15 s), got 0.1 s\n",
         ),
     ];
     for (args, want) in cases {
