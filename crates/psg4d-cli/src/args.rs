@@ -1030,7 +1030,7 @@ pub struct CalibrateArgs {
     /// training split's relations, the relation model runs on stage 1's
     /// tubes of --split, and the τ with the best mean of R@20 and mR@20
     /// (paper protocol) wins.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', conflicts_with_all = ["reid_cos", "reid_window", "max_speed"])]
     pub rel_tau: Vec<f32>,
     /// Relation mode: keep stage 1's tubes of the videos here, so a
     /// second calibration reads them instead of recomputing (default: a

@@ -282,6 +282,14 @@ fn calibrate_relation_mode_refuses_bad_input() {
         run(rel, &["--rel-tau", "0,6"]),
         "error: --rel-tau: expected values in [0, 5], found 6"
     );
+    // One mode at a time: relation offsets or the tracker, never both.
+    let both = run(rel, &["--rel-tau", "0.5", "--reid-window", "2"]);
+    assert!(
+        both.starts_with(
+            "error: the argument '--rel-tau <REL_TAU>' cannot be used with '--reid-window <REID_WINDOW>'"
+        ),
+        "{both}"
+    );
     // Offsets of the wrong length are refused when the model loads.
     let bad = d.path().join("bad");
     pipeline_copy(&bad);
