@@ -391,6 +391,23 @@ impl SceneArg {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+pub enum UpsampleArg {
+    /// Each pixel takes its nearest mask cell.
+    Nearest,
+    /// Bilinear interpolation of the logits, as Mask2Former's inference.
+    Bilinear,
+}
+
+impl UpsampleArg {
+    pub fn get(self) -> psg4d_model::stage1::MaskUpsample {
+        match self {
+            UpsampleArg::Nearest => psg4d_model::stage1::MaskUpsample::Nearest,
+            UpsampleArg::Bilinear => psg4d_model::stage1::MaskUpsample::Bilinear,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 pub enum SensorArg {
     /// Exact depth.
     Ideal,
@@ -1013,6 +1030,10 @@ pub struct CalibrateArgs {
     /// Mask-overlap thresholds to try.
     #[arg(long, value_delimiter = ',', default_value = "0.6,0.7,0.8,0.9")]
     pub overlaps: Vec<f32>,
+    /// Ways to bring the mask logits (a quarter of the input size) to the
+    /// frame's size to try: nearest, bilinear (default: the model's own).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub upsample: Vec<UpsampleArg>,
     /// Tracker mode: re-identification cosines to try (with the model's
     /// own thresholds; any tracker list switches to this mode, scored by
     /// HOTA, then IDF1).

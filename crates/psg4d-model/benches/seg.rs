@@ -58,6 +58,7 @@ fn main() {
     let pcfg = PanopticConfig {
         score: 0.0,
         overlap: 0.0,
+        ..PanopticConfig::default()
     };
     let is_stuff = |c: usize| vocab.category_name(c).is_some_and(|n| vocab.is_stuff(n));
     let mut tracker = Tracker::new(TrackerConfig::default());

@@ -25,10 +25,16 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
         RunKind::Cloud => return score_points(&a),
         _ => {}
     }
-    let grid = Grid {
+    let mut grid = Grid {
         scores: a.scores.clone(),
         overlaps: a.overlaps.clone(),
+        upsample: a.upsample.iter().map(|u| u.get()).collect(),
     };
+    if grid.upsample.is_empty() {
+        // The model's own, once it is loaded.
+        grid.upsample
+            .push(psg4d_model::stage1::MaskUpsample::Nearest);
+    }
     grid.check()?;
     if !(a.reid_cos.is_empty() && a.reid_window.is_empty() && a.max_speed.is_empty()) {
         return tracking(&a);
@@ -44,6 +50,9 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
         ds.as_ref(),
         &a.data,
     )?;
+    if a.upsample.is_empty() {
+        grid.upsample = vec![stage1.settings.panoptic.upsample];
+    }
     let ids = split_ids(&a, ds.as_ref())?;
     let bar = crate::progress::videos(ids.len() as u64, "calibrate");
     let trials = calibrate(
@@ -67,15 +76,16 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
         a.data.display()
     );
     println!(
-        "  {:>5} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>12}",
-        "score", "overlap", "PQ", "things", "stuff", "VPQ", "IDF1", "thing recall"
+        "  {:>5} {:>7} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>12}",
+        "score", "overlap", "upsample", "PQ", "things", "stuff", "VPQ", "IDF1", "thing recall"
     );
     for t in &trials {
         let mark = mark(t.panoptic == top.panoptic, t.panoptic == current);
         println!(
-            "  {:>5.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>11.1}%{mark}",
+            "  {:>5.2} {:>7.2} {:>8} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>11.1}%{mark}",
             t.panoptic.score,
             t.panoptic.overlap,
+            upsample_name(t.panoptic.upsample),
             t.val.val_pq,
             t.val.val_pq_things,
             t.val.val_pq_stuff,
@@ -89,7 +99,7 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
             .iter()
             .map(|t| {
                 serde_json::json!({
-                    "score": t.panoptic.score, "overlap": t.panoptic.overlap,
+                    "score": t.panoptic.score, "overlap": t.panoptic.overlap, "upsample": t.panoptic.upsample,
                     "PQ": t.val.val_pq, "PQ_things": t.val.val_pq_things, "PQ_stuff": t.val.val_pq_stuff,
                     "VPQ": t.val.val_vpq, "IDF1": t.val.val_idf1, "thing_recall": t.thing_recall,
                 })
@@ -105,14 +115,34 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
     }
     if a.write && top.panoptic != current {
         let path = store_setting(&a.model, "panoptic", serde_json::to_value(top.panoptic)?)?;
-        println!(
-            "wrote score {} and overlap {} into {} (were {} and {})",
-            top.panoptic.score,
-            top.panoptic.overlap,
-            path.display(),
-            current.score,
-            current.overlap
-        );
+        let (was, now) = (current.upsample, top.panoptic.upsample);
+        let thresholds =
+            (top.panoptic.score, top.panoptic.overlap) != (current.score, current.overlap);
+        if thresholds {
+            print!(
+                "wrote score {} and overlap {} into {} (were {} and {})",
+                top.panoptic.score,
+                top.panoptic.overlap,
+                path.display(),
+                current.score,
+                current.overlap
+            );
+            if was != now {
+                print!(
+                    "; mask upsampling {} (was {})",
+                    upsample_name(now),
+                    upsample_name(was)
+                );
+            }
+            println!();
+        } else {
+            println!(
+                "wrote mask upsampling {} into {} (was {})",
+                upsample_name(now),
+                path.display(),
+                upsample_name(was)
+            );
+        }
     } else if a.write {
         println!(
             "the current thresholds are the best; {} unchanged",
@@ -120,6 +150,13 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+fn upsample_name(u: psg4d_model::stage1::MaskUpsample) -> &'static str {
+    match u {
+        psg4d_model::stage1::MaskUpsample::Nearest => "nearest",
+        psg4d_model::stage1::MaskUpsample::Bilinear => "bilinear",
+    }
 }
 
 /// The first `--videos` videos of `--split`.

@@ -60,12 +60,13 @@ fn calibrate_prints_the_grid_and_writes_the_best_pair() {
     );
     assert_eq!(
         lines[1],
-        "  score overlap      PQ  things   stuff     VPQ    IDF1 thing recall"
+        "  score overlap upsample      PQ  things   stuff     VPQ    IDF1 thing recall"
     );
     assert_eq!(lines.len(), 4, "{out}");
-    assert!(lines[2].starts_with("   0.50    0.80 "), "{out}");
+    // The test model predates the upsampling option: nearest is its own.
+    assert!(lines[2].starts_with("   0.50    0.80  nearest "), "{out}");
     assert!(lines[2].contains("current"), "{out}");
-    assert!(lines[3].starts_with("   0.90    0.80 "), "{out}");
+    assert!(lines[3].starts_with("   0.90    0.80  nearest "), "{out}");
 
     // --write stores the best pair; the weights are not touched.
     let copy = d.path().join("model");
@@ -96,6 +97,7 @@ fn calibrate_prints_the_grid_and_writes_the_best_pair() {
     let cfg: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(copy.join("config.json")).unwrap()).unwrap();
     let p = &cfg["train"]["panoptic"];
+    assert_eq!(p["upsample"], "nearest");
     assert_eq!(
         (
             p["score"].as_f64().map(|x| x as f32),
@@ -107,6 +109,52 @@ fn calibrate_prints_the_grid_and_writes_the_best_pair() {
         std::fs::read(copy.join("model.safetensors")).unwrap(),
         std::fs::read(model().join("model.safetensors")).unwrap()
     );
+
+    // --upsample tries both ways on the same network outputs, inner to
+    // the thresholds; with one setting only, --write stores it.
+    let (code, out, err) = psg4d(&[
+        "calibrate",
+        "--model",
+        s(&copy),
+        "--data",
+        s(&data),
+        "--scores",
+        "0.9",
+        "--overlaps",
+        "0.7",
+        "--upsample",
+        "nearest,bilinear",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines.len(), 4, "{out}");
+    assert!(lines[2].starts_with("   0.90    0.70  nearest "), "{out}");
+    assert!(lines[3].starts_with("   0.90    0.70 bilinear "), "{out}");
+    let (code, out, err) = psg4d(&[
+        "calibrate",
+        "--model",
+        s(&copy),
+        "--data",
+        s(&data),
+        "--scores",
+        "0.9",
+        "--overlaps",
+        "0.7",
+        "--upsample",
+        "bilinear",
+        "--write",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.ends_with(&format!(
+            "wrote mask upsampling bilinear into {} (was nearest)\n",
+            copy.join("config.json").display()
+        )),
+        "{out}"
+    );
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(copy.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["train"]["panoptic"]["upsample"], "bilinear");
 }
 
 #[test]

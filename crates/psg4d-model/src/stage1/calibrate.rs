@@ -4,18 +4,20 @@
 //! so a grid of any size costs one pass of the network.
 
 use super::model::{SegModel, SegOutput};
-use super::panoptic::PanopticConfig;
+use super::panoptic::{MaskUpsample, PanopticConfig};
 use super::segment::{forward_frame, segments_of, FrameGeometry, FramePool};
 use super::train::{seg_val, SegVal};
 use crate::error::{ModelError, Result};
 use crate::tracker::{tracks_graph, Tracker, TrackerConfig};
 use psg4d_data::Dataset;
 
-/// The thresholds to try: every score with every overlap.
+/// The settings to try: every score with every overlap and every way of
+/// upsampling the masks.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Grid {
     pub scores: Vec<f32>,
     pub overlaps: Vec<f32>,
+    pub upsample: Vec<MaskUpsample>,
 }
 
 impl Grid {
@@ -33,19 +35,30 @@ impl Grid {
                 )));
             }
         }
+        if self.upsample.is_empty() {
+            return Err(ModelError::Mismatch(
+                "upsample: expected at least one way to upsample the masks".into(),
+            ));
+        }
         Ok(())
     }
 
-    /// The pairs in order: scores outer, overlaps inner.
+    /// The settings in order: scores outer, then overlaps, upsampling
+    /// inner.
     pub fn pairs(&self) -> Vec<PanopticConfig> {
-        self.scores
-            .iter()
-            .flat_map(|&score| {
-                self.overlaps
-                    .iter()
-                    .map(move |&overlap| PanopticConfig { score, overlap })
-            })
-            .collect()
+        let mut out = Vec::new();
+        for &score in &self.scores {
+            for &overlap in &self.overlaps {
+                for &upsample in &self.upsample {
+                    out.push(PanopticConfig {
+                        score,
+                        overlap,
+                        upsample,
+                    });
+                }
+            }
+        }
+        out
     }
 }
 
@@ -167,6 +180,7 @@ mod tests {
         let g = Grid {
             scores: vec![0.3, 0.5],
             overlaps: vec![0.6, 0.8],
+            upsample: vec![MaskUpsample::Bilinear],
         };
         g.check().unwrap();
         let p: Vec<(f32, f32)> = g.pairs().iter().map(|c| (c.score, c.overlap)).collect();
@@ -174,6 +188,7 @@ mod tests {
         let bad = Grid {
             scores: vec![0.5, 1.5],
             overlaps: vec![0.8],
+            upsample: vec![MaskUpsample::Nearest],
         };
         assert_eq!(
             bad.check().unwrap_err().to_string(),
@@ -182,10 +197,26 @@ mod tests {
         let empty = Grid {
             scores: vec![0.5],
             overlaps: vec![],
+            upsample: vec![MaskUpsample::Nearest],
         };
         assert_eq!(
             empty.check().unwrap_err().to_string(),
             "overlaps: expected at least one threshold"
+        );
+        let both = Grid {
+            scores: vec![0.5],
+            overlaps: vec![0.8],
+            upsample: vec![MaskUpsample::Nearest, MaskUpsample::Bilinear],
+        };
+        let u: Vec<MaskUpsample> = both.pairs().iter().map(|c| c.upsample).collect();
+        assert_eq!(u, [MaskUpsample::Nearest, MaskUpsample::Bilinear]);
+        let none = Grid {
+            upsample: vec![],
+            ..both
+        };
+        assert_eq!(
+            none.check().unwrap_err().to_string(),
+            "upsample: expected at least one way to upsample the masks"
         );
     }
 
@@ -195,6 +226,7 @@ mod tests {
             panoptic: PanopticConfig {
                 score,
                 overlap: 0.8,
+                upsample: MaskUpsample::Bilinear,
             },
             val: SegVal {
                 val_pq: pq,

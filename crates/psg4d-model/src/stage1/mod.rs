@@ -17,6 +17,6 @@ pub mod train;
 
 pub use config::SegConfig;
 pub use model::{SegModel, SegOutput};
-pub use panoptic::{PanopticConfig, PanopticSegment};
+pub use panoptic::{MaskUpsample, PanopticConfig, PanopticSegment};
 pub use segment::Stage1;
 pub use train::{train_seg, MaskTargets, SegMetrics, SegRun, SegVal, TrainConfig};

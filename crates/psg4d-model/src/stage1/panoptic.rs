@@ -7,6 +7,28 @@ use crate::stage1::data::resize_nearest;
 use crate::stage1::model::SegOutput;
 use candle_core::{IndexOp, Result, D};
 
+/// How the mask branch's low-resolution logits (a quarter of the input
+/// size) are brought to the frame's size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MaskUpsample {
+    /// Each frame pixel takes its nearest mask cell (blocky edges: a cell
+    /// is 4 × 3.75 pixels for a 256×320 input and a 320×240 frame). What
+    /// every model trained before this option existed was scored with;
+    /// a model configuration without the field reads as this.
+    Nearest,
+    /// Bilinear interpolation of the logits (half-pixel centres), then the
+    /// sigmoid, as Mask2Former's own inference does: edges fall between
+    /// cells, which matters most for small segments.
+    Bilinear,
+}
+
+impl MaskUpsample {
+    fn legacy() -> Self {
+        MaskUpsample::Nearest
+    }
+}
+
 /// Post-processing thresholds.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PanopticConfig {
@@ -14,6 +36,10 @@ pub struct PanopticConfig {
     pub score: f32,
     /// Fraction of a query's own mask it must keep after assignment.
     pub overlap: f32,
+    /// Mask logits to the frame's size (nearest when a configuration
+    /// written before this field existed leaves it out).
+    #[serde(default = "MaskUpsample::legacy")]
+    pub upsample: MaskUpsample,
 }
 
 impl Default for PanopticConfig {
@@ -21,8 +47,41 @@ impl Default for PanopticConfig {
         PanopticConfig {
             score: 0.5,
             overlap: 0.8,
+            upsample: MaskUpsample::Bilinear,
         }
     }
+}
+
+/// `src` (`sh×sw`, row-major) resampled bilinearly to `dh×dw`, pixel
+/// centres aligned (PyTorch's `interpolate(mode="bilinear",
+/// align_corners=False)`): output pixel `x` samples source coordinate
+/// `(x + 0.5)·sw/dw − 0.5`, clamped to the edge cells.
+pub fn resize_bilinear(
+    src: &[f32],
+    (sh, sw): (usize, usize),
+    (dh, dw): (usize, usize),
+) -> Vec<f32> {
+    let taps = |d: usize, s: usize| -> Vec<(usize, usize, f32)> {
+        (0..d)
+            .map(|x| {
+                let c = ((x as f64 + 0.5) * s as f64 / d as f64 - 0.5).max(0.0);
+                let i0 = (c.floor() as usize).min(s - 1);
+                let i1 = (i0 + 1).min(s - 1);
+                (i0, i1, (c - i0 as f64).min(1.0) as f32)
+            })
+            .collect()
+    };
+    let (ys, xs) = (taps(dh, sh), taps(dw, sw));
+    let mut out = Vec::with_capacity(dh * dw);
+    for &(y0, y1, fy) in &ys {
+        let (r0, r1) = (&src[y0 * sw..(y0 + 1) * sw], &src[y1 * sw..(y1 + 1) * sw]);
+        for &(x0, x1, fx) in &xs {
+            let top = r0[x0] + fx * (r0[x1] - r0[x0]);
+            let bottom = r1[x0] + fx * (r1[x1] - r1[x0]);
+            out.push(top + fy * (bottom - top));
+        }
+    }
+    out
 }
 
 /// One segment of one frame at output resolution.
@@ -47,9 +106,16 @@ pub fn panoptic(
 ) -> Result<Vec<PanopticSegment>> {
     let (class, masks) = out.predictions.last().expect("at least one prediction");
     let probs: Vec<Vec<f32>> = candle_nn::ops::softmax(&class.i(b)?, D::Minus1)?.to_vec2()?;
-    let m = candle_nn::ops::sigmoid(&masks.i(b)?)?;
-    let (q, h, w) = m.dims3()?;
-    let mprob: Vec<Vec<f32>> = m.reshape((q, h * w))?.to_vec2()?;
+    let logits = masks.i(b)?;
+    let (q, h, w) = logits.dims3()?;
+    // Nearest keeps the probabilities computed as before this option
+    // existed, bit for bit; bilinear interpolates the logits.
+    let cells: Vec<Vec<f32>> = match cfg.upsample {
+        MaskUpsample::Nearest => candle_nn::ops::sigmoid(&logits)?,
+        MaskUpsample::Bilinear => logits,
+    }
+    .reshape((q, h * w))?
+    .to_vec2()?;
     let emb: Vec<Vec<f32>> = out.queries.i(b)?.to_vec2()?;
     let k = probs[0].len() - 1;
     let mut keep = Vec::new();
@@ -66,9 +132,17 @@ pub fn panoptic(
     if keep.is_empty() {
         return Ok(Vec::new());
     }
+    let sigmoid = |v: f32| 1.0 / (1.0 + (-v).exp());
     let up: Vec<Vec<f32>> = keep
         .iter()
-        .map(|&(qi, _, _)| resize_nearest(&mprob[qi], (h, w), (out_h, out_w)))
+        .map(|&(qi, _, _)| match cfg.upsample {
+            MaskUpsample::Nearest => resize_nearest(&cells[qi], (h, w), (out_h, out_w)),
+            MaskUpsample::Bilinear => {
+                let mut m = resize_bilinear(&cells[qi], (h, w), (out_h, out_w));
+                m.iter_mut().for_each(|v| *v = sigmoid(*v));
+                m
+            }
+        })
         .collect();
     let n = out_h * out_w;
     let mut owner = vec![usize::MAX; n];
@@ -110,4 +184,43 @@ pub fn panoptic(
         });
     }
     Ok(segs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// PyTorch's `F.interpolate(torch.tensor([[[[0., 1.], [2., 3.]]]]),
+    /// size=(4, 4), mode="bilinear", align_corners=False)`.
+    #[test]
+    fn bilinear_matches_half_pixel_interpolation() {
+        let up = resize_bilinear(&[0.0, 1.0, 2.0, 3.0], (2, 2), (4, 4));
+        assert_eq!(
+            up,
+            [
+                0.0, 0.25, 0.75, 1.0, //
+                0.5, 0.75, 1.25, 1.5, //
+                1.5, 1.75, 2.25, 2.5, //
+                2.0, 2.25, 2.75, 3.0,
+            ]
+        );
+        // Same size: the identity; one cell: a constant.
+        let src = [4.0, -1.0, 2.5, 7.0, 0.0, 3.0];
+        assert_eq!(resize_bilinear(&src, (2, 3), (2, 3)), src);
+        assert_eq!(resize_bilinear(&[5.0], (1, 1), (2, 3)), [5.0; 6]);
+    }
+
+    /// A configuration written before the field existed reads as nearest
+    /// (the scores on its card were measured so); new ones are bilinear.
+    #[test]
+    fn configurations_without_the_field_keep_nearest() {
+        let old: PanopticConfig =
+            serde_json::from_str(r#"{"score": 0.5, "overlap": 0.8}"#).unwrap();
+        assert_eq!(old.upsample, MaskUpsample::Nearest);
+        assert_eq!(PanopticConfig::default().upsample, MaskUpsample::Bilinear);
+        assert_eq!(
+            serde_json::to_value(PanopticConfig::default()).unwrap()["upsample"],
+            "bilinear"
+        );
+    }
 }
