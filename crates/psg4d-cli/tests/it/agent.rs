@@ -233,7 +233,7 @@ fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
         "{text}"
     );
     assert!(
-        text.contains("because: person-4 dropping bottle-2 (7.9–8.3 s, score 0.82; inferred: held, then on the floor)"),
+        text.contains("because: person-4 dropping bottle-2 (7.9–8.3 s, score 0.81; inferred: held, then on the floor)"),
         "{text}"
     );
     assert!(
@@ -244,10 +244,10 @@ fn the_demo_prints_the_scene_graph_and_writes_a_gif() {
     assert!(
         text.lines().any(|l| l
             .trim_start()
-            .starts_with("✓ frames 0–119: person-4 holding bottle-2 ")),
+            .starts_with("✓ frames 0–117: person-4 holding bottle-2 ")),
         "{text}"
     );
-    assert!(text.contains("volume IoU of their best predicted tube: person-6 0.77 (person-4), bottle-7 0.64 (bottle-2),"), "{text}");
+    assert!(text.contains("volume IoU of their best predicted tube: person-6 0.89 (person-4), bottle-7 0.72 (bottle-2),"), "{text}");
     let pred = psg4d_core::read_scene_graph(&out.join("scene_graph.pred.json")).unwrap();
     assert!(pred.entities.iter().any(|e| e.category == "person"));
     // It finds the bottle on the floor after the drop (frames 125-149).
@@ -376,22 +376,22 @@ fn the_robot_on_one_unseen_seed_of_each_robot_scene() {
     }
     // The drop: the robot picks up the bottle after the drop, on a
     // dropping relation within the true drop, and the bottle keeps one
-    // track; but that track's volume IoU with the true bottle is 0.47,
-    // under the 0.5 the judge asks for, so the video does not count.
+    // track, at volume IoU 0.51 with the true bottle (0.47 before stage 1
+    // upsampled its masks bilinearly; the judge asks for 0.5).
     let drop = &videos[0];
     assert_eq!(
         drop["actions"],
-        serde_json::json!(["[0-5 s] do_nothing", "[5-10 s] pick_up_litter bottle-1"]),
+        serde_json::json!(["[0-5 s] do_nothing", "[5-10 s] pick_up_litter bottle-2"]),
         "{drop}"
     );
     assert_eq!(drop["bottle_tracks"], 1, "{drop}");
     let tiou = drop["drop_tiou"].as_f64().unwrap();
     assert!((0.5..=1.0).contains(&tiou), "{drop}");
     let viou = drop["bottle_viou"].as_f64().unwrap();
-    assert!((0.45..0.5).contains(&viou), "{drop}");
-    assert_eq!(drop["right"], false, "{drop}");
+    assert!((0.5..0.55).contains(&viou), "{drop}");
+    assert_eq!(drop["right"], true, "{drop}");
     assert!(
-        text.contains("| 0.20 | 0 of 1 | 1 of 1 | 1 of 1 | 1 of 1 | 3 of 4 |"),
+        text.contains("| 0.20 | 1 of 1 | 1 of 1 | 1 of 1 | 1 of 1 | 4 of 4 |"),
         "{text}"
     );
 }

@@ -65,7 +65,7 @@ pub fn prior_bias(counts: &[usize], tau: f32) -> Vec<f32> {
         .collect();
     let top = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     logs.iter()
-        .map(|l| (-(tau as f64) * (l - top)) as f32)
+        .map(|l| (tau as f64 * (top - l)) as f32)
         .collect()
 }
 

@@ -57,6 +57,7 @@ fn calibration_matches_the_direct_path_at_the_current_thresholds() {
     let grid = Grid {
         scores: vec![current.score, 0.9],
         overlaps: vec![current.overlap],
+        upsample: vec![current.upsample],
     };
     let mut seen = Vec::new();
     let trials = calibrate(
@@ -85,7 +86,7 @@ fn calibration_matches_the_direct_path_at_the_current_thresholds() {
         trials[1].panoptic,
         PanopticConfig {
             score: 0.9,
-            overlap: current.overlap
+            ..current
         }
     );
     assert_ne!(trials[1].val, trials[0].val);
