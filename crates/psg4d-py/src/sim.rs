@@ -35,21 +35,23 @@ fn size_arg(size: &Bound<'_, PyAny>) -> PyResult<(u32, u32)> {
 
 /// `simulate(preset, videos=8, frames=96, size="320x240", seed=0, out=None,
 /// layout="native", *, fps=15.0, split=None, scene=None, scene_every=None,
-/// sensor_noise=False, sensor=None, scenes="v1")`: writes a synthetic RGB-D
+/// sensor_noise=False, sensor=None, shutter=None, scenes="v1")`: writes a synthetic RGB-D
 /// dataset into `out` exactly as `psg4d simulate` with the same options
 /// (resumable; the same options give byte-identical files). `preset`:
 /// "hoi" or "gta"; `layout`: "native", "gta" or "hoi"; `size`: "WxH" or
 /// (w, h); `split`: put every video in this split instead of 70/15/15
 /// train/val/test; `scene`: "drink-drop", "drink-keep", "drink-table", "walk-by" or "robot" (all four in turn); `sensor`: "ideal",
 /// "structured-light", "stereo", "tof" or "mixed" (one of the three
-/// realistic models per video; not with `sensor_noise`); `scenes`: "v1",
+/// realistic models per video; not with `sensor_noise`); `shutter`: the
+/// colour camera's shutter time in seconds (motion blur; needs a realistic
+/// `sensor`); `scenes`: "v1",
 /// "v2", "v2-compositions" or "v2-appearance". Returns `{"generated", "skipped", "out",
 /// "run_file"}`.
 #[pyfunction]
 #[pyo3(signature = (
     preset, videos = 8, frames = 96, size = None, seed = 0, out = None, layout = "native",
     *, fps = 15.0, split = None, scene = None, scene_every = None, sensor_noise = false,
-    sensor = None, scenes = "v1"
+    sensor = None, shutter = None, scenes = "v1"
 ))]
 #[allow(clippy::too_many_arguments)]
 fn simulate<'py>(
@@ -67,6 +69,7 @@ fn simulate<'py>(
     scene_every: Option<usize>,
     sensor_noise: bool,
     sensor: Option<&str>,
+    shutter: Option<f64>,
     scenes: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     let out = out.ok_or_else(|| value_error("out: the destination folder is required"))?;
@@ -137,7 +140,7 @@ fn simulate<'py>(
         None => parse_size("320x240")?,
     };
     let splits = sim::split_fractions(split);
-    let cfg = SimConfig {
+    let mut cfg = SimConfig {
         preset,
         videos,
         frames,
@@ -152,6 +155,13 @@ fn simulate<'py>(
         sensors,
         scenes,
     };
+    if let Some(seconds) = shutter {
+        if !cfg.set_shutter(seconds) {
+            return Err(value_error(
+                "shutter: needs a sensor with a colour camera (\"structured-light\", \"stereo\", \"tof\" or \"mixed\")",
+            ));
+        }
+    }
     cfg.check().map_err(value_error)?;
     let report = py
         .detach(|| sim::simulate(&cfg, layout, &out, &psg4d_data::Silent))

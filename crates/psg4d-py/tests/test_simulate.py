@@ -90,3 +90,21 @@ def test_mixed_sensor_and_half_v2_byte_identical_to_the_cli(cli, tmp_path, scene
     assert cfg["scenes"] == scenes and len(cfg["sensors"]) == 3 and "sensor" not in cfg
     with pytest.raises(psg4d.Psg4dValueError, match="not both"):
         psg4d.simulate("hoi", out=str(tmp_path / "z"), sensor="mixed", sensor_noise=True)
+
+
+def test_shutter_blurs_byte_identical_to_the_cli(cli, tmp_path):
+    ours, theirs = tmp_path / "py", tmp_path / "cli"
+    psg4d.simulate("gta", 1, 6, "64x48", 3, str(ours), scene="drink-drop", sensor="stereo",
+                   shutter=0.03)
+    cli("simulate", "--preset", "gta", "--videos", 1, "--frames", 6, "--size", "64x48",
+        "--seed", 3, "--scene", "drink-drop", "--sensor", "stereo", "--shutter", 0.03,
+        "--out", theirs)
+    a, b = tree(ours), tree(theirs)
+    assert a.keys() == b.keys() and len(a) > 10
+    assert [k for k in a if a[k] != b[k]] == []
+    cfg = json.loads((ours / "simulate.json").read_text())["config"]
+    assert cfg["sensor"]["colour"]["shutter"] == 0.03
+    with pytest.raises(psg4d.Psg4dValueError, match="needs a sensor with a colour camera"):
+        psg4d.simulate("gta", out=str(tmp_path / "z"), sensor="ideal", shutter=0.03)
+    with pytest.raises(psg4d.Psg4dValueError, match="one frame interval"):
+        psg4d.simulate("gta", out=str(tmp_path / "z"), sensor="tof", shutter=0.5)

@@ -356,6 +356,22 @@ impl SimConfig {
         Ok(())
     }
 
+    /// Sets the shutter time of every colour camera this run's sensors
+    /// have (`--shutter`); false, changing nothing, when none has one.
+    pub fn set_shutter(&mut self, seconds: f64) -> bool {
+        let mut any = false;
+        for c in self
+            .sensor
+            .iter_mut()
+            .chain(self.sensors.iter_mut())
+            .filter_map(|m| m.colour.as_mut())
+        {
+            c.shutter = seconds;
+            any = true;
+        }
+        any
+    }
+
     /// `(split, index within split)` of every video, in order.
     pub fn plan(&self) -> Vec<(String, usize)> {
         // Largest remainders, after giving each non-empty split one video

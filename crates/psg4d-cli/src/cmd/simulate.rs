@@ -58,13 +58,7 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         scenes: a.scenes.into(),
     };
     if let Some(shutter) = a.shutter {
-        let cameras: Vec<_> = cfg
-            .sensor
-            .iter_mut()
-            .chain(cfg.sensors.iter_mut())
-            .filter_map(|m| m.colour.as_mut())
-            .collect();
-        if cameras.is_empty() {
+        if !cfg.set_shutter(shutter) {
             bail!(
                 "--shutter: needs a --sensor with a colour camera (structured-light, stereo, tof or mixed); {} has none",
                 match a.sensor {
@@ -73,9 +67,6 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
                     _ => "no --sensor",
                 }
             );
-        }
-        for c in cameras {
-            c.shutter = shutter;
         }
     }
     if let Err(e) = cfg.check() {
