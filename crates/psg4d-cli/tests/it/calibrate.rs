@@ -202,7 +202,8 @@ fn calibrate_refuses_bad_splits_thresholds_and_categories() {
 }
 
 /// The shipped `hoi` pipeline, copied (with its stage 1) so `--write` can
-/// change the copy.
+/// change the copy, and without the offsets it ships with, so that τ = 0
+/// is the copy's current setting.
 fn pipeline_copy(to: &Path) {
     let from = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/hoi"));
     for dir in ["", "seg"] {
@@ -211,6 +212,12 @@ fn pipeline_copy(to: &Path) {
             std::fs::copy(from.join(dir).join(f), to.join(dir).join(f)).unwrap();
         }
     }
+    let path = to.join("config.json");
+    let mut cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let infer = cfg["train"]["infer"].as_object_mut().unwrap();
+    assert!(infer.remove("bias").is_some(), "models/hoi ships offsets");
+    std::fs::write(&path, serde_json::to_string_pretty(&cfg).unwrap()).unwrap();
 }
 
 #[test]
