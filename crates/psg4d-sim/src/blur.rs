@@ -147,16 +147,11 @@ mod tests {
     }
 
     /// A white 0.4 m square facing the camera at 2 m, centred `x` metres right.
-    fn cube(x: f64) -> Vec<Shape> {
-        let mut t = Transform::translate([x, 0.0, 2.0]);
-        for (i, s) in [0.4, 0.4, 1.0].into_iter().enumerate() {
-            for c in 0..3 {
-                t.r[c][i] *= s;
-            }
-        }
+    fn square(x: f64) -> Vec<Shape> {
         vec![Shape {
             prim: Prim::Quad,
-            transform: t,
+            transform: Transform::translate([x, 0.0, 2.0])
+                .then(&Transform::scaling([0.4, 0.4, 1.0])),
             material: Material::plain([1.0, 1.0, 1.0]),
             id: 1,
         }]
@@ -172,7 +167,7 @@ mod tests {
 
     #[test]
     fn nothing_moving_gives_the_plain_render_exactly() {
-        let (shapes, v) = (cube(0.0), view());
+        let (shapes, v) = (square(0.0), view());
         let mut plain = frame();
         raster::render(&shapes, &v, &light(), &mut plain);
         let p = Poses {
@@ -190,7 +185,7 @@ mod tests {
     #[test]
     fn a_moving_square_leaves_a_ramp_as_long_as_its_path_during_the_exposure() {
         let v = view();
-        let (a, b, c) = (cube(-0.2), cube(0.0), cube(0.2));
+        let (a, b, c) = (square(-0.2), square(0.0), square(0.2));
         fn pose<'a>(shapes: &'a [Shape], view: &'a View) -> Poses<'a> {
             Poses { shapes, view }
         }
@@ -229,7 +224,7 @@ mod tests {
 
     #[test]
     fn a_moving_camera_blurs_a_still_scene() {
-        let shapes = cube(0.0);
+        let shapes = square(0.0);
         let v0 = view();
         let mut moved = view();
         moved.world_to_camera = Transform::translate([0.2, 0.0, 0.0]);
@@ -256,11 +251,11 @@ mod tests {
 
     #[test]
     fn an_entity_that_changes_its_shapes_is_not_moved() {
-        let mut two = cube(0.2);
-        two.extend(cube(0.3));
-        let moved = shapes_towards(&cube(0.0), &two, 0.5);
-        assert_eq!(moved, cube(0.0));
-        let moved = shapes_towards(&cube(0.0), &cube(0.2), 0.5);
-        assert_eq!(moved, cube(0.1));
+        let mut two = square(0.2);
+        two.extend(square(0.3));
+        let moved = shapes_towards(&square(0.0), &two, 0.5);
+        assert_eq!(moved, square(0.0));
+        let moved = shapes_towards(&square(0.0), &square(0.2), 0.5);
+        assert_eq!(moved, square(0.1));
     }
 }

@@ -74,18 +74,23 @@ fn calibrate_prints_the_grid_and_writes_the_best_pair() {
     for f in ["config.json", "model.safetensors"] {
         std::fs::copy(model().join(f), copy.join(f)).unwrap();
     }
-    let (code, out, err) = psg4d(&[
-        "calibrate",
-        "--model",
-        s(&copy),
-        "--data",
-        s(&data),
-        "--scores",
-        "0.9",
-        "--overlaps",
-        "0.7",
-        "--write",
-    ]);
+    // `calibrate --model COPY --data DATA --scores 0.9 --overlaps 0.7 EXTRA…`
+    let on_copy = |extra: &[&str]| {
+        let mut args = vec![
+            "calibrate",
+            "--model",
+            s(&copy),
+            "--data",
+            s(&data),
+            "--scores",
+            "0.9",
+            "--overlaps",
+            "0.7",
+        ];
+        args.extend_from_slice(extra);
+        psg4d(&args)
+    };
+    let (code, out, err) = on_copy(&["--write"]);
     assert_eq!(code, 0, "{err}");
     assert!(
         out.ends_with(&format!(
@@ -112,38 +117,13 @@ fn calibrate_prints_the_grid_and_writes_the_best_pair() {
 
     // --upsample tries both ways on the same network outputs, inner to
     // the thresholds; with one setting only, --write stores it.
-    let (code, out, err) = psg4d(&[
-        "calibrate",
-        "--model",
-        s(&copy),
-        "--data",
-        s(&data),
-        "--scores",
-        "0.9",
-        "--overlaps",
-        "0.7",
-        "--upsample",
-        "nearest,bilinear",
-    ]);
+    let (code, out, err) = on_copy(&["--upsample", "nearest,bilinear"]);
     assert_eq!(code, 0, "{err}");
     let lines: Vec<&str> = out.lines().collect();
     assert_eq!(lines.len(), 4, "{out}");
     assert!(lines[2].starts_with("   0.90    0.70  nearest "), "{out}");
     assert!(lines[3].starts_with("   0.90    0.70 bilinear "), "{out}");
-    let (code, out, err) = psg4d(&[
-        "calibrate",
-        "--model",
-        s(&copy),
-        "--data",
-        s(&data),
-        "--scores",
-        "0.9",
-        "--overlaps",
-        "0.7",
-        "--upsample",
-        "bilinear",
-        "--write",
-    ]);
+    let (code, out, err) = on_copy(&["--upsample", "bilinear", "--write"]);
     assert_eq!(code, 0, "{err}");
     assert!(
         out.ends_with(&format!(
