@@ -190,8 +190,9 @@ pub fn panoptic(
 mod tests {
     use super::*;
 
-    /// PyTorch's `F.interpolate(torch.tensor([[[[0., 1.], [2., 3.]]]]),
-    /// size=(4, 4), mode="bilinear", align_corners=False)`.
+    /// The values of PyTorch's `F.interpolate(torch.tensor([[[[0., 1.],
+    /// [2., 3.]]]]), size=(4, 4), mode="bilinear", align_corners=False)`,
+    /// worked out by hand from its half-pixel rule (torch was not run).
     #[test]
     fn bilinear_matches_half_pixel_interpolation() {
         let up = resize_bilinear(&[0.0, 1.0, 2.0, 3.0], (2, 2), (4, 4));
