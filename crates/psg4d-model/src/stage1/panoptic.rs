@@ -190,9 +190,10 @@ pub fn panoptic(
 mod tests {
     use super::*;
 
-    /// The values of PyTorch's `F.interpolate(torch.tensor([[[[0., 1.],
-    /// [2., 3.]]]]), size=(4, 4), mode="bilinear", align_corners=False)`,
-    /// worked out by hand from its half-pixel rule (torch was not run).
+    /// PyTorch's `F.interpolate(x, size, mode="bilinear",
+    /// align_corners=False)` on the same inputs (torch 2 on CPU, run once
+    /// in a throw-away venv; its outputs pasted here): a 2×2 grid to 4×4,
+    /// and a 3×5 grid to 7×4 (taller and narrower at once).
     #[test]
     fn bilinear_matches_half_pixel_interpolation() {
         let up = resize_bilinear(&[0.0, 1.0, 2.0, 3.0], (2, 2), (4, 4));
@@ -205,6 +206,25 @@ mod tests {
                 2.0, 2.25, 2.75, 3.0,
             ]
         );
+        let src = [
+            0.5, -1.0, 2.0, 3.0, 0.0, //
+            1.0, 1.0, -2.0, 0.25, 4.0, //
+            3.0, 0.0, 1.0, -1.0, 2.0,
+        ];
+        #[rustfmt::skip]
+        let torch: [f32; 28] = [
+            0.3125, 0.125, 2.625, 0.375, //
+            0.410_714_27, 0.089_285_72, 2.165_178_5, 0.825_892_87, //
+            0.705_357_13, -0.017_857_194, 0.785_714_27, 2.178_571_5, //
+            1.0, -0.125, -0.59375, 3.53125, //
+            1.696_428_7, 0.089_285_73, -0.446_428_57, 2.714_285_6, //
+            2.392_857_3, 0.303_571_46, -0.299_107_13, 1.897_321_2, //
+            2.625, 0.375, -0.25, 1.625,
+        ];
+        let ours = resize_bilinear(&src, (3, 5), (7, 4));
+        for (i, (a, b)) in ours.iter().zip(torch).enumerate() {
+            assert!((a - b).abs() < 1e-6, "{i}: {a} vs torch {b}");
+        }
         // Same size: the identity; one cell: a constant.
         let src = [4.0, -1.0, 2.5, 7.0, 0.0, 3.0];
         assert_eq!(resize_bilinear(&src, (2, 3), (2, 3)), src);
