@@ -8,7 +8,7 @@
 //! stay those of the frame's instant: the labels are exact, the colour is
 //! what a camera with that shutter records.
 
-use crate::math::Transform;
+use crate::math::{lerp, Transform};
 use crate::raster::{self, Frame, Light, Shape, View};
 
 /// Instants rendered per blurred frame.
@@ -24,21 +24,17 @@ pub struct Poses<'a> {
 /// consecutive frames differ by a small rotation, for which this is close
 /// to the rotation between them).
 fn lerp_transform(a: &Transform, b: &Transform, s: f64) -> Transform {
-    let mut out = *a;
-    for r in 0..3 {
-        for c in 0..3 {
-            out.r[r][c] = a.r[r][c] + s * (b.r[r][c] - a.r[r][c]);
-        }
-        out.t[r] = a.t[r] + s * (b.t[r] - a.t[r]);
+    Transform {
+        r: std::array::from_fn(|i| lerp(a.r[i], b.r[i], s)),
+        t: lerp(a.t, b.t, s),
     }
-    out
 }
 
 /// `cur`'s shapes moved `s` of the way towards `other` (`s` may be
 /// negative: away from it). Shapes are paired by entity id and by their
-/// order within the entity; an entity whose shapes differ in number or
-/// primitive between the two frames (it appears, vanishes or changes
-/// form) stays where it is at `cur`.
+/// order within the entity. A shape stays where it is at `cur` when its
+/// entity has another number of shapes in `other` (it appears, vanishes
+/// or changes form) or its partner there is another primitive.
 fn shapes_towards(cur: &[Shape], other: &[Shape], s: f64) -> Vec<Shape> {
     use std::collections::HashMap;
     let mut groups: HashMap<u32, Vec<&Shape>> = HashMap::new();

@@ -571,15 +571,16 @@ pub fn run_video(
     // With motion blur, each frame is rendered between its neighbours'
     // poses: the scenario runs one frame ahead, and the previous frame's
     // poses are kept.
-    let exposure = sensor
+    // The exposure in frame intervals, and the frame the instants render into.
+    let mut shutter = sensor
         .and_then(|m| m.colour.as_ref())
         .map(|c| c.shutter * cfg.fps)
-        .filter(|e| *e > 0.0);
-    let mut scratch = exposure.map(|_| {
-        let mut f = Frame::new(cfg.width, cfg.height);
-        f.background = frame.background;
-        f
-    });
+        .filter(|e| *e > 0.0)
+        .map(|e| {
+            let mut scratch = Frame::new(cfg.width, cfg.height);
+            scratch.background = frame.background;
+            (e, scratch)
+        });
     let mut ahead: Option<WorldFrame> = None;
     let mut before: Option<(Vec<raster::Shape>, raster::View)> = None;
     for t in 0..cfg.frames {
@@ -587,7 +588,7 @@ pub fn run_video(
             Some(wf) => wf,
             None => scenario.frame(t),
         };
-        if exposure.is_some() && t + 1 < cfg.frames {
+        if shutter.is_some() && t + 1 < cfg.frames {
             ahead = Some(scenario.frame(t + 1));
         }
         raster::render(&wf.shapes, &wf.view, &light, &mut frame);
@@ -606,12 +607,12 @@ pub fn run_video(
             ),
             None => frame.depth.clone(),
         };
-        if let (Some(e), Some(scratch)) = (exposure, scratch.as_mut()) {
+        if let Some((e, scratch)) = shutter.as_mut() {
             let poses = |shapes, view| blur::Poses { shapes, view };
             let prev = before.as_ref().map(|(s, v)| poses(s, v));
             let next = ahead.as_ref().map(|w| poses(&w.shapes, &w.view));
             let cur = poses(&wf.shapes, &wf.view);
-            frame.rgb = blur::blurred_rgb(prev.as_ref(), &cur, next.as_ref(), e, &light, scratch);
+            frame.rgb = blur::blurred_rgb(prev.as_ref(), &cur, next.as_ref(), *e, &light, scratch);
         }
         if let Some(c) = sensor.and_then(|m| m.colour.as_ref()) {
             sensor::colour(
@@ -677,7 +678,7 @@ pub fn run_video(
         })?;
         states.push(wf.states);
         seen.push(fs);
-        if exposure.is_some() {
+        if shutter.is_some() {
             before = Some((wf.shapes, wf.view));
         }
     }

@@ -85,7 +85,7 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
             "  {:>5.2} {:>7.2} {:>8} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>11.1}%{mark}",
             t.panoptic.score,
             t.panoptic.overlap,
-            upsample_name(t.panoptic.upsample),
+            t.panoptic.upsample.name(),
             t.val.val_pq,
             t.val.val_pq_things,
             t.val.val_pq_stuff,
@@ -128,19 +128,15 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
                 current.overlap
             );
             if was != now {
-                print!(
-                    "; mask upsampling {} (was {})",
-                    upsample_name(now),
-                    upsample_name(was)
-                );
+                print!("; mask upsampling {} (was {})", now.name(), was.name());
             }
             println!();
         } else {
             println!(
                 "wrote mask upsampling {} into {} (was {})",
-                upsample_name(now),
+                now.name(),
                 path.display(),
-                upsample_name(was)
+                was.name()
             );
         }
     } else if a.write {
@@ -150,13 +146,6 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn upsample_name(u: psg4d_model::stage1::MaskUpsample) -> &'static str {
-    match u {
-        psg4d_model::stage1::MaskUpsample::Nearest => "nearest",
-        psg4d_model::stage1::MaskUpsample::Bilinear => "bilinear",
-    }
 }
 
 /// The first `--videos` videos of `--split`.

@@ -48,6 +48,38 @@ pub fn resize_nearest<T: Copy>(
     out
 }
 
+/// `src` (`sh×sw`, row-major) resampled bilinearly to `dh×dw`, pixel
+/// centres aligned (PyTorch's `interpolate(mode="bilinear",
+/// align_corners=False)`): output pixel `x` samples source coordinate
+/// `(x + 0.5)·sw/dw − 0.5`, clamped to the edge cells.
+pub fn resize_bilinear(
+    src: &[f32],
+    (sh, sw): (usize, usize),
+    (dh, dw): (usize, usize),
+) -> Vec<f32> {
+    let taps = |d: usize, s: usize| -> Vec<(usize, usize, f32)> {
+        (0..d)
+            .map(|x| {
+                let c = ((x as f64 + 0.5) * s as f64 / d as f64 - 0.5).max(0.0);
+                let i0 = (c.floor() as usize).min(s - 1);
+                let i1 = (i0 + 1).min(s - 1);
+                (i0, i1, (c - i0 as f64).min(1.0) as f32)
+            })
+            .collect()
+    };
+    let (ys, xs) = (taps(dh, sh), taps(dw, sw));
+    let mut out = Vec::with_capacity(dh * dw);
+    for &(y0, y1, fy) in &ys {
+        let (r0, r1) = (&src[y0 * sw..(y0 + 1) * sw], &src[y1 * sw..(y1 + 1) * sw]);
+        for &(x0, x1, fx) in &xs {
+            let top = r0[x0] + fx * (r0[x1] - r0[x0]);
+            let bottom = r1[x0] + fx * (r1[x1] - r1[x0]);
+            out.push(top + fy * (bottom - top));
+        }
+    }
+    out
+}
+
 /// An RGB image of the input's size, normalised, `3×H×W`.
 fn normalised(small: &image::RgbImage) -> Vec<f32> {
     let (w, h) = small.dimensions();
@@ -270,4 +302,50 @@ pub fn batch(samples: &[&Sample], cfg: &SegConfig, dev: &Device) -> CResult<(Ten
         Tensor::from_vec(rgb, (b, 3, h, w), dev)?,
         Tensor::from_vec(depth, (b, 2, h, w), dev)?,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// PyTorch's `F.interpolate(x, size, mode="bilinear",
+    /// align_corners=False)` on the same inputs (torch 2 on CPU, run once
+    /// in a throw-away venv; its outputs pasted here): a 2×2 grid to 4×4,
+    /// and a 3×5 grid to 7×4 (taller and narrower at once).
+    #[test]
+    fn bilinear_matches_half_pixel_interpolation() {
+        let up = resize_bilinear(&[0.0, 1.0, 2.0, 3.0], (2, 2), (4, 4));
+        assert_eq!(
+            up,
+            [
+                0.0, 0.25, 0.75, 1.0, //
+                0.5, 0.75, 1.25, 1.5, //
+                1.5, 1.75, 2.25, 2.5, //
+                2.0, 2.25, 2.75, 3.0,
+            ]
+        );
+        let src = [
+            0.5, -1.0, 2.0, 3.0, 0.0, //
+            1.0, 1.0, -2.0, 0.25, 4.0, //
+            3.0, 0.0, 1.0, -1.0, 2.0,
+        ];
+        #[rustfmt::skip]
+        let torch: [f32; 28] = [
+            0.3125, 0.125, 2.625, 0.375, //
+            0.410_714_27, 0.089_285_72, 2.165_178_5, 0.825_892_87, //
+            0.705_357_13, -0.017_857_194, 0.785_714_27, 2.178_571_5, //
+            1.0, -0.125, -0.59375, 3.53125, //
+            1.696_428_7, 0.089_285_73, -0.446_428_57, 2.714_285_6, //
+            2.392_857_3, 0.303_571_46, -0.299_107_13, 1.897_321_2, //
+            2.625, 0.375, -0.25, 1.625,
+        ];
+        let ours = resize_bilinear(&src, (3, 5), (7, 4));
+        for (i, (a, b)) in ours.iter().zip(torch).enumerate() {
+            assert!((a - b).abs() < 1e-6, "{i}: {a} vs torch {b}");
+        }
+        // Same size: the identity; one cell: a constant.
+        let src = [4.0, -1.0, 2.5, 7.0, 0.0, 3.0];
+        assert_eq!(resize_bilinear(&src, (2, 3), (2, 3)), src);
+        assert_eq!(resize_bilinear(&[5.0], (1, 1), (2, 3)), [5.0; 6]);
+    }
 }
