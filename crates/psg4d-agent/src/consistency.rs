@@ -11,7 +11,11 @@
 //!    (`floor`, `ground`, `grass`). Where a held relation and an on-floor
 //!    relation of the same object share frames, the one with the lower
 //!    score loses those frames; on equal or missing scores the held one is
-//!    kept.
+//!    kept. When both relations carry a score per span (`"span_scores"`,
+//!    written by relation models with `span_scores` on), the two spans
+//!    that share the frames are weighed, not the whole relations: a
+//!    confident holding is not cut by a floor relation whose score comes
+//!    from other frames.
 //! 2. **A drop ends a holding.** `p dropping o` (or `throwing`) stands only
 //!    where `p` held `o` before: a held span of the same pair must start
 //!    before the drop and end no earlier than [`Rules::tolerance`] seconds
@@ -128,6 +132,20 @@ pub fn resolve(g: &SceneGraph4D, rules: &Rules, fps: f64) -> (SceneGraph4D, Vec<
     let category = |id: u32| g.entity(id).map(|e| e.category.as_str());
     let is = |list: &[String], p: &str| list.iter().any(|x| x == p);
     let score = |r: &Relation| r.score.unwrap_or(f64::INFINITY);
+    // Each relation's spans and per-span scores as they came: the rules
+    // only ever cut spans, so every span later lies inside one of these.
+    let given: Vec<(Vec<Span>, Option<Vec<f64>>)> = g
+        .relations
+        .iter()
+        .map(|r| (r.spans.clone(), r.span_scores()))
+        .collect();
+    let span_score = |i: usize, s: Span| -> Option<f64> {
+        let (spans, scores) = &given[i];
+        let j = spans
+            .iter()
+            .position(|x| x.start <= s.start && s.end <= x.end)?;
+        scores.as_ref().map(|v| v[j])
+    };
     let rels = &mut out.relations;
     // 0. Nobody walks away from what they hold.
     for a in 0..rels.len() {
@@ -167,23 +185,30 @@ pub fn resolve(g: &SceneGraph4D, rules: &Rules, fps: f64) -> (SceneGraph4D, Vec<
             {
                 continue;
             }
-            let (keep_held, lose) = if score(&rels[h]) >= score(&rels[f]) {
-                (true, f)
-            } else {
-                (false, h)
-            };
             let (held_spans, floor_spans) = (rels[h].spans.clone(), rels[f].spans.clone());
             for a in &held_spans {
                 for b in &floor_spans {
                     let Some(o) = overlap(*a, *b) else { continue };
+                    // The spans' own scores when both have them, else the
+                    // relations'.
+                    let (sh, sf, by_span) = match (span_score(h, *a), span_score(f, *b)) {
+                        (Some(x), Some(y)) => (x, y, true),
+                        _ => (score(&rels[h]), score(&rels[f]), false),
+                    };
+                    let (keep_held, lose) = if sh >= sf { (true, f) } else { (false, h) };
                     let before = rels[lose].spans.clone();
                     rels[lose].spans = subtract(&before, o);
                     if rels[lose].spans != before {
                         let why = format!(
-                            "{} and {} share these frames; the {} one scores lower",
+                            "{} and {} share these frames; the {} one scores lower{}",
                             name(g, &rels[h]),
                             name(g, &rels[f]),
-                            if keep_held { "on-floor" } else { "held" }
+                            if keep_held { "on-floor" } else { "held" },
+                            if by_span {
+                                format!(" there ({:.2} against {:.2})", sh.min(sf), sh.max(sf))
+                            } else {
+                                String::new()
+                            }
                         );
                         fixes.push(Fix {
                             rule: "held or on the floor".into(),
@@ -237,6 +262,18 @@ pub fn resolve(g: &SceneGraph4D, rules: &Rules, fps: f64) -> (SceneGraph4D, Vec<
             });
         }
         rels[d].spans = kept;
+    }
+    // Per-span scores follow the spans that are left.
+    for (i, r) in rels.iter_mut().enumerate() {
+        if given[i].1.is_none() {
+            continue;
+        }
+        let v: Vec<f64> = r
+            .spans
+            .iter()
+            .map(|s| span_score(i, *s).unwrap_or(0.0))
+            .collect();
+        r.extra.insert(psg4d_core::SPAN_SCORES.into(), v.into());
     }
     rels.retain(|r| !r.spans.is_empty());
     // 3. Held, then on the floor, means dropped.
@@ -380,6 +417,67 @@ mod tests {
                 ("dropping".into(), vec![[53, 59]])
             ]
         );
+    }
+
+    #[test]
+    fn with_a_score_per_span_the_spans_that_share_frames_are_weighed() {
+        // The model's "on floor" scores 0.65 as a whole, but its stretch
+        // while the bottle is held (91–116) is weak and its landing
+        // (127–149) confident; the holding (0.59 as a whole) is confident
+        // over 0–116.
+        let with = |r: Relation, v: &[f64]| {
+            let mut r = r;
+            r.extra
+                .insert(psg4d_core::SPAN_SCORES.into(), serde_json::json!(v));
+            r
+        };
+        let held = rel(1, "holding", 2, Some(0.59), &[[0, 116]]);
+        let floor = rel(2, "on", 3, Some(0.65), &[[91, 116], [127, 149]]);
+        // Without per-span scores the floor relation wins the overlap, and
+        // the inferred drop comes at frames 84–90, long before the fall.
+        let (r, _) = resolve(
+            &graph(vec![held.clone(), floor.clone()]),
+            &Rules::default(),
+            15.0,
+        );
+        assert_eq!(
+            spans(&r),
+            vec![
+                ("holding".into(), vec![[0, 90]]),
+                ("on".into(), vec![[91, 116], [127, 149]]),
+                ("dropping".into(), vec![[84, 90]])
+            ]
+        );
+        let g = graph(vec![with(held, &[0.59]), with(floor, &[0.31, 0.83])]);
+        let (r, fixes) = resolve(&g, &Rules::default(), 15.0);
+        assert_eq!(
+            spans(&r),
+            vec![
+                ("holding".into(), vec![[0, 116]]),
+                ("on".into(), vec![[127, 149]]),
+                ("dropping".into(), vec![[117, 126]])
+            ]
+        );
+        // The scores follow the spans that are left; the inferred drop has
+        // none of its own.
+        assert_eq!(r.relations[0].span_scores(), Some(vec![0.59]));
+        assert_eq!(r.relations[1].span_scores(), Some(vec![0.83]));
+        assert_eq!(r.relations[2].span_scores(), None);
+        assert_eq!(fixes[0].frames, Span::new(91, 116));
+        assert_eq!(
+            fixes[0].why,
+            "person-1 holding bottle-2 and bottle-2 on floor-3 share these frames; the on-floor one scores lower there (0.31 against 0.59)"
+        );
+        // Per-span scores on one side only: the relations' scores decide.
+        let g = graph(vec![
+            rel(1, "holding", 2, Some(0.59), &[[0, 116]]),
+            with(
+                rel(2, "on", 3, Some(0.65), &[[91, 116], [127, 149]]),
+                &[0.31, 0.83],
+            ),
+        ]);
+        let (r, _) = resolve(&g, &Rules::default(), 15.0);
+        assert_eq!(spans(&r)[0], ("holding".into(), vec![[0, 90]]));
     }
 
     #[test]

@@ -152,7 +152,7 @@ pub struct SimArgs {
     #[arg(long, value_name = "SECONDS")]
     pub shutter: Option<f64>,
     /// Which scene generator draws the videos' content.
-    #[arg(long, value_enum, default_value_t = ScenesArg::V1)]
+    #[arg(long, value_enum, default_value_t = ScenesArg::V2)]
     pub scenes: ScenesArg,
     /// Write a frozen benchmark's test sets instead (psg4d-sim-v1: docs/benchmark.md) into OUT/<set>, with OUT/benchmark.json; takes only --preset and --out.
     #[arg(long, value_name = "NAME", conflicts_with_all = ["videos", "frames", "size", "fps", "seed", "layout", "split", "scene", "scene_every", "sensor_noise", "sensor", "shutter", "scenes"])]
@@ -437,10 +437,10 @@ impl SensorArg {
 
 #[derive(Clone, Copy, Default, ValueEnum)]
 pub enum ScenesArg {
-    /// The first generator: objects, episodes and acts follow the video's index (existing datasets reproduce with it).
-    #[default]
+    /// The first generator: objects, episodes and acts follow the video's index (datasets written before v2 became the default reproduce with it).
     V1,
-    /// Drawn from the seed: hoi tables of 3 to 8 objects dealt from a per-split deck, episode kinds and gta rotations from each video's own stream; cameras, lights and proportions drawn per video.
+    /// Drawn from the seed (the default): hoi tables of 3 to 8 objects dealt from a per-split deck, episode kinds and gta rotations from each video's own stream; cameras, lights and proportions drawn per video.
+    #[default]
     V2,
     /// v2's compositions with v1's fixed camera, light and proportions.
     V2Compositions,

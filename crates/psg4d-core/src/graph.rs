@@ -68,7 +68,19 @@ pub struct Relation {
     pub extra: Map<String, Value>,
 }
 
+/// The optional field of a predicted relation that holds each span's own
+/// score, one per span in span order (`RelInferConfig::span_scores`).
+pub const SPAN_SCORES: &str = "span_scores";
+
 impl Relation {
+    /// Each span's own score, when the relation carries one per span
+    /// ([`SPAN_SCORES`]); `None` when it has none or they do not fit.
+    pub fn span_scores(&self) -> Option<Vec<f64>> {
+        let a = self.extra.get(SPAN_SCORES)?.as_array()?;
+        let v: Option<Vec<f64>> = a.iter().map(|x| x.as_f64()).collect();
+        v.filter(|v| v.len() == self.spans.len())
+    }
+
     /// A relation without score.
     pub fn new(subject: u32, object: u32, predicate: impl Into<String>, spans: Vec<Span>) -> Self {
         Relation {

@@ -19,7 +19,7 @@ pub mod tube;
 pub mod vocab;
 
 pub use error::{MaskError, RleError, SchemaError};
-pub use graph::{Entity, Modality, Relation, SceneGraph4D};
+pub use graph::{Entity, Modality, Relation, SceneGraph4D, SPAN_SCORES};
 pub use points::PointMask;
 pub use rle::Rle;
 pub use rng::Rng;

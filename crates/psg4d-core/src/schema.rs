@@ -248,6 +248,20 @@ pub fn validate(g: &SceneGraph4D) -> Vec<Problem> {
         if r.spans.is_empty() {
             push(format!("{at}.spans"), "expected at least one span".into());
         }
+        if let Some(v) = r.extra.get(crate::graph::SPAN_SCORES) {
+            let ok = v.as_array().is_some_and(|a| {
+                a.len() == r.spans.len() && a.iter().all(|x| x.as_f64().is_some_and(f64::is_finite))
+            });
+            if !ok {
+                push(
+                    format!("{at}.{}", crate::graph::SPAN_SCORES),
+                    format!(
+                        "expected {} finite numbers, one per span, found {v}",
+                        r.spans.len()
+                    ),
+                );
+            }
+        }
         for (k, s) in r.spans.iter().enumerate() {
             if s.start > s.end {
                 push(

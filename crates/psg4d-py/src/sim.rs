@@ -35,7 +35,7 @@ fn size_arg(size: &Bound<'_, PyAny>) -> PyResult<(u32, u32)> {
 
 /// `simulate(preset, videos=8, frames=96, size="320x240", seed=0, out=None,
 /// layout="native", *, fps=15.0, split=None, scene=None, scene_every=None,
-/// sensor_noise=False, sensor=None, shutter=None, scenes="v1")`: writes a synthetic RGB-D
+/// sensor_noise=False, sensor=None, shutter=None, scenes="v2")`: writes a synthetic RGB-D
 /// dataset into `out` exactly as `psg4d simulate` with the same options
 /// (resumable; the same options give byte-identical files). `preset`:
 /// "hoi" or "gta"; `layout`: "native", "gta" or "hoi"; `size`: "WxH" or
@@ -44,14 +44,14 @@ fn size_arg(size: &Bound<'_, PyAny>) -> PyResult<(u32, u32)> {
 /// "structured-light", "stereo", "tof" or "mixed" (one of the three
 /// realistic models per video; not with `sensor_noise`); `shutter`: the
 /// colour camera's shutter time in seconds (motion blur; needs a realistic
-/// `sensor`); `scenes`: "v1",
-/// "v2", "v2-compositions" or "v2-appearance". Returns `{"generated", "skipped", "out",
+/// `sensor`); `scenes`: "v2" (the default, as for `psg4d simulate`),
+/// "v1" (the first generator), "v2-compositions" or "v2-appearance". Returns `{"generated", "skipped", "out",
 /// "run_file"}`.
 #[pyfunction]
 #[pyo3(signature = (
     preset, videos = 8, frames = 96, size = None, seed = 0, out = None, layout = "native",
     *, fps = 15.0, split = None, scene = None, scene_every = None, sensor_noise = false,
-    sensor = None, shutter = None, scenes = "v1"
+    sensor = None, shutter = None, scenes = "v2"
 ))]
 #[allow(clippy::too_many_arguments)]
 fn simulate<'py>(

@@ -139,7 +139,10 @@ pub enum Scenes {
     /// The first generator: `hoi` table objects are a window over the
     /// category list chosen by the video's index, episode kinds and `gta`
     /// acts and dressing rotate with the index. Existing datasets and the
-    /// numbers measured on them reproduce with it.
+    /// numbers measured on them reproduce with it. It is the default of
+    /// this type so that run files written before the field existed read
+    /// as what made them; `psg4d simulate` and `psg4d.simulate` default to
+    /// [`Scenes::V2`].
     #[default]
     V1,
     /// Drawn from the seed: `hoi` tables hold 3 to 8 objects dealt from a

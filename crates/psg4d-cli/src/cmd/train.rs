@@ -17,8 +17,8 @@ use std::process::ExitCode;
 
 pub fn seg(a: SegArgs) -> Result<ExitCode> {
     if a.modality.is_cloud() {
-        if a.variant != VariantArg::Full || a.pretrained.is_some() || a.init.is_some() {
-            bail!("--modality cloud: --variant, --pretrained and --init are for the RGB-D model");
+        if a.variant != VariantArg::Full || a.pretrained.is_some() {
+            bail!("--modality cloud: --variant and --pretrained are for the RGB-D model");
         }
         return train_cloud(&a);
     }
@@ -111,7 +111,10 @@ fn train_seg(
     };
     let done = psg4d_model::stage1::train_seg(ds.as_ref(), &mcfg, &tcfg, &run, &mut |ev| {
         match ev {
-        Event::Loaded { train, val, steps } => {
+        Event::Loaded { train, val, steps, notes } => {
+            for n in notes {
+                say(&bar, n);
+            }
             bar.set_length(steps);
             say(&bar, format!("{train} training frames, {val} validation videos, {steps} steps"));
         }
@@ -269,7 +272,15 @@ pub fn rel(a: &RelArgs) -> Result<ExitCode> {
         a.stop_after,
         &super::device(),
         &mut |ev| match ev {
-            Event::Loaded { train, val, steps } => {
+            Event::Loaded {
+                train,
+                val,
+                steps,
+                notes,
+            } => {
+                for n in notes {
+                    say(&bar, n);
+                }
                 bar.set_length(steps);
                 say(&bar, format!(
                     "{train} training videos, {val} validation videos, {steps} steps (stage 1 took {stage1_s:.0} s)"
@@ -334,10 +345,14 @@ fn train_cloud(a: &SegArgs) -> Result<ExitCode> {
         &a.out,
         a.resume,
         a.stop_after,
+        a.init.as_deref(),
         &super::device(),
         &mut |ev| {
             match ev {
-            Event::Loaded { train, val, steps } => {
+            Event::Loaded { train, val, steps, notes } => {
+                for n in notes {
+                    say(&bar, n);
+                }
                 bar.set_length(steps);
                 say(&bar, format!("{train} training frames (point clouds), {val} validation videos, {steps} steps"));
             }

@@ -125,6 +125,50 @@ fn resumes_finished_videos_and_refuses_other_options() {
     assert_eq!(run["config"]["frames"], 10);
     assert_eq!(run["metrics"]["videos"], 3);
     assert_eq!(run["metrics"]["frames"], 30);
+    // The default generator is v2, and the run file says so.
+    assert_eq!(run["config"]["scenes"], "v2");
+}
+
+#[test]
+fn v2_is_the_default_and_a_run_file_without_scenes_resumes_as_v1() {
+    let d = tempfile::tempdir().unwrap();
+    let opts = [
+        "--preset", "hoi", "--videos", "2", "--frames", "3", "--size", "64x48", "--seed", "4",
+    ];
+    let with = |extra: &[&str], name: &str| {
+        let out = d.path().join(name);
+        let mut a = opts.to_vec();
+        a.extend_from_slice(extra);
+        let (code, _, err) = simulate(&a, &out);
+        assert_eq!(code, 0, "{err}");
+        out
+    };
+    let (plain, v2, v1) = (
+        with(&[], "plain"),
+        with(&["--scenes", "v2"], "v2"),
+        with(&["--scenes", "v1"], "v1"),
+    );
+    assert!(tree(&plain) == tree(&v2), "no --scenes is --scenes v2");
+    assert!(tree(&plain) != tree(&v1));
+    // v1's run file has no "scenes" (as before v2 existed): resuming it
+    // without --scenes is another generator's run, and is refused; with
+    // --scenes v1 it resumes.
+    let run = std::fs::read_to_string(v1.join("simulate.json")).unwrap();
+    assert!(!run.contains("scenes"), "{run}");
+    let (code, _, err) = simulate(&opts, &v1);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("holds a simulation with different options"),
+        "{err}"
+    );
+    let mut a = opts.to_vec();
+    a.extend_from_slice(&["--scenes", "v1"]);
+    let (code, text, err) = simulate(&a, &v1);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        text.starts_with("simulated 0 videos (2 already finished)"),
+        "{text}"
+    );
 }
 
 #[test]

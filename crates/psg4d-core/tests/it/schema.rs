@@ -80,6 +80,33 @@ fn validation_reports_every_problem_with_its_path() {
 }
 
 #[test]
+fn span_scores_are_one_finite_number_per_span() {
+    let with = |v: &str| {
+        let text = GOOD.replace(
+            r#""annotator": "a""#,
+            &format!(r#""annotator": "a", "span_scores": {v}"#),
+        );
+        parse_scene_graph(text.as_bytes(), Path::new("s.json")).unwrap()
+    };
+    let g = with("[0.9, 0.4]");
+    assert!(validate(&g).is_empty(), "{:?}", validate(&g));
+    assert_eq!(g.relations[0].span_scores(), Some(vec![0.9, 0.4]));
+    for bad in ["[0.9]", "[0.9, \"x\"]", "0.9"] {
+        let g = with(bad);
+        assert_eq!(g.relations[0].span_scores(), None, "{bad}");
+        let problems: Vec<String> = validate(&g).iter().map(|p| p.to_string()).collect();
+        assert_eq!(
+            problems,
+            vec![format!(
+                "$.relations[0].span_scores: expected 2 finite numbers, one per span, found {}",
+                bad.replace(", ", ",").replace("\\", "")
+            )],
+            "{bad}"
+        );
+    }
+}
+
+#[test]
 fn parse_errors_name_the_field() {
     let cases = [
         (

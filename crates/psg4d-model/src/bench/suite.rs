@@ -1,9 +1,12 @@
 //! `psg4d bench suite`: one model scored on every set of a frozen
 //! benchmark written by `psg4d simulate --benchmark` (the folder's
 //! `benchmark.json` names the sets and whether each matched its frozen
-//! digest). Stage 1 is scored on every set (PQ, things, stuff, VPQ, IDF1,
-//! HOTA, per-class recall); a pipeline folder (relation model with stage 1
-//! in `seg/`) is also scored by R@K and mR@K under the three protocols.
+//! digest). Either stage 1 is scored against the truth in its own masks:
+//! pixels for the RGB-D model, point indices into the same clouds for
+//! the cloud model (`TubeMaker::ground_truth`). Stage 1 is scored on
+//! every set (PQ, things, stuff, VPQ, IDF1, HOTA, per-class recall); a
+//! pipeline folder (relation model with stage 1 in `seg/`) is also scored
+//! by R@K and mR@K under the three protocols.
 //! The last row, `all`, pools every set's videos.
 
 use crate::engine::{RunFolder, RunKind};
@@ -138,7 +141,13 @@ pub fn suite(
                 Model::Stage1(s) => s.track(video.as_ref(), vocab, each)?.0,
                 Model::Pipeline(p) => p.infer(video.as_ref(), each)?,
             };
-            gt.insert(id.clone(), ds.scene_graph(id, true)?);
+            // The truth in the front end's own masks: pixels for the RGB-D
+            // model, point indices of the same clouds for the cloud model.
+            let truth = match &m {
+                Model::Stage1(s) => s.ground_truth(ds.as_ref(), id)?,
+                Model::Pipeline(p) => p.stage1.ground_truth(ds.as_ref(), id)?,
+            };
+            gt.insert(id.clone(), truth);
             pred.insert(id.clone(), p);
         }
         rows.push(score(set, &gt, &pred, matches!(m, Model::Pipeline(_)))?);

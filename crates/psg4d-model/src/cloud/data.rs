@@ -138,8 +138,22 @@ pub fn sample(
     class_of: &HashMap<u32, usize>,
 ) -> Result<CloudSample> {
     let cloud = frame_points(video, t, cfg)?;
-    let at = format!("video {}, frame {t}", video.id());
-    let voxels = voxels_of(&cloud, cfg, &at)?;
+    sample_of(
+        cloud,
+        &format!("video {}, frame {t}", video.id()),
+        cfg,
+        class_of,
+    )
+}
+
+/// [`sample`] of a cloud already made (`at` names its frame in errors).
+fn sample_of(
+    cloud: psg4d_geometry::PointCloud,
+    at: &str,
+    cfg: &CloudConfig,
+    class_of: &HashMap<u32, usize>,
+) -> Result<CloudSample> {
+    let voxels = voxels_of(&cloud, cfg, at)?;
     let n = voxels.sites.len();
     let entity = &voxels.label;
     let class: Vec<u32> = entity
@@ -191,20 +205,32 @@ pub fn sample(
     })
 }
 
-/// Frames `0, stride, 2·stride, …` of the given videos.
+/// A frame of a video: (video id, frame).
+pub type FrameRef = (String, u32);
+
+/// Frames `0, stride, 2·stride, …` of the given videos, and the frames
+/// among them left out because their cloud is empty (no depth in
+/// `(0, max_depth)`: a real sensor outdoors, everything out of its
+/// range), as (video, frame).
 pub fn load(
     ds: &dyn psg4d_data::Dataset,
     ids: &[String],
     stride: u32,
     cfg: &CloudConfig,
-) -> Result<Vec<CloudSample>> {
-    let mut out = Vec::new();
+) -> Result<(Vec<CloudSample>, Vec<FrameRef>)> {
+    let (mut out, mut empty) = (Vec::new(), Vec::new());
     for id in ids {
         let video = ds.video(id)?;
         let class_of = crate::tubes::class_map(ds, id)?;
         for t in (0..video.num_frames()).step_by(stride.max(1) as usize) {
-            out.push(sample(video.as_ref(), t, cfg, &class_of)?);
+            let cloud = frame_points(video.as_ref(), t, cfg)?;
+            if cloud.is_empty() {
+                empty.push((id.clone(), t));
+                continue;
+            }
+            let at = format!("video {id}, frame {t}");
+            out.push(sample_of(cloud, &at, cfg, &class_of)?);
         }
     }
-    Ok(out)
+    Ok((out, empty))
 }

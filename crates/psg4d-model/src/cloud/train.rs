@@ -301,6 +301,8 @@ struct CloudStep<'a> {
     tcfg: &'a CloudTrainConfig,
     ds: &'a dyn Dataset,
     samples: Vec<CloudSample>,
+    /// Training frames left out for an empty cloud, as (video, frame).
+    empty: Vec<super::data::FrameRef>,
     val: Vec<String>,
     class_weights: Vec<f32>,
 }
@@ -348,6 +350,17 @@ impl engine::Step for CloudStep<'_> {
 
     fn val_items(&self) -> usize {
         self.val.len()
+    }
+
+    fn notes(&self) -> Vec<String> {
+        match self.empty.first() {
+            None => Vec::new(),
+            Some((id, t)) => vec![format!(
+                "{} training frames left out: no depth in (0, {} m) (max_depth), so their clouds are empty (the first: video {id}, frame {t})",
+                self.empty.len(),
+                self.model.cfg.max_depth
+            )],
+        }
     }
 
     fn loss(
@@ -408,7 +421,8 @@ impl engine::Step for CloudStep<'_> {
 pub type CloudMetrics = EpochMetrics<CloudVal>;
 
 /// Trains the point model into `out` (a run folder of format
-/// `psg4d-cloud-run`).
+/// `psg4d-cloud-run`). With `init`, the weights of that cloud model or run
+/// folder (the same architecture) replace the initialisation: fine-tuning.
 #[allow(clippy::too_many_arguments)]
 pub fn train_cloud(
     ds: &dyn Dataset,
@@ -419,17 +433,24 @@ pub fn train_cloud(
     out: &Path,
     resume: bool,
     stop_after: Option<usize>,
+    init: Option<&Path>,
     dev: &Device,
     report: &mut dyn FnMut(Event<CloudVal>),
 ) -> Result<Option<CloudMetrics>> {
     mcfg.validate()
         .map_err(|m| ModelError::Input(format!("point model config: {m}")))?;
     tcfg.optim.check(true)?;
-    let config = json!({"format": "psg4d-cloud-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": train_ids, "val_videos": val_ids});
+    let mut config = json!({"format": "psg4d-cloud-run", "version": 1, "model": mcfg, "train": tcfg, "train_videos": train_ids, "val_videos": val_ids});
+    if let Some(p) = init {
+        config["init"] = json!(p.display().to_string());
+    }
     let mut vm = VarMap::new();
     let model = CloudModel::new(mcfg, VarBuilder::from_varmap(&vm, DType::F32, dev))
         .map_err(ModelError::tensor("building the point model"))?;
     crate::init::seeded_init(&vm, tcfg.optim.seed).map_err(ModelError::tensor("initialising"))?;
+    if let Some(dir) = init {
+        engine::checkpoint::init_from(&mut vm, engine::RunKind::Cloud, mcfg, dir)?;
+    }
     let run = engine::Run {
         out,
         config: &config,
@@ -438,13 +459,20 @@ pub fn train_cloud(
         shuffle_seed: tcfg.optim.seed,
     };
     let prepare = || {
-        let samples = load(ds, train_ids, tcfg.frame_stride, mcfg)?;
+        let (samples, empty) = load(ds, train_ids, tcfg.frame_stride, mcfg)?;
+        if samples.is_empty() {
+            return Err(ModelError::Input(format!(
+                "no training frame has a depth in (0, {} m) (max_depth): every cloud is empty",
+                mcfg.max_depth
+            )));
+        }
         Ok(CloudStep {
             model,
             tcfg,
             ds,
             class_weights: tcfg.class_weights.weights(&samples, mcfg.num_classes),
             samples,
+            empty,
             val: val_ids.iter().take(tcfg.val_videos).cloned().collect(),
         })
     };

@@ -24,6 +24,40 @@ pub(crate) fn save_tensors(
     psg4d_core::io::commit(&tmp, path).map_err(ModelError::io(path))
 }
 
+/// Replaces `vm`'s weights by those of the model in `dir` (fine-tuning,
+/// `--init`): a run or model folder of `kind` whose `"model"` section
+/// describes the architecture `ours`, the name aside.
+pub fn init_from<C: Serialize + serde::de::DeserializeOwned>(
+    vm: &mut VarMap,
+    kind: super::RunKind,
+    ours: &C,
+    dir: &Path,
+) -> Result<()> {
+    let run = super::RunFolder::expect(dir, kind)?;
+    let theirs: C = run.section("model")?;
+    let (ours, theirs) = (json!(ours), json!(theirs));
+    let differ: Vec<String> = ours
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter(|(k, x)| *k != "name" && theirs[k.as_str()] != **x)
+        .map(|(k, x)| format!("{k} {x} here, {} there", theirs[k.as_str()]))
+        .collect();
+    if !differ.is_empty() {
+        return Err(ModelError::invalid(
+            &run.config_path(),
+            format!(
+                "model: --init needs the architecture being trained; differs in {}",
+                differ.join(", ")
+            ),
+        ));
+    }
+    let weights = run.weights();
+    check_safetensors(&weights)?;
+    vm.load(&weights)
+        .map_err(ModelError::tensor(weights.display().to_string()))
+}
+
 /// Checks a safetensors file's header against the file before any tensor
 /// is read: the header length fits in the file, the header is JSON, every
 /// tensor's dtype is known and its shape matches its byte range, and the

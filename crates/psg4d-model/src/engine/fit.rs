@@ -107,6 +107,12 @@ pub trait Step {
     /// Validation items (videos), for the progress report.
     fn val_items(&self) -> usize;
 
+    /// What loading left out or changed, in sentences for the user
+    /// (reported with [`Event::Loaded`]); nothing by default.
+    fn notes(&self) -> Vec<String> {
+        Vec::new()
+    }
+
     /// The loss of the batch of samples `batch` (from [`Step::order`]),
     /// whose data the loader read as `loaded`, or `None` when the batch
     /// offers nothing to learn (no step is taken). `rng` is the epoch's
@@ -201,6 +207,8 @@ pub enum Event<'a, V> {
         train: usize,
         val: usize,
         steps: u64,
+        /// [`Step::notes`]: what loading left out, for the user.
+        notes: Vec<String>,
     },
     Step {
         step: u64,
@@ -247,6 +255,7 @@ pub fn fit<S: Step>(
         train: n,
         val: step.val_items(),
         steps: total,
+        notes: step.notes(),
     });
     let mut last = None;
     let last_epoch = run

@@ -5,8 +5,10 @@
 //! that level, so a flickering probability gives one span instead of
 //! pieces; gaps of at most `gap` frames are filled, runs shorter than
 //! `min_len` are dropped; a triplet's score is
-//! its pair's score times the mean probability over its spans' frames.
-//! The `top` best triplets of a video are kept.
+//! its pair's score times the mean probability over its spans' frames,
+//! and with `span_scores` each span's own score (the same over that span's
+//! frames alone) goes beside it. The `top` best triplets of a video are
+//! kept.
 
 use super::tokens::{co_occurring, object_tensors, pair_tensors, Tubes};
 use super::{RelConfig, RelNet};
@@ -48,6 +50,15 @@ pub struct RelInferConfig {
     /// docs/agent.md §7).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub bias: Vec<f32>,
+    /// Write each span's own score beside the relation's, as
+    /// `"span_scores"` (one per span, in span order): the pair's score times
+    /// the mean probability over that span's frames. The consistency rules
+    /// then weigh two relations that share frames by the spans that share
+    /// them, not by the whole relations (a confident holding with one weak
+    /// stretch, a floor relation with a few confident frames). Off by
+    /// default: graphs keep their bytes.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub span_scores: bool,
 }
 
 /// Logit adjustment: `-τ · (ln π_k − max_j ln π_j)` for predicate counts
@@ -116,6 +127,7 @@ impl Default for RelInferConfig {
             relative: default_relative(),
             low: default_low(),
             bias: Vec::new(),
+            span_scores: false,
         }
     }
 }
@@ -140,6 +152,17 @@ pub fn spans(on: &[bool], gap: u32, min_len: u32) -> Vec<Span> {
         .collect()
 }
 
+/// One pair's relation of predicate `k`: its spans, its score, and each
+/// span's own score (the pair's score times the mean probability over the
+/// span's valid frames).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairRelation {
+    pub k: usize,
+    pub spans: Vec<Span>,
+    pub score: f32,
+    pub span_scores: Vec<f32>,
+}
+
 /// Ranked relations of one pair from its per-frame probabilities
 /// (`probs[t][k]`, only frames in `valid`) and pair score.
 pub fn pair_relations(
@@ -147,7 +170,7 @@ pub fn pair_relations(
     valid: &[bool],
     pair_score: f32,
     cfg: &RelInferConfig,
-) -> Vec<(usize, Vec<Span>, f32)> {
+) -> Vec<PairRelation> {
     let k_n = probs.first().map_or(0, |p| p.len());
     let mut out = Vec::new();
     for k in 0..k_n {
@@ -173,15 +196,25 @@ pub fn pair_relations(
             continue;
         }
         let (mut sum, mut cnt) = (0f32, 0f32);
+        let mut span_scores = Vec::with_capacity(sp.len());
         for s in &sp {
+            let (mut s_sum, mut s_cnt) = (0f32, 0f32);
             for t in s.start..=s.end {
                 if valid[t as usize] {
-                    sum += probs[t as usize][k];
-                    cnt += 1.0;
+                    s_sum += probs[t as usize][k];
+                    s_cnt += 1.0;
                 }
             }
+            sum += s_sum;
+            cnt += s_cnt;
+            span_scores.push(pair_score * s_sum / s_cnt.max(1.0));
         }
-        out.push((k, sp, pair_score * sum / cnt.max(1.0)));
+        out.push(PairRelation {
+            k,
+            spans: sp,
+            score: pair_score * sum / cnt.max(1.0),
+            span_scores,
+        });
     }
     out
 }
@@ -316,17 +349,23 @@ fn relations_batched(
         let valid: Vec<bool> = (0..tubes.num_frames)
             .map(|t| a.present[t] && b.present[t])
             .collect();
-        for (k, sp, score) in pair_relations(&probs[p], &valid, pair_scores[p], icfg) {
-            let Some(name) = predicates.get(k) else {
+        for pr in pair_relations(&probs[p], &valid, pair_scores[p], icfg) {
+            let Some(name) = predicates.get(pr.k) else {
                 continue;
             };
             let mut r = Relation::new(
                 tubes.objects[pairs[p].0].id,
                 tubes.objects[pairs[p].1].id,
                 name.clone(),
-                sp,
+                pr.spans,
             );
-            r.score = Some(score as f64);
+            r.score = Some(pr.score as f64);
+            if icfg.span_scores {
+                r.extra.insert(
+                    psg4d_core::SPAN_SCORES.into(),
+                    pr.span_scores.iter().map(|&x| x as f64).collect(),
+                );
+            }
             rels.push(r);
         }
     }
@@ -389,10 +428,16 @@ mod tests {
         };
         let r = pair_relations(&probs, &valid, 0.5, &cfg);
         assert_eq!(r.len(), 1);
-        assert_eq!(r[0].0, 0);
-        assert_eq!(r[0].1, vec![Span::new(0, 1), Span::new(4, 5)]);
+        assert_eq!(r[0].k, 0);
+        assert_eq!(r[0].spans, vec![Span::new(0, 1), Span::new(4, 5)]);
         let want = 0.5 * (0.9 + 0.5 + 0.8 + 0.7) / 4.0;
-        assert!((r[0].2 - want).abs() < 1e-6, "{} vs {want}", r[0].2);
+        assert!((r[0].score - want).abs() < 1e-6, "{} vs {want}", r[0].score);
+        // Each span's own: frames 0–1 and 4–5 (frame 2 is not valid).
+        let each = [0.5 * (0.9 + 0.5) / 2.0, 0.5 * (0.8 + 0.7) / 2.0];
+        assert_eq!(r[0].span_scores.len(), 2);
+        for (a, b) in r[0].span_scores.iter().zip(each) {
+            assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+        }
         // Never confident: frames at half the peak (0.2 of 0.4) instead;
         // with `relative` 0 the predicate is dropped.
         let weak = vec![
@@ -406,8 +451,9 @@ mod tests {
         let valid = [true; 6];
         let r = pair_relations(&weak, &valid, 1.0, &cfg);
         assert_eq!(r.len(), 1);
-        assert_eq!(r[0].1, vec![Span::new(1, 3)]);
-        assert!((r[0].2 - (0.4 + 0.3 + 0.25) / 3.0).abs() < 1e-6);
+        assert_eq!(r[0].spans, vec![Span::new(1, 3)]);
+        assert!((r[0].score - (0.4 + 0.3 + 0.25) / 3.0).abs() < 1e-6);
+        assert_eq!(r[0].span_scores, vec![r[0].score]);
         let strict = RelInferConfig {
             relative: 0.0,
             ..cfg.clone()
@@ -442,10 +488,10 @@ mod tests {
             ..Default::default()
         };
         let r = pair_relations(&probs, &valid, 1.0, &cfg);
-        assert_eq!(r[0].1, vec![Span::new(2, 2), Span::new(4, 4)]);
+        assert_eq!(r[0].spans, vec![Span::new(2, 2), Span::new(4, 4)]);
         let smooth = RelInferConfig { low: 0.6, ..cfg };
         let r = pair_relations(&probs, &valid, 1.0, &smooth);
-        assert_eq!(r[0].1, vec![Span::new(1, 4)]);
+        assert_eq!(r[0].spans, vec![Span::new(1, 4)]);
     }
     /// Random tubes: objects entering and leaving, random features and
     /// geometry (a seeded stream, so the case is fixed).

@@ -349,35 +349,6 @@ impl<'a> engine::Step for SegStep<'a> {
     }
 }
 
-/// Replaces `vm`'s weights by those of the stage-1 model in `dir`, whose
-/// `config.json` must describe the architecture `mcfg` (the name aside).
-fn init_from(vm: &mut VarMap, mcfg: &SegConfig, dir: &Path) -> Result<()> {
-    let path = dir.join("config.json");
-    let v = crate::error::read_json(&path)?;
-    let theirs: SegConfig = serde_json::from_value(v["model"].clone())
-        .map_err(ModelError::json(&path, Some("model")))?;
-    let (ours, theirs) = (json!(mcfg), json!(theirs));
-    let differ: Vec<String> = ours
-        .as_object()
-        .into_iter()
-        .flatten()
-        .filter(|(k, x)| *k != "name" && theirs[k.as_str()] != **x)
-        .map(|(k, x)| format!("{k} {x} here, {} there", theirs[k.as_str()]))
-        .collect();
-    if !differ.is_empty() {
-        return Err(ModelError::invalid(
-            &path,
-            format!(
-                "model: --init needs the architecture being trained; differs in {}",
-                differ.join(", ")
-            ),
-        ));
-    }
-    let weights = dir.join("model.safetensors");
-    vm.load(&weights)
-        .map_err(ModelError::tensor(weights.display().to_string()))
-}
-
 /// Where `train_seg` trains and from what.
 pub struct SegRun<'a> {
     pub train_ids: &'a [String],
@@ -428,7 +399,7 @@ pub fn train_seg(
         None => None,
     };
     if let Some(dir) = run.init {
-        init_from(&mut vm, mcfg, dir)?;
+        engine::checkpoint::init_from(&mut vm, engine::RunKind::Seg, mcfg, dir)?;
     }
     let engine_run = engine::Run {
         out: run.out,

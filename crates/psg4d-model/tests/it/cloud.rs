@@ -42,6 +42,21 @@ fn config(ds: &dyn Dataset) -> CloudConfig {
     CloudConfig::cpu_small(v.num_categories(), things)
 }
 
+/// A short training run on every frame, validated on one video.
+fn short_run(epochs: usize, warmup_steps: u64, lr: f64) -> CloudTrainConfig {
+    CloudTrainConfig {
+        optim: OptimConfig {
+            epochs,
+            warmup_steps,
+            lr,
+            ..CloudTrainConfig::default().optim
+        },
+        frame_stride: 1,
+        val_videos: 1,
+        ..CloudTrainConfig::default()
+    }
+}
+
 #[test]
 fn targets_point_every_thing_site_at_its_instance_centroid() {
     let d = tempfile::tempdir().unwrap();
@@ -96,16 +111,7 @@ fn training_is_deterministic_lowers_the_loss_and_writes_point_graphs() {
     let (train, val) =
         psg4d_data::splits::train_and_val(ds.as_ref(), &d.path().join("data")).unwrap();
     let cfg = config(ds.as_ref());
-    let tcfg = CloudTrainConfig {
-        optim: OptimConfig {
-            epochs: 3,
-            warmup_steps: 2,
-            ..CloudTrainConfig::default().optim
-        },
-        frame_stride: 1,
-        val_videos: 1,
-        ..CloudTrainConfig::default()
-    };
+    let tcfg = short_run(3, 2, CloudTrainConfig::default().optim.lr);
     let run = |out: &std::path::Path| {
         let mut losses = Vec::new();
         train_cloud(
@@ -116,6 +122,7 @@ fn training_is_deterministic_lowers_the_loss_and_writes_point_graphs() {
             &val,
             out,
             false,
+            None,
             None,
             &candle_core::Device::Cpu,
             &mut |e| {
@@ -186,6 +193,7 @@ fn bad_input_is_an_error_that_names_the_problem() {
         &out,
         false,
         None,
+        None,
         &candle_core::Device::Cpu,
         &mut |_| {},
     )
@@ -227,6 +235,146 @@ fn bad_input_is_an_error_that_names_the_problem() {
         .unwrap()
         .to_string();
     assert!(e.ends_with("format: expected \"psg4d-cloud-run\", found \"psg4d-seg-run\" (a stage-1 model where a point-cloud stage-1 model is needed)"), "{e}");
+}
+
+#[test]
+fn init_starts_from_a_cloud_models_weights_and_refuses_another_architecture() {
+    let d = tempfile::tempdir().unwrap();
+    let ds = dataset(&d.path().join("data"), 2, 3);
+    let (train, val) =
+        psg4d_data::splits::train_and_val(ds.as_ref(), &d.path().join("data")).unwrap();
+    let cfg = config(ds.as_ref());
+    let tcfg = |lr: f64| short_run(1, 1, lr);
+    let run =
+        |out: &std::path::Path, cfg: &CloudConfig, lr: f64, init: Option<&std::path::Path>| {
+            train_cloud(
+                ds.as_ref(),
+                cfg,
+                &tcfg(lr),
+                &train,
+                &val,
+                out,
+                false,
+                None,
+                init,
+                &candle_core::Device::Cpu,
+                &mut |_| {},
+            )
+            .map(|_| ())
+        };
+    let (first, second) = (d.path().join("first"), d.path().join("second"));
+    run(&first, &cfg, CloudTrainConfig::default().optim.lr, None).unwrap();
+    // With a zero learning rate, fine-tuning keeps the loaded weights
+    // (batch norm's running statistics still move).
+    run(&second, &cfg, 0.0, Some(&first)).unwrap();
+    let load = |p: &std::path::Path| {
+        candle_core::safetensors::load(p.join("model.safetensors"), &candle_core::Device::Cpu)
+            .unwrap()
+    };
+    let (a, b) = (load(&first), load(&second));
+    assert_eq!(a.len(), b.len());
+    let learned: Vec<&String> = a.keys().filter(|k| !k.contains("running_")).collect();
+    assert!(learned.len() > 20, "{}", learned.len());
+    let values = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    for k in learned {
+        assert_eq!(values(&a[k]), values(&b[k]), "{k} changed");
+    }
+    let saved = std::fs::read_to_string(second.join("config.json")).unwrap();
+    let saved: serde_json::Value = serde_json::from_str(&saved).unwrap();
+    assert_eq!(saved["init"], first.display().to_string());
+    // Another architecture, and a folder that is not a cloud model.
+    let mut wider = cfg.clone();
+    wider.mask_hidden += 8;
+    let e = run(&d.path().join("third"), &wider, 0.0, Some(&first))
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        format!(
+            "{}: model: --init needs the architecture being trained; differs in mask_hidden {} here, {} there",
+            first.join("config.json").display(),
+            wider.mask_hidden,
+            cfg.mask_hidden
+        )
+    );
+    let rgbd = d.path().join("rgbd");
+    std::fs::create_dir_all(&rgbd).unwrap();
+    std::fs::write(
+        rgbd.join("config.json"),
+        r#"{"format": "psg4d-seg-run", "version": 1}"#,
+    )
+    .unwrap();
+    let e = run(&d.path().join("fourth"), &cfg, 0.0, Some(&rgbd))
+        .unwrap_err()
+        .to_string();
+    assert!(e.ends_with("format: expected \"psg4d-cloud-run\", found \"psg4d-seg-run\" (a stage-1 model where a point-cloud stage-1 model is needed)"), "{e}");
+}
+
+#[test]
+fn frames_without_depth_are_left_out_of_training_and_said_so() {
+    let d = tempfile::tempdir().unwrap();
+    let root = d.path().join("data");
+    let ds = dataset(&root, 2, 3);
+    let (train, val) = psg4d_data::splits::train_and_val(ds.as_ref(), &root).unwrap();
+    // Frame 1 of the first training video: no depth reading anywhere (a
+    // sensor outdoors with everything out of range).
+    let video = ds.video(&train[0]).unwrap();
+    let mut depth = video.depth(1).unwrap();
+    depth.metres.iter_mut().for_each(|m| *m = 0.0);
+    let dir = root.join(psg4d_data::native::video_dir_name(&train[0]));
+    psg4d_data::native::write_frame(
+        &dir,
+        1,
+        &video.rgb(1).unwrap(),
+        &depth,
+        &video.panoptic(1).unwrap(),
+    )
+    .unwrap();
+    let ds = psg4d_data::open_dataset(&root, None).unwrap();
+    let cfg = config(ds.as_ref());
+    let (samples, empty) = psg4d_model::cloud::data::load(ds.as_ref(), &train, 1, &cfg).unwrap();
+    assert_eq!(empty, vec![(train[0].clone(), 1)]);
+    assert_eq!(samples.len(), 3 * train.len() - 1);
+    let tcfg = short_run(1, 1, CloudTrainConfig::default().optim.lr);
+    let mut notes = Vec::new();
+    let train_once = |cfg: &CloudConfig, out: &str, notes: &mut Vec<String>| {
+        train_cloud(
+            ds.as_ref(),
+            cfg,
+            &tcfg,
+            &train,
+            &val,
+            &d.path().join(out),
+            false,
+            None,
+            None,
+            &candle_core::Device::Cpu,
+            &mut |e| {
+                if let Event::Loaded { notes: n, .. } = e {
+                    notes.extend(n);
+                }
+            },
+        )
+        .map(|_| ())
+    };
+    train_once(&cfg, "run", &mut notes).unwrap();
+    assert_eq!(
+        notes,
+        [format!(
+            "1 training frames left out: no depth in (0, 4 m) (max_depth), so their clouds are empty (the first: video {}, frame 1)",
+            train[0]
+        )]
+    );
+    // With nothing left, training stops with the reason.
+    let mut none = cfg.clone();
+    none.max_depth = 0.01;
+    let e = train_once(&none, "run2", &mut Vec::new())
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        "no training frame has a depth in (0, 0.01 m) (max_depth): every cloud is empty"
+    );
 }
 
 #[test]

@@ -48,7 +48,12 @@ fn stage1_configs_reproduce_the_committed_models() {
 #[test]
 fn the_cloud_configs_reproduce_the_committed_cloud_models() {
     // (model, thing classes, stuff classes)
-    for (model, things, stuff) in [("hoi_cloud_160", 17, 3), ("gta_cloud_160", 22, 9)] {
+    for (model, things, stuff) in [
+        ("hoi_cloud_160", 17, 3),
+        ("hoi_cloud_320_v2", 17, 3),
+        ("gta_cloud_160", 22, 9),
+        ("gta_cloud_320_v2", 22, 9),
+    ] {
         let path = root().join(format!("configs/{model}.json"));
         let flags = (0..things + stuff).map(|c| c < things).collect();
         let (m, t) = config_file::model_and_train(
@@ -89,10 +94,12 @@ fn every_shipped_model_has_exactly_one_config_file() {
         [
             "demo",
             "gta_cloud_160",
+            "gta_cloud_320_v2",
             "gta_rgbd_320",
             "gta_rgbd_320_v2",
             "hoi",
             "hoi_cloud_160",
+            "hoi_cloud_320_v2",
             "hoi_rgbd_160",
             "hoi_rgbd_320"
         ]

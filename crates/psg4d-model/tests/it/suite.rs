@@ -1,7 +1,8 @@
 //! `psg4d bench suite` on a two-set benchmark of tiny simulated videos and
 //! an untrained pipeline: one row per set and an `all` row whose counts
 //! are the sets' added up, relation columns under the three protocols, and
-//! a set whose files did not match its frozen digest refused.
+//! a set whose files did not match its frozen digest refused; a cloud
+//! stage 1 scored against the truth in point masks of the same clouds.
 
 use psg4d_model::bench::suite::{suite, PROTOCOLS};
 use psg4d_model::relation::{infer::RelInferConfig, RelConfig, RelVariant};
@@ -72,14 +73,25 @@ fn pipeline(dir: &Path, vocab: &psg4d_core::Vocabulary) {
     .unwrap();
 }
 
-#[test]
-fn suite_scores_every_set_and_pools_them() {
+/// Two sets of two videos (v1 and v2 scenes) with a manifest that says
+/// both are frozen, in a temporary folder; and set `a` opened.
+fn tiny_benchmark() -> (
+    tempfile::TempDir,
+    std::path::PathBuf,
+    Box<dyn psg4d_data::Dataset>,
+) {
     let d = tempfile::tempdir().unwrap();
     let bench = d.path().join("bench");
     set(&bench.join("a"), 1, Scenes::V1);
     set(&bench.join("b"), 2, Scenes::V2);
     manifest(&bench, true);
     let ds = psg4d_data::open_dataset(&bench.join("a"), None).unwrap();
+    (d, bench, ds)
+}
+
+#[test]
+fn suite_scores_every_set_and_pools_them() {
+    let (d, bench, ds) = tiny_benchmark();
     let model = d.path().join("model");
     pipeline(&model, ds.vocabulary());
     let mut events = Vec::new();
@@ -159,4 +171,68 @@ fn suite_scores_every_set_and_pools_them() {
             bench.join("benchmark.json").display()
         )
     );
+}
+
+/// An untrained cloud stage-1 folder (seeded weights).
+fn cloud_model(dir: &Path, vocab: &psg4d_core::Vocabulary) {
+    use candle_nn::{VarBuilder, VarMap};
+    let things = (0..vocab.num_categories())
+        .map(|c| vocab.is_thing(vocab.category_name(c).unwrap()))
+        .collect();
+    let cfg = psg4d_model::cloud::CloudConfig::cpu_small(vocab.num_categories(), things);
+    std::fs::create_dir_all(dir).unwrap();
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, candle_core::DType::F32, &psg4d_model::Device::Cpu);
+    psg4d_model::cloud::model::CloudModel::new(&cfg, vb).unwrap();
+    psg4d_model::init::seeded_init(&vm, 3).unwrap();
+    vm.save(dir.join("model.safetensors")).unwrap();
+    let c =
+        serde_json::json!({"format": "psg4d-cloud-run", "version": 1, "model": cfg, "train": {}});
+    std::fs::write(dir.join("config.json"), c.to_string()).unwrap();
+}
+
+#[test]
+fn a_cloud_stage1_is_scored_on_point_masks_of_the_same_clouds() {
+    use psg4d_model::tubes::TubeMaker;
+    let (d, bench, ds) = tiny_benchmark();
+    let model = d.path().join("cloud");
+    cloud_model(&model, ds.vocabulary());
+    let s = suite(&model, &bench, &psg4d_model::Device::Cpu, &mut |_| {}).unwrap();
+    assert!(s.rows.iter().all(|r| r.recall.is_empty()), "stage 1 only");
+
+    // The oracle: the same model's tracks and the point truth, scored
+    // directly by psg4d-eval, set by set.
+    let stage = psg4d_model::pipeline::FrontEnd::load(&model, &psg4d_model::Device::Cpu).unwrap();
+    let mut detections = 0;
+    for (r, name) in ["a", "b"].iter().enumerate() {
+        let ds = psg4d_data::open_dataset(&bench.join(name), None).unwrap();
+        let (mut gt, mut pred) = (
+            std::collections::BTreeMap::new(),
+            std::collections::BTreeMap::new(),
+        );
+        for id in ds.video_ids() {
+            let video = ds.video(&id).unwrap();
+            let truth = stage.ground_truth(ds.as_ref(), &id).unwrap();
+            assert_eq!(truth.modality, psg4d_core::Modality::Points);
+            pred.insert(
+                id.clone(),
+                stage
+                    .track(video.as_ref(), ds.vocabulary(), &mut |_| {})
+                    .unwrap()
+                    .0,
+            );
+            gt.insert(id.clone(), truth);
+        }
+        let opts = psg4d_eval::RunOptions {
+            protocol: psg4d_eval::Protocol::Psg4d,
+            k: psg4d_eval::Protocol::Psg4d.default_k(),
+            shard: None,
+        };
+        let want = psg4d_eval::run(&gt, &pred, &opts, &|| {}).unwrap();
+        let want = psg4d_eval::Stage1Summary::from_videos(want.stage1.iter());
+        assert_eq!(s.rows[r].stage1.to_json(), want.to_json(), "set {name}");
+        assert!(want.tracks.gt_detections > 0);
+        detections += want.tracks.gt_detections;
+    }
+    assert_eq!(s.rows[2].stage1.tracks.gt_detections, detections);
 }
