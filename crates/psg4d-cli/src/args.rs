@@ -145,9 +145,9 @@ pub struct SimArgs {
     /// Simulate depth-sensor noise, quantisation and missing values in the written depth (the preset's default sensor).
     #[arg(long, conflicts_with = "sensor")]
     pub sensor_noise: bool,
-    /// A depth-sensor model for the written depth: ideal (exact), structured-light, stereo or tof (docs/formats.md, "Sensor models").
-    #[arg(long, value_enum)]
-    pub sensor: Option<SensorArg>,
+    /// A depth-sensor model for the written depth: ideal (exact), structured-light, stereo or tof (docs/formats.md, "Sensor models"); mixed (one of the three realistic models per video); or a comma-separated mix such as ideal,mixed, each entry equally likely per video.
+    #[arg(long, value_name = "KIND[,KIND…]", value_parser = parse_sensor)]
+    pub sensor: Option<SensorValue>,
     /// The colour camera's shutter time in seconds (at most one frame interval): moving things and camera motion blur along their simulated paths. Needs a --sensor with a colour camera (structured-light, stereo, tof or mixed); 0 or absent = no blur.
     #[arg(long, value_name = "SECONDS")]
     pub shutter: Option<f64>,
@@ -407,32 +407,18 @@ impl UpsampleArg {
     }
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-pub enum SensorArg {
-    /// Exact depth.
-    Ideal,
-    /// A projected-pattern camera (Kinect v1 / PrimeSense class).
-    StructuredLight,
-    /// An active stereo pair (RealSense D435 class).
-    Stereo,
-    /// Time of flight (Kinect v2 / Azure Kinect class).
-    Tof,
-    /// One of the three realistic models per video, drawn from the seed.
-    Mixed,
+/// A parsed `--sensor` value, with the text it was given.
+#[derive(Clone)]
+pub struct SensorValue {
+    pub text: String,
+    pub choice: psg4d_sim::sensor::SensorChoice,
 }
 
-impl SensorArg {
-    /// The kind of one model; `None` for `mixed`.
-    pub fn kind(self) -> Option<psg4d_sim::sensor::SensorKind> {
-        use psg4d_sim::sensor::SensorKind as K;
-        Some(match self {
-            SensorArg::Ideal => K::Ideal,
-            SensorArg::StructuredLight => K::StructuredLight,
-            SensorArg::Stereo => K::Stereo,
-            SensorArg::Tof => K::Tof,
-            SensorArg::Mixed => return None,
-        })
-    }
+fn parse_sensor(s: &str) -> Result<SensorValue, String> {
+    Ok(SensorValue {
+        text: s.to_string(),
+        choice: psg4d_sim::sensor::parse_choice(s)?,
+    })
 }
 
 #[derive(Clone, Copy, Default, ValueEnum)]

@@ -41,8 +41,9 @@ fn size_arg(size: &Bound<'_, PyAny>) -> PyResult<(u32, u32)> {
 /// "hoi" or "gta"; `layout`: "native", "gta" or "hoi"; `size`: "WxH" or
 /// (w, h); `split`: put every video in this split instead of 70/15/15
 /// train/val/test; `scene`: "drink-drop", "drink-keep", "drink-table", "walk-by" or "robot" (all four in turn); `sensor`: "ideal",
-/// "structured-light", "stereo", "tof" or "mixed" (one of the three
-/// realistic models per video; not with `sensor_noise`); `shutter`: the
+/// "structured-light", "stereo", "tof", "mixed" (one of the three
+/// realistic models per video) or a comma-separated mix such as
+/// "ideal,mixed" (not with `sensor_noise`); `shutter`: the
 /// colour camera's shutter time in seconds (motion blur; needs a realistic
 /// `sensor`); `scenes`: "v2" (the default, as for `psg4d simulate`),
 /// "v1" (the first generator), "v2-compositions" or "v2-appearance". Returns `{"generated", "skipped", "out",
@@ -107,32 +108,20 @@ fn simulate<'py>(
         })?),
     };
     let scenes = sim::Scenes::from_name(scenes).map_err(value_error)?;
-    use sim::sensor::SensorKind as K;
-    let mut sensors = Vec::new();
-    let sensor = match (sensor, sensor_noise) {
+    let (sensor, sensors) = match (sensor, sensor_noise) {
         (Some(_), true) => {
             return Err(value_error(
                 "sensor: give either sensor or sensor_noise, not both",
             ))
         }
-        (None, noise) => noise.then(|| sim::sensor::default_model(preset)),
-        (Some("mixed"), false) => {
-            sensors = sim::sensor::mixed();
-            None
-        }
-        (Some(kind), false) => {
-            let kind = match kind {
-                "ideal" => K::Ideal,
-                "structured-light" => K::StructuredLight,
-                "stereo" => K::Stereo,
-                "tof" => K::Tof,
-                _ => {
-                    return Err(value_error(format!(
-                        "sensor: expected \"ideal\", \"structured-light\", \"stereo\", \"tof\" or \"mixed\", got {kind:?}"
-                    )))
-                }
-            };
-            sim::sensor::model_of(kind)
+        (None, noise) => (
+            noise.then(|| sim::sensor::default_model(preset)),
+            Vec::new(),
+        ),
+        (Some(spec), false) => {
+            let c =
+                sim::sensor::parse_choice(spec).map_err(|e| value_error(format!("sensor: {e}")))?;
+            (c.sensor, c.sensors)
         }
     };
     let (width, height) = match size {

@@ -77,19 +77,23 @@ def test_v2_scenes_and_sensor_kinds_byte_identical_to_the_cli(cli, tmp_path, pre
         psg4d.simulate(preset, out=str(tmp_path / "z"), scenes="v3")
 
 
-@pytest.mark.parametrize("scenes", ["v2-compositions", "v2-appearance"])
-def test_mixed_sensor_and_half_v2_byte_identical_to_the_cli(cli, tmp_path, scenes):
+@pytest.mark.parametrize("scenes,sensor,kinds", [("v2-compositions", "mixed", 3),
+                                                ("v2-appearance", "ideal,mixed", 4)])
+def test_mixed_sensor_and_half_v2_byte_identical_to_the_cli(cli, tmp_path, scenes, sensor, kinds):
     ours, theirs = tmp_path / "py", tmp_path / "cli"
-    psg4d.simulate("hoi", 4, 4, "64x48", 9, str(ours), scenes=scenes, sensor="mixed")
+    psg4d.simulate("hoi", 4, 4, "64x48", 9, str(ours), scenes=scenes, sensor=sensor)
     cli("simulate", "--preset", "hoi", "--videos", 4, "--frames", 4, "--size", "64x48",
-        "--seed", 9, "--scenes", scenes, "--sensor", "mixed", "--out", theirs)
+        "--seed", 9, "--scenes", scenes, "--sensor", sensor, "--out", theirs)
     a, b = tree(ours), tree(theirs)
     assert a.keys() == b.keys() and len(a) > 10
     assert [k for k in a if a[k] != b[k]] == []
     cfg = json.loads((ours / "simulate.json").read_text())["config"]
-    assert cfg["scenes"] == scenes and len(cfg["sensors"]) == 3 and "sensor" not in cfg
+    assert cfg["scenes"] == scenes and len(cfg["sensors"]) == kinds and "sensor" not in cfg
+    assert (cfg["sensors"][0] is None) == (kinds == 4)
     with pytest.raises(psg4d.Psg4dValueError, match="not both"):
-        psg4d.simulate("hoi", out=str(tmp_path / "z"), sensor="mixed", sensor_noise=True)
+        psg4d.simulate("hoi", out=str(tmp_path / "z"), sensor=sensor, sensor_noise=True)
+    with pytest.raises(psg4d.Psg4dValueError, match='sensor: expected .* got "lidar"'):
+        psg4d.simulate("hoi", out=str(tmp_path / "z"), sensor="ideal,lidar")
 
 
 def test_shutter_blurs_byte_identical_to_the_cli(cli, tmp_path):

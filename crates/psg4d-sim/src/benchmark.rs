@@ -85,7 +85,7 @@ pub fn config(preset: Preset, set: &BenchSet) -> SimConfig {
         scene_every: None,
         sensor: None,
         sensors: if set.realistic_sensor {
-            sensor::mixed()
+            sensor::mixed().into_iter().map(Some).collect()
         } else {
             Vec::new()
         },

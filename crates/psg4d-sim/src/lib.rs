@@ -297,9 +297,11 @@ pub struct SimConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensor: Option<SensorModel>,
     /// When not empty, each video's sensor is one of these, drawn from a
-    /// stream of its own (`--sensor mixed`); `sensor` is then unset.
+    /// stream of its own (`--sensor mixed`, or a list such as
+    /// `ideal,mixed`); `None` is exact depth (`null` in the run file).
+    /// `sensor` is then unset.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub sensors: Vec<SensorModel>,
+    pub sensors: Vec<Option<SensorModel>>,
     /// The scene generator (v1 unless set; absent from the run files of
     /// v1 datasets, which therefore read and resume as before).
     #[serde(default, skip_serializing_if = "Scenes::is_v1")]
@@ -346,7 +348,7 @@ impl SimConfig {
         {
             return Err("splits: expected names with non-negative fractions".into());
         }
-        for m in self.sensor.iter().chain(&self.sensors) {
+        for m in self.sensor.iter().chain(self.sensors.iter().flatten()) {
             if let Some(c) = &m.colour {
                 if !(c.shutter.is_finite() && c.shutter >= 0.0 && c.shutter * self.fps <= 1.0) {
                     return Err(format!(
@@ -366,7 +368,7 @@ impl SimConfig {
         for c in self
             .sensor
             .iter_mut()
-            .chain(self.sensors.iter_mut())
+            .chain(self.sensors.iter_mut().flatten())
             .filter_map(|m| m.colour.as_mut())
         {
             c.shutter = seconds;
@@ -427,7 +429,7 @@ impl SimConfig {
             self.seed ^ split_hash(split) ^ 0x5e45_0a11_0c8e_0002,
             index as u64,
         );
-        Some(&self.sensors[r.below(self.sensors.len())])
+        self.sensors[r.below(self.sensors.len())].as_ref()
     }
 
     /// The split-level stream that deals `hoi` table objects with

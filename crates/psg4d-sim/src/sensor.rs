@@ -73,7 +73,6 @@ pub enum SensorKind {
     Tof,
 }
 
-/// The model of a kind (`None` for ideal).
 /// The realistic models (structured light, stereo, time of flight) that a
 /// `--sensor mixed` dataset draws one of per video.
 pub fn mixed() -> Vec<SensorModel> {
@@ -87,6 +86,70 @@ pub fn mixed() -> Vec<SensorModel> {
     .collect()
 }
 
+/// What `--sensor` (and `psg4d.simulate(sensor=…)`) takes, resolved: one
+/// model for every video (`sensor`, `None` for exact depth), or a mix
+/// (`sensors`, not empty) that each video draws one entry of.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorChoice {
+    pub sensor: Option<SensorModel>,
+    pub sensors: Vec<Option<SensorModel>>,
+}
+
+impl SensorChoice {
+    /// True when no video gets a colour camera (every entry is `ideal`).
+    pub fn is_ideal(&self) -> bool {
+        self.sensor.is_none() && self.sensors.iter().all(Option::is_none)
+    }
+}
+
+/// The names `--sensor` takes, `mixed` last.
+pub const SENSOR_NAMES: [&str; 5] = ["ideal", "structured-light", "stereo", "tof", "mixed"];
+
+/// Parses a `--sensor` value: one of [`SENSOR_NAMES`], or a comma-separated
+/// list of them. One kind is used for every video; `mixed` alone is the
+/// three realistic models in turn ([`mixed`]); a list is a mix in which
+/// every entry is equally likely per video and `mixed` stands for its
+/// three models: `ideal,mixed` gives a quarter of the videos exact depth.
+/// `mixed` alone and `structured-light,stereo,tof` are the same mix.
+pub fn parse_choice(spec: &str) -> Result<SensorChoice, String> {
+    let expected = || {
+        format!(
+            "expected {} or a comma-separated list of them",
+            SENSOR_NAMES.join(", ")
+        )
+    };
+    let mut entries = Vec::new();
+    let mut single = None;
+    let parts: Vec<&str> = spec.split(',').map(str::trim).collect();
+    for part in &parts {
+        let kind = match *part {
+            "ideal" => SensorKind::Ideal,
+            "structured-light" => SensorKind::StructuredLight,
+            "stereo" => SensorKind::Stereo,
+            "tof" => SensorKind::Tof,
+            "mixed" => {
+                entries.extend(mixed().into_iter().map(Some));
+                continue;
+            }
+            "" => return Err(format!("{}, got an empty entry in {spec:?}", expected())),
+            other => return Err(format!("{}, got {other:?}", expected())),
+        };
+        single = Some(model_of(kind));
+        entries.push(model_of(kind));
+    }
+    Ok(match (parts.len(), single) {
+        (1, Some(model)) => SensorChoice {
+            sensor: model,
+            sensors: Vec::new(),
+        },
+        _ => SensorChoice {
+            sensor: None,
+            sensors: entries,
+        },
+    })
+}
+
+/// The model of a kind (`None` for ideal).
 pub fn model_of(kind: SensorKind) -> Option<SensorModel> {
     let m = match kind {
         SensorKind::Ideal => return None,
@@ -281,6 +344,42 @@ pub fn apply(m: &SensorModel, c: &Capture, seed: u64, t: u32) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sensor_values_are_one_kind_or_a_mix_of_kinds() {
+        let stereo = model_of(SensorKind::Stereo);
+        assert_eq!(
+            parse_choice("stereo").unwrap(),
+            SensorChoice {
+                sensor: stereo,
+                sensors: vec![]
+            }
+        );
+        let ideal = parse_choice("ideal").unwrap();
+        assert_eq!((ideal.sensor, ideal.sensors.len()), (None, 0));
+        let three: Vec<_> = mixed().into_iter().map(Some).collect();
+        assert_eq!(parse_choice("mixed").unwrap().sensors, three);
+        assert_eq!(
+            parse_choice("structured-light, stereo,tof")
+                .unwrap()
+                .sensors,
+            three
+        );
+        let with_ideal = parse_choice("ideal,mixed").unwrap();
+        assert_eq!(with_ideal.sensor, None);
+        assert_eq!(with_ideal.sensors[0], None);
+        assert_eq!(with_ideal.sensors[1..], three[..]);
+        assert!(!with_ideal.is_ideal());
+        assert!(parse_choice("ideal,ideal").unwrap().is_ideal());
+        assert_eq!(
+            parse_choice("ideal,lidar").unwrap_err(),
+            "expected ideal, structured-light, stereo, tof, mixed or a comma-separated list of them, got \"lidar\""
+        );
+        assert_eq!(
+            parse_choice("ideal,").unwrap_err(),
+            "expected ideal, structured-light, stereo, tof, mixed or a comma-separated list of them, got an empty entry in \"ideal,\""
+        );
+    }
 
     #[test]
     fn far_and_edge_pixels_go_missing_and_noise_grows_with_depth() {

@@ -22,7 +22,12 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
              \"format\": \"psg4d-rel-run\"), found a stage-1 model",
             a.model.display()
         ),
-        RunKind::Cloud => return score_points(&a),
+        RunKind::Cloud
+            if a.reid_cos.is_empty() && a.reid_window.is_empty() && a.max_speed.is_empty() =>
+        {
+            return score_points(&a)
+        }
+        RunKind::Cloud => return tracking(&a),
         _ => {}
     }
     let mut grid = Grid {
@@ -206,10 +211,16 @@ fn score_points(a: &CalibrateArgs) -> Result<ExitCode> {
 
 /// Tracker mode: the model's thresholds, every tracker setting of the
 /// lists (each list defaulting to the model's own value), scored by HOTA.
+/// A point-cloud model is scored on points, one network pass per video
+/// for the whole grid, as an RGB-D model is.
 fn tracking(a: &CalibrateArgs) -> Result<ExitCode> {
-    use psg4d_model::stage1::calibrate::{best_tracking, calibrate_settings};
-    let stage1 = Stage1::load(&a.model, &super::device())?;
-    let current = stage1.settings.tracker.clone();
+    use psg4d_model::pipeline::FrontEnd;
+    use psg4d_model::stage1::calibrate::{best_tracking, calibrate_settings, TrackerTrial};
+    let stage1 = FrontEnd::load(&a.model, &super::device())?;
+    let current = match &stage1 {
+        FrontEnd::Rgbd(s) => s.settings.tracker.clone(),
+        FrontEnd::Cloud(s) => s.settings.tracker.clone(),
+    };
     let or = |v: &Vec<f32>, d: f32| if v.is_empty() { vec![d] } else { v.clone() };
     let (coss, windows, speeds) = (
         or(&a.reid_cos, current.reid_cos),
@@ -225,42 +236,67 @@ fn tracking(a: &CalibrateArgs) -> Result<ExitCode> {
             bail!("{what}: expected values in [{lo}, {hi}], found {bad}");
         }
     }
-    let mut combos = Vec::new();
+    let mut trackers = Vec::new();
     for &reid_window in &windows {
         for &reid_cos in &coss {
             for &max_speed in &speeds {
-                let t = psg4d_model::TrackerConfig {
+                trackers.push(psg4d_model::TrackerConfig {
                     reid_window,
                     reid_cos,
                     max_speed,
                     ..current.clone()
-                };
-                combos.push((stage1.settings.panoptic, t));
+                });
             }
         }
     }
     let ds = datasets::open_data(&a.data, None, &a.data_opts)?;
-    super::check_categories(
-        &stage1 as &dyn psg4d_model::tubes::TubeMaker,
-        &a.model,
-        ds.as_ref(),
-        &a.data,
-    )?;
+    super::check_categories(&stage1, &a.model, ds.as_ref(), &a.data)?;
     let ids = split_ids(a, ds.as_ref())?;
     let bar = crate::progress::videos(ids.len() as u64, "calibrate");
-    let trials = calibrate_settings(&stage1.model, ds.as_ref(), &ids, &combos, &mut |id| {
+    let mut each = |id: &str| {
         bar.set_message(id.to_string());
         bar.inc(1);
-    })?;
+    };
+    let (trials, what): (Vec<TrackerTrial>, String) = match &stage1 {
+        FrontEnd::Rgbd(stage1) => {
+            let combos: Vec<_> = trackers
+                .iter()
+                .map(|t| (stage1.settings.panoptic, t.clone()))
+                .collect();
+            let trials = calibrate_settings(&stage1.model, ds.as_ref(), &ids, &combos, &mut each)?;
+            (
+                trials.iter().map(TrackerTrial::from).collect(),
+                format!(
+                    "thresholds score {} overlap {}",
+                    stage1.settings.panoptic.score, stage1.settings.panoptic.overlap
+                ),
+            )
+        }
+        FrontEnd::Cloud(stage1) => {
+            let (sums, _) = psg4d_model::cloud::evaluate_cloud_trackers(
+                &stage1.model,
+                ds.as_ref(),
+                &ids,
+                &trackers,
+                &mut each,
+            )?;
+            (
+                trackers
+                    .iter()
+                    .zip(&sums)
+                    .map(|(t, s)| TrackerTrial::of(t, s))
+                    .collect(),
+                "a point-cloud model, scored on points".to_string(),
+            )
+        }
+    };
     bar.finish_and_clear();
     let top = best_tracking(&trials).expect("a non-empty grid").clone();
     println!(
-        "{} videos of split {:?} of {} (tracker settings; thresholds score {} overlap {}):",
+        "{} videos of split {:?} of {} (tracker settings; {what}):",
         ids.len(),
         a.split,
         a.data.display(),
-        stage1.settings.panoptic.score,
-        stage1.settings.panoptic.overlap
     );
     println!(
         "  {:>6} {:>8} {:>6} {:>7} {:>7} {:>9} {:>7}",

@@ -1,6 +1,6 @@
 //! `psg4d simulate`.
 
-use crate::args::{OutLayoutArg, PresetArg, SceneArg, SensorArg, SimArgs};
+use crate::args::{OutLayoutArg, PresetArg, SceneArg, SimArgs};
 use crate::progress::Bar;
 use anyhow::{bail, Result};
 use std::process::ExitCode;
@@ -45,15 +45,15 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         splits,
         scene: a.scene.map(SceneArg::scene),
         scene_every: a.scene_every,
-        sensor: match a.sensor {
-            Some(s) => s.kind().and_then(psg4d_sim::sensor::model_of),
+        sensor: match &a.sensor {
+            Some(s) => s.choice.sensor,
             None => a
                 .sensor_noise
                 .then(|| psg4d_sim::sensor::default_model(preset)),
         },
-        sensors: match a.sensor {
-            Some(SensorArg::Mixed) => psg4d_sim::sensor::mixed(),
-            _ => Vec::new(),
+        sensors: match &a.sensor {
+            Some(s) => s.choice.sensors.clone(),
+            None => Vec::new(),
         },
         scenes: a.scenes.into(),
     };
@@ -61,10 +61,10 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         if !cfg.set_shutter(shutter) {
             bail!(
                 "--shutter: needs a --sensor with a colour camera (structured-light, stereo, tof or mixed); {} has none",
-                match a.sensor {
-                    Some(SensorArg::Ideal) => "--sensor ideal",
-                    None if a.sensor_noise => "--sensor-noise",
-                    _ => "no --sensor",
+                match &a.sensor {
+                    Some(s) => format!("--sensor {}", s.text),
+                    None if a.sensor_noise => "--sensor-noise".into(),
+                    None => "no --sensor".into(),
                 }
             );
         }

@@ -137,6 +137,72 @@ fn calibrate_prints_the_grid_and_writes_the_best_pair() {
     assert_eq!(cfg["train"]["panoptic"]["upsample"], "bilinear");
 }
 
+/// A point-cloud model's tracker grid: one row per setting, scored on
+/// points, and `--write` stores the best setting in the model's config.
+#[test]
+fn calibrate_scores_a_cloud_models_tracker_settings_and_writes_the_best() {
+    let d = tempfile::tempdir().unwrap();
+    let data = d.path().join("hoi");
+    sim(&data, "hoi");
+    let cloud = model().parent().unwrap().join("hoi_cloud_160");
+    let copy = d.path().join("model");
+    std::fs::create_dir(&copy).unwrap();
+    for f in ["config.json", "model.safetensors"] {
+        std::fs::copy(cloud.join(f), copy.join(f)).unwrap();
+    }
+    let on_copy = |extra: &[&str]| {
+        let mut args = vec!["calibrate", "--model", s(&copy), "--data", s(&data)];
+        args.extend_from_slice(extra);
+        psg4d(&args)
+    };
+    let (code, out, err) = on_copy(&["--reid-window", "0,2", "--reid-cos", "0.6"]);
+    assert_eq!(code, 0, "{err}");
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(
+        lines[0],
+        format!(
+            "2 videos of split \"val\" of {} (tracker settings; a point-cloud model, scored on points):",
+            data.display()
+        )
+    );
+    assert_eq!(
+        lines[1],
+        "  window reid cos  speed    HOTA    IDF1  switches      PQ"
+    );
+    assert_eq!(lines.len(), 4, "{out}");
+    assert!(lines[2].starts_with("    0.0s     0.60   20.0 "), "{out}");
+    assert!(lines[3].starts_with("    2.0s     0.60   20.0 "), "{out}");
+    assert!(lines[3].contains("current"), "{out}");
+    // The current setting scores what `calibrate` without a grid prints.
+    let (code, plain, err) = on_copy(&[]);
+    assert_eq!(code, 0, "{err}");
+    let cols: Vec<&str> = lines[3].split_whitespace().collect();
+    assert!(
+        plain.contains(&format!("  PQ {}  ", cols[6]))
+            && plain.contains(&format!("IDF1 {}  ", cols[4])),
+        "{plain}\n{out}"
+    );
+    let (code, out, err) = on_copy(&["--reid-window", "1", "--write"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.ends_with(&format!(
+            "wrote re-identification window 1 s, cosine 0.6 and speed 20 m/s into {}\n",
+            copy.join("config.json").display()
+        )),
+        "{out}"
+    );
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(copy.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["train"]["tracker"]["reid_window"], 1.0);
+    assert_eq!(cfg["format"], "psg4d-cloud-run");
+    let (code, out, err) = on_copy(&["--reid-window", "1"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.lines().nth(2).unwrap().ends_with("best, current"),
+        "{out}"
+    );
+}
+
 #[test]
 fn calibrate_refuses_bad_splits_thresholds_and_categories() {
     let d = tempfile::tempdir().unwrap();

@@ -270,6 +270,39 @@ fn the_shutter_changes_the_colour_frames_only() {
     );
 }
 
+/// `--sensor ideal,mixed` keeps exact depth in some videos: their depth
+/// is byte for byte that of an `--sensor ideal` run, the others' is not,
+/// and the run file lists the mix with `null` for exact depth.
+#[test]
+fn a_sensor_mix_with_ideal_writes_exact_depth_for_some_videos() {
+    let d = tempfile::tempdir().unwrap();
+    let opts = [
+        "--preset", "hoi", "--videos", "8", "--frames", "2", "--size", "32x24", "--seed", "3",
+        "--split", "train",
+    ];
+    let (exact, mix) = (d.path().join("exact"), d.path().join("mix"));
+    let mut a = opts.to_vec();
+    a.extend_from_slice(&["--sensor", "ideal"]);
+    assert_eq!(simulate(&a, &exact).0, 0);
+    let mut b = opts.to_vec();
+    b.extend_from_slice(&["--sensor", "ideal,mixed"]);
+    assert_eq!(simulate(&b, &mix).0, 0);
+    let (ta, tb) = (tree(&exact), tree(&mix));
+    let depth: Vec<&String> = ta.keys().filter(|k| k.contains("/depth/")).collect();
+    assert_eq!(depth.len(), 16, "{:?}", ta.keys().collect::<Vec<_>>());
+    let same = depth.iter().filter(|k| ta[**k] == tb[**k]).count();
+    assert!(
+        (2..=14).contains(&same) && same % 2 == 0,
+        "{same} of 16 depth frames exact"
+    );
+    let run: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(mix.join("simulate.json")).unwrap()).unwrap();
+    let sensors = run["config"]["sensors"].as_array().unwrap();
+    assert_eq!(sensors.len(), 4);
+    assert!(sensors[0].is_null());
+    assert_eq!(sensors[2]["max_range"], 10.0);
+}
+
 #[test]
 fn bad_options_stop_before_any_work() {
     let d = tempfile::tempdir().unwrap();
@@ -328,4 +361,11 @@ fn bad_options_stop_before_any_work() {
         err.contains("invalid value 'city' for '--preset <PRESET>'"),
         "{err}"
     );
+    let (code, _, err) = simulate(&["--preset", "hoi", "--sensor", "ideal,lidar"], &out);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("invalid value 'ideal,lidar' for '--sensor <KIND[,KIND…]>': expected ideal, structured-light, stereo, tof, mixed or a comma-separated list of them, got \"lidar\""),
+        "{err}"
+    );
+    assert!(!out.exists());
 }

@@ -253,22 +253,42 @@ pub fn segment_cloud_video(
     tracker: &TrackerConfig,
     progress: &mut dyn FnMut(u32),
 ) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
-    segment_cloud_video_with(model, video, vocab, tracker, &mut |t, _, _| progress(t))
+    segment_cloud_frames(model, video, vocab, &mut |t, _, _| progress(t))?.track(tracker)
 }
 
-/// [`segment_cloud_video`], calling `each` once per frame with the
-/// frame's cloud and the semantic head's class of each of its points.
-pub fn segment_cloud_video_with(
+/// One video's frames through a cloud model, before tracking: each
+/// frame's segments (as pixel masks, for the tracker), the camera pose,
+/// and which point of the frame's cloud each pixel is. Tracking is cheap
+/// next to the network, so [`CloudFrames::track`] can run many tracker
+/// settings on one pass (`psg4d calibrate --reid-window …`).
+/// [`segment_cloud_video`] is the two in one.
+pub struct CloudFrames {
+    id: String,
+    fps: Option<f64>,
+    size: (u32, u32),
+    vocab: Vocabulary,
+    frames: Vec<CloudFrame>,
+}
+
+struct CloudFrame {
+    segments: Vec<Segment>,
+    pose: psg4d_geometry::Mat4,
+    /// Per pixel, its point's index in the frame's cloud ([`NONE`]: none).
+    pixel_point: Vec<u32>,
+}
+
+/// Runs the network on every frame of `video`, calling `each` once per
+/// frame with the frame's cloud and the semantic head's class of each of
+/// its points.
+pub fn segment_cloud_frames(
     model: &CloudModel,
     video: &dyn Video,
     vocab: &Vocabulary,
-    tracker: &TrackerConfig,
     each: &mut dyn FnMut(u32, &psg4d_geometry::PointCloud, &[usize]),
-) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
+) -> Result<CloudFrames> {
     let (h, w) = video.size();
     let n = video.num_frames();
-    let mut tr = Tracker::new(tracker.clone()).with_fps(video.fps());
-    let mut pixel_point: Vec<Vec<u32>> = Vec::with_capacity(n as usize);
+    let mut frames = Vec::with_capacity(n as usize);
     for t in 0..n {
         let at = format!("video {}, frame {t}", video.id());
         let cloud = frame_points(video, t, &model.cfg)?;
@@ -306,32 +326,55 @@ pub fn segment_cloud_video_with(
                 }
             })
             .collect();
-        tr.step_posed(t, segments, Some(&video.camera(t)?.camera_to_world));
-        pixel_point.push(map);
+        frames.push(CloudFrame {
+            segments,
+            pose: video.camera(t)?.camera_to_world,
+            pixel_point: map,
+        });
         each(t, &cloud, &classes);
     }
-    let tracks = tr.finish(n);
-    let mut g = SceneGraph4D::new(video.id(), n, h, w, Modality::Points, vocab.clone());
-    g.fps = video.fps();
-    for t in &tracks {
-        let mut tube = MaskTube::new();
-        for (f, m) in t.entity.tube.iter() {
-            let Mask::Pixels(r) = m else { continue };
-            let map = &pixel_point[f as usize];
-            let pts: Vec<u32> = r
-                .decode_row_major()
-                .iter()
-                .enumerate()
-                .filter(|(_, &b)| b != 0)
-                .filter_map(|(i, _)| (map[i] != NONE).then_some(map[i]))
-                .collect();
-            tube.push(f, Mask::Points(PointMask::from_unsorted(pts)))
-                .map_err(|e| ModelError::Mismatch(e.to_string()))?;
+    Ok(CloudFrames {
+        id: video.id().to_string(),
+        fps: video.fps(),
+        size: (h, w),
+        vocab: vocab.clone(),
+        frames,
+    })
+}
+
+impl CloudFrames {
+    /// Tracks the segments with `tracker`: the point-modality scene graph
+    /// (entities only) and the tracks, as [`segment_cloud_video`] returns.
+    pub fn track(&self, tracker: &TrackerConfig) -> Result<(SceneGraph4D, Vec<TrackOut>)> {
+        let (h, w) = self.size;
+        let n = self.frames.len() as u32;
+        let mut tr = Tracker::new(tracker.clone()).with_fps(self.fps);
+        for (t, f) in self.frames.iter().enumerate() {
+            tr.step_posed(t as u32, f.segments.clone(), Some(&f.pose));
         }
-        let mut e = Entity::new(t.entity.id, &t.entity.category, tube);
-        e.score = t.entity.score;
-        e.centroids = t.entity.centroids.clone();
-        g.entities.push(e);
+        let tracks = tr.finish(n);
+        let mut g = SceneGraph4D::new(&self.id, n, h, w, Modality::Points, self.vocab.clone());
+        g.fps = self.fps;
+        for t in &tracks {
+            let mut tube = MaskTube::new();
+            for (f, m) in t.entity.tube.iter() {
+                let Mask::Pixels(r) = m else { continue };
+                let map = &self.frames[f as usize].pixel_point;
+                let pts: Vec<u32> = r
+                    .decode_row_major()
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &b)| b != 0)
+                    .filter_map(|(i, _)| (map[i] != NONE).then_some(map[i]))
+                    .collect();
+                tube.push(f, Mask::Points(PointMask::from_unsorted(pts)))
+                    .map_err(|e| ModelError::Mismatch(e.to_string()))?;
+            }
+            let mut e = Entity::new(t.entity.id, &t.entity.category, tube);
+            e.score = t.entity.score;
+            e.centroids = t.entity.centroids.clone();
+            g.entities.push(e);
+        }
+        Ok((g, tracks))
     }
-    Ok((g, tracks))
 }

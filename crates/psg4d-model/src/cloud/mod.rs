@@ -12,7 +12,11 @@ pub mod stage;
 pub mod train;
 
 pub use config::{CandidateConfig, CloudConfig};
-pub use infer::{cloud_segments, segment_cloud_video, CloudSegment};
+pub use infer::{
+    cloud_segments, segment_cloud_frames, segment_cloud_video, CloudFrames, CloudSegment,
+};
 pub use model::{Batch, CloudModel, CloudOut};
 pub use stage::{load_cloud_model, CloudSettings, CloudStage1};
-pub use train::{evaluate_cloud, train_cloud, ClassWeights, CloudTrainConfig, CloudVal};
+pub use train::{
+    evaluate_cloud, evaluate_cloud_trackers, train_cloud, ClassWeights, CloudTrainConfig, CloudVal,
+};

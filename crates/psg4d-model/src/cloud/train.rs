@@ -7,7 +7,7 @@
 
 use super::config::CloudConfig;
 use super::data::{load, CloudSample};
-use super::infer::segment_cloud_video_with;
+use super::infer::segment_cloud_frames;
 use super::model::{Batch, CloudModel, CloudOut};
 use crate::engine::{self, EpochMetrics, Event, OptimConfig, Rng};
 use crate::error::{ModelError, Result};
@@ -252,8 +252,24 @@ pub fn evaluate_cloud(
     ids: &[String],
     tracker: &TrackerConfig,
 ) -> Result<(psg4d_eval::Stage1Summary, f64)> {
+    let (mut s, miou) =
+        evaluate_cloud_trackers(model, ds, ids, std::slice::from_ref(tracker), &mut |_| {})?;
+    Ok((s.remove(0), miou))
+}
+
+/// [`evaluate_cloud`] for each of `trackers` on one network pass per
+/// video: a summary per tracker (in order) and the semantic mean IoU
+/// (which no tracker setting changes). `each` is called after each
+/// video's network pass with the video's id.
+pub fn evaluate_cloud_trackers(
+    model: &CloudModel,
+    ds: &dyn Dataset,
+    ids: &[String],
+    trackers: &[TrackerConfig],
+    each: &mut dyn FnMut(&str),
+) -> Result<(Vec<psg4d_eval::Stage1Summary>, f64)> {
     let classes = model.cfg.num_classes;
-    let mut per = Vec::new();
+    let mut per: Vec<Vec<psg4d_eval::VideoStage1>> = trackers.iter().map(|_| Vec::new()).collect();
     let (mut inter, mut union) = (vec![0u64; classes], vec![0u64; classes]);
     for id in ids {
         let video = ds.video(id)?;
@@ -267,11 +283,10 @@ pub fn evaluate_cloud(
                     .map(|c| (e.id, c))
             })
             .collect();
-        let (pred, _) = segment_cloud_video_with(
+        let frames = segment_cloud_frames(
             model,
             video.as_ref(),
             ds.vocabulary(),
-            tracker,
             &mut |_, cloud, pred| {
                 for (l, &p) in cloud.label.iter().zip(pred) {
                     let Some(&g) = class_of.get(l) else { continue };
@@ -284,7 +299,11 @@ pub fn evaluate_cloud(
                 }
             },
         )?;
-        per.push(psg4d_eval::stage1_video(&gt, Some(&pred))?);
+        each(id);
+        for (k, tracker) in trackers.iter().enumerate() {
+            let (pred, _) = frames.track(tracker)?;
+            per[k].push(psg4d_eval::stage1_video(&gt, Some(&pred))?);
+        }
     }
     let present: Vec<f64> = inter
         .iter()
@@ -293,7 +312,12 @@ pub fn evaluate_cloud(
         .map(|(&i, &u)| i as f64 / u as f64)
         .collect();
     let miou = 100.0 * present.iter().sum::<f64>() / present.len().max(1) as f64;
-    Ok((psg4d_eval::Stage1Summary::from_videos(per.iter()), miou))
+    Ok((
+        per.iter()
+            .map(|v| psg4d_eval::Stage1Summary::from_videos(v.iter()))
+            .collect(),
+        miou,
+    ))
 }
 
 struct CloudStep<'a> {

@@ -75,6 +75,45 @@ pub struct Trial {
     pub id_switches: u64,
 }
 
+/// What one tracker setting scored, apart from the panoptic thresholds
+/// (the tracker mode of `psg4d calibrate`, for RGB-D and point-cloud
+/// models alike).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackerTrial {
+    pub tracker: TrackerConfig,
+    pub val: SegVal,
+    /// Thing-instance recall over all frames (percent).
+    pub thing_recall: f64,
+    /// HOTA of the thing tracks (percent).
+    pub hota: f64,
+    pub id_switches: u64,
+}
+
+impl TrackerTrial {
+    /// The scores of `tracker` over the videos summed in `s`.
+    pub fn of(tracker: &TrackerConfig, s: &psg4d_eval::Stage1Summary) -> Self {
+        TrackerTrial {
+            tracker: tracker.clone(),
+            val: seg_val(s),
+            thing_recall: s.thing_recall(),
+            hota: s.hota.as_ref().map_or(0.0, |h| 100.0 * h.hota),
+            id_switches: s.tracks.id_switches,
+        }
+    }
+}
+
+impl From<&Trial> for TrackerTrial {
+    fn from(t: &Trial) -> Self {
+        TrackerTrial {
+            tracker: t.tracker.clone(),
+            val: t.val.clone(),
+            thing_recall: t.thing_recall,
+            hota: t.hota,
+            id_switches: t.id_switches,
+        }
+    }
+}
+
 /// Scores every pair of `grid` on videos `ids` of `ds` with the model and
 /// tracker settings given; `each` is called after each video's network
 /// pass with the video's id. Trials come in [`Grid::pairs`] order.
@@ -142,13 +181,14 @@ pub fn calibrate_settings(
         .zip(per)
         .map(|((panoptic, tracker), videos)| {
             let s = psg4d_eval::Stage1Summary::from_videos(videos.iter());
+            let t = TrackerTrial::of(tracker, &s);
             Trial {
                 panoptic: *panoptic,
-                tracker: tracker.clone(),
-                val: seg_val(&s),
-                thing_recall: s.thing_recall(),
-                hota: s.hota.as_ref().map_or(0.0, |h| 100.0 * h.hota),
-                id_switches: s.tracks.id_switches,
+                tracker: t.tracker,
+                val: t.val,
+                thing_recall: t.thing_recall,
+                hota: t.hota,
+                id_switches: t.id_switches,
             }
         })
         .collect())
@@ -156,11 +196,13 @@ pub fn calibrate_settings(
 
 /// The trial with the highest HOTA, then IDF1 (the first of equals): for
 /// choosing tracker settings.
-pub fn best_tracking(trials: &[Trial]) -> Option<&Trial> {
-    trials.iter().fold(None, |b: Option<&Trial>, t| match b {
-        Some(b) if (b.hota, b.val.val_idf1) >= (t.hota, t.val.val_idf1) => Some(b),
-        _ => Some(t),
-    })
+pub fn best_tracking(trials: &[TrackerTrial]) -> Option<&TrackerTrial> {
+    trials
+        .iter()
+        .fold(None, |b: Option<&TrackerTrial>, t| match b {
+            Some(b) if (b.hota, b.val.val_idf1) >= (t.hota, t.val.val_idf1) => Some(b),
+            _ => Some(t),
+        })
 }
 
 /// The trial with the highest PQ (the first of equals).
@@ -247,8 +289,7 @@ mod tests {
 
     #[test]
     fn best_tracking_is_the_highest_hota_then_idf1() {
-        let t = |cos: f32, hota: f64, idf1: f64| Trial {
-            panoptic: PanopticConfig::default(),
+        let t = |cos: f32, hota: f64, idf1: f64| TrackerTrial {
             tracker: TrackerConfig {
                 reid_cos: cos,
                 ..TrackerConfig::default()

@@ -6,7 +6,8 @@
 use psg4d_data::Dataset;
 use psg4d_model::cloud::data::sample;
 use psg4d_model::cloud::{
-    load_cloud_model, segment_cloud_video, train_cloud, CloudConfig, CloudTrainConfig,
+    evaluate_cloud, evaluate_cloud_trackers, load_cloud_model, segment_cloud_video, train_cloud,
+    CloudConfig, CloudTrainConfig,
 };
 use psg4d_model::engine::Event;
 use psg4d_model::engine::OptimConfig;
@@ -402,4 +403,43 @@ fn inverse_sqrt_class_weights_favour_rare_classes() {
         assert!((a - b).abs() < 1e-6, "{w:?}");
     }
     assert_eq!(ClassWeights::None.weights(&[s], 3), vec![1.0; 3]);
+}
+
+/// One network pass scores many tracker settings exactly as separate
+/// passes do, and the settings matter: a start score above every
+/// segment's starts no track.
+#[test]
+fn one_pass_scores_many_tracker_settings_as_separate_passes_do() {
+    let d = tempfile::tempdir().unwrap();
+    let ds = dataset(d.path(), 4, 5);
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/hoi_cloud_160");
+    let (model, settings) = load_cloud_model(&dir, &candle_core::Device::Cpu).unwrap();
+    let ids = ds.video_ids();
+    let base = settings.tracker.clone();
+    let trackers = [
+        base.clone(),
+        psg4d_model::TrackerConfig {
+            reid_window: 0.0,
+            max_age: 1,
+            ..base.clone()
+        },
+        psg4d_model::TrackerConfig {
+            start_score: 1.5,
+            ..base.clone()
+        },
+    ];
+    let mut seen = Vec::new();
+    let (many, miou) = evaluate_cloud_trackers(&model, ds.as_ref(), &ids, &trackers, &mut |id| {
+        seen.push(id.to_string())
+    })
+    .unwrap();
+    assert_eq!(seen, ids);
+    assert_eq!(many.len(), 3);
+    for (t, got) in trackers.iter().zip(&many) {
+        let (one, m) = evaluate_cloud(&model, ds.as_ref(), &ids, t).unwrap();
+        assert_eq!(&one, got);
+        assert_eq!(m, miou);
+    }
+    assert!(many[0].thing_recall() > 0.0, "{:?}", many[0]);
+    assert_eq!(many[2].thing_recall(), 0.0);
 }

@@ -223,7 +223,7 @@ fn v2_compositions_and_appearance_each_take_one_half_of_v2() {
 #[test]
 fn mixed_sensor_draws_a_realistic_model_per_video_without_changing_scenes() {
     let mut c = cfg(Scenes::V2, 30, 3);
-    c.sensors = psg4d_sim::sensor::mixed();
+    c.sensors = psg4d_sim::sensor::parse_choice("mixed").unwrap().sensors;
     let models = psg4d_sim::sensor::mixed();
     let used: Vec<usize> = c
         .plan()
@@ -240,4 +240,38 @@ fn mixed_sensor_draws_a_realistic_model_per_video_without_changing_scenes() {
     let plain = cfg(Scenes::V2, 30, 3);
     assert_eq!(tables(&c), tables(&plain));
     assert_eq!(plain.sensor_for("train", 0), None);
+}
+
+/// `--sensor ideal,mixed`: a quarter of the videos keep exact depth, the
+/// others get one of the three realistic models; the run file writes the
+/// exact-depth entry as `null` and reads back the same kinds.
+#[test]
+fn a_mix_with_ideal_leaves_some_videos_exact_and_round_trips() {
+    let mut c = cfg(Scenes::V2, 40, 3);
+    c.sensors = psg4d_sim::sensor::parse_choice("ideal,mixed")
+        .unwrap()
+        .sensors;
+    let models = psg4d_sim::sensor::mixed();
+    let mut counts = [0usize; 4];
+    for (s, i) in c.plan() {
+        let k = match c.sensor_for(&s, i) {
+            None => 0,
+            Some(m) => 1 + models.iter().position(|x| x == m).unwrap(),
+        };
+        counts[k] += 1;
+    }
+    assert!(
+        counts.iter().all(|&n| (3..=18).contains(&n)),
+        "ideal, structured light, stereo, tof: {counts:?} of 40"
+    );
+    let json = serde_json::to_string(&c).unwrap();
+    assert!(json.contains("\"sensors\":[null,{"), "{json}");
+    let back: SimConfig = serde_json::from_str(&json).unwrap();
+    let ranges: Vec<Option<f64>> = back
+        .sensors
+        .iter()
+        .map(|m| m.as_ref().map(|m| m.max_range))
+        .collect();
+    assert_eq!(ranges, [None, Some(4.5), Some(10.0), Some(4.5)]);
+    assert_eq!(tables(&c), tables(&cfg(Scenes::V2, 40, 3)));
 }
