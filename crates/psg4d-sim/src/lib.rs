@@ -432,6 +432,34 @@ impl SimConfig {
         self.sensors[r.below(self.sensors.len())].as_ref()
     }
 
+    /// With a mix of sensors: per split (in plan order), how many videos
+    /// got each model, by [`sensor::name_of`] in the order the mix lists
+    /// them (each name once). Empty without a mix.
+    pub fn sensor_counts(&self) -> Vec<(String, Vec<(&'static str, usize)>)> {
+        if self.sensors.is_empty() {
+            return Vec::new();
+        }
+        let mut names: Vec<&'static str> = Vec::new();
+        for m in &self.sensors {
+            let n = sensor::name_of(m.as_ref());
+            if !names.contains(&n) {
+                names.push(n);
+            }
+        }
+        let mut out: Vec<(String, Vec<(&'static str, usize)>)> = Vec::new();
+        for (split, i) in self.plan() {
+            if out.last().is_none_or(|(s, _)| *s != split) {
+                out.push((split.clone(), names.iter().map(|&n| (n, 0)).collect()));
+            }
+            let n = sensor::name_of(self.sensor_for(&split, i));
+            let row = &mut out.last_mut().expect("pushed above").1;
+            if let Some(c) = row.iter_mut().find(|(name, _)| *name == n) {
+                c.1 += 1;
+            }
+        }
+        out
+    }
+
     /// The split-level stream that deals `hoi` table objects with
     /// [`Scenes::V2`] (disjoint from every video's stream).
     pub fn deck_rng(&self, split: &str) -> Rng {

@@ -149,6 +149,26 @@ pub fn parse_choice(spec: &str) -> Result<SensorChoice, String> {
     })
 }
 
+/// The `--sensor` name of a video's model: `ideal` for exact depth, the
+/// kind whose model it is (whatever its shutter), or `custom` (such as
+/// `--sensor-noise`'s milder model).
+pub fn name_of(m: Option<&SensorModel>) -> &'static str {
+    let Some(m) = m else { return "ideal" };
+    let no_shutter = |m: &SensorModel| SensorModel {
+        colour: m.colour.map(|c| ColourModel { shutter: 0.0, ..c }),
+        ..*m
+    };
+    let kinds = [
+        (SensorKind::StructuredLight, "structured-light"),
+        (SensorKind::Stereo, "stereo"),
+        (SensorKind::Tof, "tof"),
+    ];
+    kinds
+        .into_iter()
+        .find(|(k, _)| model_of(*k) == Some(no_shutter(m)))
+        .map_or("custom", |(_, name)| name)
+}
+
 /// The model of a kind (`None` for ideal).
 pub fn model_of(kind: SensorKind) -> Option<SensorModel> {
     let m = match kind {
@@ -371,6 +391,16 @@ mod tests {
         assert_eq!(with_ideal.sensors[1..], three[..]);
         assert!(!with_ideal.is_ideal());
         assert!(parse_choice("ideal,ideal").unwrap().is_ideal());
+        let names: Vec<&str> = with_ideal
+            .sensors
+            .iter()
+            .map(|m| name_of(m.as_ref()))
+            .collect();
+        assert_eq!(names, ["ideal", "structured-light", "stereo", "tof"]);
+        let mut blurred = model_of(SensorKind::Tof).unwrap();
+        blurred.colour.as_mut().unwrap().shutter = 0.02;
+        assert_eq!(name_of(Some(&blurred)), "tof");
+        assert_eq!(name_of(Some(&default_model(crate::Preset::Gta))), "custom");
         assert_eq!(
             parse_choice("ideal,lidar").unwrap_err(),
             "expected ideal, structured-light, stereo, tof, mixed or a comma-separated list of them, got \"lidar\""

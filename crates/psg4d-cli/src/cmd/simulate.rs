@@ -82,6 +82,18 @@ fn simulate(a: SimArgs) -> Result<ExitCode> {
         a.out.display(),
         a.out.join(psg4d_sim::write::RUN_FILE).display()
     );
+    let counts = cfg.sensor_counts();
+    if !counts.is_empty() {
+        let splits: Vec<String> = counts
+            .iter()
+            .map(|(split, row)| {
+                let total: usize = row.iter().map(|r| r.1).sum();
+                let each: Vec<String> = row.iter().map(|(n, c)| format!("{n} {c}")).collect();
+                format!("{split} {total}: {}", each.join(", "))
+            })
+            .collect();
+        println!("sensors per video: {}", splits.join("; "));
+    }
     Ok(ExitCode::SUCCESS)
 }
 

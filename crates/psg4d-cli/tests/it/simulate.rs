@@ -286,7 +286,8 @@ fn a_sensor_mix_with_ideal_writes_exact_depth_for_some_videos() {
     assert_eq!(simulate(&a, &exact).0, 0);
     let mut b = opts.to_vec();
     b.extend_from_slice(&["--sensor", "ideal,mixed"]);
-    assert_eq!(simulate(&b, &mix).0, 0);
+    let (code, said, _) = simulate(&b, &mix);
+    assert_eq!(code, 0);
     let (ta, tb) = (tree(&exact), tree(&mix));
     let depth: Vec<&String> = ta.keys().filter(|k| k.contains("/depth/")).collect();
     assert_eq!(depth.len(), 16, "{:?}", ta.keys().collect::<Vec<_>>());
@@ -295,6 +296,23 @@ fn a_sensor_mix_with_ideal_writes_exact_depth_for_some_videos() {
         (2..=14).contains(&same) && same % 2 == 0,
         "{same} of 16 depth frames exact"
     );
+    // It says how many videos got each model.
+    let line = said
+        .lines()
+        .find(|l| l.starts_with("sensors per video: "))
+        .unwrap_or_else(|| panic!("{said}"));
+    assert!(
+        line.starts_with(&format!(
+            "sensors per video: train 8: ideal {}, structured-light ",
+            same / 2
+        )),
+        "{line}"
+    );
+    let counts: usize = line
+        .split(", ")
+        .map(|p| p.rsplit(' ').next().unwrap().parse::<usize>().unwrap())
+        .sum();
+    assert_eq!(counts, 8, "{line}");
     let run: serde_json::Value =
         serde_json::from_slice(&std::fs::read(mix.join("simulate.json")).unwrap()).unwrap();
     let sensors = run["config"]["sensors"].as_array().unwrap();
