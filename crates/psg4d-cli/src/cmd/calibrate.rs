@@ -291,7 +291,14 @@ fn tracking(a: &CalibrateArgs) -> Result<ExitCode> {
         }
     };
     bar.finish_and_clear();
-    let top = best_tracking(&trials).expect("a non-empty grid").clone();
+    let mut top = best_tracking(&trials).expect("a non-empty grid").clone();
+    // A tie with the current setting keeps it (`--write` changes nothing
+    // for no gain).
+    if let Some(cur) = trials.iter().find(|t| t.tracker == current) {
+        if (cur.hota, cur.val.val_idf1) == (top.hota, top.val.val_idf1) {
+            top = cur.clone();
+        }
+    }
     println!(
         "{} videos of split {:?} of {} (tracker settings; {what}):",
         ids.len(),

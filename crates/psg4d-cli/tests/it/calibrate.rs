@@ -173,6 +173,13 @@ fn calibrate_scores_a_cloud_models_tracker_settings_and_writes_the_best() {
     assert!(lines[2].starts_with("    0.0s     0.60   20.0 "), "{out}");
     assert!(lines[3].starts_with("    2.0s     0.60   20.0 "), "{out}");
     assert!(lines[3].contains("current"), "{out}");
+    // Four-frame videos give re-identification nothing to do: the two tie,
+    // and a tie keeps the current setting.
+    assert_eq!(
+        lines[2].split_whitespace().nth(3),
+        lines[3].split_whitespace().nth(3)
+    );
+    assert!(lines[3].ends_with("best, current"), "{out}");
     // The current setting scores what `calibrate` without a grid prints.
     let (code, plain, err) = on_copy(&[]);
     assert_eq!(code, 0, "{err}");
