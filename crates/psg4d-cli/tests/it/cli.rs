@@ -333,7 +333,7 @@ fn every_model_folder_has_a_card_that_info_prints() {
         }
     }
     found.sort();
-    assert_eq!(found.len(), 12, "{found:?}");
+    assert_eq!(found.len(), 13, "{found:?}");
     for dir in &found {
         let card = std::fs::read_to_string(dir.join("README.md"))
             .unwrap_or_else(|_| panic!("{}: no README.md", dir.display()));

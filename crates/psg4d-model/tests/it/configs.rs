@@ -53,6 +53,7 @@ fn the_cloud_configs_reproduce_the_committed_cloud_models() {
         ("hoi_cloud_320_v2", 17, 3),
         ("gta_cloud_160", 22, 9),
         ("gta_cloud_320_v2", 22, 9),
+        ("gta_cloud_320_mix", 22, 9),
     ] {
         let path = root().join(format!("configs/{model}.json"));
         let flags = (0..things + stuff).map(|c| c < things).collect();
@@ -94,6 +95,7 @@ fn every_shipped_model_has_exactly_one_config_file() {
         [
             "demo",
             "gta_cloud_160",
+            "gta_cloud_320_mix",
             "gta_cloud_320_v2",
             "gta_rgbd_320",
             "gta_rgbd_320_v2",
