@@ -36,6 +36,19 @@ fn simulate(out: &Path, preset: &str, extra: &[&str]) {
     assert_eq!(code, 0, "{err}");
 }
 
+/// A stage-1 model folder's config and weights copied into `to` (new).
+fn copy_model(from: &Path, to: &Path) {
+    std::fs::create_dir(to).unwrap();
+    for f in ["config.json", "model.safetensors"] {
+        std::fs::copy(from.join(f), to.join(f)).unwrap();
+    }
+}
+
+/// The `config.json` of a model folder.
+fn config_of(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap()
+}
+
 #[test]
 fn calibrate_prints_the_grid_and_writes_the_best_pair() {
     let d = tempfile::tempdir().unwrap();
@@ -70,10 +83,7 @@ fn calibrate_prints_the_grid_and_writes_the_best_pair() {
 
     // --write stores the best pair; the weights are not touched.
     let copy = d.path().join("model");
-    std::fs::create_dir(&copy).unwrap();
-    for f in ["config.json", "model.safetensors"] {
-        std::fs::copy(model().join(f), copy.join(f)).unwrap();
-    }
+    copy_model(model(), &copy);
     // `calibrate --model COPY --data DATA --scores 0.9 --overlaps 0.7 EXTRA…`
     let on_copy = |extra: &[&str]| {
         let mut args = vec![
@@ -99,8 +109,7 @@ fn calibrate_prints_the_grid_and_writes_the_best_pair() {
         )),
         "{out}"
     );
-    let cfg: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(copy.join("config.json")).unwrap()).unwrap();
+    let cfg = config_of(&copy);
     let p = &cfg["train"]["panoptic"];
     assert_eq!(p["upsample"], "nearest");
     assert_eq!(
@@ -132,8 +141,7 @@ fn calibrate_prints_the_grid_and_writes_the_best_pair() {
         )),
         "{out}"
     );
-    let cfg: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(copy.join("config.json")).unwrap()).unwrap();
+    let cfg = config_of(&copy);
     assert_eq!(cfg["train"]["panoptic"]["upsample"], "bilinear");
 }
 
@@ -146,10 +154,7 @@ fn calibrate_scores_a_cloud_models_tracker_settings_and_writes_the_best() {
     sim(&data, "hoi");
     let cloud = model().parent().unwrap().join("hoi_cloud_160");
     let copy = d.path().join("model");
-    std::fs::create_dir(&copy).unwrap();
-    for f in ["config.json", "model.safetensors"] {
-        std::fs::copy(cloud.join(f), copy.join(f)).unwrap();
-    }
+    copy_model(&cloud, &copy);
     let on_copy = |extra: &[&str]| {
         let mut args = vec!["calibrate", "--model", s(&copy), "--data", s(&data)];
         args.extend_from_slice(extra);
@@ -198,8 +203,7 @@ fn calibrate_scores_a_cloud_models_tracker_settings_and_writes_the_best() {
         )),
         "{out}"
     );
-    let cfg: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(copy.join("config.json")).unwrap()).unwrap();
+    let cfg = config_of(&copy);
     assert_eq!(cfg["train"]["tracker"]["reid_window"], 1.0);
     assert_eq!(cfg["format"], "psg4d-cloud-run");
     let (code, out, err) = on_copy(&["--reid-window", "1"]);
@@ -334,8 +338,7 @@ fn calibrate_relation_offsets_on_val_and_writes_the_best() {
     let obj = |i: usize| trials[i]["objective"].as_f64().unwrap();
     let best = if obj(1) > obj(0) { 1 } else { 0 };
     assert_eq!(t["best_tau"].as_f64(), Some(best as f64));
-    let cfg: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(model.join("config.json")).unwrap()).unwrap();
+    let cfg = config_of(&model);
     if best == 1 {
         assert!(out.contains("wrote the offsets of tau 1 into"), "{out}");
         assert_eq!(cfg["train"]["infer"]["bias"], serde_json::json!(want));
