@@ -249,10 +249,10 @@ pub fn validate(g: &SceneGraph4D) -> Vec<Problem> {
             push(format!("{at}.spans"), "expected at least one span".into());
         }
         if let Some(v) = r.extra.get(crate::graph::SPAN_SCORES) {
-            let ok = v.as_array().is_some_and(|a| {
-                a.len() == r.spans.len() && a.iter().all(|x| x.as_f64().is_some_and(f64::is_finite))
-            });
-            if !ok {
+            if !r
+                .span_scores()
+                .is_some_and(|s| s.iter().all(|x| x.is_finite()))
+            {
                 push(
                     format!("{at}.{}", crate::graph::SPAN_SCORES),
                     format!(

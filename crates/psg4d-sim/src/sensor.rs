@@ -95,57 +95,49 @@ pub struct SensorChoice {
     pub sensors: Vec<Option<SensorModel>>,
 }
 
-impl SensorChoice {
-    /// True when no video gets a colour camera (every entry is `ideal`).
-    pub fn is_ideal(&self) -> bool {
-        self.sensor.is_none() && self.sensors.iter().all(Option::is_none)
-    }
-}
+/// The kinds by their `--sensor` names; `mixed` (the three realistic
+/// ones, [`mixed`]) is the one other name `--sensor` takes.
+pub const KINDS: [(&str, SensorKind); 4] = [
+    ("ideal", SensorKind::Ideal),
+    ("structured-light", SensorKind::StructuredLight),
+    ("stereo", SensorKind::Stereo),
+    ("tof", SensorKind::Tof),
+];
 
-/// The names `--sensor` takes, `mixed` last.
-pub const SENSOR_NAMES: [&str; 5] = ["ideal", "structured-light", "stereo", "tof", "mixed"];
-
-/// Parses a `--sensor` value: one of [`SENSOR_NAMES`], or a comma-separated
-/// list of them. One kind is used for every video; `mixed` alone is the
-/// three realistic models in turn ([`mixed`]); a list is a mix in which
-/// every entry is equally likely per video and `mixed` stands for its
-/// three models: `ideal,mixed` gives a quarter of the videos exact depth.
-/// `mixed` alone and `structured-light,stereo,tof` are the same mix.
+/// Parses a `--sensor` value: a name of [`KINDS`], `mixed`, or a
+/// comma-separated list of them. One kind is used for every video; `mixed`
+/// alone is the three realistic models in turn ([`mixed`]); a list is a mix
+/// in which every entry is equally likely per video and `mixed` stands for
+/// its three models: `ideal,mixed` gives a quarter of the videos exact
+/// depth. `mixed` alone and `structured-light,stereo,tof` are the same mix.
 pub fn parse_choice(spec: &str) -> Result<SensorChoice, String> {
     let expected = || {
+        let names: Vec<&str> = KINDS.iter().map(|k| k.0).chain(["mixed"]).collect();
         format!(
             "expected {} or a comma-separated list of them",
-            SENSOR_NAMES.join(", ")
+            names.join(", ")
         )
     };
-    let mut entries = Vec::new();
-    let mut single = None;
     let parts: Vec<&str> = spec.split(',').map(str::trim).collect();
+    let mut entries = Vec::new();
     for part in &parts {
-        let kind = match *part {
-            "ideal" => SensorKind::Ideal,
-            "structured-light" => SensorKind::StructuredLight,
-            "stereo" => SensorKind::Stereo,
-            "tof" => SensorKind::Tof,
-            "mixed" => {
-                entries.extend(mixed().into_iter().map(Some));
-                continue;
-            }
-            "" => return Err(format!("{}, got an empty entry in {spec:?}", expected())),
-            other => return Err(format!("{}, got {other:?}", expected())),
-        };
-        single = Some(model_of(kind));
-        entries.push(model_of(kind));
+        match (*part, KINDS.iter().find(|k| k.0 == *part)) {
+            (_, Some(&(_, kind))) => entries.push(model_of(kind)),
+            ("mixed", None) => entries.extend(mixed().into_iter().map(Some)),
+            ("", None) => return Err(format!("{}, got an empty entry in {spec:?}", expected())),
+            (other, None) => return Err(format!("{}, got {other:?}", expected())),
+        }
     }
-    Ok(match (parts.len(), single) {
-        (1, Some(model)) => SensorChoice {
-            sensor: model,
+    Ok(if parts.len() == 1 && parts[0] != "mixed" {
+        SensorChoice {
+            sensor: entries[0],
             sensors: Vec::new(),
-        },
-        _ => SensorChoice {
+        }
+    } else {
+        SensorChoice {
             sensor: None,
             sensors: entries,
-        },
+        }
     })
 }
 
@@ -154,19 +146,14 @@ pub fn parse_choice(spec: &str) -> Result<SensorChoice, String> {
 /// `--sensor-noise`'s milder model).
 pub fn name_of(m: Option<&SensorModel>) -> &'static str {
     let Some(m) = m else { return "ideal" };
-    let no_shutter = |m: &SensorModel| SensorModel {
+    let no_shutter = SensorModel {
         colour: m.colour.map(|c| ColourModel { shutter: 0.0, ..c }),
         ..*m
     };
-    let kinds = [
-        (SensorKind::StructuredLight, "structured-light"),
-        (SensorKind::Stereo, "stereo"),
-        (SensorKind::Tof, "tof"),
-    ];
-    kinds
-        .into_iter()
-        .find(|(k, _)| model_of(*k) == Some(no_shutter(m)))
-        .map_or("custom", |(_, name)| name)
+    KINDS
+        .iter()
+        .find(|(_, k)| model_of(*k) == Some(no_shutter))
+        .map_or("custom", |(name, _)| name)
 }
 
 /// The model of a kind (`None` for ideal).
@@ -389,8 +376,7 @@ mod tests {
         assert_eq!(with_ideal.sensor, None);
         assert_eq!(with_ideal.sensors[0], None);
         assert_eq!(with_ideal.sensors[1..], three[..]);
-        assert!(!with_ideal.is_ideal());
-        assert!(parse_choice("ideal,ideal").unwrap().is_ideal());
+        assert_eq!(parse_choice("ideal,ideal").unwrap().sensors, [None, None]);
         let names: Vec<&str> = with_ideal
             .sensors
             .iter()

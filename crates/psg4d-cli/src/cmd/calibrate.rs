@@ -91,12 +91,12 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
             t.panoptic.score,
             t.panoptic.overlap,
             t.panoptic.upsample.name(),
-            t.val.val_pq,
-            t.val.val_pq_things,
-            t.val.val_pq_stuff,
-            t.val.val_vpq,
-            t.val.val_idf1,
-            t.thing_recall
+            t.scores.val.val_pq,
+            t.scores.val.val_pq_things,
+            t.scores.val.val_pq_stuff,
+            t.scores.val.val_vpq,
+            t.scores.val.val_idf1,
+            t.scores.thing_recall
         );
     }
     if let Some(path) = &a.json {
@@ -105,8 +105,8 @@ pub fn run(a: CalibrateArgs) -> Result<ExitCode> {
             .map(|t| {
                 serde_json::json!({
                     "score": t.panoptic.score, "overlap": t.panoptic.overlap, "upsample": t.panoptic.upsample,
-                    "PQ": t.val.val_pq, "PQ_things": t.val.val_pq_things, "PQ_stuff": t.val.val_pq_stuff,
-                    "VPQ": t.val.val_vpq, "IDF1": t.val.val_idf1, "thing_recall": t.thing_recall,
+                    "PQ": t.scores.val.val_pq, "PQ_things": t.scores.val.val_pq_things, "PQ_stuff": t.scores.val.val_pq_stuff,
+                    "VPQ": t.scores.val.val_vpq, "IDF1": t.scores.val.val_idf1, "thing_recall": t.scores.thing_recall,
                 })
             })
             .collect();
@@ -265,7 +265,7 @@ fn tracking(a: &CalibrateArgs) -> Result<ExitCode> {
                 .collect();
             let trials = calibrate_settings(&stage1.model, ds.as_ref(), &ids, &combos, &mut each)?;
             (
-                trials.iter().map(TrackerTrial::from).collect(),
+                trials.into_iter().map(|t| t.scores).collect(),
                 format!(
                     "thresholds score {} overlap {}",
                     stage1.settings.panoptic.score, stage1.settings.panoptic.overlap
@@ -291,14 +291,9 @@ fn tracking(a: &CalibrateArgs) -> Result<ExitCode> {
         }
     };
     bar.finish_and_clear();
-    let mut top = best_tracking(&trials).expect("a non-empty grid").clone();
-    // A tie with the current setting keeps it (`--write` changes nothing
-    // for no gain).
-    if let Some(cur) = trials.iter().find(|t| t.tracker == current) {
-        if (cur.hota, cur.val.val_idf1) == (top.hota, top.val.val_idf1) {
-            top = cur.clone();
-        }
-    }
+    let top = best_tracking(&trials, &current)
+        .expect("a non-empty grid")
+        .clone();
     println!(
         "{} videos of split {:?} of {} (tracker settings; {what}):",
         ids.len(),

@@ -66,18 +66,13 @@ impl Grid {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trial {
     pub panoptic: PanopticConfig,
-    pub tracker: TrackerConfig,
-    pub val: SegVal,
-    /// Thing-instance recall over all frames (percent).
-    pub thing_recall: f64,
-    /// HOTA of the thing tracks (percent).
-    pub hota: f64,
-    pub id_switches: u64,
+    /// The tracker setting and the scores.
+    pub scores: TrackerTrial,
 }
 
-/// What one tracker setting scored, apart from the panoptic thresholds
-/// (the tracker mode of `psg4d calibrate`, for RGB-D and point-cloud
-/// models alike).
+/// What one tracker setting scored (with the panoptic thresholds of its
+/// [`Trial`]; alone in the tracker mode of `psg4d calibrate`, for RGB-D
+/// and point-cloud models alike).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackerTrial {
     pub tracker: TrackerConfig,
@@ -98,18 +93,6 @@ impl TrackerTrial {
             thing_recall: s.thing_recall(),
             hota: s.hota.as_ref().map_or(0.0, |h| 100.0 * h.hota),
             id_switches: s.tracks.id_switches,
-        }
-    }
-}
-
-impl From<&Trial> for TrackerTrial {
-    fn from(t: &Trial) -> Self {
-        TrackerTrial {
-            tracker: t.tracker.clone(),
-            val: t.val.clone(),
-            thing_recall: t.thing_recall,
-            hota: t.hota,
-            id_switches: t.id_switches,
         }
     }
 }
@@ -181,34 +164,38 @@ pub fn calibrate_settings(
         .zip(per)
         .map(|((panoptic, tracker), videos)| {
             let s = psg4d_eval::Stage1Summary::from_videos(videos.iter());
-            let t = TrackerTrial::of(tracker, &s);
             Trial {
                 panoptic: *panoptic,
-                tracker: t.tracker,
-                val: t.val,
-                thing_recall: t.thing_recall,
-                hota: t.hota,
-                id_switches: t.id_switches,
+                scores: TrackerTrial::of(tracker, &s),
             }
         })
         .collect())
 }
 
-/// The trial with the highest HOTA, then IDF1 (the first of equals): for
-/// choosing tracker settings.
-pub fn best_tracking(trials: &[TrackerTrial]) -> Option<&TrackerTrial> {
-    trials
+/// The trial with the highest HOTA, then IDF1, for choosing tracker
+/// settings: of equals, the one with the `current` setting (so that
+/// writing the choice changes nothing for no gain), else the first.
+pub fn best_tracking<'a>(
+    trials: &'a [TrackerTrial],
+    current: &TrackerConfig,
+) -> Option<&'a TrackerTrial> {
+    let key = |t: &TrackerTrial| (t.hota, t.val.val_idf1);
+    let top = trials
         .iter()
         .fold(None, |b: Option<&TrackerTrial>, t| match b {
-            Some(b) if (b.hota, b.val.val_idf1) >= (t.hota, t.val.val_idf1) => Some(b),
+            Some(b) if key(b) >= key(t) => Some(b),
             _ => Some(t),
-        })
+        })?;
+    trials
+        .iter()
+        .find(|t| t.tracker == *current && key(t) == key(top))
+        .or(Some(top))
 }
 
 /// The trial with the highest PQ (the first of equals).
 pub fn best(trials: &[Trial]) -> Option<&Trial> {
     trials.iter().fold(None, |b: Option<&Trial>, t| match b {
-        Some(b) if b.val.val_pq >= t.val.val_pq => Some(b),
+        Some(b) if b.scores.val.val_pq >= t.scores.val.val_pq => Some(b),
         _ => Some(t),
     })
 }
@@ -270,17 +257,19 @@ mod tests {
                 overlap: 0.8,
                 upsample: MaskUpsample::Bilinear,
             },
-            val: SegVal {
-                val_pq: pq,
-                val_pq_things: 0.0,
-                val_pq_stuff: 0.0,
-                val_vpq: 0.0,
-                val_idf1: 0.0,
+            scores: TrackerTrial {
+                val: SegVal {
+                    val_pq: pq,
+                    val_pq_things: 0.0,
+                    val_pq_stuff: 0.0,
+                    val_vpq: 0.0,
+                    val_idf1: 0.0,
+                },
+                thing_recall: 0.0,
+                tracker: TrackerConfig::default(),
+                hota: 0.0,
+                id_switches: 0,
             },
-            thing_recall: 0.0,
-            tracker: TrackerConfig::default(),
-            hota: 0.0,
-            id_switches: 0,
         };
         let trials = [t(0.3, 10.0), t(0.4, 12.0), t(0.5, 12.0), t(0.6, 11.0)];
         assert_eq!(best(&trials).unwrap().panoptic.score, 0.4);
@@ -306,7 +295,22 @@ mod tests {
             id_switches: 0,
         };
         let trials = [t(0.3, 40.0, 50.0), t(0.5, 42.0, 48.0), t(0.7, 42.0, 49.0)];
-        assert_eq!(best_tracking(&trials).unwrap().tracker.reid_cos, 0.7);
-        assert!(best_tracking(&[]).is_none());
+        let elsewhere = TrackerConfig::default();
+        assert_eq!(
+            best_tracking(&trials, &elsewhere).unwrap().tracker.reid_cos,
+            0.7
+        );
+        assert!(best_tracking(&[], &elsewhere).is_none());
+        // Of equals, the current setting; else the first.
+        let tied = [t(0.3, 42.0, 49.0), t(0.5, 42.0, 49.0), t(0.7, 40.0, 50.0)];
+        let current = tied[1].tracker.clone();
+        assert_eq!(
+            best_tracking(&tied, &current).unwrap().tracker.reid_cos,
+            0.5
+        );
+        assert_eq!(
+            best_tracking(&tied, &elsewhere).unwrap().tracker.reid_cos,
+            0.3
+        );
     }
 }

@@ -80,7 +80,7 @@ fn calibration_matches_the_direct_path_at_the_current_thresholds() {
         &stage1.settings.tracker,
     )
     .unwrap();
-    assert_eq!(trials[0].val, seg_val(&direct));
+    assert_eq!(trials[0].scores.val, seg_val(&direct));
     // A stricter class score keeps fewer segments: other numbers.
     assert_eq!(
         trials[1].panoptic,
@@ -89,8 +89,8 @@ fn calibration_matches_the_direct_path_at_the_current_thresholds() {
             ..current
         }
     );
-    assert_ne!(trials[1].val, trials[0].val);
-    assert!(trials[1].thing_recall <= trials[0].thing_recall);
+    assert_ne!(trials[1].scores.val, trials[0].scores.val);
+    assert!(trials[1].scores.thing_recall <= trials[0].scores.thing_recall);
 }
 
 /// `Stage1::track` runs one frame per thread at a time; the scene graph and
